@@ -1,0 +1,89 @@
+# skyplan default settings: every key with its default value.
+seed: 0
+camera:
+  name: sony-a7r-iv-35mm
+  width_px: 9504
+  height_px: 6336
+  focal_mm: 35.0
+  sensor_width_mm: 35.7
+  sensor_height_mm: 23.8
+scanner:
+  pairs: 4
+  fisheye_fov_deg: 220.0
+  baseline_m: 0.12
+  face_resolution_px: 128
+  min_range_m: 0.5
+  best_range_m: 6.0
+  max_range_m: 15.0
+  disparity_sigma_px: 0.15
+  dropout: 0.02
+drone:
+  model: generic-quad
+  endurance_s: 3000.0
+  speed_mps: 5.0
+  reserve_frac: 0.15
+  max_altitude_m: 120.0
+  min_altitude_m: 1.5
+  safety_distance_m: 1.5
+  takeoff_landing_s: 60.0
+  capture_s: 2.0
+  yaw_rate_dps: 60.0
+  gimbal_rate_dps: 90.0
+  gimbal_pitch_min_deg: -90.0
+  gimbal_pitch_max_deg: 30.0
+fleet:
+  drones:
+  - id: A
+    airport:
+    - -25.0
+    - -25.0
+    - 0.0
+    endurance_s: null
+    nominal_endurance_s: null
+    speed_mps: null
+  - id: B
+    airport:
+    - 25.0
+    - -25.0
+    - 0.0
+    endurance_s: null
+    nominal_endurance_s: null
+    speed_mps: null
+planning:
+  gsd_m: 0.001
+  gsd_max_factor: 1.5
+  overlap_front: 0.8
+  overlap_side: 0.7
+  voxel_size_m: 0.1
+  truncation_voxels: 4.0
+  occupancy_voxel_m: 0.25
+  min_views: 3
+  incidence_max_deg: 60.0
+  method: tangent
+geo:
+  lat_deg: 22.5431
+  lon_deg: 114.0579
+  height_m: 0.0
+  height_ref: ellipsoid
+scan:
+  standoff_m: 4.0
+  spacing_m: 3.0
+fuse:
+  block_resolution: 8
+viewpoints:
+  neighbor_radius_m: 1.0
+routing:
+  endurance_scale: 2.4
+export:
+  wpml_version: 1.0.6
+capture:
+  scale: 0.125
+  jpeg_quality: 92
+reconstruct:
+  mapper: incremental
+evaluate:
+  voxel_m: 0.1
+  threshold_m: 0.1
+baseline:
+  oblique_tilt_deg: 45.0
+

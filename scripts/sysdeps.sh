@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Install the Debian libraries open3d needs, only when they are missing.
+set -euo pipefail
+need=()
+for pkg in libusb-1.0-0 libgl1 libegl1 libgomp1; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need+=("$pkg")
+done
+if [ ${#need[@]} -eq 0 ]; then exit 0; fi
+echo "installing system libraries: ${need[*]}"
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+$SUDO apt-get update -qq
+DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}"

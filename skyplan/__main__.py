@@ -1,0 +1,3 @@
+from skyplan.cli import main
+
+main()

@@ -1,0 +1,1 @@
+"""Readers and writers of every workspace artifact, in matched pairs (``write_X`` / ``read_X``)."""

@@ -1,0 +1,131 @@
+"""The planning occupancy grid with its Euclidean distance field (``WS/voxels/occupancy.npz``).
+
+Arrays (C order, index ``[i, j, k]`` along x, y, z):
+
+- ``state`` uint8: 0 unknown, 1 free, 2 occupied;
+- ``esdf`` float32: distance in metres from each voxel centre to the nearest centre of an
+  occupied *or unknown* voxel (0 at those) — planning treats unknown space as unsafe;
+- ``origin`` float64 (3,): world position (local ENU, m) of the centre of voxel (0, 0, 0);
+- ``voxel_size`` float64 scalar, in metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from skyplan.errors import InputError
+
+UNKNOWN, FREE, OCCUPIED = 0, 1, 2
+
+
+@dataclass
+class VoxelMap:
+    """Three-state occupancy grid plus distance field, with vectorised queries."""
+
+    state: np.ndarray
+    esdf: np.ndarray
+    origin: np.ndarray
+    voxel_size: float
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.state.shape)  # type: ignore[return-value]
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """World-space min and max corner of the grid."""
+        lo = self.origin - 0.5 * self.voxel_size
+        return lo, lo + np.asarray(self.shape) * self.voxel_size
+
+    def centers(self, idx: np.ndarray) -> np.ndarray:
+        """World positions of voxel indices (N, 3)."""
+        return self.origin + np.asarray(idx, dtype=float) * self.voxel_size
+
+    def to_index(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest voxel index (N, 3) of world points and a mask of those inside the grid."""
+        idx = np.rint((np.asarray(points, float) - self.origin) / self.voxel_size).astype(np.int64)
+        inside = np.all((idx >= 0) & (idx < np.asarray(self.shape)), axis=-1)
+        return idx, inside
+
+    def state_at(self, points: np.ndarray) -> np.ndarray:
+        """State of the voxel containing each point; outside the grid is UNKNOWN."""
+        pts = np.atleast_2d(points)
+        idx, inside = self.to_index(pts)
+        out = np.full(len(pts), UNKNOWN, dtype=np.uint8)
+        i = idx[inside]
+        out[inside] = self.state[i[:, 0], i[:, 1], i[:, 2]]
+        return out
+
+    def distance_at(self, points: np.ndarray) -> np.ndarray:
+        """Trilinear ESDF at world points (m); 0 outside the grid (unknown there)."""
+        pts = np.atleast_2d(np.asarray(points, float))
+        coords = ((pts - self.origin) / self.voxel_size).T
+        d = ndimage.map_coordinates(self.esdf, coords, order=1, mode="constant", cval=0.0)
+        return d
+
+    def clearance(self, points: np.ndarray) -> np.ndarray:
+        """Conservative clearance (m) from occupied/unknown space: ESDF minus half a voxel."""
+        return self.distance_at(points) - 0.5 * self.voxel_size
+
+    def segment_clearance(self, a: np.ndarray, b: np.ndarray, step: float | None = None
+                          ) -> np.ndarray:
+        """Minimum clearance along each segment a[i]→b[i], sampled densely (≤ step apart)."""
+        a = np.atleast_2d(np.asarray(a, float))
+        b = np.atleast_2d(np.asarray(b, float))
+        step = step or 0.25 * self.voxel_size
+        length = np.linalg.norm(b - a, axis=1)
+        n = np.maximum(2, np.ceil(length / step).astype(int) + 1)
+        out = np.empty(len(a))
+        for chunk in np.array_split(np.arange(len(a)), max(1, len(a) // 2048)):
+            if len(chunk) == 0:
+                continue
+            m = int(n[chunk].max())
+            t = np.linspace(0.0, 1.0, m)
+            pts = a[chunk, None, :] + t[None, :, None] * (b[chunk] - a[chunk])[:, None, :]
+            c = self.clearance(pts.reshape(-1, 3)).reshape(len(chunk), m)
+            out[chunk] = c.min(axis=1)
+        return out
+
+
+def esdf_from_state(state: np.ndarray, voxel_size: float) -> np.ndarray:
+    """Euclidean distance (m) from every voxel centre to the nearest non-free voxel centre."""
+    free = state == FREE
+    if not free.any():
+        return np.zeros(state.shape, dtype=np.float32)
+    if free.all():
+        raise InputError("occupancy grid has no occupied or unknown voxel", None,
+                         "the grid must include its unknown border")
+    d = ndimage.distance_transform_edt(free, sampling=voxel_size)
+    return d.astype(np.float32)
+
+
+def write_voxel_map(path: str | Path, vm: VoxelMap) -> None:
+    """Write ``occupancy.npz`` (atomically)."""
+    from skyplan.workspace import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, state=vm.state.astype(np.uint8), esdf=vm.esdf.astype(np.float32),
+                            origin=np.asarray(vm.origin, float),
+                            voxel_size=np.float64(vm.voxel_size))
+
+
+def read_voxel_map(path: str | Path) -> VoxelMap:
+    """Read ``occupancy.npz`` written by :func:`write_voxel_map`."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError("missing occupancy grid", str(path), "run `skyplan fuse` first")
+    try:
+        with np.load(path) as z:
+            vm = VoxelMap(state=z["state"], esdf=z["esdf"], origin=z["origin"],
+                          voxel_size=float(z["voxel_size"]))
+    except (OSError, KeyError, ValueError) as err:
+        raise InputError(f"unreadable occupancy grid ({err})", str(path),
+                         "rerun `skyplan fuse`") from err
+    if vm.state.ndim != 3 or vm.state.shape != vm.esdf.shape:
+        raise InputError("occupancy grid arrays disagree in shape", str(path),
+                         "rerun `skyplan fuse`")
+    return vm

@@ -1,0 +1,1 @@
+"""Geometry shared by every step: angle conventions, camera poses, occupancy queries."""
