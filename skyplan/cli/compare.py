@@ -1,0 +1,57 @@
+"""Baseline and comparison commands: `baseline`, `compare`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from skyplan.ui import console, err_console, info
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def baseline(
+        workspace: Path = typer.Argument(..., help="workspace folder"),
+        pattern: str = typer.Option(..., "--pattern", "-p",
+                                    help="lawnmower | double-grid | oblique | orbit"),
+    ) -> None:
+        """Write a traditional flight pattern as WS/viewpoints.json (for comparison)."""
+        from skyplan.steps import baseline as step
+        from skyplan.workspace import Workspace
+
+        ws = Workspace(workspace)
+        cfg = ws.load_config()
+        res = step.run(ws, cfg, pattern)
+        dropped = ", ".join(f"{k} {v}" for k, v in res.dropped.items())
+        info(f"{res.pattern}: {res.n_viewpoints} viewpoints of {res.n_generated} generated "
+             f"(dropped: {dropped}; geometry: {res.geometry}; stand-off {res.distance_m:.2f} m)"
+             f" -> {res.path}")
+
+    @app.command()
+    def compare(
+        workspaces: list[Path] = typer.Argument(..., help="workspace folders to compare"),
+        json_out: Path = typer.Option(None, "--json", help="write the table as JSON here"),
+        markdown_out: Path = typer.Option(None, "--markdown", help="write a Markdown table here"),
+        plots: Path = typer.Option(None, "--plots", help="folder for the side-by-side plots"),
+    ) -> None:
+        """Side-by-side table of workspaces: images, flight, coverage, reconstruction error."""
+        from skyplan.steps import compare as step
+        from skyplan.ui import is_quiet
+
+        res = step.compare(workspaces)
+        if not is_quiet():
+            console.print(res.to_rich())
+        for line in res.error_lines():
+            err_console.print(f"error: {line}", markup=False, soft_wrap=True)
+        if json_out is not None:
+            res.write_json(json_out)
+            info(f"JSON -> {json_out}")
+        if markdown_out is not None:
+            res.write_markdown(markdown_out)
+            info(f"Markdown -> {markdown_out}")
+        if plots is not None:
+            for p in res.plot(plots):
+                info(f"plot -> {p}")
+        if res.error_lines():
+            raise typer.Exit(2)

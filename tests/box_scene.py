@@ -1,0 +1,65 @@
+"""A simple box building with overhanging eaves on a ground square, written as a workspace's
+ground truth (``scene/gt_mesh.ply``, ``gt_labels.npy``, ``scene.json``) — test fixture."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+LABELS = ["ground", "roof", "facade", "eave_underside", "column"]
+
+
+def _box(lo, hi):
+    import open3d as o3d
+
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    b = o3d.geometry.TriangleMesh.create_box(*(hi - lo))
+    v = np.asarray(b.vertices) + lo
+    return v, np.asarray(b.triangles)
+
+
+def box_building(size=(8.0, 6.0), wall_h=3.0, eave=1.2, roof_t=0.4, ground_half=20.0):
+    """Vertices, triangles, labels of the building (centred at the origin)."""
+    sx, sy = size
+    parts = [(*_box((-sx / 2, -sy / 2, 0), (sx / 2, sy / 2, wall_h)), "walls"),
+             (*_box((-sx / 2 - eave, -sy / 2 - eave, wall_h),
+                    (sx / 2 + eave, sy / 2 + eave, wall_h + roof_t)), "roof")]
+    g = ground_half
+    gv = np.array([[-g, -g, 0], [g, -g, 0], [g, g, 0], [-g, g, 0]], float)
+    gt = np.array([[0, 1, 2], [0, 2, 3]])
+    verts, tris, labels = [gv], [gt], [np.zeros(2, np.int32)]
+    off = len(gv)
+    for v, t, kind in parts:
+        n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+        nz = n[:, 2] / np.linalg.norm(n, axis=1)
+        if kind == "walls":
+            lab = np.where(np.abs(nz) < 0.5, 2, 1)  # sides: facade; top/bottom: hidden
+        else:
+            lab = np.where(nz > 0.5, 1, np.where(nz < -0.5, 3, 1))
+        verts.append(v)
+        tris.append(t + off)
+        labels.append(lab.astype(np.int32))
+        off += len(v)
+    return np.concatenate(verts), np.concatenate(tris), np.concatenate(labels)
+
+
+def write_box_scene(root: str | Path, **kw) -> dict:
+    """Write the box building as the workspace's ground truth; returns its description."""
+    import json
+
+    import open3d as o3d
+
+    from skyplan.workspace import Workspace
+
+    ws = Workspace(root)
+    v, t, lab = box_building(**kw)
+    ws.scene_dir.mkdir(parents=True, exist_ok=True)
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(t))
+    o3d.io.write_triangle_mesh(str(ws.gt_mesh), mesh)
+    np.save(ws.gt_labels, lab)
+    info = {"name": "box", "texture_seed": 0, "label_names": LABELS,
+            "bounds_min": v.min(axis=0).tolist(), "bounds_max": v.max(axis=0).tolist(),
+            "area_m2": 0.0}
+    ws.scene_info.write_text(json.dumps(info))
+    return info
