@@ -42,8 +42,9 @@ def register(app: typer.Typer) -> None:
         res = step.compare(workspaces)
         if not is_quiet():
             console.print(res.to_rich())
-        for line in res.error_lines():
-            err_console.print(f"error: {line}", markup=False, soft_wrap=True)
+        bad = [w for w in res.workspaces if w.error is not None]
+        for w in bad[:-1]:
+            err_console.print(f"error: {w.path}: {w.error}", markup=False, soft_wrap=True)
         if json_out is not None:
             res.write_json(json_out)
             info(f"JSON -> {json_out}")
@@ -53,5 +54,7 @@ def register(app: typer.Typer) -> None:
         if plots is not None:
             for p in res.plot(plots):
                 info(f"plot -> {p}")
-        if res.error_lines():
-            raise typer.Exit(2)
+        if bad:  # the last one becomes the command's error (one line, non-zero exit)
+            from skyplan.errors import InputError
+
+            raise InputError(bad[-1].error, bad[-1].path, "pass skyplan workspace folders")

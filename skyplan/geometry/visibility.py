@@ -1,0 +1,67 @@
+"""Which cameras see which surface points: frustum, range (GSD), incidence and occlusion.
+
+A simple, independent visibility count used by `skyplan compare` for its coverage heat-maps
+and by the tests to check coverage claims; the coverage *numbers* of the pipeline come from
+``skyplan.steps.coverage`` (paper §3.2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skyplan.geometry.angles import camera_rotation
+
+
+def sample_surface(vertices: np.ndarray, triangles: np.ndarray, n: int, seed: int,
+                   mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Area-weighted random points on the (masked) triangles: points, unit normals, triangle
+    index."""
+    tris = np.flatnonzero(mask) if mask is not None else np.arange(len(triangles))
+    a, b, c = (vertices[triangles[tris, k]] for k in range(3))
+    cross = np.cross(b - a, c - a)
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    if len(tris) == 0 or area.sum() <= 0:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64)
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(tris), size=n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s1 = np.sqrt(r1)
+    w = np.column_stack([1 - s1, s1 * (1 - r2), s1 * r2])
+    pts = w[:, :1] * a[pick] + w[:, 1:2] * b[pick] + w[:, 2:] * c[pick]
+    nrm = cross[pick] / np.maximum(np.linalg.norm(cross[pick], axis=1, keepdims=True), 1e-12)
+    return pts, nrm, tris[pick]
+
+
+def view_counts(points: np.ndarray, normals: np.ndarray, positions: np.ndarray,
+                headings: np.ndarray, pitches: np.ndarray, fx: float, fy: float, width: int,
+                height: int, max_distance_m: float, incidence_max_deg: float, scene,
+                two_sided: bool = True) -> np.ndarray:
+    """Number of cameras that see each point (in the image, within range and incidence, and
+    not occluded by the open3d RaycastingScene ``scene``)."""
+    import open3d as o3d
+
+    points = np.asarray(points, float)
+    counts = np.zeros(len(points), np.int32)
+    cos_max = np.cos(np.radians(incidence_max_deg))
+    cx, cy = 0.5 * width, 0.5 * height
+    for pos, hd, pt in zip(np.asarray(positions, float), headings, pitches, strict=True):
+        R = camera_rotation(float(hd), float(pt))
+        rel = points - pos
+        dist = np.linalg.norm(rel, axis=1)
+        pc = rel @ R  # camera coordinates (x right, y down, z forward)
+        z = pc[:, 2]
+        ok = (z > 1e-6) & (dist <= max_distance_m)
+        u = fx * pc[:, 0] / np.where(ok, z, 1.0) + cx
+        v = fy * pc[:, 1] / np.where(ok, z, 1.0) + cy
+        ok &= (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        cosi = -np.einsum("ij,ij->i", rel, normals) / np.maximum(dist, 1e-12)
+        ok &= (np.abs(cosi) if two_sided else cosi) >= cos_max
+        idx = np.flatnonzero(ok)
+        if len(idx) == 0:
+            continue
+        dirs = rel[idx] / dist[idx, None]
+        rays = np.hstack([np.tile(pos, (len(idx), 1)), dirs]).astype(np.float32)
+        t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        seen = t >= dist[idx] - 1e-3 - 1e-4 * dist[idx]
+        counts[idx[seen]] += 1
+    return counts
