@@ -85,5 +85,13 @@ evaluate:
   voxel_m: 0.1
   threshold_m: 0.1
 baseline:
+  geometry: auto
+  margin_m: 3.0
+  grid_angle_deg: null
+  ground_threshold_m: 0.3
   oblique_tilt_deg: 45.0
-
+  double_grid_tilt_deg: 20.0
+  orbit_radii_m: []
+  orbit_heights_m: []
+  orbit_angle_step_deg: 10.0
+  orbit_target_height_m: null
