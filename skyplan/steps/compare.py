@@ -299,15 +299,16 @@ def _coverage_part(ws: Workspace, s: WorkspaceSummary, vs, cfg) -> None:
         _set_coverage(s, gt, "report")
         _heat_from(s, gt)
         return
-    if vs is None or not ws.gt_mesh.exists():
-        if gt is not None:  # stale, and nothing to recompute from
+    coverage_on_mesh = None
+    if vs is not None and ws.gt_mesh.exists():
+        try:
+            from skyplan.steps.coverage import coverage_on_mesh
+        except ImportError:
+            s.notes.append("coverage: not computed (skyplan.steps.coverage is not available)")
+    if coverage_on_mesh is None:
+        if gt is not None:  # stale, and nothing to recompute it with
             _set_coverage(s, gt, "report (stale)")
             s.notes.append("coverage report predates the current viewpoints")
-        return
-    try:
-        from skyplan.steps.coverage import coverage_on_mesh
-    except ImportError:
-        s.notes.append("coverage: not computed (skyplan.steps.coverage is not available)")
         return
     v, t, labels, names = load_gt(ws)
     if labels is None:
