@@ -15,9 +15,13 @@ def register(app: typer.Typer) -> None:
         workspace: Path = typer.Argument(..., help="workspace folder to create"),
         config: Path = typer.Option(None, "--config", "-c", help="YAML config (default: built-in)"),
         force: bool = typer.Option(False, "--force", help="overwrite an existing configuration"),
+        scene: str = typer.Option(None, "--scene", "-s",
+                                  help="ground truth: pavilion, complex, sculpture or a mesh file"),
     ) -> None:
-        """Create a workspace with its resolved configuration."""
+        """Create a workspace with its resolved configuration (and a ground-truth scene)."""
         from skyplan.steps import init as step
 
-        res = step.run(workspace, config, force=force)
+        res = step.run(workspace, config, force=force, scene=scene)
+        if res.scene:
+            info(f"scene '{res.scene}' installed ({res.n_triangles} triangles)")
         info(f"workspace ready: {res.workspace}")

@@ -1,0 +1,191 @@
+"""Ground-truth scenes: the built-in samples, mesh import, install into / load from a workspace.
+
+A :class:`Scene` is a triangle mesh in local ENU metres (z up, ground at z = 0) with one
+region label per triangle. ``get_scene`` takes a built-in name (``pavilion``, ``complex``,
+``sculpture``) or the path of any mesh file Open3D reads (PLY, OBJ, glTF/GLB, STL, OFF).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from skyplan.errors import InputError
+from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
+
+SCENE_FORMAT = "skyplan-scene"
+MESH_SUFFIXES = (".ply", ".obj", ".gltf", ".glb", ".stl", ".off")
+MIN_EXTENT_M = 0.5
+MAX_EXTENT_M = 5000.0
+
+
+@dataclass
+class Scene:
+    name: str
+    vertices: np.ndarray
+    triangles: np.ndarray
+    labels: np.ndarray
+    label_names: list[str]
+    texture_seed: int = 0
+    source: str = field(default="builtin")
+
+    def to_legacy(self):
+        """The scene as an ``open3d.geometry.TriangleMesh`` (with triangle normals)."""
+        import open3d as o3d
+
+        mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(self.vertices),
+                                         o3d.utility.Vector3iVector(self.triangles))
+        mesh.compute_triangle_normals()
+        return mesh
+
+    def to_tensor(self):
+        """The scene as an ``open3d.t.geometry.TriangleMesh`` (float32), for ray casting."""
+        import open3d as o3d
+
+        mesh = o3d.t.geometry.TriangleMesh()
+        mesh.vertex.positions = o3d.core.Tensor(self.vertices.astype(np.float32))
+        mesh.triangle.indices = o3d.core.Tensor(self.triangles.astype(np.int32))
+        return mesh
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+
+    def triangle_areas(self) -> np.ndarray:
+        p = self.vertices[self.triangles]
+        return 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+
+    def object_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of everything but the ``ground`` region (the whole mesh when it has none)."""
+        keep = np.ones(len(self.triangles), bool)
+        if "ground" in self.label_names:
+            keep = self.labels != self.label_names.index("ground")
+        if not keep.any():
+            return self.bounds
+        p = self.vertices[np.unique(self.triangles[keep])]
+        return p.min(axis=0), p.max(axis=0)
+
+
+def builtin_names() -> list[str]:
+    from skyplan.scenes.builtin import BUILTIN
+
+    return sorted(BUILTIN)
+
+
+def get_scene(name_or_path: str | Path, seed: int = 0) -> Scene:
+    """A built-in scene by name, or a mesh file imported, validated and re-centred."""
+    from skyplan.scenes.builtin import BUILTIN
+
+    key = str(name_or_path)
+    if key in BUILTIN:
+        v, t, lab, names = BUILTIN[key]()
+        return Scene(name=key, vertices=np.asarray(v, float), triangles=np.asarray(t, np.int32),
+                     labels=np.asarray(lab, np.int32), label_names=list(names),
+                     texture_seed=seed, source="builtin")
+    path = Path(key)
+    if not path.exists():
+        raise InputError(f"unknown scene '{key}' (no such built-in scene or file)", key,
+                         f"use one of {builtin_names()} or the path of a mesh file")
+    return import_mesh(path, seed)
+
+
+def import_mesh(path: str | Path, seed: int = 0) -> Scene:
+    """Read any mesh Open3D reads; check it is non-empty, finite and of a sensible size;
+    re-centre it (x, y centred on the origin, lowest point at z = 0); label it ``surface``."""
+    import open3d as o3d
+
+    path = Path(path)
+    if path.is_dir() or path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputError(f"not a mesh file (expected one of {', '.join(MESH_SUFFIXES)})",
+                         str(path), "pass a PLY, OBJ, glTF/GLB, STL or OFF mesh")
+    level = o3d.utility.get_verbosity_level()
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+    try:
+        mesh = o3d.io.read_triangle_mesh(str(path))
+    finally:
+        o3d.utility.set_verbosity_level(level)
+    v = np.asarray(mesh.vertices, dtype=float)
+    t = np.asarray(mesh.triangles, dtype=np.int64)
+    if len(v) == 0 or len(t) == 0:
+        raise InputError("mesh is empty or unreadable (no triangles)", str(path),
+                         "export the model as a triangle mesh")
+    if t.min() < 0 or t.max() >= len(v):
+        raise InputError("mesh has triangle indices outside its vertex list", str(path),
+                         "repair the mesh")
+    if not np.all(np.isfinite(v)):
+        raise InputError("mesh has non-finite vertex coordinates (NaN or inf)", str(path),
+                         "repair or re-export the mesh")
+    used = np.unique(t)
+    lo, hi = v[used].min(axis=0), v[used].max(axis=0)
+    extent = float((hi - lo).max())
+    if not MIN_EXTENT_M <= extent <= MAX_EXTENT_M:
+        raise InputError(f"mesh extent {extent:.4g} m is outside {MIN_EXTENT_M}-{MAX_EXTENT_M:g} m",
+                         str(path), "the mesh must be in metres; rescale it")
+    p = v[t]
+    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    keep = area > 1e-12 * extent**2
+    if not keep.any():
+        raise InputError("mesh has only degenerate triangles", str(path), "repair the mesh")
+    t = t[keep]
+    used, t = np.unique(t, return_inverse=True)
+    t = t.reshape(-1, 3)
+    v = v[used]
+    shift = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
+    return Scene(name=path.stem, vertices=v + shift, triangles=t.astype(np.int32),
+                 labels=np.zeros(len(t), np.int32), label_names=["surface"],
+                 texture_seed=seed, source=str(path.resolve()))
+
+
+def scene_info(scene: Scene) -> dict:
+    lo, hi = scene.bounds
+    areas = scene.triangle_areas()
+    per = {n: float(areas[scene.labels == i].sum()) for i, n in enumerate(scene.label_names)}
+    return {"format": SCENE_FORMAT, "version": 1, "name": scene.name, "source": scene.source,
+            "texture_seed": int(scene.texture_seed), "label_names": list(scene.label_names),
+            "bounds_min": lo.round(6).tolist(), "bounds_max": hi.round(6).tolist(),
+            "area_m2": round(float(areas.sum()), 4),
+            "area_per_label_m2": {k: round(a, 4) for k, a in per.items()},
+            "n_vertices": int(len(scene.vertices)), "n_triangles": int(len(scene.triangles))}
+
+
+def install_scene(ws: Workspace, scene: Scene, seed: int | None = None) -> Path:
+    """Write ``ws.gt_mesh``, ``ws.gt_labels`` and ``ws.scene_info`` (the folder atomically)."""
+    import open3d as o3d
+
+    if seed is not None:
+        scene.texture_seed = int(seed)
+    with atomic_dir(ws.scene_dir) as tmp:
+        mesh_path = tmp / ws.gt_mesh.name
+        if not o3d.io.write_triangle_mesh(str(mesh_path), scene.to_legacy(),
+                                          write_ascii=False, write_vertex_normals=False):
+            raise InputError("could not write the ground-truth mesh", str(ws.gt_mesh),
+                             "check free disk space and permissions")
+        np.save(tmp / ws.gt_labels.name, scene.labels.astype(np.int32))
+        write_json(tmp / ws.scene_info.name, scene_info(scene))
+    return ws.scene_dir
+
+
+def load_scene(ws: Workspace) -> Scene:
+    """The ground-truth scene installed in a workspace."""
+    import open3d as o3d
+
+    if not ws.gt_mesh.exists():
+        raise InputError("workspace has no ground-truth scene", str(ws.gt_mesh),
+                         "create the workspace with `skyplan init WS --scene NAME|PATH`")
+    info = read_json(ws.scene_info, "scene description")
+    mesh = o3d.io.read_triangle_mesh(str(ws.gt_mesh))
+    v = np.asarray(mesh.vertices, dtype=float)
+    t = np.asarray(mesh.triangles, dtype=np.int32)
+    try:
+        labels = np.load(ws.gt_labels).astype(np.int32)
+    except (OSError, ValueError) as err:
+        raise InputError(f"unreadable region labels ({err})", str(ws.gt_labels),
+                         "re-create the workspace scene") from err
+    if len(t) == 0 or labels.shape != (len(t),):
+        raise InputError(f"labels ({labels.shape}) do not match the mesh ({len(t)} triangles)",
+                         str(ws.gt_labels), "re-create the workspace scene")
+    return Scene(name=info["name"], vertices=v, triangles=t, labels=labels,
+                 label_names=list(info["label_names"]), texture_seed=int(info["texture_seed"]),
+                 source=info.get("source", "builtin"))
