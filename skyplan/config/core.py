@@ -61,6 +61,11 @@ class ScannerConfig(Section):
     pairs: int = Field(4, ge=1, le=8, description="number of binocular pairs around the drone")
     fisheye_fov_deg: float = Field(220.0, gt=0, le=270, description="field of view of each lens")
     baseline_m: float = Field(0.12, gt=0, le=2.0, description="stereo baseline of each pair")
+    fisheye_image_px: int = Field(
+        2160, ge=64, le=16384,
+        description="pixels across each fisheye image circle (paper: 4K lenses); sets the stereo "
+        "focal length f = fisheye_image_px / fov (equidistant model) of the noise model",
+    )
     face_resolution_px: int = Field(
         128, ge=16, le=2048, description="pixels per side of each virtual pinhole depth face"
     )
@@ -73,6 +78,11 @@ class ScannerConfig(Section):
         0.15, ge=0, description="stereo matching noise in pixels; sigma_z = z^2 / (f b) * this"
     )
     dropout: float = Field(0.02, ge=0, lt=1, description="fraction of pixels with no depth")
+
+    @property
+    def stereo_focal_px(self) -> float:
+        """Focal length in pixels of the physical fisheye stereo cameras (equidistant model)."""
+        return self.fisheye_image_px / math.radians(self.fisheye_fov_deg)
 
     @model_validator(mode="after")
     def _ranges(self) -> ScannerConfig:

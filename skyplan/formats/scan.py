@@ -5,6 +5,12 @@ metre, 1000 = millimetres), ``max_depth_m``, ``frames``: list of {``index``, ``d
 relative to the scan folder), ``width``, ``height``, ``K`` 3x3 pinhole intrinsics,
 ``world_T_cam`` 4x4 (OpenCV camera, local ENU world), ``rig_pose`` (index of the scanning-ball
 pose the frame was taken from, or null)}. Depth images are 16-bit PNGs of z-depth; 0 = no depth.
+
+Optional members (version 1, backward compatible): ``no_return_value`` (raw PNG value, 65535,
+of pixels whose ray hit nothing within ``max_depth_m`` — sky or too far — so the ray is
+evidence of free space up to ``max_depth_m``; a 0 pixel is no information at all), and
+``rig_poses`` (list of [x, y, z] positions of the scanning ball, in flight order; the flown
+path is the polyline through them). Readers that know neither treat both kinds as no depth.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from skyplan.errors import InputError
 from skyplan.workspace import read_json, write_json
 
 FORMAT = "skyplan-scan"
+NO_RETURN = 65535  # raw value: no surface within max_depth_m along this pixel's ray
 
 
 @dataclass
@@ -39,12 +46,29 @@ class ScanSet:
     frames: list[DepthFrame]
     depth_scale: float = 1000.0
     max_depth_m: float = 15.0
+    no_return_value: int | None = None
+    rig_poses: np.ndarray | None = None
 
     def depth_path(self, f: DepthFrame) -> Path:
         return self.root / f.depth_file
 
     def load_depth(self, f: DepthFrame) -> np.ndarray:
         """Metric z-depth (float32, metres; 0 where no depth) of a frame, checked."""
+        return self.load_depth_and_no_return(f)[0]
+
+    def load_depth_and_no_return(self, f: DepthFrame) -> tuple[np.ndarray, np.ndarray]:
+        """(z-depth in metres with 0 = no depth, bool mask of no-return pixels) of a frame.
+
+        No-return pixels (ray free up to ``max_depth_m``) have depth 0 in the first array.
+        """
+        raw = self._load_raw(f)
+        if self.no_return_value is None:
+            return raw.astype(np.float32) / np.float32(self.depth_scale), np.zeros(raw.shape, bool)
+        free = raw == self.no_return_value
+        depth = np.where(free, 0, raw).astype(np.float32) / np.float32(self.depth_scale)
+        return depth, free
+
+    def _load_raw(self, f: DepthFrame) -> np.ndarray:
         path = self.depth_path(f)
         try:
             raw = np.asarray(Image.open(path))
@@ -55,13 +79,16 @@ class ScanSet:
             raise InputError(f"frame {f.index}: depth image is {raw.shape[1]}x{raw.shape[0]} but "
                              f"intrinsics say {f.width}x{f.height}", str(path),
                              "fix the intrinsics or the image")
-        return raw.astype(np.float32) / np.float32(self.depth_scale)
+        return raw
 
 
-def write_depth_png(path: str | Path, depth_m: np.ndarray, depth_scale: float = 1000.0) -> None:
-    """Write metric depth as a 16-bit PNG (0 = no depth)."""
+def write_depth_png(path: str | Path, depth_m: np.ndarray, depth_scale: float = 1000.0,
+                    no_return: np.ndarray | None = None) -> None:
+    """Write metric depth as a 16-bit PNG (0 = no depth; ``no_return`` pixels = NO_RETURN)."""
     d = np.nan_to_num(np.asarray(depth_m, float), nan=0.0, posinf=0.0, neginf=0.0)
-    raw = np.clip(np.rint(d * depth_scale), 0, 65535).astype(np.uint16)
+    raw = np.clip(np.rint(d * depth_scale), 0, NO_RETURN - 1).astype(np.uint16)
+    if no_return is not None:
+        raw[np.asarray(no_return, bool)] = NO_RETURN
     Image.fromarray(raw).save(path)
 
 
@@ -88,6 +115,10 @@ def write_scan_index(scan: ScanSet) -> None:
                     "world_T_cam": np.asarray(f.world_T_cam).round(9).tolist(),
                     "rig_pose": f.rig_pose} for f in scan.frames],
     }
+    if scan.no_return_value is not None:
+        data["no_return_value"] = int(scan.no_return_value)
+    if scan.rig_poses is not None:
+        data["rig_poses"] = np.asarray(scan.rig_poses, float).round(6).tolist()
     write_json(scan.root / "frames.json", data)
 
 
@@ -118,5 +149,9 @@ def read_scan(root: str | Path) -> ScanSet:
                                  height=h, K=K, world_T_cam=T, rig_pose=fr.get("rig_pose")))
     if not frames:
         raise InputError("scan has no frames", str(index), "rerun `skyplan scan`")
+    nr = data.get("no_return_value")
+    rig = data.get("rig_poses")
     return ScanSet(root=root, frames=frames, depth_scale=float(data.get("depth_scale", 1000.0)),
-                   max_depth_m=float(data.get("max_depth_m", 15.0)))
+                   max_depth_m=float(data.get("max_depth_m", 15.0)),
+                   no_return_value=None if nr is None else int(nr),
+                   rig_poses=None if rig is None else np.asarray(rig, float).reshape(-1, 3))

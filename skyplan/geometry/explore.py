@@ -1,0 +1,211 @@
+"""The scanning ball's exploration path: rings, outer rings, an overhead grid and descents.
+
+The path is built from the scene's bounding box, so it works on any mesh: rounded-rectangle
+rings at the working distance around the footprint (the Minkowski sum of the box with a disc,
+hence never closer than that to anything inside the box) at several heights from a low pass
+that looks under eaves up to above the roof line; outer rings that observe free space far
+from the surfaces; a lawn-mower grid above the roof; and vertical descents from that grid into
+pits and courtyards wherever the column below stays clear. Every waypoint and the polyline
+between them is then checked densely against the mesh's distance field, pushed out or
+dropped, and the result is refused (SafetyError) if it still comes closer than the safety
+distance anywhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from skyplan.config import SkyplanConfig
+from skyplan.errors import SafetyError
+from skyplan.geometry.angles import heading_from_atan2
+from skyplan.geometry.raycast import DepthRenderer
+
+
+@dataclass
+class ExplorationPath:
+    """Waypoints in flight order; frames are rendered at waypoints with ``render`` set."""
+
+    positions: np.ndarray  # (N, 3)
+    render: np.ndarray  # (N,) bool
+    kind: list[str]  # ring, outer, overhead, descent, transit
+    headings: np.ndarray  # (N,) degrees
+    min_clearance_m: float = float("nan")
+    length_m: float = 0.0
+
+    @property
+    def render_index(self) -> np.ndarray:
+        return np.flatnonzero(self.render)
+
+
+def rounded_rectangle(lo: np.ndarray, hi: np.ndarray, r: float, spacing: float) -> np.ndarray:
+    """Points (n, 2) every ~``spacing`` along the box [lo, hi] offset by ``r`` (CCW, from S)."""
+    w, h = hi[0] - lo[0], hi[1] - lo[1]
+    cx = 0.5 * (lo[0] + hi[0])
+    q = 0.5 * np.pi * r
+    # (length, kind, a, b): lines from a to b; arcs (centre a, start angle b[0])
+    segs = [(w / 2, "l", (cx, lo[1] - r), (hi[0], lo[1] - r)),
+            (q, "a", (hi[0], lo[1]), (-np.pi / 2, 0)),
+            (h, "l", (hi[0] + r, lo[1]), (hi[0] + r, hi[1])),
+            (q, "a", (hi[0], hi[1]), (0.0, 0)),
+            (w, "l", (hi[0], hi[1] + r), (lo[0], hi[1] + r)),
+            (q, "a", (lo[0], hi[1]), (np.pi / 2, 0)),
+            (h, "l", (lo[0] - r, hi[1]), (lo[0] - r, lo[1])),
+            (q, "a", (lo[0], lo[1]), (np.pi, 0)),
+            (w / 2, "l", (lo[0], lo[1] - r), (cx, lo[1] - r))]
+    lengths = np.array([s[0] for s in segs])
+    total = lengths.sum()
+    n = max(4, int(np.ceil(total / spacing)))
+    s = np.arange(n) * total / n
+    ends = np.cumsum(lengths)
+    which = np.minimum(np.searchsorted(ends, s, side="right"), len(segs) - 1)
+    local = s - (ends - lengths)[which]
+    out = np.zeros((n, 2))
+    for i, (length, kind, a, b) in enumerate(segs):
+        m = which == i
+        if not m.any():
+            continue
+        if kind == "l":
+            f = local[m, None] / length
+            out[m] = np.asarray(a) + (np.asarray(b) - np.asarray(a)) * f
+        else:
+            ang = b[0] + (local[m] / r if r > 0 else 0.0)
+            out[m] = np.asarray(a) + r * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    return out
+
+
+def _heights(z0: float, z1: float, step: float) -> np.ndarray:
+    if z1 <= z0:
+        return np.array([z0])
+    n = int(np.ceil((z1 - z0) / step - 1e-9)) + 1
+    return np.linspace(z0, z1, n)
+
+
+def _segments_points(p: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Dense samples along the polyline ``p`` -> (points, segment index of each)."""
+    d = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    n = np.maximum(1, np.ceil(d / step).astype(int))
+    seg = np.repeat(np.arange(len(d)), n)
+    t = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+    t = t / np.repeat(n, n)
+    pts = p[seg] + (p[seg + 1] - p[seg]) * t[:, None]
+    return np.concatenate([pts, p[-1:]]), np.concatenate([seg, [len(d) - 1]])
+
+
+def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig,
+              spacing_scale: float = 1.0) -> ExplorationPath:
+    """Safe waypoints around the object box [lo, hi] of the mesh held by ``geo``."""
+    distance = geo.distance
+    sc, dr = cfg.scan, cfg.drone
+    spacing, step = sc.spacing_m * spacing_scale, sc.ring_step_m * spacing_scale
+    target = dr.safety_distance_m + sc.clearance_margin_m
+    z_low = sc.low_pass_m if sc.low_pass_m is not None else max(dr.min_altitude_m, target)
+    z_cap = dr.max_altitude_m
+    top = float(hi[2])
+    d = sc.standoff_m
+    pos: list[np.ndarray] = []
+    kind: list[str] = []
+    render: list[bool] = []
+
+    def add(p: np.ndarray, k: str, r: bool = True) -> None:
+        p = np.atleast_2d(p)
+        pos.append(p)
+        kind.extend([k] * len(p))
+        render.extend([r] * len(p))
+
+    ring_xy = rounded_rectangle(lo[:2], hi[:2], d, spacing)
+    heights = _heights(z_low, min(top + 0.5 * d, z_cap), step)
+    for z in heights:
+        add(np.column_stack([ring_xy, np.full(len(ring_xy), z)]), "ring")
+    z_over = min(top + d, z_cap)
+    if sc.outer_rings > 0 and sc.outer_offset_m > d:
+        outer_xy = rounded_rectangle(lo[:2], hi[:2], sc.outer_offset_m, 2 * spacing)
+        for z in np.linspace(z_over, max(z_low, 0.5 * top), sc.outer_rings):
+            add(np.column_stack([outer_xy, np.full(len(outer_xy), z)]), "outer")
+    if sc.overhead:
+        lane = max(d, spacing)
+        xs = np.arange(lo[0] - 0.5 * d, hi[0] + 0.5 * d + 1e-9, spacing)
+        ys = np.arange(lo[1] - 0.5 * d, hi[1] + 0.5 * d + 1e-9, lane)
+        add(np.array([xs[0], ys[0], z_over]), "transit", False)  # climb before flying in
+        clear = target + sc.descent_clearance_m
+        for j, y in enumerate(ys):
+            for x in (xs if j % 2 == 0 else xs[::-1]):
+                add(np.array([x, y, z_over]), "overhead")
+                if not sc.descend or not (lo[0] < x < hi[0] and lo[1] < y < hi[1]):
+                    continue
+                zs = np.arange(z_over, z_low - 1e-9, -sc.check_step_m)
+                col = np.column_stack([np.full(len(zs), x), np.full(len(zs), y), zs])
+                blocked = np.flatnonzero(distance(col) < clear)
+                z_bottom = zs[blocked[0] - 1] if len(blocked) else z_low
+                if len(blocked) and blocked[0] == 0:
+                    continue
+                levels = z_over - step * np.arange(1, 1000)
+                levels = levels[(levels >= z_bottom) & (levels < top)]
+                if len(levels):
+                    add(np.column_stack([np.full(len(levels), x), np.full(len(levels), y),
+                                         levels]), "descent")
+                    add(np.array([x, y, z_over]), "transit", False)
+    path = ExplorationPath(positions=np.concatenate(pos), render=np.array(render),
+                           kind=kind, headings=np.zeros(sum(len(p) for p in pos)))
+    return make_safe(path, geo, cfg, z_safe=min(max(top + d, z_low), z_cap))
+
+
+def make_safe(path: ExplorationPath, geo: DepthRenderer, cfg: SkyplanConfig, z_safe: float
+              ) -> ExplorationPath:
+    """Push out or drop waypoints closer than safety + margin; detour over unsafe segments."""
+    distance = geo.distance
+    safety = cfg.drone.safety_distance_m
+    target = safety + cfg.scan.clearance_margin_m
+    p = path.positions.copy()
+    keep = np.ones(len(p), bool)
+    dist = distance(p)
+    bad = dist < target
+    if bad.any():
+        c = geo.closest(p[bad])
+        n = p[bad] - c
+        ln = np.linalg.norm(n, axis=1)
+        ok = ln > 1e-6
+        moved = p[bad].copy()
+        moved[ok] = c[ok] + n[ok] / ln[ok, None] * (target + 1e-3)
+        p[np.flatnonzero(bad)] = moved
+        keep &= distance(p) >= target
+    p = p[keep]
+    render = path.render[keep]
+    kind = [k for k, m in zip(path.kind, keep, strict=True) if m]
+    if len(p) < 2 or not render.any():
+        raise SafetyError("no safe scan pose found around the scene", "scan path",
+                          "lower drone.safety_distance_m or scan.clearance_margin_m")
+    # dense segment check; detour over the top where a straight move would come too close
+    for _ in range(3):
+        pts, seg = _segments_points(p, cfg.scan.check_step_m)
+        close = np.unique(seg[distance(pts) < safety])
+        if not len(close):
+            break
+        new_p, new_r, new_k = [p[0]], [render[0]], [kind[0]]
+        for i in range(1, len(p)):
+            if i - 1 in set(close.tolist()):
+                for q in (np.array([*p[i - 1][:2], z_safe]), np.array([*p[i][:2], z_safe])):
+                    new_p.append(q)
+                    new_r.append(False)
+                    new_k.append("transit")
+            new_p.append(p[i])
+            new_r.append(render[i])
+            new_k.append(kind[i])
+        p, render, kind = np.array(new_p), np.array(new_r), new_k
+    pts, seg = _segments_points(p, cfg.scan.check_step_m)
+    dd = distance(pts)
+    if dd.min() < safety:
+        i = int(seg[int(np.argmin(dd))])
+        raise SafetyError(f"scan path segment {i} comes {dd.min():.2f} m from the scene "
+                          f"(safety distance {safety} m)", "scan path",
+                          "increase scan.standoff_m or lower drone.safety_distance_m")
+    # heading = direction of horizontal travel, carried over vertical moves
+    v = np.gradient(p, axis=0)
+    moving = np.hypot(v[:, 0], v[:, 1]) > 1e-6
+    head = np.where(moving, heading_from_atan2(np.arctan2(v[:, 1], v[:, 0])), 0.0)
+    idx = np.maximum.accumulate(np.where(moving, np.arange(len(p)), 0))
+    head = head[idx]
+    length = float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+    return ExplorationPath(positions=p, render=render, kind=kind, headings=head,
+                           min_clearance_m=float(dd.min()), length_m=length)

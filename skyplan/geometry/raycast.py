@@ -1,0 +1,72 @@
+"""CPU ray casting of z-depth from pinhole cameras against a triangle mesh (Open3D).
+
+Used by the simulated scanning ball and by tests that need ground-truth depth. Cameras are
+OpenCV pinholes (x right, y down, z forward) with ``world_T_cam`` poses; pixel ``(u, v)`` is
+centred on the integer coordinates, as in OpenCV and Open3D's TSDF integration.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skyplan.geometry.angles import camera_rotation
+
+# The six cube faces of the scanning ball, relative to its heading: (heading offset, pitch).
+CUBE_FACES = ((0.0, 0.0), (90.0, 0.0), (180.0, 0.0), (270.0, 0.0), (0.0, 90.0), (0.0, -90.0))
+
+
+def cube_face_K(resolution: int) -> np.ndarray:
+    """Intrinsics of a square 90-degree pinhole face: the six faces tile the sphere exactly."""
+    f = resolution / 2.0
+    c = (resolution - 1) / 2.0
+    return np.array([[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]])
+
+
+def cube_face_poses(position: np.ndarray, heading_deg: float = 0.0) -> np.ndarray:
+    """``world_T_cam`` (6, 4, 4) of the six cube faces of a rig at ``position``."""
+    T = np.tile(np.eye(4), (len(CUBE_FACES), 1, 1))
+    for i, (dh, pitch) in enumerate(CUBE_FACES):
+        T[i, :3, :3] = camera_rotation(heading_deg + dh, pitch)
+    T[:, :3, 3] = np.asarray(position, float)
+    return T
+
+
+def pixel_directions(K: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Camera-frame ray directions (H, W, 3) with unit z, so ray parameter = z-depth."""
+    u, v = np.meshgrid(np.arange(width, dtype=float), np.arange(height, dtype=float))
+    return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+
+
+class DepthRenderer:
+    """Z-depth images of a fixed mesh from any number of pinhole poses."""
+
+    def __init__(self, vertices: np.ndarray, triangles: np.ndarray):
+        import open3d as o3d
+
+        self._o3c = o3d.core
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
+                                 o3d.core.Tensor(np.asarray(triangles, np.uint32)))
+
+    def render(self, K: np.ndarray, world_T_cam: np.ndarray, width: int, height: int
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """(z-depth (n, H, W) float32 with inf where nothing is hit, hit triangle ids)."""
+        T = np.asarray(world_T_cam, float).reshape(-1, 4, 4)
+        d_cam = pixel_directions(K, width, height).reshape(-1, 3)
+        d_world = np.einsum("nij,pj->npi", T[:, :3, :3], d_cam)
+        origins = np.broadcast_to(T[:, None, :3, 3], d_world.shape)
+        rays = np.concatenate([origins, d_world], axis=-1).reshape(-1, 6).astype(np.float32)
+        ans = self.scene.cast_rays(self._o3c.Tensor(rays))
+        t = ans["t_hit"].numpy().reshape(len(T), height, width)  # in units of |d|, z_cam(d) = 1
+        prim = ans["primitive_ids"].numpy().reshape(len(T), height, width)
+        return t.astype(np.float32), prim
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Unsigned distance from each point (N, 3) to the mesh."""
+        q = self._o3c.Tensor(np.asarray(points, np.float32).reshape(-1, 3))
+        return self.scene.compute_distance(q).numpy().astype(float)
+
+    def closest(self, points: np.ndarray) -> np.ndarray:
+        """Closest mesh point of each point (N, 3)."""
+        q = self._o3c.Tensor(np.asarray(points, np.float32).reshape(-1, 3))
+        return self.scene.compute_closest_points(q)["points"].numpy().astype(float)
