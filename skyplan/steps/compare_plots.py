@@ -53,7 +53,7 @@ def heat_data(summary, n: int = HEAT_SAMPLES) -> dict | None:
     if summary.heat is not None:
         return summary.heat
     from skyplan.formats.viewpoints import read_viewpoints
-    from skyplan.geometry.visibility import sample_surface, view_counts
+    from skyplan.geometry.viewcount import sample_surface, view_counts
     from skyplan.steps.baseline import _o3d_scene
     from skyplan.steps.compare import load_gt
     from skyplan.workspace import Workspace

@@ -1,4 +1,4 @@
-"""Which cameras see which surface points: frustum, range (GSD), incidence and occlusion.
+"""Independent per-point view counts: frustum, range (GSD), incidence and occlusion.
 
 A simple, independent visibility count used by `skyplan compare` for its coverage heat-maps
 and by the tests to check coverage claims; the coverage *numbers* of the pipeline come from
