@@ -45,25 +45,14 @@ def box_building(size=(8.0, 6.0), wall_h=3.0, eave=1.2, roof_t=0.4, ground_half=
     return np.concatenate(verts), np.concatenate(tris), np.concatenate(labels)
 
 
-def write_box_scene(root: str | Path, **kw) -> dict:
-    """Write the box building as the workspace's ground truth; returns its description."""
-    import json
-
-    import open3d as o3d
-
+def write_box_scene(root: str | Path, **kw) -> None:
+    """Install the box building as the workspace's ground truth (skyplan.scenes format)."""
+    from skyplan.scenes import Scene, install_scene
     from skyplan.workspace import Workspace
 
-    ws = Workspace(root)
     v, t, lab = box_building(**kw)
-    ws.scene_dir.mkdir(parents=True, exist_ok=True)
-    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(t))
-    o3d.io.write_triangle_mesh(str(ws.gt_mesh), mesh)
-    np.save(ws.gt_labels, lab)
-    info = {"name": "box", "texture_seed": 0, "label_names": LABELS,
-            "bounds_min": v.min(axis=0).tolist(), "bounds_max": v.max(axis=0).tolist(),
-            "area_m2": 0.0}
-    ws.scene_info.write_text(json.dumps(info))
-    return info
+    install_scene(Workspace(root), Scene(name="box", vertices=v, triangles=t.astype(np.int32),
+                                         labels=lab, label_names=list(LABELS), source="test"))
 
 
 def box_voxels(voxel: float = 0.5, half: float = 20.0, top: float = 12.0, **kw):

@@ -122,4 +122,6 @@ def test_compare_function_api(tmp_path):
     table = res.to_rich()
     assert table.row_count == len(res.rows())
     assert res.to_dict()["table"]["headers"] == ["metric", "lawn"]
+    assert json.loads(res.render("json"))["workspaces"][0]["n_sorties"] == 3
+    assert res.render("markdown") == md
     assert np.isclose(res.valid[0].evaluation["accuracy"], 0.93)

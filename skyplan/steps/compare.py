@@ -144,6 +144,18 @@ class CompareResult:
         return [w.name for w in self.valid]
 
     # renderers --------------------------------------------------------------------------
+    def render(self, fmt: str = "rich"):
+        """The table as a rich ``Table`` (``"rich"``), Markdown text or JSON text."""
+        if fmt == "rich":
+            return self.to_rich()
+        if fmt == "markdown":
+            return self.to_markdown()
+        if fmt == "json":
+            import json
+
+            return json.dumps(_clean(self.to_dict()), indent=1)
+        raise InputError(f"unknown table format '{fmt}'", "render", "use rich, markdown or json")
+
     def to_rich(self):
         from rich.table import Table
 
@@ -275,18 +287,12 @@ def _set_coverage(s: WorkspaceSummary, surf: dict, source: str) -> None:
                     for lab, v in (surf.get("per_region") or {}).items() if isinstance(v, dict)}
 
 
-def load_gt(ws: Workspace) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, list[str]]:
-    """Ground-truth mesh arrays, per-triangle labels and label names (labels may be None)."""
-    from skyplan.steps.baseline import read_mesh
+def load_gt(ws: Workspace) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """Ground-truth mesh arrays, per-triangle labels and label names."""
+    from skyplan.scenes import load_scene
 
-    v, t = read_mesh(ws.gt_mesh, "ground-truth mesh")
-    labels, names = None, []
-    if ws.gt_labels.exists() and ws.scene_info.exists():
-        lab = np.load(ws.gt_labels)
-        info = read_json(ws.scene_info, "scene info")
-        if lab.shape == (len(t),):
-            labels, names = lab.astype(np.int32), list(info.get("label_names", []))
-    return v, t, labels, names
+    sc = load_scene(ws)
+    return sc.vertices, sc.triangles, sc.labels, list(sc.label_names)
 
 
 def _coverage_part(ws: Workspace, s: WorkspaceSummary, vs, cfg) -> None:
@@ -311,8 +317,6 @@ def _coverage_part(ws: Workspace, s: WorkspaceSummary, vs, cfg) -> None:
             s.notes.append("coverage report predates the current viewpoints")
         return
     v, t, labels, names = load_gt(ws)
-    if labels is None:
-        labels, names = np.zeros(len(t), np.int32), []
     res = coverage_on_mesh(v, t, labels, names, vs, cfg)
     surf = res.get("gt", res) if isinstance(res, dict) else {}
     _set_coverage(s, surf, "computed")

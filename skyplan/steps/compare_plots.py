@@ -63,7 +63,7 @@ def heat_data(summary, n: int = HEAT_SAMPLES) -> dict | None:
         return None
     cfg = ws.load_config()
     v, t, labels, names = load_gt(ws)
-    if labels is not None and "ground" in names:
+    if "ground" in names:
         mask = labels != names.index("ground")
     else:
         mask = v[t].max(axis=1)[:, 2] > cfg.baseline.ground_threshold_m
