@@ -132,6 +132,7 @@ class CompareResult:
             out.append(row(f"{r}: >= 3 views", lambda w, r=r: w.per_region.get(r, {}).get(
                 "frac_ge3"), "pct"))
         out += [
+            row("images registered (SfM)", ev("registered_images"), "int"),
             row("error median", ev("error_median_m"), "mm"),
             row("error p90", ev("error_p90_m"), "mm"),
             row("accuracy", ev("accuracy"), "pct"),
