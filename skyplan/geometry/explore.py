@@ -1,9 +1,10 @@
 """The scanning ball's exploration path: rings, outer rings, an overhead grid and descents.
 
-The path is built from the scene's bounding box, so it works on any mesh: rounded-rectangle
-rings at the working distance around the footprint (the Minkowski sum of the box with a disc,
-hence never closer than that to anything inside the box) at several heights from a low pass
-that looks under eaves up to above the roof line; outer rings that observe free space far
+The path is built from the scene's bounding box, so it works on any mesh: a close low pass
+that looks up under eaves and overhangs; rounded-rectangle rings at the working distance
+around the footprint (the Minkowski sum of the box with a disc, hence never closer than that
+to anything inside the box) at several heights from the lowest safe height up to above the
+roof line; outer rings that observe free space far
 from the surfaces; a lawn-mower grid above the roof; and vertical descents from that grid into
 pits and courtyards wherever the column below stays clear. Every waypoint and the polyline
 between them is then checked densely against the mesh's distance field, pushed out or
@@ -29,7 +30,7 @@ class ExplorationPath:
 
     positions: np.ndarray  # (N, 3)
     render: np.ndarray  # (N,) bool
-    kind: list[str]  # ring, outer, overhead, descent, transit
+    kind: list[str]  # low, ring, outer, overhead, descent, transit
     headings: np.ndarray  # (N,) degrees
     min_clearance_m: float = float("nan")
     length_m: float = 0.0
@@ -114,6 +115,10 @@ def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanCo
         kind.extend([k] * len(p))
         render.extend([r] * len(p))
 
+    close = max(target + 0.7, 0.5 * d)
+    if close < d:  # a closer low pass that looks up under eaves and overhangs
+        xy = rounded_rectangle(lo[:2], hi[:2], close, spacing)
+        add(np.column_stack([xy, np.full(len(xy), z_low)]), "low")
     ring_xy = rounded_rectangle(lo[:2], hi[:2], d, spacing)
     heights = _heights(z_low, min(top + 0.5 * d, z_cap), step)
     for z in heights:

@@ -19,6 +19,8 @@ SCENE_FORMAT = "skyplan-scene"
 MESH_SUFFIXES = (".ply", ".obj", ".gltf", ".glb", ".stl", ".off")
 MIN_EXTENT_M = 0.5
 MAX_EXTENT_M = 5000.0
+# Regions that only close the solids (slab underside and rim); never observable.
+HIDDEN_LABELS = ("base",)
 
 
 @dataclass
@@ -53,15 +55,21 @@ class Scene:
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self.vertices.min(axis=0), self.vertices.max(axis=0)
 
+    def visible_mask(self) -> np.ndarray:
+        """Triangles not in a hidden (closing-only) region."""
+        hidden = [self.label_names.index(n) for n in HIDDEN_LABELS if n in self.label_names]
+        return ~np.isin(self.labels, hidden)
+
     def triangle_areas(self) -> np.ndarray:
         p = self.vertices[self.triangles]
         return 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
 
     def object_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds of everything but the ``ground`` region (the whole mesh when it has none)."""
+        """Bounds of everything but the ground and base regions (all when it has none)."""
         keep = np.ones(len(self.triangles), bool)
-        if "ground" in self.label_names:
-            keep = self.labels != self.label_names.index("ground")
+        for name in ("ground", *HIDDEN_LABELS):
+            if name in self.label_names:
+                keep &= self.labels != self.label_names.index(name)
         if not keep.any():
             return self.bounds
         p = self.vertices[np.unique(self.triangles[keep])]
@@ -144,6 +152,7 @@ def scene_info(scene: Scene) -> dict:
     per = {n: float(areas[scene.labels == i].sum()) for i, n in enumerate(scene.label_names)}
     return {"format": SCENE_FORMAT, "version": 1, "name": scene.name, "source": scene.source,
             "texture_seed": int(scene.texture_seed), "label_names": list(scene.label_names),
+            "hidden_labels": [n for n in HIDDEN_LABELS if n in scene.label_names],
             "bounds_min": lo.round(6).tolist(), "bounds_max": hi.round(6).tolist(),
             "area_m2": round(float(areas.sum()), 4),
             "area_per_label_m2": {k: round(a, 4) for k, a in per.items()},

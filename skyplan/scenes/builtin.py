@@ -9,7 +9,10 @@
   on a plinth.
 
 All are metres, z up, ground top at z = 0, on a finite 0.5 m thick ground slab with a 15 m
-margin, closed (every edge shared by two triangles) and labelled per triangle.
+margin, closed (every edge shared by two triangles) and labelled per triangle. The slab's
+underside and rim, and the part of the sculpture sunk into its plinth, exist only to close
+the solids: they are labelled ``base`` (``skyplan.scenes.HIDDEN_LABELS``), can never be
+observed, and coverage and evaluation leave them out.
 """
 
 from __future__ import annotations
@@ -30,8 +33,8 @@ def _ground(lo: tuple[float, float], hi: tuple[float, float]) -> Box:
 
 
 def pavilion() -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    names = ["ground", "roof", "facade", "eave_underside", "column"]
-    GROUND, ROOF, FACADE, EAVE, COLUMN = range(5)
+    names = ["ground", "roof", "facade", "eave_underside", "column", "base"]
+    GROUND, ROOF, FACADE, EAVE, COLUMN, BASE = range(6)
     P_GROUND, P_COLUMN, P_KIOSK, P_ROOF, P_DRUM = range(5)
     boxes = [_ground((-6.2, -4.7), (6.2, 4.7))]
     for x in (-4.0, 0.0, 4.0):
@@ -52,7 +55,7 @@ def pavilion() -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
         out[up] = ROOF
         out[down & (f.center[:, 2] > UP_EPS)] = EAVE
         out[f.part == P_COLUMN] = COLUMN
-        out[f.part == P_GROUND] = GROUND
+        out[f.part == P_GROUND] = np.where(up[f.part == P_GROUND], GROUND, BASE)
         return out
 
     v, t, lab = mesh_boxes(boxes, MAX_CELL_M, label)
@@ -63,8 +66,9 @@ COURTYARDS = (((-15.0, -8.0), (-3.0, 8.0)), ((3.0, -8.0), (15.0, 8.0)))
 
 
 def complex_() -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    names = ["ground", "roof", "facade", "courtyard_facade", "overhang_underside", "column"]
-    GROUND, ROOF, FACADE, COURT, OVER, COLUMN = range(6)
+    names = ["ground", "roof", "facade", "courtyard_facade", "overhang_underside", "column",
+             "base"]
+    GROUND, ROOF, FACADE, COURT, OVER, COLUMN, BASE = range(7)
     P_GROUND, P_BUILDING, P_COLUMN, P_SLAB = range(4)
     boxes = [_ground((-21.0, -14.0), (23.0, 15.0)),
              Box((-20.0, -14.0, 0.0), (20.0, 14.0, 9.0), P_BUILDING)]
@@ -90,10 +94,11 @@ def complex_() -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
             in_court |= ((outside[:, 0] > x0) & (outside[:, 0] < x1) & (outside[:, 1] > y0)
                          & (outside[:, 1] < y1) & (outside[:, 2] < 9.0))
         out[side & in_court] = COURT
-        out[(f.axis == 2) & (f.sign > 0)] = ROOF
+        up = (f.axis == 2) & (f.sign > 0)
+        out[up] = ROOF
         out[(f.axis == 2) & (f.sign < 0) & (f.center[:, 2] > UP_EPS)] = OVER
         out[f.part == P_COLUMN] = COLUMN
-        out[f.part == P_GROUND] = GROUND
+        out[f.part == P_GROUND] = np.where(up[f.part == P_GROUND], GROUND, BASE)
         return out
 
     v, t, lab = mesh_boxes(boxes, MAX_CELL_M, label)
@@ -125,14 +130,15 @@ def _blob(seed: int = 7, resolution: int = 48) -> tuple[np.ndarray, np.ndarray]:
 
 
 def sculpture() -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    names = ["ground", "plinth", "sculpture"]
-    GROUND, PLINTH, SCULPT = range(3)
+    names = ["ground", "plinth", "sculpture", "base"]
+    GROUND, PLINTH, SCULPT, BASE = range(4)
     top = 0.8
     boxes = [_ground((-2.0, -2.0), (2.0, 2.0)),
              Box((-1.2, -1.2, 0.0), (1.2, 1.2, top), 1)]
 
     def label(f: FaceInfo) -> np.ndarray:
-        return np.where(f.part == 0, GROUND, PLINTH)
+        up = (f.axis == 2) & (f.sign > 0)
+        return np.where(f.part == 0, np.where(up, GROUND, BASE), PLINTH)
 
     bv, bt, blab = mesh_boxes(boxes, 1.0, label)
     sv, st = _blob()
@@ -140,7 +146,8 @@ def sculpture() -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
     sv[:, 2] += top - sv[:, 2].min() - 0.05  # sink 5 cm into the plinth top
     v = np.concatenate([bv, sv])
     t = np.concatenate([bt, st + len(bv)]).astype(np.int32)
-    lab = np.concatenate([blab, np.full(len(st), SCULPT)]).astype(np.int32)
+    sunk = sv[st].max(axis=1)[:, 2] < top  # inside the plinth: never visible
+    lab = np.concatenate([blab, np.where(sunk, BASE, SCULPT)]).astype(np.int32)
     return v, t, lab, names
 
 
