@@ -63,10 +63,12 @@ def heat_data(summary, n: int = HEAT_SAMPLES) -> dict | None:
         return None
     cfg = ws.load_config()
     v, t, labels, names = load_gt(ws)
-    if "ground" in names:
-        mask = labels != names.index("ground")
-    else:
-        mask = v[t].max(axis=1)[:, 2] > cfg.baseline.ground_threshold_m
+    from skyplan.scenes import HIDDEN_LABELS
+
+    skip = [names.index(n) for n in ("ground", *HIDDEN_LABELS) if n in names]
+    mask = ~np.isin(labels, skip)
+    if "ground" not in names:
+        mask &= v[t].max(axis=1)[:, 2] > cfg.baseline.ground_threshold_m
     pts, nrm, _ = sample_surface(v, t, n, cfg.seed, mask)
     vs = read_viewpoints(ws.viewpoints)
     cam = vs.camera
