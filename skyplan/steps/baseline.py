@@ -223,10 +223,12 @@ def generate(pattern: str, geo: SceneGeometry, cfg: SkyplanConfig) -> pat.Patter
 
 
 def orbit_auto_heights(geo: SceneGeometry, cfg: SkyplanConfig, image_h_m: float) -> list[float]:
-    """Ring altitudes from the lowest allowed up to the roof top, spaced so that the vertical
-    image extent at the GSD distance overlaps by the side overlap."""
+    """Ring altitudes from the lowest allowed (and half a metre above the safety distance from
+    the ground) up to the roof top, spaced so that the vertical image extent at the GSD
+    distance overlaps by the side overlap."""
     step = image_h_m * (1 - cfg.planning.overlap_side)
-    z0 = max(cfg.drone.min_altitude_m, geo.ground_z + min(0.5 * step, 0.5 * geo.top_z))
+    low = geo.ground_z + cfg.drone.safety_distance_m + 0.5  # clear of the ground
+    z0 = max(cfg.drone.min_altitude_m, low, geo.ground_z + min(0.5 * step, 0.5 * geo.top_z))
     z1 = max(z0, geo.top_z)
     n = max(1, int(math.ceil((z1 - z0) / step - 1e-9)) + 1)
     return [float(z) for z in np.linspace(z0, z1, n)] if n > 1 else [float(z0)]
