@@ -11,6 +11,7 @@ scanner:
   pairs: 4
   fisheye_fov_deg: 220.0
   baseline_m: 0.12
+  fisheye_image_px: 2160
   face_resolution_px: 128
   min_range_m: 0.5
   best_range_m: 6.0
@@ -68,6 +69,16 @@ geo:
 scan:
   standoff_m: 4.0
   spacing_m: 3.0
+  ring_step_m: 3.0
+  low_pass_m: null
+  outer_offset_m: 12.0
+  outer_rings: 2
+  overhead: true
+  descend: true
+  descent_clearance_m: 1.0
+  clearance_margin_m: 0.3
+  check_step_m: 0.1
+  max_poses: 3000
 fuse:
   block_resolution: 8
 viewpoints:
@@ -86,4 +97,3 @@ evaluate:
   threshold_m: 0.1
 baseline:
   oblique_tilt_deg: 45.0
-

@@ -1,0 +1,50 @@
+"""Depth commands: `scan` (simulated scanning ball) and `import-depth` (real sequences)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from skyplan.ui import info
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def scan(workspace: Path = typer.Argument(..., help="workspace with a ground-truth scene")
+             ) -> None:
+        """Fly the simulated scanning ball around the scene and write depth frames to scan/."""
+        from skyplan.steps import scan as step
+        from skyplan.workspace import Workspace
+
+        res = step.run(Workspace(workspace))
+        kinds = ", ".join(f"{k} {n}" for k, n in sorted(res.kinds.items()))
+        info(f"scan: {res.poses} poses ({kinds}), {res.frames} frames, "
+             f"valid pixels {100 * res.valid_fraction:.1f}%, "
+             f"no return {100 * res.no_return_fraction:.1f}%")
+        info(f"path {res.path_length_m:.0f} m, closest approach {res.min_clearance_m:.2f} m")
+
+    @app.command("import-depth")
+    def import_depth(
+        workspace: Path = typer.Argument(..., help="workspace to write scan/ into"),
+        src: Path = typer.Argument(..., help="folder of the depth sequence"),
+        layout: str = typer.Option("auto", "--layout", help="tum, open3d or auto"),
+        intrinsics: Path = typer.Option(None, "--intrinsics",
+                                        help="PinholeCameraIntrinsic JSON (TUM default: "
+                                        "Freiburg 1; Open3D: the JSON in SRC)"),
+        depth_scale: float = typer.Option(None, "--depth-scale",
+                                          help="depth units per metre (TUM 5000, Open3D 1000)"),
+        max_dt: float = typer.Option(0.02, "--max-dt",
+                                     help="TUM: largest depth-to-pose time difference (s)"),
+    ) -> None:
+        """Convert a TUM RGB-D or Open3D depth sequence into scan/."""
+        from skyplan.steps import import_depth as step
+        from skyplan.workspace import Workspace
+
+        res = step.run(Workspace(workspace), src, layout=layout, intrinsics=intrinsics,
+                       depth_scale=depth_scale, max_dt=max_dt)
+        info(f"import-depth ({res.layout}): {res.frames} frames"
+             + (f", {res.skipped} without a pose skipped" if res.skipped else "")
+             + f", valid pixels {100 * res.valid_fraction:.1f}%"
+             + (f", beyond range {100 * res.beyond_range_fraction:.1f}%"
+                if res.beyond_range_fraction else ""))
