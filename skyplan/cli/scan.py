@@ -19,8 +19,8 @@ def register(app: typer.Typer) -> None:
 
         res = step.run(Workspace(workspace))
         kinds = ", ".join(f"{k} {n}" for k, n in sorted(res.kinds.items()))
-        info(f"scan: {res.poses} poses ({kinds}), {res.frames} frames, "
-             f"valid pixels {100 * res.valid_fraction:.1f}%, "
+        info(f"scan: {res.poses} poses, {res.frames} frames ({kinds})")
+        info(f"valid pixels {100 * res.valid_fraction:.1f}%, "
              f"no return {100 * res.no_return_fraction:.1f}%")
         info(f"path {res.path_length_m:.0f} m, closest approach {res.min_clearance_m:.2f} m")
 
