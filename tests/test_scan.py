@@ -173,3 +173,22 @@ def test_scan_imported_large_mesh_and_cli(tmp_path):
     assert r.returncode != 0 and "gt_mesh.ply" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert file_digest(ws / "scan") == before
+
+
+def test_make_safe_pushes_out_detours_and_refuses():
+    from skyplan.errors import SafetyError
+    from skyplan.geometry.explore import ExplorationPath, make_safe
+    from skyplan.geometry.raycast import DepthRenderer
+
+    box = o3d.geometry.TriangleMesh.create_box(10.0, 10.0, 5.0)
+    geo = DepthRenderer(np.asarray(box.vertices), np.asarray(box.triangles))
+    cfg = SkyplanConfig()
+    p = np.array([[-6.0, 5.0, 2.0], [-1.0, 5.0, 2.0], [16.0, 5.0, 2.0]])
+    path = ExplorationPath(positions=p, render=np.ones(3, bool), kind=["ring"] * 3,
+                           headings=np.zeros(3))
+    safe = make_safe(path, geo, cfg, z_safe=9.0)
+    assert safe.min_clearance_m >= cfg.drone.safety_distance_m
+    assert np.isclose(geo.distance(safe.positions[safe.render])[1], 1.8, atol=0.01)  # pushed
+    assert (~safe.render).sum() == 2 and np.all(safe.positions[~safe.render][:, 2] == 9.0)
+    with pytest.raises(SafetyError, match="comes"):
+        make_safe(path, geo, cfg, z_safe=4.0)  # a detour at 4 m still crosses the box
