@@ -2,12 +2,69 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field
 
 from skyplan.config.base import Section
 
 
 class ViewpointsConfig(Section):
-    """Viewpoint generation settings (target GSD, overlaps, k live in `planning`)."""
+    """Viewpoint generation settings (target GSD, overlaps, k, method live in `planning`)."""
 
-    neighbor_radius_m: float = Field(1.0, gt=0, description="radius r of the local section line")
+    max_distance_m: float = Field(
+        30.0, gt=0, description="farthest stand-off allowed (the GSD distance is clamped to it)"
+    )
+    neighbor_radius_m: float = Field(
+        1.0, gt=0, description="radius r of the local section line T = neighbor(P, B, r) (eq. 1)"
+    )
+    section_thickness_m: float = Field(
+        0.0, ge=0, description="thickness of a horizontal/vertical section slab; 0 = 2 x TSDF voxel"
+    )
+    section_points: int = Field(
+        24, ge=4, le=128, description="at most this many section points form T (nearest to P)"
+    )
+    line_fit_neighbors: int = Field(
+        6, ge=2, le=32, description="K neighbours of each T point in the line fit (eq. 3)"
+    )
+    min_section_points: int = Field(
+        5, ge=3, description="fewer section points than this: degenerate (too few neighbours)"
+    )
+    parallel_deg: float = Field(
+        2.0, gt=0, lt=45, description="normal pairs closer than this in angle do not intersect"
+    )
+    straight_radius_factor: float = Field(
+        25.0, gt=1, description="circle radius above this x r: the section is a straight line"
+    )
+    tangent_side_check: bool = Field(
+        True, description="flip a tangent-circle direction whose camera side is not free space"
+    )
+    repair_cone_deg: list[float] = Field(
+        [10.0, 20.0, 35.0, 50.0], description="cone angles tried when a pose is infeasible"
+    )
+    repair_azimuths: int = Field(8, ge=3, le=32, description="directions per repair cone")
+    repair_distance_factors: list[float] = Field(
+        [1.0, 0.8, 1.25], description="stand-off multiples tried in repairs (within GSD limit)"
+    )
+    pool_cone_deg: float = Field(
+        20.0, ge=0, lt=80, description="extra candidate views per sample, tilted by this angle"
+    )
+    pool_cone_views: int = Field(
+        4, ge=0, le=12, description="extra candidates per sample (0 = only the best pose)"
+    )
+    selection: Literal["multicover", "none"] = Field(
+        "multicover", description="multicover: minimal set with >= k views; none: keep all"
+    )
+    min_parallax_deg: float = Field(
+        5.0, ge=0, lt=90, description="a sample's views must span at least this ray angle"
+    )
+    occlusion_tol_m: float = Field(
+        0.0, ge=0, description="a ray hit this close before the target is not an occluder; "
+        "0 = 1 TSDF voxel"
+    )
+    coverage_samples: int = Field(
+        20000, ge=100, le=5_000_000, description="area samples on a mesh in `skyplan coverage`"
+    )
+    reconstructability_dmax_factor: float = Field(
+        0.0, ge=0, description="d_max of h(s) as a multiple of the stand-off; 0 = GSD limit range"
+    )

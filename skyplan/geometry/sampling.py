@@ -1,0 +1,85 @@
+"""Even sampling of dense surface clouds and of triangle meshes.
+
+:func:`even_subsample` picks a *maximal Poisson-disk* subset of a dense surface cloud:
+no two picks closer than a radius ``rr`` (no clumps) and every input point within ``rr`` of a
+pick (no gaps). It runs fully vectorised with the phase-grid scheme of Wei (2008), "Parallel
+Poisson disk sampling": cells of side ``rr/sqrt(3)`` (one pick per cell at most), processed in
+27 phases so that cells of one phase are more than ``rr`` apart and can be decided at once.
+The radius is chosen so that the pick *density* on a plane equals one per ``spacing**2``
+(the overlap grid's density): a saturated random disk packing in 2-D has a pick every
+``DENSITY_K * rr**2`` of area (measured, see docs/algorithms.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+# Area per pick of the maximal phase-grid Poisson-disk set on a plane, in units of rr**2.
+# Measured on 40 m x 40 m planes at random orientations (tests/test_viewpoints.py checks it).
+DENSITY_K = 1.48
+
+
+def disk_radius_for_spacing(spacing: float) -> float:
+    """Poisson-disk radius whose pick density on a plane is one per ``spacing**2``."""
+    return float(spacing) / np.sqrt(DENSITY_K)
+
+
+def even_subsample(points: np.ndarray, spacing: float, seed: int = 0) -> np.ndarray:
+    """Indices of an even subset of ``points`` (N, 3): one pick per ``spacing**2`` of surface."""
+    pts = np.asarray(points, dtype=float)
+    if len(pts) == 0:
+        return np.zeros(0, dtype=np.int64)
+    rr = disk_radius_for_spacing(spacing)
+    cell = rr / np.sqrt(3.0)
+    rng = np.random.default_rng(seed)
+    ijk = np.floor((pts - pts.min(axis=0)) / cell).astype(np.int64)
+    dims = ijk.max(axis=0) + 1
+    cell_id = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    phase = (ijk[:, 0] % 3) * 9 + (ijk[:, 1] % 3) * 3 + (ijk[:, 2] % 3)
+    order = rng.permutation(len(pts))          # random choice inside each cell
+    phase_o = phase[order]
+    picked: list[np.ndarray] = []
+    tree = None
+    for ph in rng.permutation(27):
+        cand = order[phase_o == ph]
+        if len(cand) == 0:
+            continue
+        if tree is not None:
+            d, _ = tree.query(pts[cand], k=1, distance_upper_bound=rr)
+            cand = cand[~np.isfinite(d)]
+            if len(cand) == 0:
+                continue
+        _, first = np.unique(cell_id[cand], return_index=True)
+        picked.append(cand[first])
+        tree = cKDTree(pts[np.concatenate(picked)])
+    return np.sort(np.concatenate(picked)) if picked else np.zeros(0, dtype=np.int64)
+
+
+def sample_mesh_area(vertices: np.ndarray, triangles: np.ndarray, n: int, seed: int = 0
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Area-proportional samples on a triangle mesh.
+
+    Returns ``(points (n,3), triangle index (n,), unit normals (n,3), area per sample)``.
+    Triangles get ``floor(n * a_i / A + u)`` samples (systematic allocation, unbiased area
+    fractions), placed uniformly inside each triangle.
+    """
+    v = np.asarray(vertices, float)
+    t = np.asarray(triangles, np.int64)
+    a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+    cr = np.cross(b - a, c - a)
+    area2 = np.linalg.norm(cr, axis=1)
+    total = 0.5 * float(area2.sum())
+    if total <= 0 or n <= 0:
+        return np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros((0, 3)), 0.0
+    rng = np.random.default_rng(seed)
+    cum = np.concatenate([[0.0], np.cumsum(area2)]) / area2.sum() * n
+    marks = rng.random() + np.arange(n)
+    tri = np.searchsorted(cum, marks, side="right") - 1
+    tri = np.clip(tri, 0, len(t) - 1)
+    r1, r2 = rng.random(len(tri)), rng.random(len(tri))
+    s1 = np.sqrt(r1)
+    w0, w1, w2 = 1 - s1, s1 * (1 - r2), s1 * r2
+    p = w0[:, None] * a[tri] + w1[:, None] * b[tri] + w2[:, None] * c[tri]
+    nrm = cr[tri] / np.maximum(area2[tri], 1e-300)[:, None]
+    return p, tri, nrm, total / len(tri)

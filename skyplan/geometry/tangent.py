@@ -1,0 +1,219 @@
+"""The paper's tangent-circle shooting direction (§3.2, eq. 1–9), vectorised.
+
+For a sampled surface point P and a planar section B of the dense surface cloud through P
+(horizontal for the yaw, vertical for the pitch), with A the centroid of B:
+
+1. T = neighbor(P, B, r): the section points within r of P (eq. 1);
+2. N_i = normal(T_i, T): normal of each T_i from a least-squares line through its K nearest
+   section neighbours (eq. 2–3);
+3. O = mean of the pairwise intersections of those normal lines (eq. 4–5), radius OP;
+4. inscribed if AO < AP, circumscribed if AO > AP (step II);
+5. shooting direction P→O when inscribed (eq. 6–7), O→P when circumscribed (eq. 8–9).
+
+Degenerate cases are explicit (see :data:`CASES`): a straight section (all normal pairs
+parallel, or a circle radius above ``straight_radius_factor * r``) uses the line normal at P,
+pointing away from A; a section with fewer than ``min_section_points`` points, or one that is
+an area rather than a curve at P (a flat roof cut horizontally), gives no direction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+INSCRIBED, CIRCUMSCRIBED, STRAIGHT, AMBIGUOUS, FEW, AREA = 0, 1, 2, 3, 4, 5
+CASES = {INSCRIBED: "inscribed", CIRCUMSCRIBED: "circumscribed", STRAIGHT: "straight",
+         AMBIGUOUS: "straight, centroid on the line", FEW: "too few neighbours",
+         AREA: "section is an area, not a curve"}
+AREA_EIG_RATIO = 0.25     # λmin/λmax of T above this: T is not a curve near P
+CHUNK = 4000
+
+
+def _line_normals(T: np.ndarray, valid: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 2–3: unit normal of every T_i (least-squares line through its k nearest in T)."""
+    m, n, _ = T.shape
+    k = min(k, n)
+    diff = T[:, :, None, :] - T[:, None, :, :]
+    d2 = np.einsum("mijc,mijc->mij", diff, diff)
+    d2 = np.where(valid[:, None, :], d2, np.inf)
+    nb = np.argpartition(d2, k - 1, axis=2)[:, :, :k]                     # (m, n, k)
+    nb_ok = np.take_along_axis(d2, nb, axis=2) < np.inf
+    pts = np.take_along_axis(T[:, None, :, :], nb[..., None], axis=2)    # (m, n, k, 2)
+    w = nb_ok.astype(float)
+    cnt = np.maximum(w.sum(axis=2), 1.0)
+    mu = (pts * w[..., None]).sum(axis=2) / cnt[..., None]
+    c = (pts - mu[:, :, None, :]) * w[..., None]
+    sxx = (c[..., 0] ** 2).sum(axis=2)
+    syy = (c[..., 1] ** 2).sum(axis=2)
+    sxy = (c[..., 0] * c[..., 1]).sum(axis=2)
+    phi = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)                          # line direction
+    normals = np.stack([-np.sin(phi), np.cos(phi)], axis=-1)
+    tr = sxx + syy
+    disc = np.sqrt(np.maximum((sxx - syy) ** 2 + 4 * sxy**2, 0.0))
+    ratio = np.where(tr > 0, (tr - disc) / np.maximum(tr + disc, 1e-300), 1.0)
+    return normals, ratio
+
+
+def tangent_directions_2d(P: np.ndarray, T: np.ndarray, valid: np.ndarray, A: np.ndarray,
+                          r: float, k_fit: int, min_points: int, parallel_deg: float,
+                          straight_factor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Shooting directions in one section plane.
+
+    ``P`` (M, 2) sample, ``T`` (M, K, 2) section neighbours with ``valid`` (M, K) mask, where
+    ``T[:, 0]`` is P itself; ``A`` (M, 2) the section centroid. Returns unit directions (M, 2)
+    (zero where undefined), the case per sample (:data:`CASES`) and the circle centres (M, 2).
+    """
+    M = len(P)
+    out = np.zeros((M, 2))
+    case = np.full(M, FEW, dtype=np.int8)
+    centre = np.full((M, 2), np.nan)
+    for s in range(0, M, CHUNK):
+        sl = slice(s, min(M, s + CHUNK))
+        t, v, p, a = T[sl], valid[sl], P[sl], A[sl]
+        cnt = v.sum(axis=1)
+        normals, ratio = _line_normals(t, v, k_fit)
+        # eq. 4-5: pairwise intersections of the normal lines t_i + λ n_i
+        ni, nj = normals[:, :, None, :], normals[:, None, :, :]
+        cross = ni[..., 0] * nj[..., 1] - ni[..., 1] * nj[..., 0]
+        dt = t[:, None, :, :] - t[:, :, None, :]                           # t_j - t_i
+        num = dt[..., 0] * nj[..., 1] - dt[..., 1] * nj[..., 0]
+        kk = t.shape[1]
+        upper = np.triu(np.ones((kk, kk), bool), 1)[None]
+        ok = (upper & v[:, :, None] & v[:, None, :]
+              & (np.abs(cross) >= np.sin(np.radians(parallel_deg))))
+        lam = np.where(ok, num / np.where(ok, cross, 1.0), 0.0)
+        X = t[:, :, None, :] + lam[..., None] * ni                         # (m, K, K, 2)
+        npair = ok.sum(axis=(1, 2))
+        o_c = (X * ok[..., None]).sum(axis=(1, 2)) / np.maximum(npair, 1)[:, None]
+        rad = np.linalg.norm(o_c - p, axis=1)
+        # step II and III
+        ao, ap = np.linalg.norm(a - o_c, axis=1), np.linalg.norm(a - p, axis=1)
+        to_o = (o_c - p) / np.maximum(rad, 1e-12)[:, None]
+        circ = np.where((ao < ap)[:, None], to_o, -to_o)
+        c = np.where(ao < ap, INSCRIBED, CIRCUMSCRIBED).astype(np.int8)
+        straight = (npair == 0) | (rad > straight_factor * r)
+        n0 = normals[:, 0]                                                  # line normal at P
+        side = ((p - a) * n0).sum(axis=1)
+        amb = np.abs(side) < 1e-9 + 1e-6 * ap
+        lin = -np.where((side >= 0)[:, None], n0, -n0)                    # look against outward
+        res = np.where(straight[:, None], lin, circ)
+        c = np.where(straight, np.where(amb, AMBIGUOUS, STRAIGHT), c).astype(np.int8)
+        bad_few = cnt < min_points
+        bad_area = ~bad_few & (ratio[:, 0] > AREA_EIG_RATIO)
+        c[bad_area] = AREA
+        c[bad_few] = FEW
+        res[bad_few | bad_area] = 0.0
+        out[sl] = res
+        case[sl] = c
+        centre[sl] = np.where(straight[:, None], np.nan, o_c)
+    return out, case, centre
+
+
+def slab_centroids(coord: np.ndarray, values: np.ndarray, query: np.ndarray, half: float
+                   ) -> np.ndarray:
+    """Mean of ``values`` (N, D) over points with |coord - q| <= half, for each query q."""
+    order = np.argsort(coord, kind="stable")
+    cs = coord[order]
+    cum = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values[order], axis=0)])
+    lo = np.searchsorted(cs, query - half, side="left")
+    hi = np.searchsorted(cs, query + half, side="right")
+    cnt = np.maximum(hi - lo, 1)
+    return (cum[hi] - cum[lo]) / cnt[:, None]
+
+
+def _section_neighbours(tree: cKDTree, frame_pts: np.ndarray, frame_q: np.ndarray, r: float,
+                        half: float, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """K nearest section points (in-plane coords, (M, K, 2)) within r of each query point.
+
+    ``frame_pts``/``frame_q`` are points in a frame (u, w, q) where (u, w) span the section
+    plane and q is the slab axis, scaled in the tree so in-plane neighbours come first.
+    """
+    _, idx = tree.query(frame_q * tree_scale(r, half), k=k, distance_upper_bound=r * 1.5)
+    ok = idx < len(frame_pts)
+    idx = np.where(ok, idx, 0)
+    nb = frame_pts[idx]                                                    # (M, K, 3)
+    d = nb - frame_q[:, None, :]
+    ok &= (np.abs(d[..., 2]) <= half) & (np.hypot(d[..., 0], d[..., 1]) <= r)
+    # P itself first (it is a dense point, distance 0); keep it valid
+    T = nb[..., :2]
+    return T, ok
+
+
+def tree_scale(r: float, half: float) -> np.ndarray:
+    return np.array([1.0, 1.0, max(1.0, r / max(half, 1e-9))])
+
+
+def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: float,
+                       k_section: int, k_fit: int, min_points: int, parallel_deg: float,
+                       straight_factor: float, bins: int = 24
+                       ) -> dict[str, np.ndarray]:
+    """3-D shooting directions from a horizontal (yaw) and a vertical (pitch) section.
+
+    The vertical section through P contains the vertical axis and the yaw direction
+    (quantised to ``bins`` orientations so slabs and centroids can be shared). When the
+    horizontal section gives no yaw (flat roofs, eave undersides), vertical sections along x
+    and along y are combined as the two slopes of a height field. Returns ``direction``
+    (M, 3) unit, zero where undefined, ``yaw_case`` and ``pitch_case`` (:data:`CASES`).
+    """
+    dense = np.asarray(dense, float)
+    P = np.asarray(samples, float)
+    M = len(P)
+    # --- horizontal section: yaw ---------------------------------------------------------
+    sc = tree_scale(r, half)
+    htree = cKDTree(dense * sc)
+    Th, okh = _section_neighbours(htree, dense, P, r, half, k_section)
+    Ah = slab_centroids(dense[:, 2], dense[:, :2], P[:, 2], half)
+    uh, yaw_case, _ = tangent_directions_2d(P[:, :2], Th, okh, Ah, r, k_fit, min_points,
+                                            parallel_deg, straight_factor)
+    has_yaw = np.linalg.norm(uh, axis=1) > 0.5
+    # --- vertical sections ---------------------------------------------------------------
+    theta = np.where(has_yaw, np.arctan2(uh[:, 1], uh[:, 0]), 0.0)
+    b_yaw = np.mod(np.rint(theta / np.pi * bins).astype(int), bins)        # line orientation
+    pitch_case = np.full(M, FEW, dtype=np.int8)
+    v_yaw = np.zeros((M, 2))
+    v_x, c_x = np.zeros((M, 2)), np.full(M, FEW, dtype=np.int8)
+    v_y, c_y = np.zeros((M, 2)), np.full(M, FEW, dtype=np.int8)
+    noyaw = np.flatnonzero(~has_yaw)
+    jobs = [(int(b), np.flatnonzero(has_yaw & (b_yaw == b)), "yaw")
+            for b in np.unique(b_yaw[has_yaw])]
+    if len(noyaw):
+        jobs += [(0, noyaw, "x"), (bins // 2, noyaw, "y")]
+    for b, ids, kind in jobs:
+        ang = np.pi * b / bins
+        e = np.array([np.cos(ang), np.sin(ang), 0.0])
+        q = np.array([-np.sin(ang), np.cos(ang), 0.0])
+        frame = np.stack([dense @ e, dense[:, 2], dense @ q], axis=1)
+        fq = np.stack([P[ids] @ e, P[ids, 2], P[ids] @ q], axis=1)
+        vtree = cKDTree(frame * sc)
+        Tv, okv = _section_neighbours(vtree, frame, fq, r, half, k_section)
+        Av = slab_centroids(frame[:, 2], frame[:, :2], fq[:, 2], half)
+        uv, vc, _ = tangent_directions_2d(fq[:, :2], Tv, okv, Av, r, k_fit, min_points,
+                                          parallel_deg, straight_factor)
+        if kind == "yaw":
+            v_yaw[ids], pitch_case[ids] = uv, vc
+        elif kind == "x":
+            v_x[ids], c_x[ids] = uv, vc
+        else:
+            v_y[ids], c_y[ids] = uv, vc
+    # yaw from the horizontal section, pitch from the vertical one
+    has_v = np.linalg.norm(v_yaw, axis=1) > 0.5
+    horiz = np.where(has_v, np.abs(v_yaw[:, 0]), 1.0)
+    vert = np.where(has_v, v_yaw[:, 1], 0.0)
+    direction = np.concatenate([uh * horiz[:, None], vert[:, None]], axis=1)
+    direction[~has_yaw] = 0.0
+    # no yaw: height-field combination of the x and y vertical sections (slopes u_s / |u_z|)
+    if len(noyaw):
+        gx = (np.linalg.norm(v_x, axis=1) > 0.5) & (np.abs(v_x[:, 1]) > 1e-6)
+        gy = (np.linalg.norm(v_y, axis=1) > 0.5) & (np.abs(v_y[:, 1]) > 1e-6)
+        sz = np.where(gx, np.sign(v_x[:, 1]), np.sign(v_y[:, 1]))
+        agree = ~(gx & gy) | (np.sign(v_x[:, 1]) == np.sign(v_y[:, 1]))
+        ok = (gx | gy) & agree
+        d3 = np.stack([np.where(gx, v_x[:, 0] / np.maximum(np.abs(v_x[:, 1]), 1e-6), 0.0),
+                       np.where(gy, v_y[:, 0] / np.maximum(np.abs(v_y[:, 1]), 1e-6), 0.0),
+                       sz], axis=1)
+        sel = noyaw[ok[noyaw]]
+        direction[sel] = d3[sel]
+        pitch_case[noyaw] = np.where(gx[noyaw], c_x[noyaw], c_y[noyaw])
+    nrm = np.linalg.norm(direction, axis=1)
+    direction = np.where(nrm[:, None] > 0, direction / np.maximum(nrm, 1e-12)[:, None], 0.0)
+    return {"direction": direction, "yaw_case": yaw_case, "pitch_case": pitch_case}
