@@ -1,7 +1,8 @@
 """Perfect-knowledge ``WS/voxels/`` built from a known mesh, in the formats `skyplan fuse` writes.
 
 - ``surface.ply``: points sampled evenly by area on the mesh (about one per
-  ``surface_spacing**2``), with the outward unit triangle normals;
+  ``surface_spacing**2``), with the outward unit triangle normals; points on faces hidden
+  inside another solid or under the ground (touching faces) are left out, as a scan would;
 - ``mesh.ply``: the mesh itself;
 - ``occupancy.npz`` (:mod:`skyplan.formats.voxels`): occupied inside the closed solids, on
   the surface and below the ground plane; free elsewhere inside the grid; a one-voxel
@@ -20,8 +21,14 @@ import numpy as np
 import open3d as o3d
 
 from skyplan.config import SkyplanConfig
-from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN, VoxelMap, esdf_from_state, \
-    write_voxel_map
+from skyplan.formats.voxels import (
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    VoxelMap,
+    esdf_from_state,
+    write_voxel_map,
+)
 from skyplan.geometry.sampling import sample_mesh_area
 from skyplan.workspace import Workspace, atomic_path
 
@@ -137,6 +144,13 @@ def write_perfect_voxels(ws: Workspace, solids: list[Mesh], ground_half: float |
                                          mesh[0][mesh[1][:, 2]] - mesh[0][mesh[1][:, 0]]),
                                 axis=1).sum()
     pts, _, nrm, _ = sample_mesh_area(mesh[0], mesh[1], int(area / spacing**2) + 1, seed)
+    # a scan only sees exposed surface: drop points whose outside is inside another solid
+    # (faces where solids touch each other or the ground)
+    probe = (pts + 0.02 * nrm).astype(np.float32)
+    hidden = probe[:, 2] < 0.0 if gz is not None else np.zeros(len(pts), bool)
+    for s in solids:
+        hidden |= _scene(s).compute_occupancy(o3d.core.Tensor(probe)).numpy() > 0
+    pts, nrm = pts[~hidden], nrm[~hidden]
     if margin is None:
         margin = min(25.0, 1.5 * cfg.camera.distance_for_gsd(cfg.planning.gsd_m) + 3.0)
     lo = mesh[0].min(0) - margin

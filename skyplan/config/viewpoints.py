@@ -37,20 +37,26 @@ class ViewpointsConfig(Section):
         25.0, gt=1, description="circle radius above this x r: the section is a straight line"
     )
     tangent_side_check: bool = Field(
-        True, description="flip a tangent-circle direction whose camera side is not free space"
+        True, description="flip a tangent-circle direction whose camera side is inside a solid "
+        "(ray cast against the fused mesh hits a back face)"
     )
     repair_cone_deg: list[float] = Field(
-        [10.0, 20.0, 35.0, 50.0], description="cone angles tried when a pose is infeasible"
+        [10.0, 20.0, 35.0, 50.0, 60.0], description="cone angles tried when a pose is infeasible"
     )
     repair_azimuths: int = Field(8, ge=3, le=32, description="directions per repair cone")
     repair_distance_factors: list[float] = Field(
-        [1.0, 0.8, 1.25], description="stand-off multiples tried in repairs (within GSD limit)"
+        [1.0, 0.8, 1.25, 0.6, 0.4],
+        description="stand-off multiples tried in repairs (kept within [safety, GSD limit])"
     )
     pool_cone_deg: float = Field(
         20.0, ge=0, lt=80, description="extra candidate views per sample, tilted by this angle"
     )
     pool_cone_views: int = Field(
         4, ge=0, le=12, description="extra candidates per sample (0 = only the best pose)"
+    )
+    cover_density: int = Field(
+        2, ge=1, le=4, description="the selection covers points this many times denser than "
+        "the view targets (spacing / this)"
     )
     selection: Literal["multicover", "none"] = Field(
         "multicover", description="multicover: minimal set with >= k views; none: keep all"
@@ -60,7 +66,7 @@ class ViewpointsConfig(Section):
     )
     occlusion_tol_m: float = Field(
         0.0, ge=0, description="a ray hit this close before the target is not an occluder; "
-        "0 = 1 TSDF voxel"
+        "0 = half a TSDF voxel"
     )
     coverage_samples: int = Field(
         20000, ge=100, le=5_000_000, description="area samples on a mesh in `skyplan coverage`"

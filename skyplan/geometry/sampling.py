@@ -25,34 +25,50 @@ def disk_radius_for_spacing(spacing: float) -> float:
     return float(spacing) / np.sqrt(DENSITY_K)
 
 
-def even_subsample(points: np.ndarray, spacing: float, seed: int = 0) -> np.ndarray:
-    """Indices of an even subset of ``points`` (N, 3): one pick per ``spacing**2`` of surface."""
+def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
+                   normals: np.ndarray | None = None, max_rounds: int = 8) -> np.ndarray:
+    """Indices of an even subset of ``points`` (N, 3): one pick per ``spacing**2`` of surface.
+
+    With ``normals``, distances are measured in (x, y, z, λ·n) with λ = rr/√2, so the two
+    faces of a thin wall or slab (normals 90° or more apart) do not suppress each other;
+    a cell then takes one pick per round until no candidate is left.
+    """
     pts = np.asarray(points, dtype=float)
     if len(pts) == 0:
         return np.zeros(0, dtype=np.int64)
     rr = disk_radius_for_spacing(spacing)
     cell = rr / np.sqrt(3.0)
+    feat = pts if normals is None else np.hstack([pts, np.asarray(normals, float)
+                                                  * (1.01 * rr / np.sqrt(2.0))])
     rng = np.random.default_rng(seed)
     ijk = np.floor((pts - pts.min(axis=0)) / cell).astype(np.int64)
     dims = ijk.max(axis=0) + 1
     cell_id = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
     phase = (ijk[:, 0] % 3) * 9 + (ijk[:, 1] % 3) * 3 + (ijk[:, 2] % 3)
     order = rng.permutation(len(pts))          # random choice inside each cell
-    phase_o = phase[order]
+    alive = np.ones(len(pts), bool)            # neither picked nor within rr of a pick
     picked: list[np.ndarray] = []
     tree = None
-    for ph in rng.permutation(27):
-        cand = order[phase_o == ph]
-        if len(cand) == 0:
-            continue
-        if tree is not None:
-            d, _ = tree.query(pts[cand], k=1, distance_upper_bound=rr)
-            cand = cand[~np.isfinite(d)]
+    phases = rng.permutation(27)
+    for _ in range(max_rounds if normals is not None else 1):
+        for ph in phases:
+            cand = order[(phase[order] == ph) & alive[order]]
             if len(cand) == 0:
                 continue
-        _, first = np.unique(cell_id[cand], return_index=True)
-        picked.append(cand[first])
-        tree = cKDTree(pts[np.concatenate(picked)])
+            if tree is not None:
+                d, _ = tree.query(feat[cand], k=1, distance_upper_bound=rr)
+                near = np.isfinite(d)
+                alive[cand[near]] = False
+                cand = cand[~near]
+                if len(cand) == 0:
+                    continue
+            _, first = np.unique(cell_id[cand], return_index=True)
+            new = cand[first]
+            alive[new] = False
+            picked.append(new)
+            tree = cKDTree(feat[np.concatenate(picked)])
+        if not alive.any():
+            break
     return np.sort(np.concatenate(picked)) if picked else np.zeros(0, dtype=np.int64)
 
 

@@ -11,9 +11,11 @@ For a sampled surface point P and a planar section B of the dense surface cloud 
 5. shooting direction P→O when inscribed (eq. 6–7), O→P when circumscribed (eq. 8–9).
 
 Degenerate cases are explicit (see :data:`CASES`): a straight section (all normal pairs
-parallel, or a circle radius above ``straight_radius_factor * r``) uses the line normal at P,
-pointing away from A; a section with fewer than ``min_section_points`` points, or one that is
-an area rather than a curve at P (a flat roof cut horizontally), gives no direction.
+parallel, a circle radius above ``straight_radius_factor * r``, or a section that bows across
+its chord by less than :data:`SAGITTA_FRACTION` of the circle's sagitta — O is then noise)
+uses the line normal at P, pointing away from A; a section with fewer than
+``min_section_points`` points, or one that is an area rather than a curve at P (a flat roof
+cut horizontally), gives no direction.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ CASES = {INSCRIBED: "inscribed", CIRCUMSCRIBED: "circumscribed", STRAIGHT: "stra
          AREA: "section is an area, not a curve"}
 AREA_EIG_RATIO = 0.25     # λmin/λmax of T above this: T is not a curve near P
 CHUNK = 4000
+SAGITTA_FRACTION = 0.5  # a circle's section must bow by this fraction of its sagitta
+CENTROID_POINTS = 40000  # dense points used for vertical-section centroids
 
 
 def _line_normals(T: np.ndarray, valid: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -91,7 +95,23 @@ def tangent_directions_2d(P: np.ndarray, T: np.ndarray, valid: np.ndarray, A: np
         to_o = (o_c - p) / np.maximum(rad, 1e-12)[:, None]
         circ = np.where((ao < ap)[:, None], to_o, -to_o)
         c = np.where(ao < ap, INSCRIBED, CIRCUMSCRIBED).astype(np.int8)
-        straight = (npair == 0) | (rad > straight_factor * r)
+        # a circle must bow: the section's spread across its chord line must reach half the
+        # sagitta R - sqrt(R^2 - L^2) that a circle of radius OP over T's half-length L has
+        # (else O is noise of a straight section scattered around P)
+        w = v.astype(float)
+        mu = (t * w[..., None]).sum(axis=1) / np.maximum(cnt, 1)[:, None]
+        ct = (t - mu[:, None, :]) * w[..., None]
+        cxx, cyy = (ct[..., 0] ** 2).sum(1), (ct[..., 1] ** 2).sum(1)
+        cxy = (ct[..., 0] * ct[..., 1]).sum(1)
+        ph = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
+        along = ct[..., 0] * np.cos(ph)[:, None] + ct[..., 1] * np.sin(ph)[:, None]
+        across = -ct[..., 0] * np.sin(ph)[:, None] + ct[..., 1] * np.cos(ph)[:, None]
+        half_len = 0.5 * (np.where(v, along, -np.inf).max(1) - np.where(v, along, np.inf).min(1))
+        bow = np.where(v, across, -np.inf).max(1) - np.where(v, across, np.inf).min(1)
+        hl = np.minimum(half_len, rad)
+        sag = rad - np.sqrt(np.maximum(rad**2 - hl**2, 0.0))
+        not_circle = bow < SAGITTA_FRACTION * sag
+        straight = (npair == 0) | (rad > straight_factor * r) | not_circle
         n0 = normals[:, 0]                                                  # line normal at P
         side = ((p - a) * n0).sum(axis=1)
         amb = np.abs(side) < 1e-9 + 1e-6 * ap
@@ -122,7 +142,8 @@ def slab_centroids(coord: np.ndarray, values: np.ndarray, query: np.ndarray, hal
 
 
 def _section_neighbours(tree: cKDTree, frame_pts: np.ndarray, frame_q: np.ndarray, r: float,
-                        half: float, k: int) -> tuple[np.ndarray, np.ndarray]:
+                        half: float, k: int, pts_n: np.ndarray | None = None,
+                        q_n: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """K nearest section points (in-plane coords, (M, K, 2)) within r of each query point.
 
     ``frame_pts``/``frame_q`` are points in a frame (u, w, q) where (u, w) span the section
@@ -134,6 +155,9 @@ def _section_neighbours(tree: cKDTree, frame_pts: np.ndarray, frame_q: np.ndarra
     nb = frame_pts[idx]                                                    # (M, K, 3)
     d = nb - frame_q[:, None, :]
     ok &= (np.abs(d[..., 2]) <= half) & (np.hypot(d[..., 0], d[..., 1]) <= r)
+    if pts_n is not None and q_n is not None:
+        # the far face of a slab thinner than r is not part of P's section line
+        ok &= np.einsum("mkc,mc->mk", pts_n[idx], q_n) > -0.5
     # P itself first (it is a dense point, distance 0); keep it valid
     T = nb[..., :2]
     return T, ok
@@ -145,8 +169,9 @@ def tree_scale(r: float, half: float) -> np.ndarray:
 
 def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: float,
                        k_section: int, k_fit: int, min_points: int, parallel_deg: float,
-                       straight_factor: float, bins: int = 24
-                       ) -> dict[str, np.ndarray]:
+                       straight_factor: float, bins: int = 24,
+                       dense_normals: np.ndarray | None = None,
+                       sample_normals: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """3-D shooting directions from a horizontal (yaw) and a vertical (pitch) section.
 
     The vertical section through P contains the vertical axis and the yaw direction
@@ -154,6 +179,8 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     horizontal section gives no yaw (flat roofs, eave undersides), vertical sections along x
     and along y are combined as the two slopes of a height field. Returns ``direction``
     (M, 3) unit, zero where undefined, ``yaw_case`` and ``pitch_case`` (:data:`CASES`).
+    With normals given, section points facing away from P's side (n·n_P < −0.5: the far face
+    of a thin slab) are left out of T.
     """
     dense = np.asarray(dense, float)
     P = np.asarray(samples, float)
@@ -161,7 +188,8 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     # --- horizontal section: yaw ---------------------------------------------------------
     sc = tree_scale(r, half)
     htree = cKDTree(dense * sc)
-    Th, okh = _section_neighbours(htree, dense, P, r, half, k_section)
+    Th, okh = _section_neighbours(htree, dense, P, r, half, k_section, dense_normals,
+                                  sample_normals)
     Ah = slab_centroids(dense[:, 2], dense[:, :2], P[:, 2], half)
     uh, yaw_case, _ = tangent_directions_2d(P[:, :2], Th, okh, Ah, r, k_fit, min_points,
                                             parallel_deg, straight_factor)
@@ -174,6 +202,10 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     v_x, c_x = np.zeros((M, 2)), np.full(M, FEW, dtype=np.int8)
     v_y, c_y = np.zeros((M, 2)), np.full(M, FEW, dtype=np.int8)
     noyaw = np.flatnonzero(~has_yaw)
+    gtree = cKDTree(dense)
+    # section centroids of vertical slabs from a fixed random subset (an unbiased estimate)
+    cen = dense if len(dense) <= CENTROID_POINTS else dense[
+        np.random.default_rng(0).choice(len(dense), CENTROID_POINTS, replace=False)]
     jobs = [(int(b), np.flatnonzero(has_yaw & (b_yaw == b)), "yaw")
             for b in np.unique(b_yaw[has_yaw])]
     if len(noyaw):
@@ -182,11 +214,17 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
         ang = np.pi * b / bins
         e = np.array([np.cos(ang), np.sin(ang), 0.0])
         q = np.array([-np.sin(ang), np.cos(ang), 0.0])
-        frame = np.stack([dense @ e, dense[:, 2], dense @ q], axis=1)
+        # only dense points near this bin's samples enter its (scaled) tree
+        near = gtree.query_ball_point(P[ids], r * 1.5, workers=-1)
+        sub = np.unique(np.concatenate([np.asarray(x, np.int64) for x in near]))
+        ds = dense[sub]
+        frame = np.stack([ds @ e, ds[:, 2], ds @ q], axis=1)
         fq = np.stack([P[ids] @ e, P[ids, 2], P[ids] @ q], axis=1)
         vtree = cKDTree(frame * sc)
-        Tv, okv = _section_neighbours(vtree, frame, fq, r, half, k_section)
-        Av = slab_centroids(frame[:, 2], frame[:, :2], fq[:, 2], half)
+        Tv, okv = _section_neighbours(vtree, frame, fq, r, half, k_section,
+                                      None if dense_normals is None else dense_normals[sub],
+                                      None if sample_normals is None else sample_normals[ids])
+        Av = slab_centroids(cen @ q, np.stack([cen @ e, cen[:, 2]], axis=1), fq[:, 2], half)
         uv, vc, _ = tangent_directions_2d(fq[:, :2], Tv, okv, Av, r, k_fit, min_points,
                                           parallel_deg, straight_factor)
         if kind == "yaw":
@@ -205,7 +243,11 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     if len(noyaw):
         gx = (np.linalg.norm(v_x, axis=1) > 0.5) & (np.abs(v_x[:, 1]) > 1e-6)
         gy = (np.linalg.norm(v_y, axis=1) > 0.5) & (np.abs(v_y[:, 1]) > 1e-6)
-        sz = np.where(gx, np.sign(v_x[:, 1]), np.sign(v_y[:, 1]))
+        # an ambiguous straight section has no side of its own: it follows the other one
+        ax, ay = c_x == AMBIGUOUS, c_y == AMBIGUOUS
+        sz = np.where(gx & ~(ax & ~ay & gy), np.sign(v_x[:, 1]), np.sign(v_y[:, 1]))
+        v_x = np.where((ax & (np.sign(v_x[:, 1]) != sz))[:, None], -v_x, v_x)
+        v_y = np.where((ay & (np.sign(v_y[:, 1]) != sz))[:, None], -v_y, v_y)
         agree = ~(gx & gy) | (np.sign(v_x[:, 1]) == np.sign(v_y[:, 1]))
         ok = (gx | gy) & agree
         d3 = np.stack([np.where(gx, v_x[:, 0] / np.maximum(np.abs(v_x[:, 1]), 1e-6), 0.0),
@@ -213,7 +255,9 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
                        sz], axis=1)
         sel = noyaw[ok[noyaw]]
         direction[sel] = d3[sel]
-        pitch_case[noyaw] = np.where(gx[noyaw], c_x[noyaw], c_y[noyaw])
+        both_amb = (ax | ~gx) & (ay | ~gy)
+        pitch_case[noyaw] = np.where(both_amb[noyaw], AMBIGUOUS,
+                                     np.where(gx[noyaw] & ~ax[noyaw], c_x[noyaw], c_y[noyaw]))
     nrm = np.linalg.norm(direction, axis=1)
     direction = np.where(nrm[:, None] > 0, direction / np.maximum(nrm, 1e-12)[:, None], 0.0)
     return {"direction": direction, "yaw_case": yaw_case, "pitch_case": pitch_case}

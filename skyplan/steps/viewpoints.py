@@ -1,0 +1,405 @@
+"""`skyplan viewpoints`: best-coverage viewpoints from the fused voxel map (paper §3.2).
+
+Stages (timed separately in ``meta.timings_s``):
+
+1. **sampling** — stand-off d from the target GSD (clamped to [safety, max range]), sample
+   spacing from the footprint at d and the overlaps, an even Poisson-disk subset of the
+   fused surface cloud at that spacing;
+2. **direction** — shooting direction per sample: the paper's tangent circle
+   (:mod:`skyplan.geometry.tangent`) or the TSDF-gradient normal;
+3. **feasibility** — camera at P − d·direction; poses in unknown/occupied space, closer than
+   the safety distance, outside the altitude or gimbal limits, or with an occluded line of
+   sight are repaired (other distances within the GSD limit, directions rotated within
+   cones) or, failing that, counted as uncovered; a few tilted extra candidates per sample
+   widen the pool;
+4. **selection** — coverage pairs (frustum, unoccluded, incidence, GSD), then the smallest
+   greedy set with ≥ k views per coverable sample and a minimum parallax.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from skyplan.config import SkyplanConfig
+from skyplan.errors import InfeasibleError, InputError
+from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, write_viewpoints
+from skyplan.formats.voxels import FREE, VoxelMap, read_voxel_map
+from skyplan.geometry.angles import angles_from_direction, direction_from_angles
+from skyplan.geometry.multicover import greedy_multicover
+from skyplan.geometry.sampling import even_subsample
+from skyplan.geometry.tangent import CASES, tangent_directions
+from skyplan.geometry.visibility import line_of_sight, observations, raycasting_scene
+from skyplan.ui import info, track
+from skyplan.workspace import Workspace, file_digest
+
+SECTIONS = ("camera", "drone", "planning", "viewpoints", "seed")
+EPS_DEG = 1e-6
+
+
+@dataclass
+class ViewpointsResult:
+    viewpoints: ViewpointSet
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+# --- inputs --------------------------------------------------------------------------------
+def check_fuse_outputs(ws: Workspace) -> None:
+    """Missing or stale ``WS/voxels/`` (fuse manifest disagrees with the files) -> InputError."""
+    for p in (ws.surface, ws.voxel_mesh, ws.occupancy):
+        if not p.exists():
+            raise InputError("missing voxel map file", str(p), "run `skyplan fuse` first")
+    man = ws.read_manifest("fuse")
+    if man is None:
+        raise InputError("no fuse manifest: the voxel map is of unknown origin",
+                         str(ws.manifest_path("fuse")), "rerun `skyplan fuse`")
+    outs = man.get("outputs", {})
+    for p in (ws.surface, ws.voxel_mesh, ws.occupancy):
+        rel = ws.rel(p)
+        if rel not in outs or outs[rel] != file_digest(p):
+            raise InputError("stale voxel map: the file differs from what `skyplan fuse` wrote",
+                             str(p), "rerun `skyplan fuse`")
+
+
+def read_surface(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
+    """Points and unit normals of ``surface.ply``."""
+    import open3d as o3d
+
+    pcd = o3d.io.read_point_cloud(str(ws.surface))
+    pts = np.asarray(pcd.points, dtype=float)
+    if len(pts) == 0:
+        raise InputError("empty fused surface (no points)", str(ws.surface),
+                         "scan the scene (it saw no surface) and rerun `skyplan fuse`")
+    if not pcd.has_normals():
+        raise InputError("fused surface has no normals", str(ws.surface), "rerun `skyplan fuse`")
+    nrm = np.asarray(pcd.normals, dtype=float)
+    nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-12)[:, None]
+    ok = np.all(np.isfinite(pts), axis=1) & np.all(np.isfinite(nrm), axis=1)
+    return pts[ok], nrm[ok]
+
+
+def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
+    import open3d as o3d
+
+    m = o3d.io.read_triangle_mesh(str(path))
+    return np.asarray(m.vertices, float), np.asarray(m.triangles, np.int64)
+
+
+# --- stand-off and spacing -----------------------------------------------------------------
+def standoff(cfg: SkyplanConfig) -> dict[str, float]:
+    """d from the GSD clamped to [safety, max range]; spacing from footprint and overlaps."""
+    cam, pl, dr, vc = cfg.camera, cfg.planning, cfg.drone, cfg.viewpoints
+    d_gsd = cam.distance_for_gsd(pl.gsd_m)
+    d_lim = pl.gsd_max_factor * d_gsd                         # farthest range meeting the GSD
+    if vc.max_distance_m < dr.safety_distance_m:
+        raise InfeasibleError(
+            f"max stand-off {vc.max_distance_m} m is below the safety distance "
+            f"{dr.safety_distance_m} m", "viewpoints.max_distance_m", "raise it")
+    d = min(max(d_gsd, dr.safety_distance_m), vc.max_distance_m)
+    if d > d_lim + 1e-9:
+        raise InfeasibleError(
+            f"target GSD {pl.gsd_m * 1000:.3g} mm needs a stand-off of {d_gsd:.2f} m "
+            f"(at most {d_lim:.2f} m within gsd_max_factor), but the safety distance is "
+            f"{dr.safety_distance_m} m", "planning.gsd_m",
+            "raise planning.gsd_m or gsd_max_factor, lower drone.safety_distance_m, "
+            "or use a longer lens")
+    fw, fh = cam.footprint_m(d)
+    spacing = min(fw * (1 - pl.overlap_side), fh * (1 - pl.overlap_front))
+    return {"d_gsd_m": d_gsd, "distance_m": d, "gsd_m": cam.gsd_at(d), "range_limit_m": d_lim,
+            "footprint_w_m": fw, "footprint_h_m": fh, "spacing_m": spacing}
+
+
+# --- directions ----------------------------------------------------------------------------
+def _basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    ref = np.where((np.abs(u[:, 2]) < 0.9)[:, None], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
+    e1 = np.cross(ref, u)
+    e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    return e1, np.cross(u, e1)
+
+
+def rotate_in_cone(u: np.ndarray, beta_deg: float, phi: np.ndarray | float) -> np.ndarray:
+    """Directions tilted by ``beta_deg`` from ``u`` (M, 3) towards azimuth ``phi`` (rad)."""
+    e1, e2 = _basis(u)
+    b = math.radians(beta_deg)
+    phi = np.broadcast_to(np.asarray(phi, float), (len(u),))
+    return math.cos(b) * u + math.sin(b) * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+
+
+def clamp_pitch(u: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    h, p = angles_from_direction(u)
+    return direction_from_angles(h, np.clip(p, lo, hi))
+
+
+def inside_along(scene, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """True where the first hit along each ray is a back face (the origin is inside a solid)."""
+    import open3d as o3d
+
+    rays = np.concatenate([origins, dirs], axis=1).astype(np.float32)
+    res = scene.cast_rays(o3d.core.Tensor(rays))
+    hit = np.isfinite(res["t_hit"].numpy())
+    n = res["primitive_normals"].numpy()
+    return hit & (np.einsum("nc,nc->n", n, dirs) > 0)
+
+
+def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
+                        cfg: SkyplanConfig, scene) -> tuple[np.ndarray, dict[str, Any]]:
+    """Unit shooting directions (camera -> surface) of the samples ``dense[idx]``."""
+    vc = cfg.viewpoints
+    P = dense[idx]
+    stats: dict[str, Any] = {"method": cfg.planning.method}
+    if cfg.planning.method == "normal":
+        return -dense_n[idx], stats
+    half = 0.5 * (vc.section_thickness_m or 2.0 * cfg.planning.voxel_size_m)
+    res = tangent_directions(dense, P, vc.neighbor_radius_m, half, vc.section_points,
+                             vc.line_fit_neighbors, vc.min_section_points, vc.parallel_deg,
+                             vc.straight_radius_factor, dense_normals=dense_n,
+                             sample_normals=dense_n[idx])
+    u = res["direction"]
+    stats["yaw_cases"] = {CASES[k]: int((res["yaw_case"] == k).sum()) for k in CASES}
+    stats["pitch_cases"] = {CASES[k]: int((res["pitch_case"] == k).sum()) for k in CASES}
+    undefined = np.linalg.norm(u, axis=1) < 0.5
+    u[undefined] = -dense_n[idx][undefined]
+    stats["fallback_normal"] = int(undefined.sum())
+    # Side check against the fused mesh (deviation, see docs): a ray from P towards the
+    # camera must not hit a back face first (that would mean the camera side is inside the
+    # solid). Always applied where the centroid test had no answer (centroid on the line).
+    if scene is not None:
+        eps = 0.1 * cfg.planning.voxel_size_m
+        cam_in = inside_along(scene, P - eps * u, -u)
+        far_in = inside_along(scene, P + eps * u, u)
+        flip = cam_in & ~far_in
+    else:
+        flip = np.zeros(len(P), bool)
+    amb = (res["pitch_case"] == 3) | (res["yaw_case"] == 3)
+    if not vc.tangent_side_check:
+        flip &= amb
+    u[flip] = -u[flip]
+    stats["side_flips"] = int(flip.sum())
+    return u, stats
+
+
+# --- feasibility ---------------------------------------------------------------------------
+def feasible(cams: np.ndarray, targets: np.ndarray, dirs: np.ndarray, vm: VoxelMap, scene,
+             cfg: SkyplanConfig, tol: float, normals: np.ndarray | None = None,
+             clearance_out: np.ndarray | None = None) -> np.ndarray:
+    """Pose checks: altitude, gimbal, own-target incidence, free known space, safety
+    clearance, line of sight. ``clearance_out`` receives the clearance where computed."""
+    dr = cfg.drone
+    _, pitch = angles_from_direction(dirs)
+    ok = ((cams[:, 2] >= dr.min_altitude_m) & (cams[:, 2] <= dr.max_altitude_m)
+          & (pitch >= dr.gimbal_pitch_min_deg - EPS_DEG)
+          & (pitch <= dr.gimbal_pitch_max_deg + EPS_DEG))
+    if normals is not None:
+        cos_max = math.cos(math.radians(cfg.planning.incidence_max_deg)) - 1e-9
+        ok &= -np.einsum("nc,nc->n", dirs, normals) >= cos_max
+    i = np.flatnonzero(ok)
+    clr = vm.clearance(cams[i])
+    if clearance_out is not None:
+        clearance_out[i] = clr
+    ok[i] = (vm.state_at(cams[i]) == FREE) & (clr >= dr.safety_distance_m)
+    i = np.flatnonzero(ok)
+    ok[i] = line_of_sight(scene, cams[i], targets[i], tol)
+    return ok
+
+
+def repair_groups(cfg: SkyplanConfig, geo: dict[str, float]) -> list[tuple[float, float]]:
+    """(cone deg, distance factor) in order of preference; each group tries all azimuths."""
+    vc, dr = cfg.viewpoints, cfg.drone
+    facs = [f for f in vc.repair_distance_factors
+            if dr.safety_distance_m <= f * geo["distance_m"] <= geo["range_limit_m"] + 1e-9]
+    facs = sorted(set(facs), key=lambda f: abs(math.log(f)))
+    return [(beta, f) for beta in [0.0, *vc.repair_cone_deg] for f in facs]
+
+
+def place_poses(P: np.ndarray, Pn: np.ndarray, u: np.ndarray, cfg: SkyplanConfig,
+                geo: dict[str, float], vm: VoxelMap, scene, tol: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, int]]:
+    """Feasible base pose per sample (repairing where needed): cams, dirs, ok, counts.
+
+    Repairs go through (cone angle, distance factor) groups in order of preference; in a
+    group every azimuth is tried (the pitch clamped into the gimbal range) and the feasible
+    pose with the largest clearance wins.
+    """
+    dr, vc = cfg.drone, cfg.viewpoints
+    d = geo["distance_m"]
+    lo, hi = dr.gimbal_pitch_min_deg, dr.gimbal_pitch_max_deg
+    cams = P - d * u
+    dirs = u.copy()
+    ok = feasible(cams, P, u, vm, scene, cfg, tol, Pn)
+    n_primary = int(ok.sum())
+    todo = np.flatnonzero(~ok)
+    for beta, f in track(repair_groups(cfg, geo), "repairing poses"):
+        if len(todo) == 0:
+            break
+        n_az = 1 if beta == 0 else vc.repair_azimuths
+        best = np.full(len(todo), -np.inf)
+        bc, bw = np.zeros((len(todo), 3)), np.zeros((len(todo), 3))
+        for a in range(n_az):
+            w = rotate_in_cone(u[todo], beta, 2 * math.pi * a / n_az) if beta > 0 else u[todo]
+            w = clamp_pitch(w, lo, hi)
+            c = P[todo] - f * d * w
+            clr = np.full(len(todo), -np.inf)
+            good = feasible(c, P[todo], w, vm, scene, cfg, tol, Pn[todo], clr)
+            better = good & (clr > best)
+            best[better], bc[better], bw[better] = clr[better], c[better], w[better]
+        found = np.isfinite(best)
+        hit = todo[found]
+        cams[hit], dirs[hit], ok[hit] = bc[found], bw[found], True
+        todo = todo[~found]
+    return cams, dirs, ok, {"primary_feasible": n_primary,
+                            "repaired": int(ok.sum()) - n_primary,
+                            "no_feasible_pose": int((~ok).sum())}
+
+
+# --- the step ------------------------------------------------------------------------------
+def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
+         mesh: tuple[np.ndarray, np.ndarray], cfg: SkyplanConfig) -> ViewpointsResult:
+    """Plan viewpoints from in-memory inputs (used by the step and the benchmark)."""
+    vc, pl = cfg.viewpoints, cfg.planning
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    geo = standoff(cfg)
+    idx = even_subsample(dense, geo["spacing_m"], seed=cfg.seed, normals=dense_n)
+    P, Pn = dense[idx], dense_n[idx]
+    timings["sampling"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    scene = raycasting_scene(*mesh) if len(mesh[1]) else None
+    u, dstats = shooting_directions(dense, dense_n, idx, cfg, scene)
+    timings["direction"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    tol = vc.occlusion_tol_m or 0.5 * pl.voxel_size_m
+    cams, dirs, ok, fstats = place_poses(P, Pn, u, cfg, geo, vm, scene, tol)
+    # candidate pool: the base pose plus tilted extras
+    base = np.flatnonzero(ok)
+    pool_c, pool_d, pool_s = [cams[base]], [dirs[base]], [base]
+    if vc.pool_cone_views and vc.pool_cone_deg > 0 and len(base):
+        rng = np.random.default_rng(cfg.seed)
+        off = rng.random(len(base)) * 2 * np.pi
+        dist = np.linalg.norm(P[base] - cams[base], axis=1)
+        for a in range(vc.pool_cone_views):
+            w = rotate_in_cone(dirs[base], vc.pool_cone_deg,
+                               off + 2 * np.pi * a / vc.pool_cone_views)
+            c = P[base] - dist[:, None] * w
+            good = feasible(c, P[base], w, vm, scene, cfg, tol, Pn[base])
+            pool_c.append(c[good])
+            pool_d.append(w[good])
+            pool_s.append(base[good])
+    pool_c, pool_d, pool_s = (np.concatenate(x) for x in (pool_c, pool_d, pool_s))
+    timings["feasibility"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    heading, pitch = angles_from_direction(pool_d)
+    # the selection covers a finer even set of surface points than the view targets
+    if vc.cover_density > 1:
+        cidx = even_subsample(dense, geo["spacing_m"] / vc.cover_density, seed=cfg.seed + 1,
+                              normals=dense_n)
+    else:
+        cidx = idx
+    Q, Qn = dense[cidx], dense_n[cidx]
+    obs = observations(pool_c, heading, pitch, cfg.camera, Q, Qn, geo["range_limit_m"],
+                       pl.incidence_max_deg, scene, tol)
+    cap = np.bincount(obs.sample, minlength=len(Q))
+    if vc.selection == "multicover":
+        demand = np.minimum(cap, pl.min_views)
+        sel = greedy_multicover(obs.view, obs.sample, len(pool_c), len(Q), demand)
+        sel, n_par = _parallax_fix(obs, sel, len(pool_c), len(Q), vc.min_parallax_deg)
+    else:
+        sel, n_par = np.arange(len(pool_c)), 0
+    timings["selection"] = time.perf_counter() - t0
+
+    # report
+    chosen = np.zeros(len(pool_c), bool)
+    chosen[sel] = True
+    m = chosen[obs.view]
+    got = np.bincount(obs.sample[m], minlength=len(Q))
+    area = float(len(P)) * geo["spacing_m"] ** 2
+    fp = geo["footprint_w_m"] * geo["footprint_h_m"]
+    k = pl.min_views
+    vps = []
+    for new_id, j in enumerate(sel):
+        s = pool_s[j]
+        dist = float(np.linalg.norm(P[s] - pool_c[j]))
+        vps.append(Viewpoint(id=new_id, position=tuple(pool_c[j]), yaw_deg=float(heading[j]),
+                             pitch_deg=float(pitch[j]), target=tuple(P[s]), distance_m=dist,
+                             gsd_m=cfg.camera.gsd_at(dist), normal=tuple(Pn[s])))
+    stats = {
+        **{k_: round(v, 6) for k_, v in geo.items()},
+        "dense_points": int(len(dense)), "samples": int(len(P)),
+        **dstats, **fstats,
+        "pool": int(len(pool_c)), "selected": int(len(sel)), "parallax_added": int(n_par),
+        "cover_points": int(len(Q)),
+        "coverable_points": int((cap > 0).sum()),
+        "uncovered_points": int((cap == 0).sum()),
+        "below_k_capacity": int(((cap > 0) & (cap < k)).sum()),
+        "points_ge_k": int((got >= k).sum()),
+        "points_ge_k_frac_of_coverable": float((got >= k).sum() / max(1, (cap > 0).sum())),
+        "demand_met_frac": float((got >= np.minimum(cap, k)).mean()) if len(cap) else 1.0,
+        "surface_area_m2_est": round(area, 3),
+        "lower_bound_views_issue": round(area / (fp * (1 - pl.overlap_front)
+                                                 * (1 - pl.overlap_side)) * k, 1),
+        "lower_bound_views_k_cover": round(k * area / fp, 1),
+        "timings_s": {k_: round(v, 4) for k_, v in timings.items()},
+    }
+    vs = ViewpointSet(camera=cfg.camera, viewpoints=vps, source="skyplan", meta=stats)
+    return ViewpointsResult(viewpoints=vs, stats=stats)
+
+
+def _parallax_fix(obs, sel: np.ndarray, n_views: int, n_samples: int, min_deg: float
+                  ) -> tuple[np.ndarray, int]:
+    """Add views for samples whose selected rays all lie within ``min_deg`` of each other."""
+    if min_deg <= 0 or len(sel) == 0:
+        return sel, 0
+    chosen = np.zeros(n_views, bool)
+    chosen[sel] = True
+    m = chosen[obs.view]
+    s_sel, r_sel = obs.sample[m], obs.ray[m]
+    first = np.full((n_samples, 3), np.nan)
+    order = np.argsort(s_sel, kind="stable")
+    uniq, start = np.unique(s_sel[order], return_index=True)
+    first[uniq] = r_sel[order][start]
+    cos_min = math.cos(math.radians(min_deg))
+    c = np.einsum("nc,nc->n", r_sel, first[s_sel])
+    spread_ok = np.zeros(n_samples, bool)
+    np.logical_or.at(spread_ok, s_sel, c <= cos_min)
+    has = np.zeros(n_samples, bool)
+    has[uniq] = True
+    cand = ~chosen[obs.view] & has[obs.sample] & ~spread_ok[obs.sample]
+    c2 = np.einsum("nc,nc->n", obs.ray, np.nan_to_num(first[obs.sample]))
+    cand &= c2 <= cos_min
+    if not cand.any():
+        return sel, 0
+    dem = np.zeros(n_samples, np.int64)
+    dem[np.unique(obs.sample[cand])] = 1
+    add = greedy_multicover(obs.view[cand], obs.sample[cand], n_views, n_samples, dem)
+    return np.union1d(sel, add), int(len(add))
+
+
+def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ViewpointsResult:
+    """Plan ``WS/viewpoints.json`` (+ CSV) from ``WS/voxels/``."""
+    started = time.time()
+    cfg = cfg or ws.load_config()
+    check_fuse_outputs(ws)
+    standoff(cfg)                      # infeasible GSD fails before any heavy work
+    dense, dense_n = read_surface(ws)
+    vm = read_voxel_map(ws.occupancy)
+    mesh = read_mesh(ws.voxel_mesh)
+    res = plan(dense, dense_n, vm, mesh, cfg)
+    if not res.viewpoints.viewpoints:
+        raise InfeasibleError("no feasible viewpoint for any surface sample", str(ws.occupancy),
+                              "check the safety distance, altitude and gimbal limits")
+    write_viewpoints(ws.viewpoints, res.viewpoints, ws.viewpoints_csv)
+    ws.write_manifest("viewpoints", cfg, SECTIONS, [ws.surface, ws.voxel_mesh, ws.occupancy],
+                      [ws.viewpoints, ws.viewpoints_csv], started)
+    s = res.stats
+    info(f"{s['selected']} viewpoints (pool {s['pool']}, {s['samples']} samples, "
+         f"{s['no_feasible_pose']} without a feasible pose, "
+         f"{s['uncovered_points']} of {s['cover_points']} surface points unseen) "
+         f"at d = {s['distance_m']:.2f} m, "
+         f"GSD {s['gsd_m'] * 1000:.2f} mm, spacing {s['spacing_m']:.2f} m")
+    return res

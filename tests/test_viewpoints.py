@@ -1,0 +1,274 @@
+"""`skyplan viewpoints`: sampling, tangent-circle and normal directions, feasibility, selection."""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import tests.voxel_fixtures as vf
+from skyplan.config import SkyplanConfig
+from skyplan.formats.viewpoints import read_viewpoints
+from skyplan.geometry.angles import angles_from_direction, camera_rotation
+from skyplan.geometry.sampling import even_subsample, sample_mesh_area
+from skyplan.geometry.tangent import (
+    AMBIGUOUS,
+    AREA,
+    CIRCUMSCRIBED,
+    FEW,
+    INSCRIBED,
+    STRAIGHT,
+    tangent_directions,
+    tangent_directions_2d,
+)
+from skyplan.geometry.visibility import camera_rotations, raycasting_scene
+from skyplan.steps import viewpoints as vp
+from skyplan.workspace import Workspace
+
+# coarse settings: d = 8 m, spacing 2.2 m -> hundreds of samples on a pavilion-sized scene
+COARSE = {"planning": {"gsd_m": 0.00086, "voxel_size_m": 0.2, "overlap_front": 0.6,
+                       "overlap_side": 0.6, "occupancy_voxel_m": 0.5}}
+
+
+def coarse_cfg(**over) -> SkyplanConfig:
+    data = {k: dict(v) for k, v in COARSE.items()}
+    for sec, vals in over.items():
+        data.setdefault(sec, {}).update(vals)
+    return SkyplanConfig.model_validate(data)
+
+
+PAVILION = [vf.box((-3, -3, 0), (3, 3, 4)), vf.box((-4.5, -4.5, 4), (4.5, 4.5, 4.4))]
+
+
+def make_ws(tmp_path, solids, cfg, ground_half=21.0, name="ws"):
+    ws = Workspace(tmp_path / name)
+    ws.root.mkdir(parents=True)
+    ws.save_config(cfg)
+    mesh = vf.write_perfect_voxels(ws, solids, ground_half=ground_half, cfg=cfg)
+    return ws, mesh
+
+
+@pytest.fixture(scope="module")
+def pavilion(tmp_path_factory):
+    """One perfect-knowledge pavilion, planned with both methods (raw base poses + selected)."""
+    tmp = tmp_path_factory.mktemp("pav")
+    cfg = coarse_cfg()
+    ws, mesh = make_ws(tmp, PAVILION, cfg)
+    out = {"ws": ws, "mesh": mesh, "cfg": cfg}
+    for method in ("tangent", "normal"):
+        raw = coarse_cfg(planning={"method": method},
+                         viewpoints={"selection": "none", "pool_cone_views": 0})
+        out[("raw", method)] = vp.run(ws, raw).viewpoints
+        out[("sel", method)] = vp.run(ws, coarse_cfg(planning={"method": method})).viewpoints
+    return out
+
+
+# --- sampling ------------------------------------------------------------------------------
+@pytest.mark.parametrize("tilt", [0.0, 37.0, 90.0])
+def test_sample_spacing_matches_overlap_on_a_plane(tilt):
+    cfg = coarse_cfg()
+    cam, pl = cfg.camera, cfg.planning
+    geo = vp.standoff(cfg)
+    d = cam.distance_for_gsd(pl.gsd_m)
+    fw, fh = d * cam.sensor_width_mm / cam.focal_mm, d * cam.sensor_height_mm / cam.focal_mm
+    want = min(fw * (1 - pl.overlap_side), fh * (1 - pl.overlap_front))
+    assert geo["spacing_m"] == pytest.approx(want, rel=1e-9)
+    # a 40 m x 40 m plane tilted about x, dense random points (5 cm)
+    rng = np.random.default_rng(3)
+    uv = rng.random((640_000, 2)) * 40.0
+    a = math.radians(tilt)
+    e1, e2 = np.array([1.0, 0, 0]), np.array([0, math.cos(a), math.sin(a)])
+    pts = uv[:, :1] * e1 + uv[:, 1:] * e2
+    idx = even_subsample(pts, want, seed=1)
+    inner = np.all((uv[idx] > 8) & (uv[idx] < 32), axis=1)
+    spacing = math.sqrt(24.0 * 24.0 / inner.sum())
+    assert spacing == pytest.approx(want, rel=0.10)
+    nn = cKDTree(pts[idx]).query(pts[idx], k=2)[0][:, 1]
+    assert nn.min() > 0.6 * want                                  # no clumps
+    gap = cKDTree(pts[idx]).query(pts)[0]
+    assert gap.max() < 1.0 * want                                 # no gaps
+
+
+# --- tangent circle: analytic sections -----------------------------------------------------
+def test_degenerate_sections():
+    r = 1.0
+    t = np.linspace(-0.9, 0.9, 12)
+    line = np.stack([t, np.zeros_like(t)], 1)                     # straight section y = 0
+    blob = np.random.default_rng(0).random((12, 2)) - 0.5         # an area, not a curve
+    T = np.stack([line, line, line[:3].repeat(4, 0), blob])
+    T[:, 0] = [0.0, 0.0]
+    valid = np.ones((4, 12), bool)
+    valid[2, 3:] = False                                          # too few neighbours
+    P = np.zeros((4, 2))
+    A = np.array([[0.0, -5.0], [3.0, 0.0], [0.0, -5.0], [0.0, -5.0]])
+    u, case, _ = tangent_directions_2d(P, T, valid, A, r, 6, 5, 2.0, 25.0)
+    assert case.tolist() == [STRAIGHT, AMBIGUOUS, FEW, AREA]
+    assert np.allclose(u[0], [0.0, -1.0])        # looks towards the centroid side of the line
+    assert np.allclose(u[2], 0.0) and np.allclose(u[3], 0.0)
+
+
+def _wall_cloud(mesh, n=40_000, zlo=1.0, zhi=5.0):
+    pts, _, nrm, _ = sample_mesh_area(*mesh, n, seed=2)
+    return pts, nrm, (pts[:, 2] > zlo) & (pts[:, 2] < zhi) & (np.abs(nrm[:, 2]) < 0.1)
+
+
+def test_cylinder_is_inscribed_and_views_face_the_axis():
+    pts, nrm, wall = _wall_cloud(vf.cylinder(4.0, 6.0))
+    idx = np.flatnonzero(wall)[::40]
+    res = tangent_directions(pts, pts[idx], 1.0, 0.1, 24, 6, 5, 2.0, 25.0)
+    assert np.mean(res["yaw_case"] == INSCRIBED) > 0.95
+    to_axis = -pts[idx, :2] / np.linalg.norm(pts[idx, :2], axis=1)[:, None]
+    cos = np.einsum("nc,nc->n", res["direction"][:, :2], to_axis)
+    assert np.mean(cos > 0.99) > 0.95
+    assert np.abs(res["direction"][:, 2]).max() < 0.1            # vertical wall: pitch ~ 0
+
+
+def test_concave_arc_is_circumscribed():
+    """Inside of a half-ring courtyard wall: O lies beyond P from the centroid (AO > AP)."""
+    a = np.linspace(np.pi * 0.1, np.pi * 0.9, 4000)
+    z = np.random.default_rng(1).random(4000) * 4
+    pts = np.stack([8 * np.cos(a), 8 * np.sin(a), z], 1)          # arc around the origin
+    mid = np.flatnonzero((np.abs(a - np.pi / 2) < 0.3) & (z > 1) & (z < 3))[::10]
+    res = tangent_directions(pts, pts[mid], 1.0, 0.1, 24, 6, 5, 2.0, 25.0)
+    assert np.all(res["yaw_case"] == CIRCUMSCRIBED)
+    radial = pts[mid, :2] / 8.0                                   # from the centre O to P
+    assert np.min(np.einsum("nc,nc->n", res["direction"][:, :2], radial)) > 0.98
+
+
+def test_ring_courtyard_views_from_inside(tmp_path):
+    """Inner courtyard facade: cameras inside the courtyard looking out (circumscribed side).
+
+    The paper's centroid test alone calls a concentric courtyard wall inscribed (A = O); the
+    free-space side check corrects it; the normal method gets it directly.
+    """
+    cfg = coarse_cfg(viewpoints={"selection": "none", "pool_cone_views": 0})
+    ws, _ = make_ws(tmp_path, [vf.ring(9.0, 14.0, 5.0)], cfg, ground_half=24.0)
+    dense, dn = vp.read_surface(ws)
+    inner = np.flatnonzero((np.hypot(dense[:, 0], dense[:, 1]) < 9.05) & (dense[:, 2] > 1)
+                           & (dense[:, 2] < 4))[::50]
+    raw = tangent_directions(dense, dense[inner], 1.0, 0.2, 24, 6, 5, 2.0, 25.0)
+    assert np.mean(raw["yaw_case"] == INSCRIBED) > 0.9            # the documented limitation
+    for method in ("tangent", "normal"):
+        c = cfg.model_copy(update={"planning": cfg.planning.model_copy(
+            update={"method": method})})
+        vs = vp.run(ws, c).viewpoints
+        tgt = np.array([v.target for v in vs.viewpoints])
+        pos = vs.positions
+        m = (np.hypot(tgt[:, 0], tgt[:, 1]) < 9.2) & (tgt[:, 2] > 1) & (tgt[:, 2] < 4)
+        assert m.sum() >= 10
+        assert np.all(np.hypot(pos[m, 0], pos[m, 1]) < 9.0 - c.drone.safety_distance_m + 1e-6)
+        dirs = tgt[m] - pos[m]
+        radial = tgt[m, :2] / np.linalg.norm(tgt[m, :2], axis=1)[:, None]
+        hcos = np.einsum("nc,nc->n", dirs[:, :2], radial) / np.linalg.norm(dirs, axis=1)
+        assert np.median(hcos) > 0.9
+
+
+# --- poses on the pavilion -----------------------------------------------------------------
+def _select(vs, pred):
+    t = np.array([v.target for v in vs.viewpoints])
+    n = np.array([v.normal for v in vs.viewpoints])
+    return [v for v, ok in zip(vs.viewpoints, pred(t, n), strict=True) if ok]
+
+
+@pytest.mark.parametrize("method", ["tangent", "normal"])
+def test_plane_wall_yaw_is_minus_normal(pavilion, method):
+    ws, cfg = pavilion["ws"], coarse_cfg(planning={"method": method})
+    dense, dn = vp.read_surface(ws)
+    scene = raycasting_scene(*vp.read_mesh(ws.voxel_mesh))
+    idx = even_subsample(dense, 1.0, seed=0)
+    t = dense[idx]
+    checked = 0
+    idx = idx[np.abs(dn[idx, 2]) < 0.1]
+    t = dense[idx]
+    for axis in (0, 1):
+        for side in (-1.0, 1.0):
+            other = 1 - axis
+            m = ((np.abs(t[:, axis] - 3 * side) < 0.02) & (np.abs(t[:, other]) < 1.8)
+                 & (t[:, 2] > 1.1) & (t[:, 2] < 2.9))
+            u, _ = vp.shooting_directions(dense, dn, idx[m], cfg, scene)
+            normal = np.zeros(3)
+            normal[axis] = side
+            want, _ = angles_from_direction(-normal)
+            yaw, pitch = angles_from_direction(u)
+            assert np.all(np.abs((yaw - float(want) + 180) % 360 - 180) < 3)
+            assert np.all(np.abs(pitch) < 5)
+            checked += int(m.sum())
+    assert checked >= 12
+
+
+@pytest.mark.parametrize("method", ["tangent", "normal"])
+def test_flat_roof_pitch_is_nadir(pavilion, method):
+    vs = pavilion[("raw", method)]
+    # away from the roof edge by more than the section radius (the tangent circle rounds edges)
+    roof = _select(vs, lambda t, n: (n[:, 2] > 0.9) & (t[:, 2] > 4.3)
+                   & np.all(np.abs(t[:, :2]) < 3.3, axis=1))
+    assert len(roof) >= 3
+    pitch = np.array([v.pitch_deg for v in roof])
+    assert np.median(pitch) < -89.5 and pitch.max() < -85.0
+
+
+@pytest.mark.parametrize("method", ["tangent", "normal"])
+def test_eave_underside_looks_up_within_gimbal(pavilion, method):
+    vs = pavilion[("raw", method)]
+    cfg = pavilion["cfg"]
+    under = _select(vs, lambda t, n: (n[:, 2] < -0.9) & (np.abs(t[:, 2] - 4.0) < 0.05))
+    assert len(under) >= 3
+    for v in under:
+        assert 0 < v.pitch_deg <= cfg.drone.gimbal_pitch_max_deg + 1e-6
+        assert v.position[2] < 4.0                                   # below the eave
+        assert max(abs(v.position[0]), abs(v.position[1])) > 4.5     # outside the roof edge
+
+
+@pytest.mark.parametrize("method", ["tangent", "normal"])
+def test_selected_views_are_safe_and_cover(pavilion, method):
+    vs = pavilion[("sel", method)]
+    cfg = pavilion["cfg"]
+    mesh = pavilion["mesh"]
+    pos = vs.positions
+    sc = raycasting_scene(*mesh)
+    import open3d as o3d
+
+    dist = sc.compute_distance(o3d.core.Tensor(pos.astype(np.float32))).numpy()
+    inside = sc.compute_occupancy(o3d.core.Tensor(pos.astype(np.float32))).numpy()
+    assert dist.min() >= cfg.drone.safety_distance_m - 1e-3
+    assert not inside.any()
+    assert np.all(pos[:, 2] >= cfg.drone.min_altitude_m)
+    lim = cfg.planning.gsd_max_factor * cfg.planning.gsd_m
+    assert all(v.gsd_m <= lim for v in vs.viewpoints)
+    assert all(cfg.drone.gimbal_pitch_min_deg - 1e-6 <= v.pitch_deg
+               <= cfg.drone.gimbal_pitch_max_deg + 1e-6 for v in vs.viewpoints)
+    m = vs.meta
+    assert m["selected"] < m["pool"]
+    assert m["demand_met_frac"] == 1.0                # every point got min(k, capacity) views
+    assert m["points_ge_k_frac_of_coverable"] > 0.97
+    assert m["selected"] >= m["lower_bound_views_k_cover"] * 0.5
+
+
+def test_json_csv_twin_and_meta(pavilion):
+    ws = pavilion["ws"]
+    vs = read_viewpoints(ws.viewpoints)
+    rows = list(csv.DictReader(open(ws.viewpoints_csv)))
+    assert len(rows) == len(vs.viewpoints) > 0
+    for r, v in zip(rows, vs.viewpoints, strict=True):
+        assert int(r["id"]) == v.id
+        assert float(r["x"]) == pytest.approx(v.position[0], abs=1e-3)
+        assert float(r["yaw_deg"]) == pytest.approx(v.yaw_deg, abs=1e-2)
+    for key in ("distance_m", "gsd_m", "spacing_m", "samples", "no_feasible_pose",
+                "uncovered_points", "timings_s", "pool", "selected"):
+        assert key in vs.meta
+    # heading/pitch agree with position -> target
+    v = vs.viewpoints[0]
+    h, p = angles_from_direction(np.subtract(v.target, v.position))
+    assert abs(((float(h) - v.yaw_deg) + 180) % 360 - 180) < 0.01 or abs(v.pitch_deg) > 89.9
+    assert float(p) == pytest.approx(v.pitch_deg, abs=0.01)
+
+
+def test_camera_rotations_match_angles_module():
+    h = np.array([0.0, 33.0, 200.0, 359.0])
+    p = np.array([-90.0, -10.0, 0.0, 25.0])
+    R = camera_rotations(h, p)
+    for i in range(4):
+        assert np.allclose(R[i], camera_rotation(h[i], p[i]))
