@@ -20,6 +20,7 @@ from skyplan.ui import err_console, set_quiet
 COMMAND_MODULES = [
     "skyplan.cli.workspace",
     "skyplan.cli.viewpoints",
+    "skyplan.cli.pipeline",
 ]
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
