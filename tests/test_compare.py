@@ -79,6 +79,9 @@ def test_compare_table_json_markdown_plots(tmp_path):
     assert rows["flight time A"] == ["15.0 min", "—"]
     assert rows["GT covered, >= 3 views"] == ["71.0 %", "—"]
     assert rows["eave_underside: >= 3 views"] == ["5.0 %", "—"]
+    # structure = facade + eave underside (ground left out), area-weighted: (25 + 5) / 2
+    assert rows["structure, >= 3 views"] == ["15.0 %", "—"]
+    assert abs(wa["structure"]["frac_ge3"] - 0.15) < 1e-12 and wb["structure"] is None
     assert rows["images registered (SfM)"] == ["90", "—"]
     assert rows["error median"] == ["21.0 mm", "—"] and rows["F-score"] == ["0.866", "—"]
     assert "ground: >= 3 views" not in rows  # the key regions only (all are in the JSON)

@@ -50,6 +50,20 @@ class WorkspaceSummary:
     notes: list[str] = field(default_factory=list)
     heat: dict[str, Any] | None = field(default=None, repr=False)  # per-sample view counts
 
+    def structure(self) -> dict[str, float]:
+        """Area-weighted coverage of every labelled region but the ground and hidden ones
+        (the scene's structure: what a plan is for), from ``per_region``."""
+        from skyplan.scenes import HIDDEN_LABELS
+
+        regs = [v for k, v in self.per_region.items()
+                if k not in ("ground", *HIDDEN_LABELS) and v.get("area_m2")]
+        area = sum(v["area_m2"] for v in regs)
+        if not regs or area <= 0:
+            return {}
+        return {key: sum(v["area_m2"] * v[key] for v in regs) / area
+                for key in ("frac_ge1", "frac_ge3", "frac_h_ge3")
+                if all(v.get(key) is not None for v in regs)} | {"area_m2": area}
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "name": self.name, "path": self.path, "error": self.error, "source": self.source,
@@ -57,7 +71,8 @@ class WorkspaceSummary:
             "flight_length_m": self.flight_length_m, "makespan_s": self.makespan_s,
             "n_sorties": self.n_sorties, "drone_time_s": self.drone_time_s,
             "coverage": self.coverage, "coverage_source": self.coverage_source,
-            "per_region": self.per_region, "evaluation": self.evaluation,
+            "per_region": self.per_region, "structure": self.structure() or None,
+            "evaluation": self.evaluation,
             "histogram": self.histogram, "notes": self.notes,
         }
 
@@ -127,6 +142,12 @@ class CompareResult:
             row("GT covered, >= 1 view", cov("frac_ge1"), "pct"),
             row("GT covered, >= 3 views", cov("frac_ge3"), "pct"),
             row("GT reconstructable, h >= 3", cov("frac_h_ge3"), "pct"),
+        ]
+        st = lambda key: lambda w: w.structure().get(key)  # noqa: E731
+        out += [
+            row("structure, >= 1 view", st("frac_ge1"), "pct"),
+            row("structure, >= 3 views", st("frac_ge3"), "pct"),
+            row("structure, h >= 3", st("frac_h_ge3"), "pct"),
         ]
         for r in self._regions():
             out.append(row(f"{r}: >= 3 views", lambda w, r=r: w.per_region.get(r, {}).get(
@@ -304,7 +325,6 @@ def _coverage_part(ws: Workspace, s: WorkspaceSummary, vs, cfg) -> None:
         gt = (read_json(report, "coverage report").get("surfaces") or {}).get("gt")
     if gt is not None and current is not False:
         _set_coverage(s, gt, "report")
-        _heat_from(s, gt)
         return
     coverage_on_mesh = None
     if vs is not None and ws.gt_mesh.exists():
@@ -318,25 +338,23 @@ def _coverage_part(ws: Workspace, s: WorkspaceSummary, vs, cfg) -> None:
             s.notes.append("coverage report predates the current viewpoints")
         return
     v, t, labels, names = load_gt(ws)
-    res = coverage_on_mesh(v, t, labels, names, vs, cfg)
-    surf = res.get("gt", res) if isinstance(res, dict) else {}
-    _set_coverage(s, surf, "computed")
-    _heat_from(s, res)
+    res = coverage_on_mesh(v, t, labels, names, vs, cfg, return_samples=True)
+    samples = res.pop("_samples", None)
+    _set_coverage(s, res, "computed")
+    if samples is not None:
+        _heat_from(s, samples)
 
 
-def _heat_from(s: WorkspaceSummary, surf: dict) -> None:
-    """Keep per-sample positions and view counts for the heat-map, when the source has them."""
-    for pkey, ckey in (("sample_points", "sample_views"), ("points", "n_views"),
-                       ("samples", "views")):
-        if pkey in surf and ckey in surf:
-            try:
-                pts = np.asarray(surf[pkey], float).reshape(-1, 3)
-                cnt = np.asarray(surf[ckey], float).reshape(-1)
-            except (TypeError, ValueError):
-                continue
-            if len(pts) == len(cnt) and len(pts):
-                s.heat = {"points": pts, "views": cnt}
-                return
+def _heat_from(s: WorkspaceSummary, samples: dict) -> None:
+    """Keep per-sample positions and view counts (above the ground) for the heat-map."""
+    try:
+        pts = np.asarray(samples["points"], float).reshape(-1, 3)
+        cnt = np.asarray(samples["count"], float).reshape(-1)
+    except (KeyError, TypeError, ValueError):
+        return
+    keep = pts[:, 2] > 0.02  # the structure, not the ground (z = 0) or the hidden base
+    if len(pts) == len(cnt) and keep.any():
+        s.heat = {"points": pts[keep], "views": cnt[keep]}
 
 
 def _eval_part(ws: Workspace, s: WorkspaceSummary) -> None:
