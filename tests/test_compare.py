@@ -26,7 +26,9 @@ def _routes() -> Routes:
 
 def _evaluated_ws(tmp: Path) -> Path:
     root = tmp / "lawn"
-    run_cli("init", root, check=True)
+    cfg = tmp / "small.yaml"
+    cfg.write_text("viewpoints:\n  coverage_samples: 3000\n")  # keep recomputed coverage quick
+    run_cli("init", root, "--config", cfg, check=True)
     write_box_scene(root)
     run_cli("baseline", root, "-p", "lawnmower", check=True)
     ws = Workspace(root)
