@@ -91,6 +91,13 @@ def test_lawnmower_spacing_gsd_and_overlap(tmp_path):
     cam, pl = cfg.camera, cfg.planning
     assert vs.source == "lawnmower" and (root / "viewpoints.csv").exists()
     assert (root / "manifests" / "baseline.json").exists()
+    from skyplan.steps.baseline import baseline_pattern, run
+    from skyplan.workspace import Workspace
+
+    ws = Workspace(root)
+    assert baseline_pattern(ws) == "lawnmower"
+    assert run(ws, cfg).pattern == "lawnmower"  # reuses the recorded pattern
+    assert ws.is_fresh("baseline", cfg)
     assert np.allclose([v.pitch_deg for v in vs.viewpoints], -90.0)
     pos = vs.positions
     # altitude gives the stated GSD on the roof: GSD = (z - roof) * pixel pitch / f
@@ -272,3 +279,11 @@ def test_bad_input(tmp_path):
     proc = run_cli("baseline", tmp_path / "nowhere", "-p", "lawnmower")
     assert proc.returncode == 2 and "not a skyplan workspace" in proc.stderr
     assert not (empty / "viewpoints.json").exists()
+    # a viewpoints.json not written by `baseline` is not a baseline's
+    from skyplan.steps.baseline import baseline_pattern
+    from skyplan.workspace import Workspace
+
+    assert run_cli("baseline", root, "-p", "orbit").returncode == 0
+    vp = root / "viewpoints.json"
+    vp.write_text(vp.read_text().replace('"orbit"', '"skyplan"'))
+    assert baseline_pattern(Workspace(root)) is None

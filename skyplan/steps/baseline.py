@@ -269,9 +269,33 @@ def to_viewpoints(poses: pat.PatternPoses, keep: np.ndarray, geo: SceneGeometry,
     return ViewpointSet(camera=cfg.camera, viewpoints=vps, source=pattern, meta=meta)
 
 
-def run(ws: Workspace, cfg: SkyplanConfig, pattern: str) -> BaselineResult:
-    """Generate a baseline pattern over the workspace's scene and write viewpoints.json/.csv."""
+def baseline_pattern(ws: Workspace) -> str | None:
+    """The pattern when the workspace's current ``viewpoints.json`` was written by `skyplan
+    baseline` (its manifest records that file's digest), else None — so a chain runner can
+    tell a baseline workspace from a planned one and not overwrite its viewpoints."""
+    from skyplan.workspace import file_digest
+
+    man = ws.read_manifest("baseline")
+    if not man or not ws.viewpoints.exists():
+        return None
+    if man.get("outputs", {}).get(ws.rel(ws.viewpoints)) != file_digest(ws.viewpoints):
+        return None
+    return man.get("pattern")
+
+
+def run(ws: Workspace, cfg: SkyplanConfig, pattern: str | None = None) -> BaselineResult:
+    """Generate a baseline pattern over the workspace's scene and write viewpoints.json/.csv.
+
+    Without ``pattern``, the one recorded by the workspace's last `skyplan baseline` is reused
+    (so a chain runner can rerun the step with ``run(ws, cfg)``).
+    """
     started = time.time()
+    if pattern is None:
+        man = ws.read_manifest("baseline")
+        pattern = man.get("pattern") if man else None
+        if pattern is None:
+            raise InputError("no baseline pattern given or recorded", str(ws.root),
+                             f"pass --pattern ({' | '.join(PATTERNS)})")
     if pattern not in PATTERNS:
         raise InputError(f"unknown pattern '{pattern}'", "--pattern",
                          f"use one of {list(PATTERNS)}")
