@@ -48,7 +48,7 @@ class WorkspaceSummary:
     evaluation: dict[str, Any] | None = None
     histogram: dict[str, list[float]] | None = None
     notes: list[str] = field(default_factory=list)
-    heat: dict[str, Any] | None = field(default=None, repr=False)  # per-sample view counts
+    heat: dict[str, Any] | None = field(default=None, repr=False)  # heat-map cache
 
     def structure(self) -> dict[str, float]:
         """Area-weighted coverage of every labelled region but the ground and hidden ones
@@ -338,23 +338,7 @@ def _coverage_part(ws: Workspace, s: WorkspaceSummary, vs, cfg) -> None:
             s.notes.append("coverage report predates the current viewpoints")
         return
     v, t, labels, names = load_gt(ws)
-    res = coverage_on_mesh(v, t, labels, names, vs, cfg, return_samples=True)
-    samples = res.pop("_samples", None)
-    _set_coverage(s, res, "computed")
-    if samples is not None:
-        _heat_from(s, samples)
-
-
-def _heat_from(s: WorkspaceSummary, samples: dict) -> None:
-    """Keep per-sample positions and view counts (above the ground) for the heat-map."""
-    try:
-        pts = np.asarray(samples["points"], float).reshape(-1, 3)
-        cnt = np.asarray(samples["count"], float).reshape(-1)
-    except (KeyError, TypeError, ValueError):
-        return
-    keep = pts[:, 2] > 0.02  # the structure, not the ground (z = 0) or the hidden base
-    if len(pts) == len(cnt) and keep.any():
-        s.heat = {"points": pts[keep], "views": cnt[keep]}
+    _set_coverage(s, coverage_on_mesh(v, t, labels, names, vs, cfg), "computed")
 
 
 def _eval_part(ws: Workspace, s: WorkspaceSummary) -> None:

@@ -48,8 +48,9 @@ def plot_errors(summaries, path: Path) -> Path | None:
 
 
 def heat_data(summary, n: int = HEAT_SAMPLES) -> dict | None:
-    """Per-sample view counts of a workspace's viewpoints on its ground truth (structure only):
-    from the coverage step when it provided them, else the independent visibility count."""
+    """Per-sample view counts of a workspace's viewpoints on its ground-truth structure (not the
+    ground), by the independent count of ``skyplan.geometry.viewcount`` — the same samples for
+    every workspace of the scene (seeded by ``cfg.seed``)."""
     if summary.heat is not None:
         return summary.heat
     from skyplan.formats.viewpoints import read_viewpoints
@@ -83,32 +84,39 @@ def heat_data(summary, n: int = HEAT_SAMPLES) -> dict | None:
 
 
 def plot_coverage(summaries, path: Path) -> Path | None:
-    """One 3D heat-map per workspace: ground-truth samples coloured by the number of views."""
+    """Heat-maps side by side: ground-truth structure samples coloured by their number of views,
+    seen from above (south-west) and from below (north-east, where eave undersides show)."""
     data = [(s, heat_data(s)) for s in summaries]
     data = [(s, h) for s, h in data if h is not None]
     if not data:
         return None
     plt = _mpl()
     k = len(data)
-    fig = plt.figure(figsize=(4.2 * k, 4.4))
+    fig = plt.figure(figsize=(4.6 * k + 1.2, 8.4))
     vmax = 6
     sc = None
     for i, (s, h) in enumerate(data):
-        ax = fig.add_subplot(1, k, i + 1, projection="3d")
         p, c = h["points"], np.minimum(h["views"], vmax)
-        sc = ax.scatter(p[:, 0], p[:, 1], p[:, 2], c=c, cmap="inferno", vmin=0, vmax=vmax, s=2,
-                        linewidths=0)
-        ax.set_title(f"{s.name}\n{s.source or '?'}: {int(np.mean(h['views'] >= 3) * 100)} % "
-                     ">= 3 views", fontsize=9)
-        ax.view_init(elev=20, azim=-60)
-        ax.set_box_aspect(np.ptp(p, axis=0) + 1e-6)
-        ax.set_axis_off()
+        for row, (elev, azim, label) in enumerate(((25, -60, "from above"),
+                                                   (-20, 120, "from below"))):
+            ax = fig.add_subplot(2, k, row * k + i + 1, projection="3d")
+            sc = ax.scatter(p[:, 0], p[:, 1], p[:, 2], c=c, cmap="inferno", vmin=0, vmax=vmax,
+                            s=3, linewidths=0, depthshade=False)
+            ax.view_init(elev=elev, azim=azim)
+            ax.set_box_aspect(np.ptp(p, axis=0) + 1e-6, zoom=1.3)
+            ax.set_axis_off()
+            if row == 0:
+                ax.set_title(f"{s.name} ({s.source or '?'})\n"
+                             f"{100 * np.mean(h['views'] >= 3):.0f} % of the structure with "
+                             ">= 3 views", fontsize=9)
+            else:
+                ax.set_title(label, fontsize=8)
     if sc is not None:
-        cb = fig.colorbar(sc, ax=fig.axes, shrink=0.6, pad=0.02)
+        cb = fig.colorbar(sc, ax=fig.axes, shrink=0.5, pad=0.02)
         cb.set_label(f"views (capped at {vmax})")
     from skyplan.workspace import atomic_path
 
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+        fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
     return path
