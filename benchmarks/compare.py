@@ -110,7 +110,13 @@ def share_map(src: Path, dst: Path) -> None:
             shutil.copy(m, dst / "manifests" / m.name)
 
 
-def _chain(ws: Path, plan: str, until: str, airports=None) -> dict:
+def _done(ws: Path, step: str) -> bool:
+    """A step already ran in this workspace (its manifest exists) — for --resume."""
+    return (ws / "manifests" / f"{step}.json").exists() or (
+        step == "validate" and (ws / "validation.json").exists())
+
+
+def _chain(ws: Path, plan: str, until: str, airports=None, resume: bool = False) -> dict:
     steps = [("baseline", ["--pattern", plan])] if plan != "skyplan" else [
         (s, []) for s in SKYPLAN]
     stop = SHARED.index(until) + 1 if until in SHARED else len(SHARED)
@@ -125,6 +131,9 @@ def _chain(ws: Path, plan: str, until: str, airports=None) -> dict:
         if log and any(v["status"] in ("missing", "failed") for k, v in log.items()
                        if k not in OPTIONAL and isinstance(v, dict)):
             log[name] = {"status": "not run"}
+            continue
+        if resume and _done(ws, name):
+            log[name] = {"status": "ok", "cached": True}
             continue
         t0 = time.time()
         proc = _cli(name, ws, *extra)
@@ -146,6 +155,8 @@ def main() -> None:
     ap.add_argument("--gsd", type=float, default=0.001, help="target GSD (m) of every plan")
     ap.add_argument("--until", default="evaluate", choices=SHARED, help="last shared step")
     ap.add_argument("--work", type=Path, default=ROOT / "work" / "bench-compare")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep existing workspaces and skip the steps they already ran")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "compare.json")
     args = ap.parse_args()
 
@@ -163,23 +174,24 @@ def main() -> None:
         paths = []
         for plan in plans:
             ws = args.work / scene / plan
-            if ws.exists():
+            fresh = not (args.resume and (ws / "skyplan.yaml").exists())
+            if fresh and ws.exists():
                 import shutil
 
                 shutil.rmtree(ws)
-            proc = _cli("init", ws, "--config", cfg_file, "--scene", scene)
-            if proc.returncode != 0:
+            proc = _cli("init", ws, "--config", cfg_file, "--scene", scene) if fresh else None
+            if proc is not None and proc.returncode != 0:
                 entry["steps"][plan] = {"init": {"status": "failed",
                                                  "error": proc.stderr.strip()}}
                 continue
             print(f"[{scene}] {plan} ...", flush=True)
             airports = None
-            if plan != "skyplan":
+            if plan != "skyplan" and fresh:
                 share_map(args.work / scene / "skyplan", ws)
                 airports = entry["steps"].get("skyplan", {}).get("airports")
                 if airports:
                     set_airports(ws, airports)
-            entry["steps"][plan] = _chain(ws, plan, args.until, airports)
+            entry["steps"][plan] = _chain(ws, plan, args.until, airports, args.resume)
             paths.append(ws)
         out_json = args.work / scene / "compare.json"
         md = args.out.parent / f"compare_{scene}.md"
