@@ -113,18 +113,38 @@ def geometry_from_mesh(vertices: np.ndarray, triangles: np.ndarray, thr: float,
                          cast=mesh_cast_fn(scene))
 
 
+def _structure_voxels(vm, occ_mask: np.ndarray, thr: float) -> tuple[np.ndarray, int]:
+    """Centres of the occupied voxels above the ground threshold that form the scene's
+    structure: 26-connected clusters of at least 1 % of the largest (and 8 voxels); smaller
+    clusters are fusion noise (stray depth far from the scan) and would inflate the footprint.
+    Returns the centres and the number of stray voxels left out."""
+    from scipy import ndimage
+
+    z = vm.origin[2] + np.arange(vm.shape[2]) * vm.voxel_size
+    high = occ_mask & (z > GROUND_Z + thr)[None, None, :]
+    lab, n = ndimage.label(high, structure=np.ones((3, 3, 3), bool))
+    if n == 0:
+        return np.zeros((0, 3)), 0
+    sizes = np.bincount(lab.ravel())[1:]
+    keep = np.flatnonzero(sizes >= max(8, 0.01 * sizes.max())) + 1
+    mask = np.isin(lab, keep)
+    return vm.centers(np.argwhere(mask)), int(high.sum() - mask.sum())
+
+
 def _voxel_geometry(ws: Workspace, thr: float) -> SceneGeometry:
     from scipy.spatial import cKDTree
 
     from skyplan.formats.voxels import OCCUPIED, read_voxel_map
 
     vm = read_voxel_map(ws.occupancy)
-    occ = vm.centers(np.argwhere(vm.state == OCCUPIED))
+    occ_mask = vm.state == OCCUPIED
+    occ = vm.centers(np.argwhere(occ_mask))
     if len(occ) == 0:
         raise InputError("occupancy grid has no occupied voxel", str(ws.occupancy),
                          "rerun `skyplan fuse` on a scan that sees the scene")
     half = 0.5 * vm.voxel_size
-    lo, hi, top = _structure_box(occ, thr, str(ws.occupancy))
+    struct, stray = _structure_voxels(vm, occ_mask, thr)
+    lo, hi, top = _structure_box(struct if len(struct) else occ, thr, str(ws.occupancy))
     tree = cKDTree(occ)
     glo, ghi = vm.bounds
 
@@ -157,7 +177,8 @@ def _voxel_geometry(ws: Workspace, thr: float) -> SceneGeometry:
 
     return SceneGeometry(source="voxels", footprint_min=lo - half, footprint_max=hi + half,
                          top_z=top + half, ground_z=GROUND_Z, clearance=clearance, cast=cast,
-                         inputs=inputs, notes={"grid_min": glo.tolist(), "grid_max": ghi.tolist()})
+                         inputs=inputs, notes={"grid_min": glo.tolist(), "grid_max": ghi.tolist(),
+                                               "stray_voxels_ignored": stray})
 
 
 def load_geometry(ws: Workspace, cfg: SkyplanConfig) -> SceneGeometry:
@@ -331,6 +352,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, pattern: str | None = None) -> Baseli
         glo, ghi = np.asarray(geo.notes["grid_min"]), np.asarray(geo.notes["grid_max"])
         kp = poses.positions[keep]
         meta["outside_map"] = int(np.any((kp < glo) | (kp > ghi), axis=1).sum())
+        meta["stray_voxels_ignored"] = geo.notes["stray_voxels_ignored"]
     vs = to_viewpoints(poses, keep, geo, cfg, pattern, meta)
     write_viewpoints(ws.viewpoints, vs, ws.viewpoints_csv)
     ws.write_manifest("baseline", cfg, ("camera", "drone", "planning", "baseline"), geo.inputs,
