@@ -86,10 +86,20 @@ def box_voxels(voxel: float = 0.5, half: float = 20.0, top: float = 12.0, **kw):
                     voxel_size=voxel)
 
 
-def write_box_voxels(root: str | Path, voxel: float = 0.5, **kw) -> None:
-    from skyplan.formats.voxels import write_voxel_map
+def write_box_voxels(root: str | Path, voxel: float = 0.5, strays: int = 0, **kw) -> None:
+    """Write the box's occupancy grid; ``strays`` isolated occupied voxels (fusion noise) are
+    sprinkled on the far ground, 0.5-1 m up."""
+    from skyplan.formats.voxels import OCCUPIED, esdf_from_state, write_voxel_map
     from skyplan.workspace import Workspace
 
     ws = Workspace(root)
     ws.voxels_dir.mkdir(parents=True, exist_ok=True)
-    write_voxel_map(ws.occupancy, box_voxels(voxel, **kw))
+    vm = box_voxels(voxel, **kw)
+    if strays:
+        rng = np.random.default_rng(5)
+        ang = rng.uniform(0, 2 * np.pi, strays)
+        pts = np.column_stack([15 * np.cos(ang), 15 * np.sin(ang), rng.uniform(0.5, 1.0, strays)])
+        idx, _ = vm.to_index(pts)
+        vm.state[idx[:, 0], idx[:, 1], idx[:, 2]] = OCCUPIED
+        vm.esdf = esdf_from_state(vm.state, vm.voxel_size)
+    write_voxel_map(ws.occupancy, vm)

@@ -22,7 +22,7 @@ TOP = 3.4  # roof top of the box building (wall 3.0 + roof slab 0.4)
 
 
 def _make_ws(tmp: Path, name: str, baseline: dict | None = None, drone: dict | None = None,
-             voxels: bool = False) -> Path:
+             voxels: bool = False, strays: int = 0) -> Path:
     root = tmp / name
     cfg = {"planning": {"gsd_m": GSD}, "baseline": baseline or {}, "drone": drone or {}}
     cfg_file = tmp / f"{name}.yaml"
@@ -30,7 +30,7 @@ def _make_ws(tmp: Path, name: str, baseline: dict | None = None, drone: dict | N
     run_cli("init", root, "--config", cfg_file, check=True)
     write_box_scene(root)
     if voxels:
-        write_box_voxels(root)
+        write_box_voxels(root, strays=strays)
     return root
 
 
@@ -246,7 +246,7 @@ def test_all_poses_above_ceiling_is_an_error_without_output(tmp_path):
 
 
 def test_voxel_map_geometry_is_used_when_present(tmp_path):
-    root = _make_ws(tmp_path, "vox", voxels=True)
+    root = _make_ws(tmp_path, "vox", voxels=True, strays=6)
     assert run_cli("baseline", root, "-p", "lawnmower").returncode == 0
     vs = read_viewpoints(root / "viewpoints.json")
     assert vs.meta["geometry"] == "voxels"
@@ -255,6 +255,7 @@ def test_voxel_map_geometry_is_used_when_present(tmp_path):
     assert np.allclose(vs.meta["footprint_min"], [-5.2, -4.2], atol=0.5)
     assert np.allclose(vs.meta["footprint_max"], [5.2, 4.2], atol=0.5)
     assert vs.meta["roof_top_z"] == pytest.approx(TOP, abs=0.5)
+    assert vs.meta["stray_voxels_ignored"] == 6  # isolated fusion noise does not widen the grid
     # targets: first hit of the optical axis on the voxel map (roof or ground)
     tz = np.array([v.target[2] for v in vs.viewpoints])
     assert np.all((np.abs(tz - TOP) < 0.6) | (np.abs(tz) < 0.6))
