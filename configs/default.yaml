@@ -70,6 +70,21 @@ scan:
   spacing_m: 3.0
 fuse:
   block_resolution: 8
+  block_count: 20000
+  weighting: stereo
+  noise_floor_voxels: 0.5
+  min_incidence_weight: 0.1
+  normal_window_px: 5
+  weight_threshold: 0.05
+  carve_stride_px: 2
+  carve_step_voxels: 0.5
+  surface_margin_voxels: 1.0
+  carve_sigma: 2.0
+  no_return_carve_m: null
+  no_return_erode_px: 2
+  occupancy_weight_threshold: 1.0e-06
+  border_voxels: 2
+  max_grid_voxels: 300000000
 viewpoints:
   neighbor_radius_m: 1.0
 routing:
@@ -86,4 +101,3 @@ evaluate:
   threshold_m: 0.1
 baseline:
   oblique_tilt_deg: 45.0
-

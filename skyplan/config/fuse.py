@@ -2,12 +2,67 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field
 
 from skyplan.config.base import Section
 
 
 class FuseConfig(Section):
-    """TSDF integration settings (voxel size and truncation live in `planning`)."""
+    """TSDF integration and occupancy settings (voxel sizes and truncation live in `planning`)."""
 
-    block_resolution: int = Field(8, ge=4, le=32, description="voxels per block side")
+    block_resolution: int = Field(8, ge=4, le=32, description="TSDF voxels per block side")
+    block_count: int = Field(
+        20000, ge=100, description="initial TSDF block capacity (the hash map grows as needed)"
+    )
+    weighting: Literal["stereo", "unit"] = Field(
+        "stereo",
+        description="TSDF observation weights: 'stereo' = inverse stereo depth variance x "
+        "incidence cosine (paper 3.1); 'unit' = Open3D's plain running average",
+    )
+    noise_floor_voxels: float = Field(
+        0.5, gt=0, description="depth noise floor (TSDF voxels) added to the stereo noise "
+        "sigma_z = z^2 sigma_d / (f b); a pixel at the floor gets weight 1",
+    )
+    min_incidence_weight: float = Field(
+        0.1, gt=0, le=1, description="lowest incidence factor (cosine) a grazing pixel keeps"
+    )
+    normal_window_px: int = Field(
+        5, ge=1, le=31, description="box window (pixels) smoothing depth before the "
+        "finite-difference normals that give the incidence angle",
+    )
+    weight_threshold: float = Field(
+        0.05, ge=0, description="minimum accumulated weight of a TSDF voxel for the surface "
+        "and mesh extraction",
+    )
+    carve_stride_px: int = Field(
+        2, ge=1, le=16, description="every n-th pixel (both axes) casts a carving ray"
+    )
+    carve_step_voxels: float = Field(
+        0.5, gt=0, le=2, description="sample spacing along carving rays, in occupancy voxels"
+    )
+    surface_margin_voxels: float = Field(
+        1.0, ge=0, description="carving stops this many occupancy voxels before the hit"
+    )
+    carve_sigma: float = Field(
+        2.0, ge=0, description="carving also stops this many stereo sigma_z before the hit"
+    )
+    no_return_carve_m: float | None = Field(
+        None, ge=0, description="pixels without depth (0) and beyond range carve free space "
+        "up to this range; default (null): scanner.max_range_m; 0 disables",
+    )
+    no_return_erode_px: int = Field(
+        2, ge=0, le=16, description="a pixel without depth carves as no-return only when every "
+        "pixel within this many pixels has no depth either (isolated dropouts do not carve)",
+    )
+    occupancy_weight_threshold: float = Field(
+        1e-6, ge=0, description="surface with at least this TSDF weight (but below "
+        "weight_threshold) stops carving and keeps its voxels unknown: a weak obstacle",
+    )
+    border_voxels: int = Field(
+        2, ge=1, le=50, description="unknown border around everything observed, in voxels"
+    )
+    max_grid_voxels: int = Field(
+        300_000_000, ge=1000, description="refuse occupancy grids larger than this"
+    )

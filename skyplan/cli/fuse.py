@@ -1,0 +1,32 @@
+"""`skyplan fuse`: depth frames into the TSDF voxel map and the planning occupancy grid."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from skyplan.ui import info
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def fuse(
+        workspace: Path = typer.Argument(..., help="workspace folder (with scan/)"),
+    ) -> None:
+        """Fuse WS/scan/ into WS/voxels/ (TSDF, surface, mesh, occupancy + ESDF)."""
+        from skyplan.steps import fuse as step
+        from skyplan.workspace import Workspace
+
+        ws = Workspace(workspace)
+        r = step.run(ws)
+        lo = ", ".join(f"{x:.2f}" for x in r.bounds_min)
+        hi = ", ".join(f"{x:.2f}" for x in r.bounds_max)
+        info(f"fused {r.frames} frames ({r.valid_pixels} depth pixels) into "
+             f"{r.tsdf_voxels} TSDF voxels in {r.tsdf_blocks} blocks")
+        info(f"surface: {r.surface_points} points, mesh {r.mesh_triangles} triangles, "
+             f"{r.surface_area_m2:.1f} m2")
+        info(f"occupancy grid {'x'.join(map(str, r.grid_shape))} over [{lo}] .. [{hi}] m: "
+             f"{r.unknown_fraction:.1%} unknown, {r.free_fraction:.1%} free, "
+             f"{r.occupied_fraction:.2%} occupied")
+        info(f"wrote {ws.rel(ws.voxels_dir)}/: " + ", ".join(p.name for p in r.outputs))

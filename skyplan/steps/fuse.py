@@ -1,0 +1,267 @@
+"""`skyplan fuse`: depth frames -> weighted TSDF, surface, mesh and planning occupancy grid.
+
+Reads ``WS/scan/`` and writes, all at once (a failure leaves the previous ``WS/voxels/``):
+
+- ``tsdf.npz``: the Open3D ``VoxelBlockGrid`` (``tsdf``, ``weight``), ``VoxelBlockGrid.load``;
+- ``surface.ply``: zero-crossing points with outward unit normals (TSDF gradient);
+- ``mesh.ply``: marching-cubes triangle mesh of the surface;
+- ``occupancy.npz``: free / occupied / unknown grid with its ESDF (``formats/voxels.py``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+from scipy import ndimage
+
+from skyplan.config import SkyplanConfig
+from skyplan.errors import InputError
+from skyplan.formats.scan import ScanSet, read_scan
+from skyplan.formats.voxels import UNKNOWN, VoxelMap, esdf_from_state, write_voxel_map
+from skyplan.geometry.occupancy import OccupancyGrid, triangle_samples
+from skyplan.geometry.tsdf import WeightedTSDF, observation_weights, stereo_sigma
+from skyplan.ui import track
+from skyplan.workspace import Workspace, atomic_dir
+
+
+@dataclass
+class FuseResult:
+    frames: int
+    valid_pixels: int
+    tsdf_blocks: int
+    tsdf_voxels: int
+    surface_points: int
+    mesh_triangles: int
+    surface_area_m2: float
+    bounds_min: list[float]
+    bounds_max: list[float]
+    grid_shape: list[int]
+    unknown_fraction: float
+    free_fraction: float
+    occupied_fraction: float
+    timings_s: dict[str, float] = field(default_factory=dict)
+    outputs: list[Path] = field(default_factory=list)
+
+
+@dataclass
+class _CarveFrame:
+    """What carving needs of a frame: its pose, intrinsics and subsampled depth."""
+
+    T: np.ndarray
+    K: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    depth: np.ndarray  # (n,) z-depth of subsampled pixels; 0 = no return, -1 = dropout
+
+
+def depth_limit(cfg: SkyplanConfig, scan: ScanSet) -> float:
+    """Farthest depth used: the scanner's max range, or the scan's own, whichever is nearer."""
+    return float(min(cfg.scanner.max_range_m, scan.max_depth_m))
+
+
+def no_return_range(cfg: SkyplanConfig) -> float:
+    nr = cfg.fuse.no_return_carve_m
+    return float(cfg.scanner.max_range_m if nr is None else nr)
+
+
+def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = True,
+                     progress: bool = True) -> tuple[WeightedTSDF, list[_CarveFrame], dict]:
+    """Fuse every frame of ``scan``; returns the TSDF, carving rays and pixel statistics."""
+    pl, fu, sc = cfg.planning, cfg.fuse, cfg.scanner
+    dmax = depth_limit(cfg, scan)
+    tsdf = WeightedTSDF(pl.voxel_size_m, pl.truncation_voxels, fu.block_resolution,
+                        fu.block_count, dmax)
+    stats = {"valid": 0, "beyond": 0, "max_depth": 0.0, "frames_with_depth": 0}
+    carve: list[_CarveFrame] = []
+    s = fu.carve_stride_px
+    frames = track(scan.frames, "fusing frames") if progress else scan.frames
+    for f in frames:
+        depth = scan.load_depth(f)
+        pos = depth > 0
+        valid = pos & (depth <= dmax)
+        nvalid = int(np.count_nonzero(valid))
+        stats["valid"] += nvalid
+        stats["beyond"] += int(np.count_nonzero(pos)) - nvalid
+        if pos.any():
+            stats["max_depth"] = max(stats["max_depth"], float(depth.max()))
+        stats["frames_with_depth"] += nvalid > 0
+        if nvalid:
+            d = np.where(valid, depth, np.float32(0.0))
+            w = None
+            if fu.weighting == "stereo":
+                w = observation_weights(
+                    d, f.K, baseline_m=sc.baseline_m, disparity_sigma_px=sc.disparity_sigma_px,
+                    noise_floor_m=fu.noise_floor_voxels * pl.voxel_size_m,
+                    min_incidence=fu.min_incidence_weight, window=fu.normal_window_px)
+            tsdf.integrate(d, f.K, f.world_T_cam, w)
+        if keep_carving:
+            vv, uu = np.meshgrid(np.arange(s // 2, f.height, s), np.arange(s // 2, f.width, s),
+                                 indexing="ij")
+            sub = depth[vv, uu]
+            if fu.no_return_erode_px > 0:
+                # a 0 pixel next to measured depth is a dropout, not a ray into empty space
+                k = 2 * fu.no_return_erode_px + 1
+                empty = ndimage.minimum_filter(depth, size=k, mode="nearest") == 0
+                sub = np.where((sub == 0) & ~empty[vv, uu], np.float32(-1.0), sub)
+            carve.append(_CarveFrame(T=f.world_T_cam, K=f.K, u=uu.ravel(), v=vv.ravel(),
+                                     depth=sub.ravel()))
+    return tsdf, carve, stats
+
+
+def _check_pixels(stats: dict, scan: ScanSet, dmax: float) -> None:
+    where = str(scan.root / "frames.json")
+    n = len(scan.frames)
+    if stats["valid"] > 0:
+        return
+    if stats["beyond"] > 0:
+        raise InputError(
+            f"every depth of all {n} frames is beyond the {dmax:g} m range (largest "
+            f"{stats['max_depth']:.1f} m)", where,
+            f"check depth_scale ({scan.depth_scale:g} stored units per metre) or the range")
+    raise InputError(f"no frame has a valid depth pixel (all {n} frames are empty)", where,
+                     "check the depth images or rerun the scan")
+
+
+def _rays(cf: _CarveFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit world directions of a carve frame's pixels and the length of the pixel ray per z."""
+    K = cf.K
+    dc = np.stack([(cf.u - K[0, 2]) / K[0, 0], (cf.v - K[1, 2]) / K[1, 1],
+                   np.ones(len(cf.u))], axis=1)
+    scale = np.linalg.norm(dc, axis=1)
+    dw = (dc / scale[:, None]) @ cf.T[:3, :3].T
+    return cf.T[:3, 3], dw, scale
+
+
+def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: np.ndarray,
+                    dmax: float, weak_pts: np.ndarray | None = None) -> OccupancyGrid:
+    """Occupied from the fused surface, free from carving rays, the rest unknown."""
+    pl, fu, sc = cfg.planning, cfg.fuse, cfg.scanner
+    ovs = pl.occupancy_voxel_m
+    nr = no_return_range(cfg)
+    margin = fu.surface_margin_voxels * ovs
+    # per frame carve spans (metres along the ray)
+    spans = []
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for cf in carve:
+        o, dw, scale = _rays(cf)
+        d = cf.depth.astype(float)
+        hit = (d > 0) & (d <= dmax)
+        sig = stereo_sigma(d, float(cf.K[0, 0]), sc.baseline_m, sc.disparity_sigma_px)
+        t_hit = d * scale
+        t1 = np.where(hit, t_hit - margin - fu.carve_sigma * sig * scale, 0.0)
+        t0 = np.zeros_like(t1)
+        # no return (0) or beyond range: carve up to the no-return range (never past the depth)
+        nret = ~hit & (d >= 0)
+        t1_nr = np.where(d > dmax, np.minimum(nr, t_hit - margin), nr)
+        t1 = np.where(nret, t1_nr, t1)
+        t0 = np.where(nret, sc.min_range_m, t0)
+        spans.append((o, dw, t0, t1, hit))
+        ends = o + dw * np.where(hit, t_hit, np.maximum(t1, 0.0))[:, None]
+        lo = np.minimum(lo, np.minimum(ends.min(axis=0), o))
+        hi = np.maximum(hi, np.maximum(ends.max(axis=0), o))
+    if len(surface_pts):
+        lo = np.minimum(lo, surface_pts.min(axis=0))
+        hi = np.maximum(hi, surface_pts.max(axis=0))
+    grid = OccupancyGrid(lo, hi, ovs, fu.border_voxels)
+    if grid.size > fu.max_grid_voxels:
+        raise InputError(
+            f"occupancy grid of {grid.shape} voxels exceeds fuse.max_grid_voxels "
+            f"({fu.max_grid_voxels})", "config planning.occupancy_voxel_m",
+            "use a coarser planning.occupancy_voxel_m, a shorter fuse.no_return_carve_m, "
+            "or raise fuse.max_grid_voxels")
+    grid.mark_occupied(surface_pts)
+    if weak_pts is not None and len(weak_pts):
+        grid.mark_occupied(weak_pts, weak=True)
+    step = fu.carve_step_voxels * ovs
+    for o, dw, t0, t1, hit in spans:
+        grid.carve(o, dw[hit], t0[hit], t1[hit], step, wide_blocker=False)
+        if nr > 0:
+            grid.carve(o, dw[~hit], t0[~hit], t1[~hit], step, wide_blocker=True)
+    return grid
+
+
+def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) -> FuseResult:
+    """Fuse ``WS/scan/`` into ``WS/voxels/``."""
+    started = time.time()
+    cfg = cfg or ws.load_config()
+    pl, fu = cfg.planning, cfg.fuse
+    if not ws.scan_frames.exists():
+        raise InputError("no scan in this workspace", str(ws.scan_frames),
+                         "run `skyplan scan` or `skyplan import-depth` first")
+    scan = read_scan(ws.scan_dir)
+    for f in scan.frames:  # fail before any work on a missing frame
+        if not scan.depth_path(f).is_file():
+            raise InputError(f"depth file of frame {f.index} is missing", str(scan.depth_path(f)),
+                             "restore the file or remove the frame from frames.json")
+    dmax = depth_limit(cfg, scan)
+    timings = {}
+    t = time.perf_counter()
+    tsdf, carve, stats = integrate_frames(cfg, scan, progress=progress)
+    _check_pixels(stats, scan, dmax)
+    timings["integrate_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    pts, nrm = tsdf.surface(fu.weight_threshold)
+    mesh = tsdf.mesh(fu.weight_threshold)
+    if len(pts) == 0 or len(mesh.triangles) == 0:
+        raise InputError(
+            f"the {len(scan.frames)} frames fused into no surface (weight threshold "
+            f"{fu.weight_threshold:g})", str(ws.scan_frames),
+            "check the depth frames and poses, or lower fuse.weight_threshold")
+    timings["extract_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    # occupied: the fused surface densified over its mesh; weak: any observed zero crossing
+    spacing = 0.25 * pl.occupancy_voxel_m
+    samples = np.concatenate([pts, triangle_samples(np.asarray(mesh.vertices),
+                                                    np.asarray(mesh.triangles), spacing)])
+    weak_mesh = tsdf.mesh(fu.occupancy_weight_threshold)
+    weak = triangle_samples(np.asarray(weak_mesh.vertices), np.asarray(weak_mesh.triangles),
+                            spacing)
+    grid = build_occupancy(cfg, carve, samples, dmax, weak)
+    state = grid.state()
+    esdf = esdf_from_state(state, grid.voxel_size)
+    vm = VoxelMap(state=state, esdf=esdf, origin=grid.origin, voxel_size=grid.voxel_size)
+    timings["occupancy_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    names = [ws.tsdf, ws.surface, ws.voxel_mesh, ws.occupancy]
+    with atomic_dir(ws.voxels_dir) as tmp:
+        tsdf.save(tmp / ws.tsdf.name)
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        pc.normals = o3d.utility.Vector3dVector(nrm)
+        _write_ply(tmp / ws.surface.name, pc)
+        _write_ply(tmp / ws.voxel_mesh.name, mesh)
+        write_voxel_map(tmp / ws.occupancy.name, vm)
+    timings["write_s"] = time.perf_counter() - t
+
+    lo, hi = vm.bounds
+    res = FuseResult(
+        frames=len(scan.frames), valid_pixels=stats["valid"], tsdf_blocks=tsdf.n_blocks,
+        tsdf_voxels=tsdf.n_observed_voxels(), surface_points=len(pts),
+        mesh_triangles=len(mesh.triangles), surface_area_m2=float(mesh.get_surface_area()),
+        bounds_min=np.round(lo, 3).tolist(), bounds_max=np.round(hi, 3).tolist(),
+        grid_shape=list(vm.shape), unknown_fraction=float(np.mean(state == UNKNOWN)),
+        free_fraction=float(np.mean(state == 1)), occupied_fraction=float(np.mean(state == 2)),
+        timings_s={k: round(v, 3) for k, v in timings.items()}, outputs=names)
+    summary = {k: getattr(res, k) for k in (
+        "frames", "valid_pixels", "tsdf_blocks", "tsdf_voxels", "surface_points",
+        "mesh_triangles", "surface_area_m2", "bounds_min", "bounds_max", "grid_shape",
+        "unknown_fraction", "timings_s")}
+    ws.write_manifest("fuse", cfg, ("planning", "fuse", "scanner"), inputs=[ws.scan_dir],
+                      outputs=names, started=started, extra={"summary": summary})
+    return res
+
+
+def _write_ply(path: Path, geom) -> None:
+    if isinstance(geom, o3d.geometry.TriangleMesh):
+        ok = o3d.io.write_triangle_mesh(str(path), geom, write_ascii=False)
+    else:
+        ok = o3d.io.write_point_cloud(str(path), geom, write_ascii=False)
+    if not ok:
+        raise InputError("could not write PLY", str(path), "check the disk and permissions")

@@ -1,0 +1,165 @@
+"""Test helper: an analytic box scene and depth frames ray-cast from it (independent of `scan`).
+
+Frames are cube-face pinhole cameras (90 degree field of view) at poses on two rings around
+the scene, written with :mod:`skyplan.formats.scan` exactly as `skyplan scan` would.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+import open3d.core as o3c
+
+from skyplan.formats.scan import DepthFrame, ScanSet, write_depth_png, write_scan_index
+
+# solid boxes (min corner, max corner): ground slab, a block, a tower, a roof on one post
+BOXES = [
+    ((-14.0, -14.0, -1.0), (14.0, 14.0, 0.0)),
+    ((-2.5, -1.5, 0.0), (1.5, 1.5, 2.5)),
+    ((2.5, 1.0, 0.0), (3.5, 2.0, 3.5)),
+    ((-2.0, -4.5, 2.0), (1.0, -2.0, 2.4)),
+    ((-0.7, -3.45, 0.0), (-0.3, -3.05, 2.0)),
+]
+
+
+def box_mesh(boxes=BOXES) -> o3d.geometry.TriangleMesh:
+    """Union of axis-aligned boxes as one (overlapping) triangle mesh."""
+    mesh = o3d.geometry.TriangleMesh()
+    for lo, hi in boxes:
+        lo, hi = np.asarray(lo), np.asarray(hi)
+        b = o3d.geometry.TriangleMesh.create_box(*(hi - lo))
+        b.translate(lo)
+        mesh += b
+    return mesh
+
+
+def inside_solids(points: np.ndarray, boxes=BOXES, margin: float = 0.0) -> np.ndarray:
+    """Mask of points inside any box by more than ``margin``."""
+    p = np.asarray(points)
+    out = np.zeros(len(p), bool)
+    for lo, hi in boxes:
+        out |= np.all((p > np.asarray(lo) + margin) & (p < np.asarray(hi) - margin), axis=1)
+    return out
+
+
+def cube_rotations() -> list[np.ndarray]:
+    """world_R_cam of six cube faces (OpenCV cameras): 4 horizontal, up, down."""
+    def rot(z, x):
+        z, x = np.asarray(z, float), np.asarray(x, float)
+        return np.stack([x, np.cross(z, x), z], axis=1)
+    return [rot((1, 0, 0), (0, -1, 0)), rot((0, 1, 0), (1, 0, 0)),
+            rot((-1, 0, 0), (0, 1, 0)), rot((0, -1, 0), (-1, 0, 0)),
+            rot((0, 0, 1), (1, 0, 0)), rot((0, 0, -1), (1, 0, 0))]
+
+
+def ring_positions(radius=6.0, heights=(1.5, 4.0), n=10) -> np.ndarray:
+    out = []
+    for k, h in enumerate(heights):
+        a = np.linspace(0, 2 * np.pi, n, endpoint=False) + k * np.pi / n
+        out.append(np.stack([radius * np.cos(a), radius * np.sin(a), np.full(n, h)], axis=1))
+    return np.concatenate(out)
+
+
+@dataclass
+class Rig:
+    res: int = 64
+    max_range: float = 15.0
+    sigma_d_px: float = 0.0
+    baseline: float = 0.12
+    dropout: float = 0.0
+    seed: int = 0
+    rotations: list = field(default_factory=cube_rotations)
+
+    @property
+    def K(self) -> np.ndarray:
+        f = self.res / 2.0
+        c = (self.res - 1) / 2.0
+        return np.array([[f, 0, c], [0, f, c], [0, 0, 1.0]])
+
+
+def raycaster(mesh: o3d.geometry.TriangleMesh) -> o3d.t.geometry.RaycastingScene:
+    sc = o3d.t.geometry.RaycastingScene()
+    sc.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
+    return sc
+
+
+def render_depth(sc, K, T, w, h) -> np.ndarray:
+    """Exact z-depth (m, inf = no hit) through pixel centres (integer coordinates)."""
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    dc = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
+    dw = dc.reshape(-1, 3) @ T[:3, :3].T
+    rays = np.concatenate([np.broadcast_to(T[:3, 3], dw.shape), dw], 1).astype(np.float32)
+    t = sc.cast_rays(o3c.Tensor(rays))["t_hit"].numpy().reshape(h, w)
+    return t  # t is in units of dw, whose camera z component is 1: t = z-depth
+
+
+def write_scan(scan_dir: Path, mesh, positions, rig: Rig = Rig()) -> ScanSet:
+    """Render and write a scan (depth PNGs + frames.json) into ``scan_dir``."""
+    scan_dir = Path(scan_dir)
+    (scan_dir / "depth").mkdir(parents=True, exist_ok=True)
+    sc = raycaster(mesh)
+    rng = np.random.default_rng(rig.seed)
+    frames = []
+    K = rig.K
+    for p_i, pos in enumerate(positions):
+        for R in rig.rotations:
+            T = np.eye(4)
+            T[:3, :3] = R
+            T[:3, 3] = pos
+            z = render_depth(sc, K, T, rig.res, rig.res)
+            z[~np.isfinite(z) | (z > rig.max_range)] = 0.0
+            if rig.sigma_d_px > 0:
+                sig = z ** 2 * rig.sigma_d_px / (K[0, 0] * rig.baseline)
+                z = np.where(z > 0, z + rng.normal(size=z.shape) * sig, 0.0)
+                z[z > rig.max_range] = 0.0
+            if rig.dropout > 0:
+                z[rng.random(z.shape) < rig.dropout] = 0.0
+            i = len(frames)
+            name = f"depth/{i:06d}.png"
+            write_depth_png(scan_dir / name, z)
+            frames.append(DepthFrame(index=i, depth_file=name, width=rig.res, height=rig.res,
+                                     K=K, world_T_cam=T, rig_pose=p_i))
+    scan = ScanSet(root=scan_dir, frames=frames, max_depth_m=rig.max_range)
+    write_scan_index(scan)
+    return scan
+
+
+def visible_samples(mesh, scan: ScanSet, n: int = 20000, seed: int = 0, max_range=6.0,
+                    max_incidence_deg=70.0):
+    """GT surface samples and a mask of those some frame saw (independent ray casting).
+
+    Seen = inside a frame's image, unoccluded, within ``max_range`` (the scanner's best range)
+    and at most ``max_incidence_deg`` from the surface normal.
+    """
+    o3d.utility.random.seed(seed)
+    mesh = o3d.geometry.TriangleMesh(mesh)
+    mesh.compute_triangle_normals()
+    pc = mesh.sample_points_uniformly(n, use_triangle_normal=True)
+    pts, nrm = np.asarray(pc.points), np.asarray(pc.normals)
+    cos_max = np.cos(np.radians(max_incidence_deg))
+    sc = raycaster(mesh)
+    seen = np.zeros(len(pts), bool)
+    for f in scan.frames:
+        T = f.world_T_cam
+        pc = (pts - T[:3, 3]) @ T[:3, :3]
+        z = pc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = f.K[0, 0] * pc[:, 0] / z + f.K[0, 2]
+            v = f.K[1, 1] * pc[:, 1] / z + f.K[1, 2]
+        inview = (z > 0.05) & (u >= 0) & (u <= f.width - 1) & (v >= 0) & (v <= f.height - 1)
+        d_all = T[:3, 3] - pts
+        dist_all = np.linalg.norm(d_all, axis=1)
+        inview &= (dist_all <= max_range)
+        inview &= np.einsum("ij,ij->i", d_all, nrm) >= cos_max * dist_all
+        cand = np.flatnonzero(inview & ~seen)
+        if cand.size == 0:
+            continue
+        d = pts[cand] - T[:3, 3]
+        dist = np.linalg.norm(d, axis=1)
+        rays = np.concatenate([np.broadcast_to(T[:3, 3], d.shape), d / dist[:, None]], 1)
+        t = sc.cast_rays(o3c.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
+        seen[cand[t >= dist - 0.02]] = True
+    return pts, seen

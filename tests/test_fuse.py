@@ -1,0 +1,291 @@
+"""`skyplan fuse` on frames ray-cast from an analytic box scene (tests/synthetic_scan.py)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import open3d as o3d
+import open3d.core as o3c
+import pytest
+import yaml
+from scipy.spatial import cKDTree
+
+from skyplan.config import SkyplanConfig
+from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN, read_voxel_map
+from skyplan.geometry.tsdf import WeightedTSDF, incidence_cosine, observation_weights
+from skyplan.workspace import Workspace, file_digest
+from tests.synthetic_scan import (
+    Rig,
+    box_mesh,
+    inside_solids,
+    raycaster,
+    ring_positions,
+    visible_samples,
+    write_scan,
+)
+from tests.util import run_cli
+
+VOXEL = 0.1
+OCC = 0.25
+SETTINGS = {
+    "planning": {"voxel_size_m": VOXEL, "occupancy_voxel_m": OCC, "truncation_voxels": 4.0},
+    "scanner": {"disparity_sigma_px": 0.02, "baseline_m": 0.12, "max_range_m": 15.0},
+    "fuse": {"no_return_carve_m": 8.0},
+}
+RIG = Rig(res=64, sigma_d_px=0.02, baseline=0.12, dropout=0.02, seed=3)
+
+
+def make_ws(root, settings=SETTINGS):
+    cfg_file = root.parent / f"{root.name}.yaml"
+    cfg_file.write_text(yaml.safe_dump(settings))
+    run_cli("init", root, "--config", cfg_file, check=True)
+    return Workspace(root)
+
+
+@pytest.fixture(scope="module")
+def fused(tmp_path_factory):
+    root = tmp_path_factory.mktemp("fuse") / "ws"
+    ws = make_ws(root)
+    mesh = box_mesh()
+    scan = write_scan(ws.scan_dir, mesh, ring_positions(), RIG)
+    proc = run_cli("fuse", ws.root, check=True)
+    return ws, mesh, scan, proc
+
+
+def _gt_distance(mesh, pts):
+    return raycaster(mesh).compute_distance(o3c.Tensor(np.asarray(pts, np.float32))).numpy()
+
+
+def test_fused_mesh_matches_ground_truth(fused):
+    ws, mesh, scan, proc = fused
+    assert "fused 120 frames" in proc.stdout and "unknown" in proc.stdout
+    fm = o3d.io.read_triangle_mesh(str(ws.voxel_mesh))
+    assert len(fm.triangles) > 1000
+    o3d.utility.random.seed(1)
+    fpts = np.asarray(fm.sample_points_uniformly(30000).points)
+    gpts, seen = visible_samples(mesh, scan, 30000, max_range=6.0)
+    assert seen.mean() > 0.1
+    d_fg = _gt_distance(mesh, fpts)
+    d_gf = cKDTree(fpts).query(gpts[seen])[0]
+    chamfer = 0.5 * (d_fg.mean() + d_gf.mean())
+    assert chamfer <= 1.5 * VOXEL, chamfer
+    completeness = np.mean(d_gf <= 1.5 * VOXEL)
+    assert completeness >= 0.95, completeness
+
+
+def test_surface_normals_point_outward(fused):
+    ws, mesh, _, _ = fused
+    pc = o3d.io.read_point_cloud(str(ws.surface))
+    pts, nrm = np.asarray(pc.points), np.asarray(pc.normals)
+    assert len(pts) > 1000 and np.allclose(np.linalg.norm(nrm, axis=1), 1.0, atol=1e-3)
+    # the TSDF is positive outside: a step along the normal leaves the solid
+    gm = o3d.geometry.TriangleMesh(mesh)
+    sc = raycaster(gm)
+    d = _gt_distance(mesh, pts)
+    near = d < 0.05
+    out = sc.compute_occupancy(o3c.Tensor((pts + 0.15 * nrm)[near].astype(np.float32))).numpy()
+    inn = sc.compute_occupancy(o3c.Tensor((pts - 0.15 * nrm)[near].astype(np.float32))).numpy()
+    assert np.mean(out == 0) > 0.97 and np.mean(inn == 1) > 0.9
+    # mesh triangles are wound outward too
+    fm = o3d.io.read_triangle_mesh(str(ws.voxel_mesh))
+    fm.compute_triangle_normals()
+    c = np.asarray(fm.vertices)[np.asarray(fm.triangles)].mean(axis=1)
+    tn = np.asarray(fm.triangle_normals)
+    sel = _gt_distance(mesh, c) < 0.05
+    occ = sc.compute_occupancy(o3c.Tensor((c + 0.15 * tn)[sel].astype(np.float32))).numpy()
+    assert np.mean(occ == 0) > 0.97
+
+
+def test_inside_solids_never_free(fused):
+    ws, mesh, _, _ = fused
+    vm = read_voxel_map(ws.occupancy)
+    lo, hi = vm.bounds
+    rng = np.random.default_rng(0)
+    p = rng.uniform(lo, hi, size=(400_000, 3))
+    p = p[inside_solids(p)]
+    assert len(p) > 2000
+    st = vm.state_at(p)
+    assert not np.any(st == FREE), p[st == FREE][:5]
+    # deep inside stays unknown (never observed)
+    deep = inside_solids(p, margin=2 * OCC)
+    assert np.all(st[deep] == UNKNOWN)
+
+
+def test_free_space_along_scan_path(fused):
+    ws, mesh, _, _ = fused
+    vm = read_voxel_map(ws.occupancy)
+    rng = np.random.default_rng(1)
+    pos = ring_positions()
+    q = pos[rng.integers(0, len(pos), 20000)] + rng.uniform(-1, 1, size=(20000, 3))
+    outside = raycaster(mesh).compute_occupancy(o3c.Tensor(q.astype(np.float32))).numpy() == 0
+    far = _gt_distance(mesh, q) >= 2 * OCC
+    probe = q[outside & far]
+    assert len(probe) > 10000
+    st = vm.state_at(probe)
+    assert np.all(st == FREE), (probe[st != FREE][:5], np.mean(st == FREE))
+    # the camera positions themselves are free, and the occupied voxels hug the surface
+    assert np.all(vm.state_at(pos) == FREE)
+    occ = vm.centers(np.argwhere(vm.state == OCCUPIED))
+    assert np.percentile(_gt_distance(mesh, occ), 99) <= OCC
+
+
+def test_distance_field_matches_brute_force(fused):
+    ws, _, _, _ = fused
+    vm = read_voxel_map(ws.occupancy)
+    blocked = vm.centers(np.argwhere(vm.state != FREE))
+    rng = np.random.default_rng(2)
+    free_idx = np.argwhere(vm.state == FREE)
+    probe = free_idx[rng.integers(0, len(free_idx), 3000)]
+    brute = cKDTree(blocked).query(vm.centers(probe))[0]
+    esdf = vm.esdf[probe[:, 0], probe[:, 1], probe[:, 2]]
+    assert np.all(np.abs(esdf - brute) <= vm.voxel_size)
+    assert np.all(vm.esdf[vm.state != FREE] == 0)
+    # unknown border all round
+    s = vm.state
+    for face in (s[0], s[-1], s[:, 0], s[:, -1], s[:, :, 0], s[:, :, -1]):
+        assert np.all(face == UNKNOWN)
+
+
+def test_outputs_and_manifest(fused):
+    ws, _, _, _ = fused
+    man = json.loads(ws.manifest_path("fuse").read_text())
+    assert set(man["outputs"]) == {"voxels/tsdf.npz", "voxels/surface.ply", "voxels/mesh.ply",
+                                   "voxels/occupancy.npz"}
+    assert "scan" in man["inputs"] and man["summary"]["frames"] == 120
+    vbg = o3d.t.geometry.VoxelBlockGrid.load(str(ws.tsdf))
+    assert vbg.hashmap().size() == man["summary"]["tsdf_blocks"]
+    assert ws.is_fresh("fuse", ws.load_config())
+
+
+# weights and the weighted kernel --------------------------------------------------------
+def _plane_depth(z, res=32):
+    return np.full((res, res), z, np.float32)
+
+
+def test_weights_fall_with_depth_and_incidence():
+    K = Rig(res=32).K
+    kw = dict(baseline_m=0.12, disparity_sigma_px=0.1, noise_floor_m=0.05, min_incidence=0.1,
+              window=3)
+    near = observation_weights(_plane_depth(2.0), K, **kw)[16, 16]
+    far = observation_weights(_plane_depth(6.0), K, **kw)[16, 16]
+    assert 0 < far < near <= 1
+    # a plane tilted 50 degrees about the camera's x axis (normal n): cos = |n.r| / |r|
+    ang = np.radians(50)
+    n = np.array([0.0, np.sin(ang), -np.cos(ang)])
+    yv = (np.arange(32)[:, None] - K[1, 2]) / K[1, 1]
+    xv = (np.arange(32)[None, :] - K[0, 2]) / K[0, 0]
+    z = -3.0 * np.cos(ang) / (n[1] * yv + n[2]) * np.ones((1, 32))
+    cos = incidence_cosine(z.astype(np.float32), K, 3)
+    r = np.stack([np.broadcast_to(xv, (32, 32)), np.broadcast_to(yv, (32, 32)),
+                  np.ones((32, 32))], -1)
+    expect = np.abs(r @ n) / np.linalg.norm(r, axis=-1)
+    ok = expect > 0.2  # box smoothing of 1/(a + b y) depth bends the most grazing rows
+    assert np.allclose(cos[ok], expect[ok], atol=0.02)
+    assert 0.55 < cos[16, 16] < 0.7
+    assert incidence_cosine(_plane_depth(3.0), K, 3)[16, 16] == pytest.approx(1.0, abs=1e-3)
+
+
+def test_weighted_kernel_fuses_weighted_average():
+    """Two frames of one plane: the fused surface sits at the weight-averaged depth."""
+    K = Rig(res=32).K
+    T = np.eye(4)
+    t = WeightedTSDF(0.05, 4.0, 8, 1000, 10.0)
+    t.integrate(_plane_depth(2.00), K, T, np.full((32, 32), 1.0, np.float32))
+    t.integrate(_plane_depth(2.08), K, T, np.full((32, 32), 3.0, np.float32))
+    pts, nrm = t.surface(0.5)
+    centre = pts[(np.abs(pts[:, 0]) < 0.3) & (np.abs(pts[:, 1]) < 0.3)]
+    assert np.median(centre[:, 2]) == pytest.approx(2.06, abs=0.005)
+    assert np.median(nrm[:, 2]) < -0.99  # towards the camera = free side
+    u = WeightedTSDF(0.05, 4.0, 8, 1000, 10.0)
+    u.integrate(_plane_depth(2.00), K, T, None)
+    u.integrate(_plane_depth(2.08), K, T, None)
+    pu, _ = u.surface(0.5)
+    cu = pu[(np.abs(pu[:, 0]) < 0.3) & (np.abs(pu[:, 1]) < 0.3)]
+    assert np.median(cu[:, 2]) == pytest.approx(2.04, abs=0.01)
+
+
+# bad input ------------------------------------------------------------------------------
+SMALL = {
+    "planning": {"voxel_size_m": 0.2, "occupancy_voxel_m": 0.5},
+    "scanner": {"disparity_sigma_px": 0.02},
+    "fuse": {"no_return_carve_m": 4.0},
+}
+
+
+@pytest.fixture(scope="module")
+def small_ws(tmp_path_factory):
+    root = tmp_path_factory.mktemp("fuse_bad") / "ws"
+    ws = make_ws(root, SMALL)
+    write_scan(ws.scan_dir, box_mesh(), np.array([[5.0, 0.0, 2.0]]), Rig(res=32))
+    run_cli("fuse", ws.root, check=True)
+    return ws
+
+
+def _edit_frames(ws, fn):
+    data = json.loads(ws.scan_frames.read_text())
+    fn(data)
+    ws.scan_frames.write_text(json.dumps(data))
+
+
+def _zero_depth(ws):
+    from skyplan.formats.scan import write_depth_png
+    for p in (ws.scan_dir / "depth").glob("*.png"):
+        write_depth_png(p, np.zeros((32, 32)))
+
+
+def _far_depth(ws):
+    data = json.loads(ws.scan_frames.read_text())
+    data["depth_scale"] = 1.0  # millimetre PNGs read as metres: every depth beyond range
+    ws.scan_frames.write_text(json.dumps(data))
+
+
+BAD = {
+    "missing depth file": (lambda ws: (ws.scan_dir / "depth" / "000002.png").unlink(),
+                           "000002.png"),
+    "unreadable depth file": (lambda ws: (ws.scan_dir / "depth" / "000001.png")
+                              .write_bytes(b"not a png"), "unreadable depth image for frame 1"),
+    "non-finite pose": (lambda ws: _edit_frames(
+        ws, lambda d: d["frames"][3]["world_T_cam"][0].__setitem__(3, float("nan"))),
+        "frame 3"),
+    "non-rigid pose": (lambda ws: _edit_frames(
+        ws, lambda d: d["frames"][4]["world_T_cam"][0].__setitem__(0, 2.0)), "not rigid"),
+    "intrinsics off the image": (lambda ws: _edit_frames(
+        ws, lambda d: d["frames"][0]["K"][0].__setitem__(2, 100.0)), "intrinsics"),
+    "image size mismatch": (lambda ws: _edit_frames(
+        ws, lambda d: d["frames"][5].update(width=40)), "frame 5"),
+    "wrong depth scale": (_far_depth, "beyond the"),
+    "no valid pixels": (_zero_depth, "no frame has a valid depth pixel"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_input_leaves_outputs(small_ws, tmp_path, case):
+    ws = Workspace(tmp_path / "ws")
+    shutil.copytree(small_ws.root, ws.root)
+    before = {p.name: file_digest(p) for p in ws.voxels_dir.iterdir()}
+    manifest = ws.manifest_path("fuse").read_bytes()
+    breaker, needle = BAD[case]
+    breaker(ws)
+    proc = run_cli("fuse", ws.root)
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], lines
+    after = {p.name: file_digest(p) for p in ws.voxels_dir.iterdir()}
+    assert after == before and ws.manifest_path("fuse").read_bytes() == manifest
+    assert not [p for p in ws.root.rglob(".*tmp*")]
+
+
+def test_missing_scan_is_one_line(tmp_path):
+    ws = make_ws(tmp_path / "ws", SMALL)
+    proc = run_cli("fuse", ws.root)
+    assert proc.returncode == 2 and "scan" in proc.stderr and "skyplan scan" in proc.stderr
+    assert not ws.voxels_dir.exists()
+
+
+def test_config_fields_validated():
+    with pytest.raises(ValueError):
+        SkyplanConfig.model_validate({"fuse": {"carve_stride_px": 0}})
+    with pytest.raises(ValueError):
+        SkyplanConfig.model_validate({"fuse": {"weighting": "magic"}})
