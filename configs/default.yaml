@@ -90,8 +90,9 @@ fuse:
   carve_stride_px: 2
   carve_step_voxels: 0.5
   surface_margin_voxels: 1.0
-  carve_sigma: 2.0
+  carve_sigma: 3.0
   no_return_carve_m: null
+  zero_is_no_return: false
   no_return_erode_px: 2
   occupancy_weight_threshold: 1.0e-06
   border_voxels: 2

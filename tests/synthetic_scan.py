@@ -13,7 +13,13 @@ import numpy as np
 import open3d as o3d
 import open3d.core as o3c
 
-from skyplan.formats.scan import DepthFrame, ScanSet, write_depth_png, write_scan_index
+from skyplan.formats.scan import (
+    NO_RETURN,
+    DepthFrame,
+    ScanSet,
+    write_depth_png,
+    write_scan_index,
+)
 
 # solid boxes (min corner, max corner): ground slab, a block, a tower, a roof on one post
 BOXES = [
@@ -67,10 +73,10 @@ def ring_positions(radius=6.0, heights=(1.5, 4.0), n=10) -> np.ndarray:
 class Rig:
     res: int = 64
     max_range: float = 15.0
-    sigma_d_px: float = 0.0
-    baseline: float = 0.12
+    sigma_per_z2: float = 0.0  # stereo noise sigma_z = k z^2 (k = sigma_d / (f b))
     dropout: float = 0.0
     seed: int = 0
+    mark_no_return: bool = True  # write no-return pixels as NO_RETURN (as `skyplan scan`)
     rotations: list = field(default_factory=cube_rotations)
 
     @property
@@ -110,19 +116,23 @@ def write_scan(scan_dir: Path, mesh, positions, rig: Rig = Rig()) -> ScanSet:
             T[:3, :3] = R
             T[:3, 3] = pos
             z = render_depth(sc, K, T, rig.res, rig.res)
-            z[~np.isfinite(z) | (z > rig.max_range)] = 0.0
-            if rig.sigma_d_px > 0:
-                sig = z ** 2 * rig.sigma_d_px / (K[0, 0] * rig.baseline)
-                z = np.where(z > 0, z + rng.normal(size=z.shape) * sig, 0.0)
+            no_ret = ~np.isfinite(z) | (z > rig.max_range)
+            z[no_ret] = 0.0
+            if rig.sigma_per_z2 > 0:
+                z = np.where(z > 0, z + rng.normal(size=z.shape) * rig.sigma_per_z2 * z * z, 0.0)
                 z[z > rig.max_range] = 0.0
             if rig.dropout > 0:
-                z[rng.random(z.shape) < rig.dropout] = 0.0
+                drop = rng.random(z.shape) < rig.dropout
+                z[drop] = 0.0
+                no_ret &= ~drop
             i = len(frames)
             name = f"depth/{i:06d}.png"
-            write_depth_png(scan_dir / name, z)
+            write_depth_png(scan_dir / name, z, no_return=no_ret if rig.mark_no_return else None)
             frames.append(DepthFrame(index=i, depth_file=name, width=rig.res, height=rig.res,
                                      K=K, world_T_cam=T, rig_pose=p_i))
-    scan = ScanSet(root=scan_dir, frames=frames, max_depth_m=rig.max_range)
+    scan = ScanSet(root=scan_dir, frames=frames, max_depth_m=rig.max_range,
+                   no_return_value=NO_RETURN if rig.mark_no_return else None,
+                   rig_poses=np.asarray(positions, float))
     write_scan_index(scan)
     return scan
 

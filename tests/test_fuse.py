@@ -31,10 +31,12 @@ VOXEL = 0.1
 OCC = 0.25
 SETTINGS = {
     "planning": {"voxel_size_m": VOXEL, "occupancy_voxel_m": OCC, "truncation_voxels": 4.0},
-    "scanner": {"disparity_sigma_px": 0.02, "baseline_m": 0.12, "max_range_m": 15.0},
     "fuse": {"no_return_carve_m": 8.0},
 }
-RIG = Rig(res=64, sigma_d_px=0.02, baseline=0.12, dropout=0.02, seed=3)
+# the scanner's default stereo model: sigma_z = z^2 sigma_d / (f b)
+K_SIGMA = SkyplanConfig().scanner.disparity_sigma_px / (
+    SkyplanConfig().scanner.stereo_focal_px * SkyplanConfig().scanner.baseline_m)
+RIG = Rig(res=64, sigma_per_z2=K_SIGMA, dropout=0.02, seed=3)
 
 
 def make_ws(root, settings=SETTINGS):
@@ -67,8 +69,8 @@ def test_fused_mesh_matches_ground_truth(fused):
     fpts = np.asarray(fm.sample_points_uniformly(30000).points)
     gpts, seen = visible_samples(mesh, scan, 30000, max_range=6.0)
     assert seen.mean() > 0.1
-    d_fg = _gt_distance(mesh, fpts)
-    d_gf = cKDTree(fpts).query(gpts[seen])[0]
+    d_fg = _gt_distance(mesh, fpts)  # point-to-surface distances, both ways
+    d_gf = _gt_distance(fm, gpts[seen])
     chamfer = 0.5 * (d_fg.mean() + d_gf.mean())
     assert chamfer <= 1.5 * VOXEL, chamfer
     completeness = np.mean(d_gf <= 1.5 * VOXEL)
@@ -166,8 +168,7 @@ def _plane_depth(z, res=32):
 
 def test_weights_fall_with_depth_and_incidence():
     K = Rig(res=32).K
-    kw = dict(baseline_m=0.12, disparity_sigma_px=0.1, noise_floor_m=0.05, min_incidence=0.1,
-              window=3)
+    kw = dict(sigma_per_z2=0.01, noise_floor_m=0.05, min_incidence=0.1, window=3)
     near = observation_weights(_plane_depth(2.0), K, **kw)[16, 16]
     far = observation_weights(_plane_depth(6.0), K, **kw)[16, 16]
     assert 0 < far < near <= 1
@@ -209,7 +210,6 @@ def test_weighted_kernel_fuses_weighted_average():
 # bad input ------------------------------------------------------------------------------
 SMALL = {
     "planning": {"voxel_size_m": 0.2, "occupancy_voxel_m": 0.5},
-    "scanner": {"disparity_sigma_px": 0.02},
     "fuse": {"no_return_carve_m": 4.0},
 }
 

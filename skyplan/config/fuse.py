@@ -43,18 +43,24 @@ class FuseConfig(Section):
         0.5, gt=0, le=2, description="sample spacing along carving rays, in occupancy voxels"
     )
     surface_margin_voxels: float = Field(
-        1.0, ge=0, description="carving stops this many occupancy voxels before the hit"
+        1.0, ge=0, description="carving stops where a ray sample comes this many occupancy "
+        "voxels from the hit's tangent plane (margin / cos(incidence) along the ray)",
     )
     carve_sigma: float = Field(
-        2.0, ge=0, description="carving also stops this many stereo sigma_z before the hit"
+        3.0, ge=0, description="carving also stops this many stereo sigma_z before the hit"
     )
     no_return_carve_m: float | None = Field(
-        None, ge=0, description="pixels without depth (0) and beyond range carve free space "
-        "up to this range; default (null): scanner.max_range_m; 0 disables",
+        None, ge=0, description="no-return pixels (and returns beyond range) carve free space "
+        "up to this range; default (null): the depth limit, min(scanner.max_range_m, the "
+        "scan's max_depth_m); 0 disables",
+    )
+    zero_is_no_return: bool = Field(
+        False, description="for scans that do not mark no-return pixels (no no_return_value, "
+        "e.g. imported), treat 0-depth pixels as no-return; off: 0 = no information",
     )
     no_return_erode_px: int = Field(
-        2, ge=0, le=16, description="a pixel without depth carves as no-return only when every "
-        "pixel within this many pixels has no depth either (isolated dropouts do not carve)",
+        2, ge=0, le=16, description="with zero_is_no_return, a 0 pixel carves only when every "
+        "pixel within this many pixels is 0 too (isolated dropouts do not carve)",
     )
     occupancy_weight_threshold: float = Field(
         1e-6, ge=0, description="surface with at least this TSDF weight (but below "

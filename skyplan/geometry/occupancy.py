@@ -2,11 +2,14 @@
 
 - occupied: voxels that contain a sample of the fused surface;
 - weak: voxels that contain only surface below the extraction weight (far, noisy, grazing
-  observations): they stop carving like occupied ones but stay unknown, never free;
+  observations) or observed TSDF voxels behind a surface (tsdf < 0): they stop carving like
+  occupied ones but stay unknown, never free;
 - free: voxels a ray traversed before its hit, stopping a margin before the measured depth
   and before the first occupied voxel on the ray; rays without a return (depth 0, or beyond
   range) carve from the scanner's minimum range up to a configured range, stopping before the
-  first voxel next to (26-neighbourhood) an occupied one;
+  first voxel next to (26-neighbourhood) an occupied one; a ray only proves its own line
+  free, so a voxel carved by no-return rays alone stays free only if all 26 neighbours were
+  carved too (a voxel grazed over an unfused surface keeps the solid below it unknown);
 - unknown: everything else — never observed, the inside of solids, and the grid's border.
 
 Carving is vectorised: per frame, a subsampled ray set is sampled at fixed steps in one
@@ -34,6 +37,7 @@ class OccupancyGrid:
         self.border = int(border)
         self.occupied = np.zeros(self.shape, bool)
         self.free = np.zeros(self.shape, bool)
+        self.free_nr = np.zeros(self.shape, bool)
         self.weak = np.zeros(self.shape, bool)
         self._blocker: np.ndarray | None = None
         self._blocker_wide: np.ndarray | None = None
@@ -66,19 +70,19 @@ class OccupancyGrid:
         return self._blocker, self._blocker_wide  # type: ignore[return-value]
 
     def carve(self, origin: np.ndarray, dirs: np.ndarray, t0: np.ndarray, t1: np.ndarray,
-              step: float, wide_blocker: bool, max_samples: int = 1_000_000) -> None:
+              step: float, no_return: bool, max_samples: int = 1_000_000) -> None:
         """Mark free the voxels of samples origin + t*dir, t0 <= t <= t1, before any blocker.
 
         ``dirs`` are unit vectors (R, 3); ``t1`` must keep the samples inside the grid (the
         grid is built around every ray's carve end). The first blocking sample of a ray (an
-        occupied voxel, or with ``wide_blocker`` one next to an occupied voxel) stops it.
+        occupied voxel; for ``no_return`` rays, one next to an occupied voxel) stops it.
         """
         keep = t1 > t0
         dirs, t0, t1 = dirs[keep], t0[keep], t1[keep]
         if len(dirs) == 0:
             return
-        block_flat = self._blockers()[1 if wide_blocker else 0]
-        free = self.free.reshape(-1)
+        block_flat = self._blockers()[1 if no_return else 0]
+        free = (self.free_nr if no_return else self.free).reshape(-1)
         vs = self.voxel_size
         n = np.asarray(self.shape)
         o = ((np.asarray(origin, float) - self.origin) / vs).astype(np.float32)
@@ -108,7 +112,10 @@ class OccupancyGrid:
     def state(self) -> np.ndarray:
         """uint8 states; occupied wins over free; the outer ``border`` shell stays unknown."""
         st = np.full(self.shape, UNKNOWN, np.uint8)
-        st[self.free & ~self.weak] = FREE
+        carved = self.free | self.free_nr
+        free = self.free | (self.free_nr & ndimage.binary_erosion(
+            carved, np.ones((3, 3, 3), bool), border_value=0))
+        st[free & ~self.weak] = FREE
         st[self.occupied] = OCCUPIED
         b = self.border
         inner = np.zeros(self.shape, bool)

@@ -19,12 +19,6 @@ import open3d.core as o3c
 from scipy import ndimage
 
 
-def stereo_sigma(z: np.ndarray, fx_px: float, baseline_m: float, disparity_sigma_px: float
-                 ) -> np.ndarray:
-    """Stereo depth noise sigma_z = z^2 * sigma_d / (f * b) (metres)."""
-    return np.square(z) * np.float32(disparity_sigma_px / (fx_px * baseline_m))
-
-
 def incidence_cosine(depth: np.ndarray, K: np.ndarray, window: int = 5) -> np.ndarray:
     """|cos| of the angle between each pixel's ray and the surface normal of the depth image.
 
@@ -78,19 +72,22 @@ def incidence_cosine(depth: np.ndarray, K: np.ndarray, window: int = 5) -> np.nd
     return np.where(valid, cos, 0.0).astype(np.float32)
 
 
-def observation_weights(depth: np.ndarray, K: np.ndarray, *, baseline_m: float,
-                        disparity_sigma_px: float, noise_floor_m: float,
-                        min_incidence: float, window: int) -> np.ndarray:
+def observation_weights(depth: np.ndarray, K: np.ndarray, *, sigma_per_z2: float,
+                        noise_floor_m: float, min_incidence: float, window: int = 5,
+                        cos: np.ndarray | None = None) -> np.ndarray:
     """Per-pixel TSDF weight: inverse stereo depth variance times the incidence cosine.
 
-    ``w = cos(theta) / (1 + (sigma_z(z) / sigma_0)^2)`` with ``sigma_z = z^2 sigma_d / (f b)``
-    and the noise floor ``sigma_0``: 1 for a frontal pixel whose noise is at the floor, falling
-    as z^-4 with distance and as cos(theta) (clamped at ``min_incidence``) towards grazing.
+    ``w = cos(theta) / (1 + (sigma_z(z) / sigma_0)^2)`` with the stereo noise
+    ``sigma_z = z^2 sigma_d / (f b) = sigma_per_z2 * z^2`` and the noise floor ``sigma_0``: 1 for
+    a frontal pixel whose noise is at the floor, falling as z^-4 with distance and as
+    cos(theta) (clamped at ``min_incidence``) towards grazing. ``cos``: precomputed
+    :func:`incidence_cosine`.
     """
     d = np.asarray(depth, np.float32)
-    s = stereo_sigma(d, float(K[0, 0]), baseline_m, disparity_sigma_px) / np.float32(noise_floor_m)
+    s = (d * d) * np.float32(sigma_per_z2 / noise_floor_m)
     w_depth = 1.0 / (1.0 + s * s)
-    cos = incidence_cosine(d, K, window)
+    if cos is None:
+        cos = incidence_cosine(d, K, window)
     w = w_depth * np.maximum(cos, np.float32(min_incidence))
     return np.where(d > 0, w, 0.0).astype(np.float32)
 
@@ -192,6 +189,19 @@ class WeightedTSDF:
         buf = self.vbg.hashmap().active_buf_indices().numpy().astype(np.int64)
         wt = self.vbg.attribute("weight").numpy().reshape(-1, self.res ** 3)
         return int(np.count_nonzero(wt[buf] > 0))
+
+    def behind_surface(self, min_weight: float) -> np.ndarray:
+        """Positions (N, 3) of observed voxels behind a surface (tsdf < 0, weight >= min)."""
+        if self.n_blocks == 0:
+            return np.zeros((0, 3))
+        hm = self.vbg.hashmap()
+        buf = hm.active_buf_indices().numpy().astype(np.int64)
+        keys = hm.key_tensor().numpy()[buf].astype(np.float64)
+        r3 = self.res ** 3
+        tsdf = self.vbg.attribute("tsdf").numpy().reshape(-1, r3)[buf]
+        wt = self.vbg.attribute("weight").numpy().reshape(-1, r3)[buf]
+        b, v = np.nonzero((tsdf < 0) & (wt >= max(min_weight, 1e-12)))
+        return keys[b] * (self.res * self.voxel_size) + self._local[v].astype(np.float64)
 
     def surface(self, weight_threshold: float) -> tuple[np.ndarray, np.ndarray]:
         """Zero-crossing points (N, 3) and unit normals from the TSDF gradient (outward)."""

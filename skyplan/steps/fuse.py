@@ -22,8 +22,9 @@ from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.scan import ScanSet, read_scan
 from skyplan.formats.voxels import UNKNOWN, VoxelMap, esdf_from_state, write_voxel_map
+from skyplan.geometry import stereo
 from skyplan.geometry.occupancy import OccupancyGrid, triangle_samples
-from skyplan.geometry.tsdf import WeightedTSDF, observation_weights, stereo_sigma
+from skyplan.geometry.tsdf import WeightedTSDF, incidence_cosine, observation_weights
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 
@@ -47,6 +48,9 @@ class FuseResult:
     outputs: list[Path] = field(default_factory=list)
 
 
+MIN_CARVE_COS = 0.05  # grazing limit of the carving margin (margin / cos <= 20 margins)
+
+
 @dataclass
 class _CarveFrame:
     """What carving needs of a frame: its pose, intrinsics and subsampled depth."""
@@ -56,6 +60,7 @@ class _CarveFrame:
     u: np.ndarray
     v: np.ndarray
     depth: np.ndarray  # (n,) z-depth of subsampled pixels; 0 = no return, -1 = dropout
+    cos: np.ndarray  # (n,) incidence cosine at those pixels (0 where unknown)
 
 
 def depth_limit(cfg: SkyplanConfig, scan: ScanSet) -> float:
@@ -63,15 +68,21 @@ def depth_limit(cfg: SkyplanConfig, scan: ScanSet) -> float:
     return float(min(cfg.scanner.max_range_m, scan.max_depth_m))
 
 
-def no_return_range(cfg: SkyplanConfig) -> float:
+def no_return_range(cfg: SkyplanConfig, dmax: float) -> float:
+    """How far a no-return ray carves: ``fuse.no_return_carve_m``, default the depth limit."""
     nr = cfg.fuse.no_return_carve_m
-    return float(cfg.scanner.max_range_m if nr is None else nr)
+    return float(dmax if nr is None else nr)
+
+
+def sigma_per_z2(cfg: SkyplanConfig) -> float:
+    """Stereo noise model sigma_z = k z^2 with k = sigma_d / (f b) of the scanner rig."""
+    return float(stereo.depth_sigma(1.0, cfg.scanner))
 
 
 def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = True,
                      progress: bool = True) -> tuple[WeightedTSDF, list[_CarveFrame], dict]:
     """Fuse every frame of ``scan``; returns the TSDF, carving rays and pixel statistics."""
-    pl, fu, sc = cfg.planning, cfg.fuse, cfg.scanner
+    pl, fu = cfg.planning, cfg.fuse
     dmax = depth_limit(cfg, scan)
     tsdf = WeightedTSDF(pl.voxel_size_m, pl.truncation_voxels, fu.block_resolution,
                         fu.block_count, dmax)
@@ -79,8 +90,9 @@ def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = Tru
     carve: list[_CarveFrame] = []
     s = fu.carve_stride_px
     frames = track(scan.frames, "fusing frames") if progress else scan.frames
+    explicit = scan.no_return_value is not None
     for f in frames:
-        depth = scan.load_depth(f)
+        depth, no_return = scan.load_depth_and_no_return(f)
         pos = depth > 0
         valid = pos & (depth <= dmax)
         nvalid = int(np.count_nonzero(valid))
@@ -89,26 +101,33 @@ def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = Tru
         if pos.any():
             stats["max_depth"] = max(stats["max_depth"], float(depth.max()))
         stats["frames_with_depth"] += nvalid > 0
+        cos = None
         if nvalid:
             d = np.where(valid, depth, np.float32(0.0))
+            cos = incidence_cosine(d, f.K, fu.normal_window_px)
             w = None
             if fu.weighting == "stereo":
                 w = observation_weights(
-                    d, f.K, baseline_m=sc.baseline_m, disparity_sigma_px=sc.disparity_sigma_px,
+                    d, f.K, sigma_per_z2=sigma_per_z2(cfg),
                     noise_floor_m=fu.noise_floor_voxels * pl.voxel_size_m,
-                    min_incidence=fu.min_incidence_weight, window=fu.normal_window_px)
+                    min_incidence=fu.min_incidence_weight, cos=cos)
             tsdf.integrate(d, f.K, f.world_T_cam, w)
         if keep_carving:
             vv, uu = np.meshgrid(np.arange(s // 2, f.height, s), np.arange(s // 2, f.width, s),
                                  indexing="ij")
             sub = depth[vv, uu]
-            if fu.no_return_erode_px > 0:
+            if explicit:  # the scan marks no-return pixels; any other 0 is no information
+                sub = np.where((sub == 0) & ~no_return[vv, uu], np.float32(-1.0), sub)
+            elif fu.zero_is_no_return:
                 # a 0 pixel next to measured depth is a dropout, not a ray into empty space
                 k = 2 * fu.no_return_erode_px + 1
-                empty = ndimage.minimum_filter(depth, size=k, mode="nearest") == 0
+                empty = ndimage.maximum_filter(depth, size=k, mode="nearest") == 0
                 sub = np.where((sub == 0) & ~empty[vv, uu], np.float32(-1.0), sub)
+            else:
+                sub = np.where(sub == 0, np.float32(-1.0), sub)
+            sub_cos = cos[vv, uu] if cos is not None else np.zeros(sub.shape, np.float32)
             carve.append(_CarveFrame(T=f.world_T_cam, K=f.K, u=uu.ravel(), v=vv.ravel(),
-                                     depth=sub.ravel()))
+                                     depth=sub.ravel(), cos=sub_cos.ravel()))
     return tsdf, carve, stats
 
 
@@ -141,7 +160,8 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
     """Occupied from the fused surface, free from carving rays, the rest unknown."""
     pl, fu, sc = cfg.planning, cfg.fuse, cfg.scanner
     ovs = pl.occupancy_voxel_m
-    nr = no_return_range(cfg)
+    nr = no_return_range(cfg, dmax)
+    k_sigma = sigma_per_z2(cfg)
     margin = fu.surface_margin_voxels * ovs
     # per frame carve spans (metres along the ray)
     spans = []
@@ -151,9 +171,12 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
         o, dw, scale = _rays(cf)
         d = cf.depth.astype(float)
         hit = (d > 0) & (d <= dmax)
-        sig = stereo_sigma(d, float(cf.K[0, 0]), sc.baseline_m, sc.disparity_sigma_px)
+        sig = k_sigma * d * d
         t_hit = d * scale
-        t1 = np.where(hit, t_hit - margin - fu.carve_sigma * sig * scale, 0.0)
+        # stop where the sample's distance to the hit's tangent plane, (t_hit - t) cos, drops
+        # under the margin: at grazing incidence that is far before the hit
+        cos = np.maximum(cf.cos.astype(float), MIN_CARVE_COS)
+        t1 = np.where(hit, t_hit - margin / cos - fu.carve_sigma * sig * scale, 0.0)
         t0 = np.zeros_like(t1)
         # no return (0) or beyond range: carve up to the no-return range (never past the depth)
         nret = ~hit & (d >= 0)
@@ -179,9 +202,9 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
         grid.mark_occupied(weak_pts, weak=True)
     step = fu.carve_step_voxels * ovs
     for o, dw, t0, t1, hit in spans:
-        grid.carve(o, dw[hit], t0[hit], t1[hit], step, wide_blocker=False)
+        grid.carve(o, dw[hit], t0[hit], t1[hit], step, no_return=False)
         if nr > 0:
-            grid.carve(o, dw[~hit], t0[~hit], t1[~hit], step, wide_blocker=True)
+            grid.carve(o, dw[~hit], t0[~hit], t1[~hit], step, no_return=True)
     return grid
 
 
@@ -217,12 +240,15 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
 
     t = time.perf_counter()
     # occupied: the fused surface densified over its mesh; weak: any observed zero crossing
+    # and every observed voxel behind a surface (tsdf < 0)
     spacing = 0.25 * pl.occupancy_voxel_m
     samples = np.concatenate([pts, triangle_samples(np.asarray(mesh.vertices),
                                                     np.asarray(mesh.triangles), spacing)])
     weak_mesh = tsdf.mesh(fu.occupancy_weight_threshold)
-    weak = triangle_samples(np.asarray(weak_mesh.vertices), np.asarray(weak_mesh.triangles),
-                            spacing)
+    weak = np.concatenate([
+        triangle_samples(np.asarray(weak_mesh.vertices), np.asarray(weak_mesh.triangles),
+                         spacing),
+        tsdf.behind_surface(fu.occupancy_weight_threshold)])
     grid = build_occupancy(cfg, carve, samples, dmax, weak)
     state = grid.state()
     esdf = esdf_from_state(state, grid.voxel_size)
