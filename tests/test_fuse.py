@@ -183,7 +183,11 @@ def test_weights_fall_with_depth_and_incidence():
                   np.ones((32, 32))], -1)
     expect = np.abs(r @ n) / np.linalg.norm(r, axis=-1)
     ok = expect > 0.2  # box smoothing of 1/(a + b y) depth bends the most grazing rows
+    ok[:3] = ok[-3:] = False  # and the one-sided windows at the image border
+    ok[:, :3] = ok[:, -3:] = False
     assert np.allclose(cos[ok], expect[ok], atol=0.02)
+    exact = incidence_cosine(z.astype(np.float32), K, 1)  # no smoothing: exact on a plane
+    assert np.allclose(exact[expect > 0.2], expect[expect > 0.2], atol=0.01)
     assert 0.55 < cos[16, 16] < 0.7
     assert incidence_cosine(_plane_depth(3.0), K, 3)[16, 16] == pytest.approx(1.0, abs=1e-3)
 
@@ -289,3 +293,29 @@ def test_config_fields_validated():
         SkyplanConfig.model_validate({"fuse": {"carve_stride_px": 0}})
     with pytest.raises(ValueError):
         SkyplanConfig.model_validate({"fuse": {"weighting": "magic"}})
+
+
+def test_threaded_kernel_is_deterministic():
+    """Chunks of blocks on several threads give bit-identical TSDF to one thread."""
+    mesh = box_mesh()
+    rig = Rig(res=48, sigma_per_z2=K_SIGMA, seed=1)
+    sc = raycaster(mesh)
+    from tests.synthetic_scan import render_depth
+    grids = []
+    for threads, chunk in ((1, 10_000), (3, 7)):
+        t = WeightedTSDF(0.1, 4.0, 8, 1000, 15.0, threads=threads, chunk_blocks=chunk)
+        for pos in ring_positions(n=3):
+            T = np.eye(4)
+            T[:3, :3] = rig.rotations[0]
+            T[:3, 3] = pos
+            z = render_depth(sc, rig.K, T, 48, 48).astype(np.float32)
+            z[~np.isfinite(z)] = 0
+            w = observation_weights(z, rig.K, sigma_per_z2=K_SIGMA, noise_floor_m=0.05,
+                                    min_incidence=0.1)
+            t.integrate(z, rig.K, T, w)
+        hm = t.vbg.hashmap()
+        order = np.lexsort(hm.key_tensor().numpy()[hm.active_buf_indices().numpy()].T)
+        buf = hm.active_buf_indices().numpy()[order]
+        grids.append((t.vbg.attribute("tsdf").numpy()[buf], t.vbg.attribute("weight").numpy()[buf]))
+    assert np.array_equal(grids[0][0], grids[1][0]) and np.array_equal(grids[0][1], grids[1][1])
+    assert grids[0][1].max() > 0

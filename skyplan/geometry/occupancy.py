@@ -135,7 +135,7 @@ def triangle_samples(vertices: np.ndarray, triangles: np.ndarray, spacing: float
                             np.linalg.norm(a - c, axis=1)]), axis=0)
     nsub = np.clip(np.ceil(edge / spacing), 1, 64).astype(int)
     out = [V]
-    for n in np.unique(nsub):
+    for n in np.unique(nsub[nsub > 1]):  # n = 1: the vertices themselves
         sel = nsub == n
         i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
         m = (i + j) <= n

@@ -6,70 +6,111 @@ runs its own integration kernel: Open3D finds and activates the blocks a frame t
 and the per-voxel projection and weighted running average run as a few numpy passes over the
 voxels of those blocks, writing into the grid's attribute buffers in place. Voxel positions are
 built per block (block origin + a fixed table of in-block offsets), which avoids Open3D's
-per-voxel coordinate tensor and a general 3x3 matmul over every voxel.
+per-voxel coordinate tensor and a general 3x3 matmul over every voxel; the blocks are
+processed in cache-sized chunks on a thread pool (numpy releases the GIL), since Open3D's own
+kernel is multi-threaded too. Chunks never share a block, so their updates never collide.
 """
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import open3d as o3d
 import open3d.core as o3c
-from scipy import ndimage
 
 
-def incidence_cosine(depth: np.ndarray, K: np.ndarray, window: int = 5) -> np.ndarray:
+def _box_sum(a: np.ndarray, k: int) -> np.ndarray:
+    """Sum over the k x k window centred on each pixel (zero outside), separably."""
+    r = k // 2
+    h, w = a.shape
+    p = np.zeros((h + 2 * r, w + 2 * r), np.float32)
+    p[r:r + h, r:r + w] = a
+    rows = p[:, 0:w].copy()
+    for i in range(1, k):
+        rows += p[:, i:i + w]
+    out = rows[0:h].copy()
+    for i in range(1, k):
+        out += rows[i:i + h]
+    return out
+
+
+def _box_mean(d: np.ndarray, valid: np.ndarray, k: int) -> np.ndarray:
+    """Mean of the valid depths in each k x k window; 0 at invalid pixels."""
+    num = _box_sum(np.where(valid, d, np.float32(0.0)), k)
+    den = _box_sum(valid.astype(np.float32), k)
+    out = np.where(valid, num / np.maximum(den, 1.0), 0.0)
+    return out.astype(np.float32)
+
+
+_BIG = np.float32(1e30)
+
+
+def _one_sided_gradient(z: np.ndarray, valid: np.ndarray, axis: int) -> np.ndarray:
+    """Per-pixel depth derivative along ``axis``: the central difference where the two
+    one-sided differences agree, else the one of smaller magnitude, so a depth edge on one side
+    does not tilt the normal; ``_BIG`` where neither neighbour is valid."""
+    h, w = z.shape
+    if axis == 1:
+        e = np.full((h, w + 1), _BIG, np.float32)
+        e[:, 1:-1] = np.where(valid[:, 1:] & valid[:, :-1], z[:, 1:] - z[:, :-1], _BIG)
+        fwd, bwd = e[:, 1:], e[:, :-1]
+    else:
+        e = np.full((h + 1, w), _BIG, np.float32)
+        e[1:-1] = np.where(valid[1:] & valid[:-1], z[1:] - z[:-1], _BIG)
+        fwd, bwd = e[1:], e[:-1]
+    af, ab = np.abs(fwd), np.abs(bwd)
+    g = np.where(af <= ab, fwd, bwd)
+    # both sides on one smooth surface (they agree): the central difference, exact to 2nd order
+    agree = np.abs(fwd - bwd) <= np.float32(0.5) * (af + ab)
+    return np.where(agree, np.float32(0.5) * (fwd + bwd), g)
+
+
+def incidence_cosine(depth: np.ndarray, K: np.ndarray, window: int = 5,
+                     downsample: int = 1) -> np.ndarray:
     """|cos| of the angle between each pixel's ray and the surface normal of the depth image.
 
-    The depth is box-smoothed over valid pixels (``window``), back-projected, and the normal is
-    the cross product of horizontal and vertical differences; each uses the one-sided difference
-    (left or right, up or down) with the smaller step, so depth edges do not tilt the normal.
-    Pixels without a usable neighbour get 0 (treated as grazing).
+    For z(u, v) seen through a pinhole, the normal is n ~ (-a, -b, a r_x + b r_y + z) with
+    a = f_x dz/du, b = f_y dz/dv and the ray r = (r_x, r_y, 1), so cos = z / (|n| |r|). The depth
+    is box-smoothed over valid pixels (``window``) first; each derivative is the one-sided
+    difference (left or right, up or down) with the smaller magnitude, so depth edges do not
+    tilt the normal. Pixels with no usable neighbour get 0 (treated as grazing). ``downsample`` = n
+    computes on n x n pixel means (window / n) and repeats the result: n^2 times less work.
     """
     d = np.asarray(depth, np.float32)
+    if downsample > 1:
+        n = int(downsample)
+        h0, w0 = d.shape
+        hc, wc = h0 - h0 % n, w0 - w0 % n
+        blk = d[:hc, :wc].reshape(hc // n, n, wc // n, n)
+        cnt = (blk > 0).sum(axis=(1, 3))
+        dm = np.where(cnt == n * n, blk.sum(axis=(1, 3)) / np.float32(n * n), np.float32(0.0))
+        Kd = np.array(K, float)
+        Kd[:2] /= n
+        Kd[0, 2] = (K[0, 2] + 0.5) / n - 0.5
+        Kd[1, 2] = (K[1, 2] + 0.5) / n - 0.5
+        small = incidence_cosine(dm.astype(np.float32), Kd, max(1, window // n + 1))
+        full = np.zeros_like(d)
+        full[:hc, :wc] = np.repeat(np.repeat(small, n, axis=0), n, axis=1)
+        return np.where(d > 0, full, np.float32(0.0))
     valid = d > 0
-    if window > 1:
-        num = ndimage.uniform_filter(d, window, mode="nearest")
-        den = ndimage.uniform_filter(valid.astype(np.float32), window, mode="nearest")
-        ds = np.where(valid, num / np.maximum(den, 1e-6), 0.0).astype(np.float32)
-    else:
-        ds = d
+    z = _box_mean(d, valid, window) if window > 1 else d
     h, w = d.shape
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    fx, fy, cx, cy = (np.float32(K[0, 0]), np.float32(K[1, 1]), np.float32(K[0, 2]),
+                      np.float32(K[1, 2]))
     rx = ((np.arange(w, dtype=np.float32) - cx) / fx)[None, :]
     ry = ((np.arange(h, dtype=np.float32) - cy) / fy)[:, None]
-    P = np.stack([ds * rx, ds * ry, ds], axis=-1)  # camera-frame points (h, w, 3)
-
-    def one_sided(axis: int) -> np.ndarray:
-        fwd = np.zeros_like(P)
-        bwd = np.zeros_like(P)
-        okf = np.zeros((h, w), bool)
-        okb = np.zeros((h, w), bool)
-        if axis == 1:
-            fwd[:, :-1] = P[:, 1:] - P[:, :-1]
-            okf[:, :-1] = valid[:, 1:] & valid[:, :-1]
-            bwd[:, 1:] = fwd[:, :-1]
-            okb[:, 1:] = okf[:, :-1]
-        else:
-            fwd[:-1] = P[1:] - P[:-1]
-            okf[:-1] = valid[1:] & valid[:-1]
-            bwd[1:] = fwd[:-1]
-            okb[1:] = okf[:-1]
-        nf = np.where(okf, np.einsum("ijk,ijk->ij", fwd, fwd), np.inf)
-        nb = np.where(okb, np.einsum("ijk,ijk->ij", bwd, bwd), np.inf)
-        use_f = nf <= nb
-        out = np.where(use_f[..., None], fwd, bwd)
-        out[~(okf | okb)] = 0.0
-        return out
-
-    n = np.cross(one_sided(1), one_sided(0))
-    ray = np.stack([np.broadcast_to(rx, (h, w)), np.broadcast_to(ry, (h, w)),
-                    np.ones((h, w), np.float32)], axis=-1)
-    num = np.abs(np.einsum("ijk,ijk->ij", n, ray))
-    den = np.linalg.norm(n, axis=-1) * np.linalg.norm(ray, axis=-1)
-    cos = np.where(den > 0, num / np.maximum(den, 1e-12), 0.0)
-    return np.where(valid, cos, 0.0).astype(np.float32)
+    zu = _one_sided_gradient(z, valid, 1)
+    zv = _one_sided_gradient(z, valid, 0)
+    usable = valid & (np.abs(zu) < _BIG) & (np.abs(zv) < _BIG)
+    a = np.where(usable, fx * zu, np.float32(0.0))
+    b = np.where(usable, fy * zv, np.float32(0.0))
+    c = a * rx + b * ry + z
+    nn = np.sqrt((a * a + b * b + c * c) * (rx * rx + ry * ry + np.float32(1.0)))
+    cos = np.where(usable, z / np.maximum(nn, np.float32(1e-12)), np.float32(0.0))
+    return np.minimum(cos, np.float32(1.0))
 
 
 def observation_weights(depth: np.ndarray, K: np.ndarray, *, sigma_per_z2: float,
@@ -92,11 +133,21 @@ def observation_weights(depth: np.ndarray, K: np.ndarray, *, sigma_per_z2: float
     return np.where(d > 0, w, 0.0).astype(np.float32)
 
 
+def default_threads() -> int:
+    """Worker threads: OMP_NUM_THREADS when set (as Open3D's own kernels), else the CPUs."""
+    try:
+        n = int(os.environ.get("OMP_NUM_THREADS", "0"))
+    except ValueError:
+        n = 0
+    return max(1, n or (os.cpu_count() or 1))
+
+
 class WeightedTSDF:
     """A TSDF ``VoxelBlockGrid`` (attributes ``tsdf``, ``weight``, float32) on the CPU."""
 
     def __init__(self, voxel_size: float, trunc_voxels: float, block_resolution: int = 8,
-                 block_count: int = 20000, depth_max: float = 15.0):
+                 block_count: int = 20000, depth_max: float = 15.0, threads: int = 0,
+                 chunk_blocks: int = 48):
         self.voxel_size = float(voxel_size)
         self.trunc_voxels = float(trunc_voxels)
         self.trunc = self.voxel_size * self.trunc_voxels
@@ -112,6 +163,10 @@ class WeightedTSDF:
         self._local = (np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)
                        * self.voxel_size).astype(np.float32)
         self.frames = 0
+        # numpy releases the GIL in its loops: chunks of blocks run on a small thread pool
+        self.chunk_blocks = max(1, int(chunk_blocks))
+        n = threads or default_threads()
+        self._pool = ThreadPoolExecutor(n) if n > 1 else None
 
     # integration ------------------------------------------------------------------------
     def _blocks(self, depth: np.ndarray, K: np.ndarray, cam_T_world: np.ndarray):
@@ -143,34 +198,46 @@ class WeightedTSDF:
         wsum = self.vbg.attribute("weight").numpy().reshape(-1)
         keys = blocks.numpy().astype(np.float32)
         bidx = buf.numpy().astype(np.int64)
-
         h, w = depth.shape
         P = (np.asarray(K, float) @ cam_T_world[:3]).astype(np.float32)  # 3x4 projection
         A = P[:, :3]
         borig = (keys * np.float32(self.res * self.voxel_size)) @ A.T + P[:, 3]  # (M, 3)
-        loc = self._local @ A.T  # (r^3, 3)
-        z = (borig[:, 2:3] + loc[None, :, 2]).ravel()
-        with np.errstate(divide="ignore", invalid="ignore"):
-            iz = 1.0 / z
-            u = np.rint((borig[:, 0:1] + loc[None, :, 0]).ravel() * iz)
-            v = np.rint((borig[:, 1:2] + loc[None, :, 1]).ravel() * iz)
+        loc = self._local @ A.T  # (r^3, 3) in-block offsets, projected
         # padded images: a one-pixel zero border absorbs every out-of-frame projection
-        ui = np.clip(u, -1, w).astype(np.int32) + 1
-        vi = np.clip(v, -1, h).astype(np.int32) + 1
-        lin = vi * (w + 2) + ui
         dpad = np.zeros((h + 2, w + 2), np.float32)
         dpad[1:-1, 1:-1] = depth
-        dr = dpad.ravel()[lin]
+        wpad = np.zeros((h + 2, w + 2), np.float32)
+        wpad[1:-1, 1:-1] = weight
+        frame = (dpad.ravel(), wpad.ravel(), w, h, borig, loc, bidx, tsdf, wsum)
+        m = len(bidx)
+        spans = [(a, min(m, a + self.chunk_blocks)) for a in range(0, m, self.chunk_blocks)]
+        if self._pool is not None and len(spans) > 1:
+            list(self._pool.map(lambda ab: self._kernel(frame, *ab), spans))
+        else:
+            for a, b in spans:
+                self._kernel(frame, a, b)
+
+    def _kernel(self, frame, a: int, b: int) -> None:
+        """Weighted update of the voxels of blocks a..b (disjoint from other chunks)."""
+        dflat, wflat, w, h, borig, loc, bidx, tsdf, wsum = frame
+        bo = borig[a:b]
+        z = (bo[:, 2:3] + loc[None, :, 2]).ravel()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            iz = np.float32(1.0) / z
+            u = (bo[:, 0:1] + loc[None, :, 0]).ravel() * iz
+            v = (bo[:, 1:2] + loc[None, :, 1]).ravel() * iz
+        np.clip(u, -1.0, w, out=u)
+        np.clip(v, -1.0, h, out=v)
+        lin = (np.rint(v).astype(np.int32) + 1) * (w + 2) + (np.rint(u).astype(np.int32) + 1)
+        dr = dflat[lin]
         sdf = dr - z
         sel = np.flatnonzero((sdf >= -self.trunc) & (dr > 0) & (z > 0))
         if sel.size == 0:
             return
-        wpad = np.zeros((h + 2, w + 2), np.float32)
-        wpad[1:-1, 1:-1] = weight
-        wp = wpad.ravel()[lin[sel]]
+        wp = wflat[lin[sel]]
         s = np.minimum(sdf[sel], self.trunc) * np.float32(1.0 / self.trunc)
         r3 = self.res ** 3
-        flat = bidx[sel // r3] * r3 + (sel % r3)
+        flat = bidx[a:b][sel // r3] * r3 + (sel % r3)
         w0 = wsum[flat]
         w1 = w0 + wp
         keep = w1 > 0

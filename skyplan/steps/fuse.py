@@ -241,14 +241,11 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
     t = time.perf_counter()
     # occupied: the fused surface densified over its mesh; weak: any observed zero crossing
     # and every observed voxel behind a surface (tsdf < 0)
-    spacing = 0.25 * pl.occupancy_voxel_m
+    spacing = 0.5 * pl.occupancy_voxel_m
     samples = np.concatenate([pts, triangle_samples(np.asarray(mesh.vertices),
                                                     np.asarray(mesh.triangles), spacing)])
-    weak_mesh = tsdf.mesh(fu.occupancy_weight_threshold)
-    weak = np.concatenate([
-        triangle_samples(np.asarray(weak_mesh.vertices), np.asarray(weak_mesh.triangles),
-                         spacing),
-        tsdf.behind_surface(fu.occupancy_weight_threshold)])
+    weak = np.concatenate([tsdf.surface(fu.occupancy_weight_threshold)[0],
+                           tsdf.behind_surface(fu.occupancy_weight_threshold)])
     grid = build_occupancy(cfg, carve, samples, dmax, weak)
     state = grid.state()
     esdf = esdf_from_state(state, grid.voxel_size)
