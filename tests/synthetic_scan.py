@@ -6,6 +6,7 @@ the scene, written with :mod:`skyplan.formats.scan` exactly as `skyplan scan` wo
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -173,3 +174,49 @@ def visible_samples(mesh, scan: ScanSet, n: int = 20000, seed: int = 0, max_rang
         t = sc.cast_rays(o3c.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
         seen[cand[t >= dist - 0.02]] = True
     return pts, seen
+
+
+def write_tum_sequence(root: Path, depths, poses, K, scale: float = 5000.0) -> Path:
+    """TUM RGB-D layout: depth/<ts>.png, depth.txt, groundtruth.txt (tx ty tz qx qy qz qw)."""
+    from PIL import Image
+    from scipy.spatial.transform import Rotation
+
+    root = Path(root)
+    (root / "depth").mkdir(parents=True)
+    h, w = depths[0].shape
+    lines, gt = [], []
+    for i, (d, T) in enumerate(zip(depths, poses, strict=True)):
+        ts = 1000.0 + i / 30.0
+        name = f"depth/{ts:.6f}.png"
+        Image.fromarray(np.clip(np.rint(d * scale), 0, 65535).astype(np.uint16)).save(root / name)
+        lines.append(f"{ts:.6f} {name}")
+        q = Rotation.from_matrix(T[:3, :3]).as_quat()
+        gt.append(f"{ts:.6f} " + " ".join(f"{x:.9f}" for x in (*T[:3, 3], *q)))
+    (root / "depth.txt").write_text("# timestamp filename\n" + "\n".join(lines) + "\n")
+    (root / "groundtruth.txt").write_text("# timestamp tx ty tz qx qy qz qw\n" + "\n".join(gt)
+                                          + "\n")
+    intr = root / "intrinsics.json"
+    intr.write_text(json.dumps({"width": w, "height": h,
+                                "intrinsic_matrix": np.asarray(K).T.ravel().tolist()}))
+    return intr
+
+
+def write_open3d_sequence(root: Path, depths, poses, K, scale: float = 1000.0) -> None:
+    """Open3D layout: depth/NNNNN.png, trajectory.log (camera-to-world), intrinsic.json."""
+    from PIL import Image
+
+    root = Path(root)
+    (root / "depth").mkdir(parents=True)
+    h, w = depths[0].shape
+    params = []
+    for i, (d, T) in enumerate(zip(depths, poses, strict=True)):
+        Image.fromarray(np.clip(np.rint(d * scale), 0, 65535).astype(np.uint16)).save(
+            root / "depth" / f"{i:05d}.png")
+        p = o3d.camera.PinholeCameraParameters()
+        p.intrinsic = o3d.camera.PinholeCameraIntrinsic(w, h, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+        p.extrinsic = np.linalg.inv(T)
+        params.append(p)
+    traj = o3d.camera.PinholeCameraTrajectory()
+    traj.parameters = params
+    o3d.io.write_pinhole_camera_trajectory(str(root / "trajectory.log"), traj)
+    o3d.io.write_pinhole_camera_intrinsic(str(root / "intrinsic.json"), params[0].intrinsic)

@@ -173,9 +173,24 @@ class WeightedTSDF:
         img = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(depth, np.float32)))
         Kt = o3c.Tensor(np.asarray(K, np.float64))
         Et = o3c.Tensor(np.asarray(cam_T_world, np.float64))
-        blocks = self.vbg.compute_unique_block_coordinates(
-            img, Kt, Et, 1.0, self.depth_max, self.trunc_voxels)
+        try:
+            blocks = self.vbg.compute_unique_block_coordinates(
+                img, Kt, Et, 1.0, self.depth_max, self.trunc_voxels)
+        except RuntimeError:  # Open3D samples pixels sparsely: "no block is touched"
+            blocks = self._blocks_of_points(depth, K, cam_T_world)
         return img, Kt, Et, blocks
+
+    def _blocks_of_points(self, depth: np.ndarray, K: np.ndarray, cam_T_world: np.ndarray):
+        """Blocks within the truncation distance of every valid pixel (for sparse frames)."""
+        v, u = np.nonzero((depth > 0) & (depth <= self.depth_max))
+        z = depth[v, u].astype(float)
+        pc = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=1)
+        world_T_cam = np.linalg.inv(cam_T_world)
+        pw = pc @ world_T_cam[:3, :3].T + world_T_cam[:3, 3]
+        corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+        pts = (pw[:, None, :] + self.trunc * corners[None]).reshape(-1, 3)
+        keys = np.unique(np.floor(pts / (self.res * self.voxel_size)).astype(np.int32), axis=0)
+        return o3c.Tensor(keys)
 
     def integrate(self, depth: np.ndarray, K: np.ndarray, world_T_cam: np.ndarray,
                   weight: np.ndarray | None = None) -> None:
@@ -222,10 +237,9 @@ class WeightedTSDF:
         dflat, wflat, w, h, borig, loc, bidx, tsdf, wsum = frame
         bo = borig[a:b]
         z = (bo[:, 2:3] + loc[None, :, 2]).ravel()
-        with np.errstate(divide="ignore", invalid="ignore"):
-            iz = np.float32(1.0) / z
-            u = (bo[:, 0:1] + loc[None, :, 0]).ravel() * iz
-            v = (bo[:, 1:2] + loc[None, :, 1]).ravel() * iz
+        iz = np.float32(1.0) / np.maximum(z, np.float32(1e-6))  # z <= 0 is masked below
+        u = (bo[:, 0:1] + loc[None, :, 0]).ravel() * iz
+        v = (bo[:, 1:2] + loc[None, :, 1]).ravel() * iz
         np.clip(u, -1.0, w, out=u)
         np.clip(v, -1.0, h, out=v)
         lin = (np.rint(v).astype(np.int32) + 1) * (w + 2) + (np.rint(u).astype(np.int32) + 1)
