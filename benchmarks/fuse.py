@@ -217,29 +217,38 @@ def main() -> None:
     }
     for vs in args.voxels:
         n = len(frames)
-        bt, (_, visits, vbg), bpeak, bgrow = best_of(
-            lambda vs=vs: loop_bare(frames, vs, tv, res, dmax), args.repeat)
-        wt, (_, tsdf), wpeak, wgrow = best_of(
-            lambda vs=vs: loop_weighted(frames, vs, tv, res, dmax, cfg), args.repeat)
+
+        def bare(vs=vs):
+            dt, visits, _ = loop_bare(frames, vs, tv, res, dmax)  # grid freed on return
+            return dt, visits
+
+        def weighted(vs=vs):
+            dt, t = loop_weighted(frames, vs, tv, res, dmax, cfg)
+            return dt, t.n_blocks
+
+        bt, (_, visits), bpeak, bgrow = best_of(bare, args.repeat)
+        wt, (_, blocks), wpeak, wgrow = best_of(weighted, args.repeat)
         rt, _, rpeak, rgrow = best_of(
             lambda vs=vs: loop_builtin_reweight(frames, vs, tv, res, dmax, cfg), args.repeat)
-        thr = cfg.fuse.weight_threshold
-        acc_w = mesh_accuracy(tsdf.mesh(thr), ws.gt_mesh)
-        unit_mesh = vbg.extract_triangle_mesh(3.0).to_legacy()
-        acc_u = mesh_accuracy(unit_mesh, ws.gt_mesh)
+        # quality (untimed): weighted mesh at fuse.weight_threshold, unit-weight mesh at
+        # Open3D's default threshold of 3 observations
+        _, tsdf = loop_weighted(frames, vs, tv, res, dmax, cfg)
+        acc_w = mesh_accuracy(tsdf.mesh(cfg.fuse.weight_threshold), ws.gt_mesh)
+        del tsdf
+        _, _, vbg = loop_bare(frames, vs, tv, res, dmax)
+        acc_u = mesh_accuracy(vbg.extract_triangle_mesh(3.0).to_legacy(), ws.gt_mesh)
+        del vbg
+
+        def entry(dt, peak, grow, n=n, visits=visits):
+            return {"seconds": round(dt, 3), "frames_per_s": round(n / dt, 1),
+                    "voxels_per_s": round(visits / dt), "peak_rss_mib": round(peak, 1),
+                    "rss_growth_mib": round(grow, 1)}
+
         run = {
-            "voxel_size_m": vs, "tsdf_blocks": tsdf.n_blocks,
+            "voxel_size_m": vs, "tsdf_blocks": blocks,
             "voxel_visits_per_frame": round(visits / n),
-            "bare": {"seconds": round(bt, 3), "frames_per_s": round(n / bt, 1),
-                     "voxels_per_s": round(visits / bt), "peak_rss_mib": round(bpeak, 1),
-                     "rss_growth_mib": round(bgrow, 1)},
-            "weighted": {"seconds": round(wt, 3), "frames_per_s": round(n / wt, 1),
-                         "voxels_per_s": round(visits / wt), "peak_rss_mib": round(wpeak, 1),
-                         "rss_growth_mib": round(wgrow, 1)},
-            "builtin_reweight": {"seconds": round(rt, 3), "frames_per_s": round(n / rt, 1),
-                                 "voxels_per_s": round(visits / rt),
-                                 "peak_rss_mib": round(rpeak, 1),
-                                 "rss_growth_mib": round(rgrow, 1)},
+            "bare": entry(bt, bpeak, bgrow), "weighted": entry(wt, wpeak, wgrow),
+            "builtin_reweight": entry(rt, rpeak, rgrow),
             "ratio_weighted_vs_bare": round(bt / wt, 3),
             "ratio_builtin_reweight_vs_bare": round(bt / rt, 3),
             "accuracy_weighted": acc_w, "accuracy_unit_weight": acc_u,
@@ -256,8 +265,8 @@ def main() -> None:
         print(f"voxel {vs:g} m, {n} frames {w}x{h}: bare {n / bt:.1f} fr/s, weighted "
               f"{n / wt:.1f} fr/s (ratio {bt / wt:.2f}), built-in+reweight {n / rt:.1f} fr/s "
               f"(ratio {bt / rt:.2f}); {visits / bt / 1e6:.1f} vs {visits / wt / 1e6:.1f} M "
-              f"voxels/s; peak RSS {bpeak:.0f} / {wpeak:.0f} MiB; accuracy weighted {acc_w}, "
-              f"unit {acc_u}")
+              f"voxels/s; RSS growth {bgrow:.0f} / {wgrow:.0f} MiB; accuracy weighted "
+              f"{acc_w}, unit {acc_u}", flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {args.out}")

@@ -13,8 +13,10 @@ import yaml
 from scipy.spatial import cKDTree
 
 from skyplan.config import SkyplanConfig
+from skyplan.errors import InputError
 from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN, read_voxel_map
 from skyplan.geometry.tsdf import WeightedTSDF, incidence_cosine, observation_weights
+from skyplan.steps import fuse, init
 from skyplan.workspace import Workspace, file_digest
 from tests.synthetic_scan import (
     Rig,
@@ -42,7 +44,7 @@ RIG = Rig(res=64, sigma_per_z2=K_SIGMA, dropout=0.02, seed=3)
 def make_ws(root, settings=SETTINGS):
     cfg_file = root.parent / f"{root.name}.yaml"
     cfg_file.write_text(yaml.safe_dump(settings))
-    run_cli("init", root, "--config", cfg_file, check=True)
+    init.run(root, cfg_file)
     return Workspace(root)
 
 
@@ -264,6 +266,9 @@ BAD = {
 }
 
 
+CLI_CASES = ("missing depth file", "wrong depth scale", "non-rigid pose")
+
+
 @pytest.mark.parametrize("case", list(BAD))
 def test_bad_input_leaves_outputs(small_ws, tmp_path, case):
     ws = Workspace(tmp_path / "ws")
@@ -272,10 +277,15 @@ def test_bad_input_leaves_outputs(small_ws, tmp_path, case):
     manifest = ws.manifest_path("fuse").read_bytes()
     breaker, needle = BAD[case]
     breaker(ws)
-    proc = run_cli("fuse", ws.root)
-    assert proc.returncode != 0
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], lines
+    if case in CLI_CASES:  # through the CLI: one line on stderr, non-zero exit
+        proc = run_cli("fuse", ws.root)
+        assert proc.returncode == 2
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], lines
+    else:
+        with pytest.raises(InputError) as err:
+            fuse.run(ws, progress=False)
+        assert needle in str(err.value) and "\n" not in str(err.value), str(err.value)
     after = {p.name: file_digest(p) for p in ws.voxels_dir.iterdir()}
     assert after == before and ws.manifest_path("fuse").read_bytes() == manifest
     assert not [p for p in ws.root.rglob(".*tmp*")]

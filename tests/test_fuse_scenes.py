@@ -51,8 +51,8 @@ def surface_errors(gt, fused_mesh, scan_set, vs, n=20000):
     return 0.5 * (d_fg.mean() + d_gf.mean()), float(np.mean(d_gf <= 1.5 * vs))
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", ["pavilion", "complex", "sculpture"])
+@pytest.mark.parametrize("name", ["pavilion", pytest.param("complex", marks=pytest.mark.slow),
+                                  "sculpture"])
 def test_builtin_scene_scan_and_fuse(tmp_path, name):
     cfg_file = tmp_path / "cfg.yaml"
     cfg_file.write_text(yaml.safe_dump(SCENE_SETTINGS))
