@@ -46,6 +46,7 @@ def _box_mean(d: np.ndarray, valid: np.ndarray, k: int) -> np.ndarray:
 
 
 _BIG = np.float32(1e30)
+NO_DEPTH = np.float32(-1e6)  # depth read for pixels without depth, outside the image
 
 
 def _one_sided_gradient(z: np.ndarray, valid: np.ndarray, axis: int) -> np.ndarray:
@@ -209,8 +210,9 @@ class WeightedTSDF:
         hm.activate(blocks)
         buf, _ = hm.find(blocks)
         # attribute buffers may move when the hash map grows: take views after activation
-        tsdf = self.vbg.attribute("tsdf").numpy().reshape(-1)
-        wsum = self.vbg.attribute("weight").numpy().reshape(-1)
+        r3 = self.res ** 3
+        tsdf = self.vbg.attribute("tsdf").numpy().reshape(-1, r3)
+        wsum = self.vbg.attribute("weight").numpy().reshape(-1, r3)
         keys = blocks.numpy().astype(np.float32)
         bidx = buf.numpy().astype(np.int64)
         h, w = depth.shape
@@ -218,11 +220,12 @@ class WeightedTSDF:
         A = P[:, :3]
         borig = (keys * np.float32(self.res * self.voxel_size)) @ A.T + P[:, 3]  # (M, 3)
         loc = self._local @ A.T  # (r^3, 3) in-block offsets, projected
-        # padded images: a one-pixel zero border absorbs every out-of-frame projection
-        dpad = np.zeros((h + 2, w + 2), np.float32)
-        dpad[1:-1, 1:-1] = depth
+        # padded images: a one-pixel border absorbs every out-of-frame projection; pixels
+        # without depth read as far behind the camera, so their sdf fails the truncation test
+        dpad = np.full((h + 2, w + 2), NO_DEPTH, np.float32)
+        dpad[1:-1, 1:-1] = np.where(depth > 0, depth, NO_DEPTH)
         wpad = np.zeros((h + 2, w + 2), np.float32)
-        wpad[1:-1, 1:-1] = weight
+        wpad[1:-1, 1:-1] = np.maximum(weight, np.float32(1e-12))
         frame = (dpad.ravel(), wpad.ravel(), w, h, borig, loc, bidx, tsdf, wsum)
         m = len(bidx)
         spans = [(a, min(m, a + self.chunk_blocks)) for a in range(0, m, self.chunk_blocks)]
@@ -238,27 +241,37 @@ class WeightedTSDF:
         bo = borig[a:b]
         z = (bo[:, 2:3] + loc[None, :, 2]).ravel()
         iz = np.float32(1.0) / np.maximum(z, np.float32(1e-6))  # z <= 0 is masked below
-        u = (bo[:, 0:1] + loc[None, :, 0]).ravel() * iz
-        v = (bo[:, 1:2] + loc[None, :, 1]).ravel() * iz
+        u = (bo[:, 0:1] + loc[None, :, 0]).ravel()
+        u *= iz
+        v = (bo[:, 1:2] + loc[None, :, 1]).ravel()
+        v *= iz
+        # pixel centres on integers: padded index floor(x + 1.5) = round(x) + 1, x >= -1
         np.clip(u, -1.0, w, out=u)
         np.clip(v, -1.0, h, out=v)
-        lin = (np.rint(v).astype(np.int32) + 1) * (w + 2) + (np.rint(u).astype(np.int32) + 1)
-        dr = dflat[lin]
-        sdf = dr - z
-        sel = np.flatnonzero((sdf >= -self.trunc) & (dr > 0) & (z > 0))
+        u += np.float32(1.5)
+        v += np.float32(1.5)
+        lin = v.astype(np.int32)
+        lin *= w + 2
+        lin += u.astype(np.int32)
+        sdf = dflat[lin]
+        sdf -= z
+        sel = np.flatnonzero((sdf >= -self.trunc) & (z > 0))
         if sel.size == 0:
             return
         wp = wflat[lin[sel]]
-        s = np.minimum(sdf[sel], self.trunc) * np.float32(1.0 / self.trunc)
-        r3 = self.res ** 3
-        flat = bidx[a:b][sel // r3] * r3 + (sel % r3)
-        w0 = wsum[flat]
+        s = np.minimum(sdf[sel], self.trunc)
+        s *= np.float32(1.0 / self.trunc)
+        # whole blocks in and out (row copies), the update on the chunk's own contiguous copy
+        rows = bidx[a:b]
+        T = tsdf[rows]
+        W = wsum[rows]
+        Tf, Wf = T.reshape(-1), W.reshape(-1)
+        w0 = Wf[sel]
         w1 = w0 + wp
-        keep = w1 > 0
-        if not keep.all():
-            flat, w0, w1, s, wp = flat[keep], w0[keep], w1[keep], s[keep], wp[keep]
-        tsdf[flat] = (tsdf[flat] * w0 + s * wp) / w1
-        wsum[flat] = w1
+        Tf[sel] = (Tf[sel] * w0 + s * wp) / w1
+        Wf[sel] = w1
+        tsdf[rows] = T
+        wsum[rows] = W
 
     # results ----------------------------------------------------------------------------
     @property
