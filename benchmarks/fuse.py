@@ -162,17 +162,19 @@ def mesh_accuracy(mesh: o3d.geometry.TriangleMesh, gt_path: Path) -> dict:
             "mesh_to_gt_p90_m": round(float(np.percentile(d, 90)), 4)}
 
 
-def best_of(fn, repeat):
-    out = None
+def interleaved(fns: dict, repeat: int) -> dict:
+    """Run each loop ``repeat`` times, alternating between them (so a burst of load on the
+    shared machine hits all alike); keep each loop's fastest run and its peak RSS growth."""
+    best: dict = {}
     for _ in range(repeat):
-        rss_reset()
-        base = rss_now_mib()
-        r = fn()
-        peak = rss_peak_mib()
-        dt = r[0] if isinstance(r, tuple) else r
-        if out is None or dt < out[0]:
-            out = (dt, r, peak, peak - base)
-    return out
+        for name, fn in fns.items():
+            rss_reset()
+            base = rss_now_mib()
+            r = fn()
+            peak = rss_peak_mib()
+            if name not in best or r[0] < best[name][0]:
+                best[name] = (r[0], r, peak, peak - base)
+    return best
 
 
 def main() -> None:
@@ -226,10 +228,14 @@ def main() -> None:
             dt, t = loop_weighted(frames, vs, tv, res, dmax, cfg)
             return dt, t.n_blocks
 
-        bt, (_, visits), bpeak, bgrow = best_of(bare, args.repeat)
-        wt, (_, blocks), wpeak, wgrow = best_of(weighted, args.repeat)
-        rt, _, rpeak, rgrow = best_of(
-            lambda vs=vs: loop_builtin_reweight(frames, vs, tv, res, dmax, cfg), args.repeat)
+        def reweight(vs=vs):
+            return (loop_builtin_reweight(frames, vs, tv, res, dmax, cfg),)
+
+        best = interleaved({"bare": bare, "weighted": weighted, "reweight": reweight},
+                           args.repeat)
+        bt, (_, visits), bpeak, bgrow = best["bare"]
+        wt, (_, blocks), wpeak, wgrow = best["weighted"]
+        rt, _, rpeak, rgrow = best["reweight"]
         # quality (untimed): weighted mesh at fuse.weight_threshold, unit-weight mesh at
         # Open3D's default threshold of 3 observations
         _, tsdf = loop_weighted(frames, vs, tv, res, dmax, cfg)

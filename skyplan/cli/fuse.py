@@ -26,7 +26,7 @@ def register(app: typer.Typer) -> None:
              f"{r.tsdf_voxels} TSDF voxels in {r.tsdf_blocks} blocks")
         info(f"surface: {r.surface_points} points, mesh {r.mesh_triangles} triangles, "
              f"{r.surface_area_m2:.1f} m2")
-        info(f"occupancy grid {'x'.join(map(str, r.grid_shape))} over [{lo}] .. [{hi}] m: "
-             f"{r.unknown_fraction:.1%} unknown, {r.free_fraction:.1%} free, "
+        info(f"occupancy grid {'x'.join(map(str, r.grid_shape))} voxels, [{lo}] .. [{hi}] m")
+        info(f"grid: {r.unknown_fraction:.1%} unknown, {r.free_fraction:.1%} free, "
              f"{r.occupied_fraction:.2%} occupied")
         info(f"wrote {ws.rel(ws.voxels_dir)}/: " + ", ".join(p.name for p in r.outputs))

@@ -73,9 +73,10 @@ class OccupancyGrid:
               step: float, no_return: bool, max_samples: int = 1_000_000) -> None:
         """Mark free the voxels of samples origin + t*dir, t0 <= t <= t1, before any blocker.
 
-        ``dirs`` are unit vectors (R, 3); ``t1`` must keep the samples inside the grid (the
-        grid is built around every ray's carve end). The first blocking sample of a ray (an
-        occupied voxel; for ``no_return`` rays, one next to an occupied voxel) stops it.
+        ``dirs`` are unit vectors (R, 3); samples up to ``t1`` must lie inside the grid (it is
+        built around every ray's carve end), those beyond are ignored. The first blocking
+        sample of a ray (an occupied voxel; for ``no_return`` rays, one next to an occupied
+        voxel) stops it.
         """
         keep = t1 > t0
         dirs, t0, t1 = dirs[keep], t0[keep], t1[keep]
@@ -85,27 +86,30 @@ class OccupancyGrid:
         free = (self.free_nr if no_return else self.free).reshape(-1)
         vs = self.voxel_size
         n = np.asarray(self.shape)
-        o = ((np.asarray(origin, float) - self.origin) / vs).astype(np.float32)
+        o = ((np.asarray(origin, float) - self.origin) / vs + 0.5).astype(np.float32)
         dv = (dirs / vs).astype(np.float32)
-        nmax = (n - 1).astype(np.float32)
-        stride = np.array([n[1] * n[2], n[2], 1], np.int64)
+        idt = np.int32 if self.size < 2**31 else np.int64
+        stride = [idt(n[1] * n[2]), idt(n[2]), idt(1)]
         order = np.argsort(t1)  # similar lengths per chunk: fewer wasted samples
-        dv, t0, t1 = dv[order], t0[order].astype(np.float32), t1[order].astype(np.float32)
+        dv, t0, t1 = dv[order], t0[order], t1[order]
+        i0 = np.ceil(t0 / step).astype(np.int64)  # first and last sample index of each ray
+        i1 = np.floor(t1 / step).astype(np.int64) + 1
         a = 0
         while a < len(dv):
-            m = int(np.ceil(float(t1[min(len(dv) - 1, a + 255)]) / step)) + 1
-            b = min(len(dv), a + max(256, max_samples // m))
-            m = int(np.ceil(float(t1[b - 1]) / step)) + 1
+            m = int(i1[min(len(dv) - 1, a + 255)])
+            b = min(len(dv), a + max(256, max_samples // max(m, 1)))
+            m = int(i1[b - 1])
             t = np.arange(m, dtype=np.float32) * np.float32(step)
-            flat = np.zeros((b - a, m), np.int64)
-            for ax in range(3):
-                c = o[ax] + t[None, :] * dv[a:b, ax:ax + 1]
-                np.clip(c, 0, nmax[ax], out=c)
-                flat += (c + 0.5).astype(np.int64) * stride[ax]
+            flat = (o[0] + t[None, :] * dv[a:b, 0:1]).astype(idt) * stride[0]
+            for ax in (1, 2):
+                flat += (o[ax] + t[None, :] * dv[a:b, ax:ax + 1]).astype(idt) * stride[ax]
+            # samples past a ray's end may leave the grid: clip (they are never carved, and
+            # a blocker seen there cannot stop an earlier sample)
+            np.clip(flat, 0, self.size - 1, out=flat)
             blocked = block_flat[flat]
             first = np.where(blocked.any(axis=1), blocked.argmax(axis=1), m)
-            ok = (t[None, :] >= t0[a:b, None]) & (t[None, :] <= t1[a:b, None])
-            ok &= np.arange(m)[None, :] < first[:, None]
+            k = np.arange(m)[None, :]
+            ok = (k >= i0[a:b, None]) & (k < np.minimum(i1[a:b], first)[:, None])
             free[flat[ok]] = True
             a = b
 

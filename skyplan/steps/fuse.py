@@ -21,7 +21,14 @@ from scipy import ndimage
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.scan import ScanSet, read_scan
-from skyplan.formats.voxels import UNKNOWN, VoxelMap, esdf_from_state, write_voxel_map
+from skyplan.formats.voxels import (
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    VoxelMap,
+    esdf_from_state,
+    write_voxel_map,
+)
 from skyplan.geometry import stereo
 from skyplan.geometry.occupancy import OccupancyGrid, triangle_samples
 from skyplan.geometry.tsdf import WeightedTSDF, incidence_cosine, observation_weights
@@ -270,7 +277,8 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
         mesh_triangles=len(mesh.triangles), surface_area_m2=float(mesh.get_surface_area()),
         bounds_min=np.round(lo, 3).tolist(), bounds_max=np.round(hi, 3).tolist(),
         grid_shape=list(vm.shape), unknown_fraction=float(np.mean(state == UNKNOWN)),
-        free_fraction=float(np.mean(state == 1)), occupied_fraction=float(np.mean(state == 2)),
+        free_fraction=float(np.mean(state == FREE)),
+        occupied_fraction=float(np.mean(state == OCCUPIED)),
         timings_s={k: round(v, 3) for k, v in timings.items()}, outputs=names)
     summary = {k: getattr(res, k) for k in (
         "frames", "valid_pixels", "tsdf_blocks", "tsdf_voxels", "surface_points",
