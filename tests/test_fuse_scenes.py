@@ -51,13 +51,12 @@ def surface_errors(gt, fused_mesh, scan_set, vs, n=20000):
     return 0.5 * (d_fg.mean() + d_gf.mean()), float(np.mean(d_gf <= 1.5 * vs))
 
 
-@pytest.mark.parametrize("name", ["pavilion", pytest.param("complex", marks=pytest.mark.slow),
-                                  "sculpture"])
-def test_builtin_scene_scan_and_fuse(tmp_path, name):
+def check_scene_fusion(tmp_path, scene, min_free=1.0):
+    """init --scene + scan + fuse, then the issue's surface and occupancy checks."""
     cfg_file = tmp_path / "cfg.yaml"
     cfg_file.write_text(yaml.safe_dump(SCENE_SETTINGS))
     ws = Workspace(tmp_path / "ws")
-    init.run(ws.root, cfg_file, scene=name)
+    init.run(ws.root, cfg_file, scene=scene)
     scan.run(ws)
     res = fuse.run(ws, progress=False)
     cfg = ws.load_config()
@@ -83,8 +82,37 @@ def test_builtin_scene_scan_and_fuse(tmp_path, name):
     path = sc.rig_poses
     q = path[rng.integers(0, len(path), 10000)] + rng.uniform(-1, 1, size=(10000, 3))
     q = q[~_inside(gt, q) & (_dist(gt, q) >= 2 * ovs)]
-    assert len(q) > 5000 and np.all(vm.state_at(q) == FREE)
+    assert len(q) > 5000 and np.mean(vm.state_at(q) == FREE) >= min_free
     assert 0 < res.unknown_fraction < 1 and np.all(vm.state[0] == UNKNOWN)
+
+
+@pytest.mark.parametrize("name", ["pavilion", pytest.param("complex", marks=pytest.mark.slow),
+                                  "sculpture"])
+def test_builtin_scene_scan_and_fuse(tmp_path, name):
+    check_scene_fusion(tmp_path, name)
+
+
+@pytest.mark.slow
+def test_unseen_mesh_scene_scan_and_fuse(tmp_path):
+    """An imported building (OBJ): an L-shaped block with a round tower, off-centre."""
+    parts = [((0, 0, 0), (14, 5, 6)), ((0, 5, 0), (5, 12, 9))]
+    mesh = o3d.geometry.TriangleMesh()
+    for lo, hi in parts:
+        b = o3d.geometry.TriangleMesh.create_box(*np.subtract(hi, lo))
+        b.translate(lo)
+        mesh += b
+    tower = o3d.geometry.TriangleMesh.create_cylinder(2.0, 12.0, resolution=24)
+    tower.translate((11.0, 9.0, 6.0))
+    mesh += tower
+    ground = o3d.geometry.TriangleMesh.create_box(50.0, 50.0, 0.5)
+    ground.translate((-18.0, -18.0, -0.5))
+    mesh += ground
+    mesh.translate((100.0, -40.0, 3.0))  # the importer re-centres it
+    path = tmp_path / "building.obj"
+    assert o3d.io.write_triangle_mesh(str(path), mesh)
+    # its ground ends 1.5 m past the scan's outer ring: next to the slab's corners the fused
+    # surface's edge (TSDF skirt) keeps a few voxels unknown, hence 99.9 % instead of all
+    check_scene_fusion(tmp_path, path, min_free=0.999)
 
 
 def test_imported_sequences_fuse_to_the_direct_scan_surface(tmp_path):

@@ -8,8 +8,8 @@
   and before the first occupied voxel on the ray; rays without a return (depth 0, or beyond
   range) carve from the scanner's minimum range up to a configured range, stopping before the
   first voxel next to (26-neighbourhood) an occupied one; a ray only proves its own line
-  free, so a voxel carved by no-return rays alone stays free only if all 26 neighbours were
-  carved too (a voxel grazed over an unfused surface keeps the solid below it unknown);
+  free, so a voxel carved by no-return rays alone stays free only if its 6 face neighbours
+  were carved too (a voxel grazed over an unfused surface keeps the solid below it unknown);
 - unknown: everything else — never observed, the inside of solids, and the grid's border.
 
 Carving is vectorised: per frame, a subsampled ray set is sampled at fixed steps in one
@@ -118,7 +118,7 @@ class OccupancyGrid:
         st = np.full(self.shape, UNKNOWN, np.uint8)
         carved = self.free | self.free_nr
         free = self.free | (self.free_nr & ndimage.binary_erosion(
-            carved, np.ones((3, 3, 3), bool), border_value=0))
+            carved, ndimage.generate_binary_structure(3, 1), border_value=0))
         st[free & ~self.weak] = FREE
         st[self.occupied] = OCCUPIED
         b = self.border

@@ -68,6 +68,7 @@ class _CarveFrame:
     v: np.ndarray
     depth: np.ndarray  # (n,) z-depth of subsampled pixels; 0 = no return, -1 = dropout
     cos: np.ndarray  # (n,) incidence cosine at those pixels (0 where unknown)
+    marked: bool = True  # no-returns marked by the scan (else 0 pixels taken as no-return)
 
 
 def depth_limit(cfg: SkyplanConfig, scan: ScanSet) -> float:
@@ -134,7 +135,8 @@ def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = Tru
                 sub = np.where(sub == 0, np.float32(-1.0), sub)
             sub_cos = cos[vv, uu] if cos is not None else np.zeros(sub.shape, np.float32)
             carve.append(_CarveFrame(T=f.world_T_cam, K=f.K, u=uu.ravel(), v=vv.ravel(),
-                                     depth=sub.ravel(), cos=sub_cos.ravel()))
+                                     depth=sub.ravel(), cos=sub_cos.ravel(),
+                                     marked=explicit))
     return tsdf, carve, stats
 
 
@@ -189,7 +191,9 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
         nret = ~hit & (d >= 0)
         t1_nr = np.where(d > dmax, np.minimum(nr, t_hit - margin), nr)
         t1 = np.where(nret, t1_nr, t1)
-        t0 = np.where(nret, sc.min_range_m, t0)
+        # a marked no-return saw nothing from the lens on; a guessed one (a 0 pixel) may hide
+        # something closer than the minimum range
+        t0 = np.where(nret, 0.0 if cf.marked else sc.min_range_m, t0)
         spans.append((o, dw, t0, t1, hit))
         ends = o + dw * np.where(hit, t_hit, np.maximum(t1, 0.0))[:, None]
         lo = np.minimum(lo, np.minimum(ends.min(axis=0), o))
