@@ -61,6 +61,10 @@ class OccupancyGrid:
         (self.weak if weak else self.occupied).reshape(-1)[flat[inside]] = True
         self._blocker = self._blocker_wide = None
 
+    def prepare(self) -> None:
+        """Build the blocker masks now (before carving from several threads)."""
+        self._blockers()
+
     def _blockers(self) -> tuple[np.ndarray, np.ndarray]:
         if self._blocker is None:
             block = self.occupied | self.weak

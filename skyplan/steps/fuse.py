@@ -11,6 +11,7 @@ Reads ``WS/scan/`` and writes, all at once (a failure leaves the previous ``WS/v
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,7 +32,12 @@ from skyplan.formats.voxels import (
 )
 from skyplan.geometry import stereo
 from skyplan.geometry.occupancy import OccupancyGrid, triangle_samples
-from skyplan.geometry.tsdf import WeightedTSDF, incidence_cosine, observation_weights
+from skyplan.geometry.tsdf import (
+    WeightedTSDF,
+    default_threads,
+    incidence_cosine,
+    observation_weights,
+)
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 
@@ -212,10 +218,22 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
     if weak_pts is not None and len(weak_pts):
         grid.mark_occupied(weak_pts, weak=True)
     step = fu.carve_step_voxels * ovs
-    for o, dw, t0, t1, hit in spans:
+    grid.prepare()
+
+    def carve_frame(span):
+        o, dw, t0, t1, hit = span
         grid.carve(o, dw[hit], t0[hit], t1[hit], step, no_return=False)
         if nr > 0:
             grid.carve(o, dw[~hit], t0[~hit], t1[~hit], step, no_return=True)
+
+    # frames on a few threads (numpy releases the GIL); they only ever set voxels to True
+    threads = default_threads()
+    if threads > 1:
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(carve_frame, spans))
+    else:
+        for span in spans:
+            carve_frame(span)
     return grid
 
 
