@@ -41,7 +41,8 @@ class ExplorationPath:
 
 
 def rounded_rectangle(lo: np.ndarray, hi: np.ndarray, r: float, spacing: float) -> np.ndarray:
-    """Points (n, 2) every ~``spacing`` along the box [lo, hi] offset by ``r`` (CCW, from S)."""
+    """Points (n, 2) at most ``spacing`` apart along the box [lo, hi] offset by ``r``
+    (counter-clockwise from the middle of the south side)."""
     w, h = hi[0] - lo[0], hi[1] - lo[1]
     cx = 0.5 * (lo[0] + hi[0])
     q = 0.5 * np.pi * r
@@ -55,25 +56,20 @@ def rounded_rectangle(lo: np.ndarray, hi: np.ndarray, r: float, spacing: float) 
             (h, "l", (lo[0] - r, hi[1]), (lo[0] - r, lo[1])),
             (q, "a", (lo[0], lo[1]), (np.pi, 0)),
             (w / 2, "l", (lo[0], lo[1] - r), (cx, lo[1] - r))]
-    lengths = np.array([s[0] for s in segs])
-    total = lengths.sum()
-    n = max(4, int(np.ceil(total / spacing)))
-    s = np.arange(n) * total / n
-    ends = np.cumsum(lengths)
-    which = np.minimum(np.searchsorted(ends, s, side="right"), len(segs) - 1)
-    local = s - (ends - lengths)[which]
-    out = np.zeros((n, 2))
-    for i, (length, kind, a, b) in enumerate(segs):
-        m = which == i
-        if not m.any():
+    out = []
+    for length, kind, a, b in segs:
+        if length <= 0:
             continue
+        # arcs are sampled at least every half radian so chords never cut a corner
+        step = spacing if kind == "l" else min(spacing, 0.5 * r)
+        n = max(1, int(np.ceil(length / step - 1e-9)))
+        t = np.arange(n) / n
         if kind == "l":
-            f = local[m, None] / length
-            out[m] = np.asarray(a) + (np.asarray(b) - np.asarray(a)) * f
+            out.append(np.asarray(a) + (np.asarray(b) - np.asarray(a)) * t[:, None])
         else:
-            ang = b[0] + (local[m] / r if r > 0 else 0.0)
-            out[m] = np.asarray(a) + r * np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    return out
+            ang = b[0] + t * (0.5 * np.pi)
+            out.append(np.asarray(a) + r * np.stack([np.cos(ang), np.sin(ang)], axis=1))
+    return np.concatenate(out)
 
 
 def _heights(z0: float, z1: float, step: float) -> np.ndarray:
@@ -139,7 +135,8 @@ def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanCo
                 add(np.array([x, y, z_over]), "overhead")
                 if not sc.descend or not (lo[0] < x < hi[0] and lo[1] < y < hi[1]):
                     continue
-                zs = np.arange(z_over, z_low - 1e-9, -sc.check_step_m)
+                # samples clear/2 apart cannot step over a surface unnoticed (1-Lipschitz)
+                zs = np.arange(z_over, z_low - 1e-9, -max(sc.check_step_m, 0.5 * clear))
                 col = np.column_stack([np.full(len(zs), x), np.full(len(zs), y), zs])
                 blocked = np.flatnonzero(distance(col) < clear)
                 z_bottom = zs[blocked[0] - 1] if len(blocked) else z_low
@@ -181,10 +178,12 @@ def make_safe(path: ExplorationPath, geo: DepthRenderer, cfg: SkyplanConfig, z_s
     if len(p) < 2 or not render.any():
         raise SafetyError("no safe scan pose found around the scene", "scan path",
                           "lower drone.safety_distance_m or scan.clearance_margin_m")
-    # dense segment check; detour over the top where a straight move would come too close
+    # dense segment check; detour over the top where a straight move would come too close.
+    # Distance is 1-Lipschitz, so samples h apart with d - h/2 >= safety prove the segment.
+    h = cfg.scan.check_step_m
     for _ in range(3):
-        pts, seg = _segments_points(p, cfg.scan.check_step_m)
-        close = np.unique(seg[distance(pts) < safety])
+        pts, seg = _segments_points(p, h)
+        close = np.unique(seg[distance(pts) - 0.5 * h < safety])
         if not len(close):
             break
         new_p, new_r, new_k = [p[0]], [render[0]], [kind[0]]
@@ -198,9 +197,9 @@ def make_safe(path: ExplorationPath, geo: DepthRenderer, cfg: SkyplanConfig, z_s
             new_r.append(render[i])
             new_k.append(kind[i])
         p, render, kind = np.array(new_p), np.array(new_r), new_k
-    pts, seg = _segments_points(p, cfg.scan.check_step_m)
+    pts, seg = _segments_points(p, h)
     dd = distance(pts)
-    if dd.min() < safety:
+    if (dd - 0.5 * h).min() < safety:
         i = int(seg[int(np.argmin(dd))])
         raise SafetyError(f"scan path segment {i} comes {dd.min():.2f} m from the scene "
                           f"(safety distance {safety} m)", "scan path",

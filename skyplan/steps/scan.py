@@ -37,10 +37,23 @@ class ScanResult:
     kinds: dict[str, int] = field(default_factory=dict)
 
 
+def estimate_poses(lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig, scale: float) -> float:
+    """Rough number of scan poses (without descents) at a given spacing scale."""
+    sc = cfg.scan
+    sp, step, d = sc.spacing_m * scale, sc.ring_step_m * scale, sc.standoff_m
+    w, h, top = (hi - lo)[0], (hi - lo)[1], hi[2]
+    ring = 2 * (w + h) + 2 * np.pi * d
+    n_rings = np.ceil(max(0.0, top + d / 2) / step) + 2
+    outer = sc.outer_rings * (2 * (w + h) + 2 * np.pi * sc.outer_offset_m) / (2 * sp)
+    over = ((w + d) / sp + 1) * ((h + d) / max(d, sp) + 1) if sc.overhead else 0.0
+    return float(n_rings * ring / sp + outer + over)
+
+
 def exploration_path(renderer: DepthRenderer, lo: np.ndarray, hi: np.ndarray,
                      cfg: SkyplanConfig) -> ExplorationPath:
     """The safe exploration path, with spacing widened until it fits ``scan.max_poses``."""
-    scale = 1.0
+    est = estimate_poses(lo, hi, cfg, 1.0)
+    scale = max(1.0, float(np.sqrt(est / cfg.scan.max_poses)))
     for _ in range(12):
         path = plan_path(renderer, lo, hi, cfg, spacing_scale=scale)
         n = int(path.render.sum())
