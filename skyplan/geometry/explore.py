@@ -148,7 +148,10 @@ def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanCo
                     add(np.column_stack([np.full(len(levels), x), np.full(len(levels), y),
                                          levels]), "descent")
                     add(np.array([x, y, z_over]), "transit", False)
-    path = ExplorationPath(positions=np.concatenate(pos), render=np.array(render),
+    # a few mm off the round numbers the scenes are built on, so that no ray runs exactly
+    # along a mesh edge (where float32 ray casting can slip between two triangles)
+    jitter = 1e-3 * np.array([np.sqrt(2.0), np.sqrt(3.0), np.sqrt(5.0)])
+    path = ExplorationPath(positions=np.concatenate(pos) + jitter, render=np.array(render),
                            kind=kind, headings=np.zeros(sum(len(p) for p in pos)))
     return make_safe(path, geo, cfg, z_safe=min(max(top + d, z_low), z_cap))
 
