@@ -56,7 +56,7 @@ def test_builtin_scene_valid(scenes, name):
     assert p[vis][..., 2].min() >= -1e-9
     lo, hi = s.object_bounds()
     size = (hi - lo)[:2].max()
-    expected = {"pavilion": (10, 14), "complex": (35, 45), "sculpture": (2.5, 5)}[name]
+    expected = {"pavilion": (10, 14), "complex": (35, 45), "sculpture": (2.0, 5)}[name]
     assert expected[0] <= size <= expected[1]
     glo, ghi = s.bounds
     assert np.all(glo[:2] <= lo[:2] - 14.9) and np.all(ghi[:2] >= hi[:2] + 14.9)

@@ -113,11 +113,11 @@ def _blob(seed: int = 7, resolution: int = 48) -> tuple[np.ndarray, np.ndarray]:
     u = np.asarray(sphere.vertices)
     t = np.asarray(sphere.triangles).astype(np.int32)
     rng = np.random.default_rng(seed)
-    omega = rng.normal(size=(6, 3))
-    omega *= (rng.uniform(1.5, 3.5, 6) / np.linalg.norm(omega, axis=1))[:, None]
-    phase = rng.uniform(0, 2 * np.pi, 6)
-    amp = rng.uniform(0.06, 0.14, 6)
-    r = 1.0 + (amp * np.sin(u @ omega.T + phase)).sum(axis=1)
+    omega = rng.normal(size=(7, 3))
+    omega *= (rng.uniform(1.5, 4.0, 7) / np.linalg.norm(omega, axis=1))[:, None]
+    phase = rng.uniform(0, 2 * np.pi, 7)
+    amp = rng.uniform(0.08, 0.2, 7)
+    r = np.maximum(0.4, 1.0 + (amp * np.sin(u @ omega.T + phase)).sum(axis=1))
     p = u * r[:, None]
     p[:, 2] *= 1.3
     zn = np.clip((p[:, 2] + 1.3) / 2.6, 0, 1)  # 0 at the bottom, 1 at the top
@@ -142,7 +142,7 @@ def sculpture() -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
 
     bv, bt, blab = mesh_boxes(boxes, 1.0, label)
     sv, st = _blob()
-    sv = sv * 1.3
+    sv = sv * 1.0
     sv[:, 2] += top - sv[:, 2].min() - 0.05  # sink 5 cm into the plinth top
     v = np.concatenate([bv, sv])
     t = np.concatenate([bt, st + len(bv)]).astype(np.int32)
