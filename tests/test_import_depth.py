@@ -207,3 +207,21 @@ def test_bad_input_cli_one_line(good):
     assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1
     assert "wrong depth scale" in r.stderr and "--depth-scale" in r.stderr
     assert file_digest(ws.scan_dir) == before
+
+
+def test_library_writers_round_trip_a_scan(tmp_path, rendered):
+    """write_tum / write_open3d export a scan/ that import-depth reads back unchanged."""
+    from skyplan.formats.depth_datasets import write_open3d as export_o3d
+    from skyplan.formats.depth_datasets import write_tum as export_tum
+
+    z, poses = rendered
+    write_open3d(tmp_path / "src", z, poses)
+    ws = new_ws(tmp_path / "ws")
+    import_depth.run(ws, tmp_path / "src")
+    scan0 = read_scan(ws.scan_dir)
+    for name, export in (("tum", export_tum), ("o3d", export_o3d)):
+        export(scan0, tmp_path / f"out_{name}")
+        ws2 = new_ws(tmp_path / f"ws_{name}")
+        res = import_depth.run(ws2, tmp_path / f"out_{name}")  # TUM: finds intrinsics.json
+        assert res.layout == ("tum" if name == "tum" else "open3d")
+        check_same(ws2, z, poses)

@@ -5,7 +5,8 @@ Layouts:
 - ``tum`` (TUM RGB-D benchmark): ``depth.txt`` (``timestamp path`` per line), ``depth/*.png``
   (16-bit, 5000 units per metre), ``groundtruth.txt`` (``timestamp tx ty tz qx qy qz qw``,
   camera-to-world of the optical frame). Each depth image takes the ground-truth pose nearest
-  in time (within ``max_dt``); intrinsics default to Freiburg 1.
+  in time (within ``max_dt``); intrinsics from ``--intrinsics``, else ``SRC/intrinsics.json``,
+  else the Freiburg 1 defaults.
 - ``open3d`` (Open3D / Redwood reconstruction layout): a PinholeCameraIntrinsic JSON
   (``width``, ``height``, column-major ``intrinsic_matrix``), a ``.log`` trajectory (per frame
   a line of three integers, then the 4x4 camera-to-world rows) and ``depth/*.png`` in sorted
@@ -260,6 +261,8 @@ def run(ws: Workspace, src: str | Path, layout: str = "auto", intrinsics: str | 
     skipped = 0
     if layout == "tum":
         seq, skipped = tum_sequence(src, max_dt)
+        if intrinsics is None and (src / "intrinsics.json").exists():
+            intrinsics = src / "intrinsics.json"
         intr = (read_intrinsics(Path(intrinsics)) if intrinsics is not None
                 else _checked(Intrinsics(FREIBURG1["width"], FREIBURG1["height"],
                                          np.array([[FREIBURG1["fx"], 0, FREIBURG1["cx"]],
