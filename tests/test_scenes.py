@@ -186,3 +186,46 @@ def test_init_with_scene_and_bad_scene(tmp_path):
     assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1
     assert str(bad) in r.stderr and "non-finite" in r.stderr
     assert not (tmp_path / "ws2").exists()
+
+
+def _write_glb(path, verts, tris):
+    """A minimal binary glTF 2.0 file (one mesh, float32 positions, uint32 indices)."""
+    import json
+    import struct
+
+    v = np.asarray(verts, np.float32)
+    t = np.asarray(tris, np.uint32).ravel()
+    vb, ib = v.tobytes(), t.tobytes()
+
+    def pad(b, c=b"\0"):
+        return b + c * (-len(b) % 4)
+
+    blob = pad(vb) + pad(ib)
+    gl = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+          "nodes": [{"mesh": 0}],
+          "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "mode": 4}]}],
+          "buffers": [{"byteLength": len(blob)}],
+          "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": len(vb)},
+                          {"buffer": 0, "byteOffset": len(pad(vb)), "byteLength": len(ib)}],
+          "accessors": [{"bufferView": 0, "componentType": 5126, "count": len(v), "type": "VEC3",
+                         "min": v.min(0).tolist(), "max": v.max(0).tolist()},
+                        {"bufferView": 1, "componentType": 5125, "count": len(t),
+                         "type": "SCALAR"}]}
+    js = pad(json.dumps(gl).encode(), b" ")
+    body = (struct.pack("<II", len(js), 0x4E4F534A) + js
+            + struct.pack("<II", len(blob), 0x004E4942) + blob)
+    path.write_bytes(struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body)
+
+
+def test_glb_import_is_turned_z_up(tmp_path):
+    # glTF is +Y up: a box 8 wide (x), 3 tall (y) and 5 deep (z) must stand 3 m tall
+    m = o3d.geometry.TriangleMesh.create_box(8.0, 3.0, 5.0)
+    m.translate((10.0, 2.0, -4.0))
+    path = tmp_path / "tower.glb"
+    _write_glb(path, np.asarray(m.vertices), np.asarray(m.triangles))
+    s = import_mesh(path)
+    lo, hi = s.bounds
+    assert np.allclose(hi - lo, [8.0, 5.0, 3.0], atol=1e-5) and np.isclose(lo[2], 0.0)
+    p = s.vertices[s.triangles]
+    volume = np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6
+    assert np.isclose(volume, 120.0, rtol=1e-5)  # a proper rotation keeps the orientation

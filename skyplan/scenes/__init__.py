@@ -101,7 +101,11 @@ def get_scene(name_or_path: str | Path, seed: int = 0) -> Scene:
 
 def import_mesh(path: str | Path, seed: int = 0) -> Scene:
     """Read any mesh Open3D reads; check it is non-empty, finite and of a sensible size;
-    re-centre it (x, y centred on the origin, lowest point at z = 0); label it ``surface``."""
+    re-centre it (x, y centred on the origin, lowest point at z = 0); label it ``surface``.
+
+    glTF/GLB files are +Y up by specification and are turned z-up (x, y, z) -> (x, -z, y);
+    every other format is taken as z-up already.
+    """
     import open3d as o3d
 
     path = Path(path)
@@ -116,6 +120,8 @@ def import_mesh(path: str | Path, seed: int = 0) -> Scene:
         o3d.utility.set_verbosity_level(level)
     v = np.asarray(mesh.vertices, dtype=float)
     t = np.asarray(mesh.triangles, dtype=np.int64)
+    if path.suffix.lower() in (".gltf", ".glb") and len(v):
+        v = np.column_stack([v[:, 0], -v[:, 2], v[:, 1]])
     if len(v) == 0 or len(t) == 0:
         raise InputError("mesh is empty or unreadable (no triangles)", str(path),
                          "export the model as a triangle mesh")
