@@ -89,7 +89,7 @@ def write_depth_png(path: str | Path, depth_m: np.ndarray, depth_scale: float = 
     raw = np.clip(np.rint(d * depth_scale), 0, NO_RETURN - 1).astype(np.uint16)
     if no_return is not None:
         raw[np.asarray(no_return, bool)] = NO_RETURN
-    Image.fromarray(raw).save(path)
+    Image.fromarray(raw).save(path, compress_level=1)
 
 
 def check_pose(T: np.ndarray, where: str) -> np.ndarray:

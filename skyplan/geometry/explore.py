@@ -124,7 +124,7 @@ def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanCo
         outer_xy = rounded_rectangle(lo[:2], hi[:2], sc.outer_offset_m, 2 * spacing)
         for z in np.linspace(z_over, max(z_low, 0.5 * top), sc.outer_rings):
             add(np.column_stack([outer_xy, np.full(len(outer_xy), z)]), "outer")
-    if sc.overhead:
+    if sc.overhead and z_over >= top + target:  # (not when max altitude is below the roof)
         lane = max(d, spacing)
         xs = np.arange(lo[0] - 0.5 * d, hi[0] + 0.5 * d + 1e-9, spacing)
         ys = np.arange(lo[1] - 0.5 * d, hi[1] + 0.5 * d + 1e-9, lane)

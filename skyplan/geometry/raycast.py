@@ -52,10 +52,12 @@ class DepthRenderer:
                ) -> tuple[np.ndarray, np.ndarray]:
         """(z-depth (n, H, W) float32 with inf where nothing is hit, hit triangle ids)."""
         T = np.asarray(world_T_cam, float).reshape(-1, 4, 4)
-        d_cam = pixel_directions(K, width, height).reshape(-1, 3)
-        d_world = np.einsum("nij,pj->npi", T[:, :3, :3], d_cam)
-        origins = np.broadcast_to(T[:, None, :3, 3], d_world.shape)
-        rays = np.concatenate([origins, d_world], axis=-1).reshape(-1, 6).astype(np.float32)
+        d_cam = pixel_directions(K, width, height).reshape(-1, 3).astype(np.float32)
+        n, p = len(T), d_cam.shape[0]
+        rays = np.empty((n, p, 6), np.float32)
+        rays[..., :3] = T[:, None, :3, 3].astype(np.float32)
+        rays[..., 3:] = d_cam[None] @ T[:, :3, :3].transpose(0, 2, 1).astype(np.float32)
+        rays = rays.reshape(-1, 6)
         ans = self.scene.cast_rays(self._o3c.Tensor(rays))
         t = ans["t_hit"].numpy().reshape(len(T), height, width)  # in units of |d|, z_cam(d) = 1
         prim = ans["primitive_ids"].numpy().reshape(len(T), height, width)
