@@ -22,28 +22,25 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from skyplan.config import SkyplanConfig  # noqa: E402
 from skyplan.formats.scan import read_scan  # noqa: E402
-from skyplan.geometry.raycast import pixel_directions  # noqa: E402
 from skyplan.scenes import get_scene, install_scene  # noqa: E402
 from skyplan.steps import scan  # noqa: E402
 from skyplan.workspace import Workspace  # noqa: E402
 
 
 def bare_loop(scene, frames) -> float:
-    """Seconds for Open3D alone to cast the same rays, one pose (6 faces) per call."""
+    """Seconds for Open3D alone (its own pinhole ray generation + cast) on the same frames."""
     import open3d as o3d
 
     rc = o3d.t.geometry.RaycastingScene()
     rc.add_triangles(o3d.core.Tensor(scene.vertices.astype(np.float32)),
                      o3d.core.Tensor(scene.triangles.astype(np.uint32)))
     f0 = frames[0]
-    d_cam = pixel_directions(f0.K, f0.width, f0.height).reshape(-1, 3)
+    K = o3d.core.Tensor(f0.K)
     t0 = time.perf_counter()
-    for i in range(0, len(frames), 6):
-        T = np.array([f.world_T_cam for f in frames[i:i + 6]])
-        dw = np.einsum("nij,pj->npi", T[:, :3, :3], d_cam)
-        o = np.broadcast_to(T[:, None, :3, 3], dw.shape)
-        rays = np.concatenate([o, dw], -1).reshape(-1, 6).astype(np.float32)
-        rc.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    for f in frames:
+        rays = rc.create_rays_pinhole(K, o3d.core.Tensor(np.linalg.inv(f.world_T_cam)),
+                                      f0.width, f0.height)
+        rc.cast_rays(rays)["t_hit"].numpy()
     return time.perf_counter() - t0
 
 

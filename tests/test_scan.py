@@ -79,7 +79,7 @@ def test_scan_path_keeps_safety_distance(complex_scan):
 
 
 def _gt_depth(rc, f):
-    u, v = np.meshgrid(np.arange(f.width), np.arange(f.height))
+    u, v = np.meshgrid(np.arange(f.width) + 0.5, np.arange(f.height) + 0.5)  # pixel centres
     d_cam = np.stack([(u - f.K[0, 2]) / f.K[0, 0], (v - f.K[1, 2]) / f.K[1, 1],
                       np.ones(u.shape)], -1).reshape(-1, 3)
     R, t = f.world_T_cam[:3, :3], f.world_T_cam[:3, 3]

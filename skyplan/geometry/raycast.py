@@ -1,8 +1,10 @@
 """CPU ray casting of z-depth from pinhole cameras against a triangle mesh (Open3D).
 
 Used by the simulated scanning ball and by tests that need ground-truth depth. Cameras are
-OpenCV pinholes (x right, y down, z forward) with ``world_T_cam`` poses; pixel ``(u, v)`` is
-centred on the integer coordinates, as in OpenCV and Open3D's TSDF integration.
+OpenCV pinholes (x right, y down, z forward) with ``world_T_cam`` poses. Pixel ``(u, v)``
+covers ``[u, u+1) x [v, v+1)`` of the image coordinates K projects to, and its ray passes
+through the pixel centre ``(u + 0.5, v + 0.5)`` — the convention of Open3D's TSDF integration
+(which reads pixel ``floor(u)``) and ray casting, and of COLMAP.
 """
 
 from __future__ import annotations
@@ -17,8 +19,7 @@ CUBE_FACES = ((0.0, 0.0), (90.0, 0.0), (180.0, 0.0), (270.0, 0.0), (0.0, 90.0), 
 
 def cube_face_K(resolution: int) -> np.ndarray:
     """Intrinsics of a square 90-degree pinhole face: the six faces tile the sphere exactly."""
-    f = resolution / 2.0
-    c = (resolution - 1) / 2.0
+    f = c = resolution / 2.0  # the face spans [0, resolution] = +-45 degrees
     return np.array([[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]])
 
 
@@ -32,8 +33,9 @@ def cube_face_poses(position: np.ndarray, heading_deg: float = 0.0) -> np.ndarra
 
 
 def pixel_directions(K: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Camera-frame ray directions (H, W, 3) with unit z, so ray parameter = z-depth."""
-    u, v = np.meshgrid(np.arange(width, dtype=float), np.arange(height, dtype=float))
+    """Camera-frame ray directions (H, W, 3) through the pixel centres, with unit z (so the
+    ray parameter of a hit is its z-depth)."""
+    u, v = np.meshgrid(np.arange(width, dtype=float) + 0.5, np.arange(height, dtype=float) + 0.5)
     return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
 
 
