@@ -92,7 +92,7 @@ def get_scene(name_or_path: str | Path, seed: int = 0) -> Scene:
         return Scene(name=key, vertices=np.asarray(v, float), triangles=np.asarray(t, np.int32),
                      labels=np.asarray(lab, np.int32), label_names=list(names),
                      texture_seed=seed, source="builtin")
-    path = Path(key)
+    path = Path(key).expanduser()
     if not path.exists():
         raise InputError(f"unknown scene '{key}' (no such built-in scene or file)", key,
                          f"use one of {builtin_names()} or the path of a mesh file")
