@@ -217,6 +217,21 @@ class Workspace:
     def missions_dir(self) -> Path:
         return self.root / "missions"
 
+    @staticmethod
+    def mission_file(folder: Path, fmt: str, stem: str, ext: str) -> Path:
+        """One mission file inside an export folder: FOLDER/FORMAT/STEM.EXT."""
+        return Path(folder) / fmt / f"{stem}{ext}"
+
+    @staticmethod
+    def fleet_file(folder: Path, ext: str) -> Path:
+        """The fleet overview of an export folder: FOLDER/fleet.EXT (.kml, .geojson)."""
+        return Path(folder) / f"fleet{ext}"
+
+    @staticmethod
+    def missions_index(folder: Path) -> Path:
+        """What an export folder holds (index.json)."""
+        return Path(folder) / "index.json"
+
     # photos and model ----------------------------------------------------------------
     @property
     def images_dir(self) -> Path:

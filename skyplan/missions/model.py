@@ -1,0 +1,178 @@
+"""What the mission writers take (MissionPlan) and what the readers give back (Mission).
+
+A *plan* is one file's worth of a sortie: the waypoints in ENU and WGS84, the airport, whether
+the file starts with a take-off and how it ends. A *mission* is what a reader parsed back from
+a file, in the file's own terms (lat, lon, altitude in the file's height reference).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from skyplan.missions.geodesy import ORIGIN, TAKEOFF, GeoFrame
+
+# file names: A_sortie01of03.kmz, A_sortie01of03_part2of3.kmz
+NAME_RE = re.compile(r"^(?P<drone>.+)_sortie(?P<s>\d+)of(?P<ns>\d+)"
+                     r"(?:_part(?P<p>\d+)of(?P<np>\d+))?$")
+
+
+def safe_id(drone: str) -> str:
+    """Drone id made safe for file names."""
+    return re.sub(r"[^A-Za-z0-9_-]", "_", drone)
+
+
+@dataclass
+class PlanPoint:
+    """One waypoint to fly (ENU and geodetic; height in the origin's reference)."""
+
+    enu: np.ndarray
+    lat: float
+    lon: float
+    h: float
+    viewpoint_id: int | None
+    heading_deg: float  # [0, 360), 0 = north, clockwise
+    pitch_deg: float    # gimbal, 0 = horizon, -90 = nadir
+    speed_mps: float
+    route_index: int    # index in the routes.json sortie's waypoint list
+
+    @property
+    def photo(self) -> bool:
+        return self.viewpoint_id is not None
+
+
+@dataclass
+class MissionPlan:
+    """One mission file: a sortie, or one part of a sortie split for a format's limits."""
+
+    drone: str
+    sortie: int          # 1-based
+    n_sorties: int
+    part: int            # 1-based
+    n_parts: int
+    airport_enu: np.ndarray
+    airport_lat: float
+    airport_lon: float
+    airport_h: float     # origin reference
+    points: list[PlanPoint]
+    takeoff: bool        # this file starts on the ground at the airport
+    finish: str          # "land" (in place, above the airport), "rth", "hover" (more parts follow)
+    frame: GeoFrame
+    speed_mps: float
+    capture_s: float
+    yaw_rate_dps: float
+    takeoff_climb_m: float = 3.0
+    airport_tolerance_m: float = 1.0
+
+    @property
+    def name(self) -> str:
+        base = f"{safe_id(self.drone)}_sortie{self.sortie:02d}of{self.n_sorties:02d}"
+        if self.n_parts > 1:
+            base += f"_part{self.part}of{self.n_parts}"
+        return base
+
+    @property
+    def title(self) -> str:
+        t = f"drone {self.drone}, sortie {self.sortie} of {self.n_sorties}"
+        if self.n_parts > 1:
+            t += f", part {self.part} of {self.n_parts}"
+        return t
+
+    @property
+    def lat(self) -> np.ndarray:
+        return np.array([p.lat for p in self.points])
+
+    @property
+    def lon(self) -> np.ndarray:
+        return np.array([p.lon for p in self.points])
+
+    def heights(self, ref: str, what: str = "export") -> np.ndarray:
+        """Waypoint heights in ``ref`` (takeoff / ellipsoid / amsl / origin)."""
+        return self.frame.height_in(np.array([p.h for p in self.points]), ref, self.airport_h,
+                                    what)
+
+    def airport_height(self, ref: str, what: str = "export") -> float:
+        return float(self.frame.height_in(np.array([self.airport_h]), ref, self.airport_h,
+                                          what)[0])
+
+    def takeoff_alt_rel(self) -> float:
+        """Take-off climb above the airport: the first waypoint's height when it is right above
+        the airport (the climb is then the planned segment), else a short climb."""
+        first = self.points[0]
+        rel = float(self.heights(TAKEOFF)[0])
+        if np.hypot(*(first.enu[:2] - self.airport_enu[:2])) <= self.airport_tolerance_m:
+            return max(rel, 1.0)
+        return float(np.clip(min(rel, self.takeoff_climb_m), 1.0, None))
+
+    def max_rel_height(self) -> float:
+        return float(self.heights(TAKEOFF).max())
+
+
+@dataclass
+class MissionItem:
+    """One item read back from a mission file."""
+
+    kind: str                        # "waypoint", "takeoff", "land", "rth"
+    lat: float
+    lon: float
+    alt: float                       # in Mission.height_ref (nan where the file has none)
+    heading_deg: float | None = None
+    gimbal_pitch_deg: float | None = None
+    gimbal_yaw_deg: float | None = None  # absolute, from north
+    speed_mps: float | None = None
+    photo: bool = False
+    viewpoint_id: int | None = None
+
+
+@dataclass
+class Mission:
+    """A mission read back from a file (one per sortie/part; fleet overviews hold many)."""
+
+    format: str
+    drone: str | None
+    sortie: int | None
+    n_sorties: int | None
+    part: int = 1
+    n_parts: int = 1
+    height_ref: str = TAKEOFF
+    home: tuple[float, float, float] | None = None  # lat, lon, alt (alt in height_ref or nan)
+    items: list[MissionItem] = field(default_factory=list)
+    finish: str | None = None
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def waypoints(self) -> list[MissionItem]:
+        return [i for i in self.items if i.kind == "waypoint"]
+
+    @property
+    def n_photos(self) -> int:
+        return sum(1 for i in self.items if i.photo)
+
+    def waypoint_enu(self, frame: GeoFrame, airport_enu: np.ndarray | None = None) -> np.ndarray:
+        """Waypoint positions in the workspace's ENU frame (take-off = the airport)."""
+        wps = self.waypoints
+        lat = np.array([w.lat for w in wps])
+        lon = np.array([w.lon for w in wps])
+        alt = np.array([w.alt for w in wps])
+        takeoff_h = None
+        if airport_enu is not None:
+            takeoff_h = float(frame.to_geodetic(np.asarray(airport_enu, float)[None])[2][0])
+        h = frame.height_from(alt, self.height_ref, takeoff_h, self.format)
+        return frame.to_enu(lat, lon, h)
+
+
+def parse_name(stem: str) -> dict:
+    """drone / sortie / part fields from a mission file's stem (empty when it does not match)."""
+    m = NAME_RE.match(stem)
+    if not m:
+        return {}
+    out = {"drone": m["drone"], "sortie": int(m["s"]), "n_sorties": int(m["ns"])}
+    if m["p"]:
+        out.update(part=int(m["p"]), n_parts=int(m["np"]))
+    return out
+
+
+__all__ = ["PlanPoint", "MissionPlan", "MissionItem", "Mission", "parse_name", "safe_id",
+           "ORIGIN", "TAKEOFF"]
