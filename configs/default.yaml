@@ -75,7 +75,33 @@ viewpoints:
 routing:
   endurance_scale: 2.4
 export:
+  formats:
+  - dji-wpml
+  - qgc-plan
+  - mavlink-wpl
+  - litchi-csv
+  - kml
+  - geojson
+  height_mode: relative
+  geoid_undulation_m: null
+  speed_mps: null
+  transitional_speed_mps: 5.0
+  finish: auto
+  takeoff_climb_m: 3.0
+  airport_tolerance_m: 1.0
+  rc_lost_action: goBack
   wpml_version: 1.0.6
+  dji_drone_enum: 89
+  dji_drone_sub_enum: 0
+  dji_payload_enum: 50
+  dji_payload_position: 0
+  dji_max_waypoints: 99
+  litchi_max_waypoints: 99
+  mavlink_max_waypoints: 1000
+  dji_min_spacing_m: 0.5
+  litchi_min_spacing_m: 0.5
+  mavlink_min_spacing_m: 0.0
+  mavlink_firmware: px4
 capture:
   scale: 0.125
   jpeg_quality: 92
@@ -86,4 +112,3 @@ evaluate:
   threshold_m: 0.1
 baseline:
   oblique_tilt_deg: 45.0
-

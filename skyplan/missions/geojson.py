@@ -6,7 +6,8 @@ heights are ellipsoidal: skyplan writes ellipsoidal heights when it knows them (
 ellipsoidal, or a geoid undulation set) and otherwise the origin's AMSL-based heights, saying
 so in each feature's ``height_ref`` property. Properties: drone, sortie, n_sorties, part,
 n_parts, kind, index, viewpoint_id, photo, heading_deg, gimbal_pitch_deg, speed_mps,
-height_above_takeoff_m.
+height_above_takeoff_m. The reader takes positions from plain JSON: the geojson package's
+loader rounds coordinates to 6 decimals (11 cm); it is used for the validity check.
 """
 
 from __future__ import annotations
@@ -81,9 +82,11 @@ def read(path: Path) -> list[Mission]:
     """Read a skyplan GeoJSON back: one Mission per (drone, sortie, part)."""
     path = Path(path)
     try:
-        fc = gj.loads(path.read_text())
-        if not isinstance(fc, gj.FeatureCollection):
-            raise ValueError("not a FeatureCollection")
+        text = path.read_text()
+        obj = gj.loads(text)
+        if not isinstance(obj, gj.FeatureCollection) or not obj.is_valid:
+            raise ValueError("not a valid FeatureCollection")
+        fc = json.loads(text)  # geojson.loads rounds positions to 6 decimals (11 cm)
         missions: dict[str, Mission] = {}
         for f in fc["features"]:
             pr = f["properties"]
