@@ -467,3 +467,24 @@ def test_cli_format_option_and_inspect(tmp_path):
     r = run_cli("export-missions", ws.root, "--out", tmp_path / "docs")
     assert r.returncode != 0 and (tmp_path / "docs" / "keep.txt").exists()
     shutil.rmtree(out)
+
+
+def test_ardupilot_plan_has_condition_yaw(tmp_path):
+    ws = make_ws(tmp_path / "ws", export={"mavlink_firmware": "ardupilot"})
+    export_missions.run(ws, ws.load_config(), ["qgc-plan"])
+    f = ws.missions_dir / "qgc-plan" / "A_sortie01of02.plan"
+    assert check_plan(f) == []
+    data = json.loads(f.read_text())
+    assert data["mission"]["firmwareType"] == 3
+    items = data["mission"]["items"]
+    cmds = [it["command"] for it in items]
+    # CONDITION_YAW and the gimbal precede each photo waypoint; the capture follows it
+    k = cmds.index(2000)
+    assert cmds[k - 3:k + 1] == [115, 1000, 16, 2000]
+    assert items[k - 3]["params"][0] == items[k - 1]["params"][3]
+    (m,) = read_mission(f)
+    d = make_routes().drones[0]
+    vps = [w for w in fly_waypoints(d.sorties[0], d.airport) if w.viewpoint_id is not None]
+    got = [w for w in m.waypoints if w.photo]
+    assert len(got) == len(vps)
+    assert max(abs(g.gimbal_pitch_deg - v.pitch_deg) for g, v in zip(got, vps, strict=True)) < 0.1

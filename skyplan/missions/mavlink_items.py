@@ -1,11 +1,13 @@
 """MAVLink mission items shared by the QGroundControl .plan and the "QGC WPL 110" writers.
 
 Item sequence of one file: NAV_TAKEOFF at the airport (first part only), DO_CHANGE_SPEED, then
-per waypoint NAV_WAYPOINT (param4 yaw = heading, param1 hold = capture time at viewpoints); at a
-viewpoint CONDITION_YAW (ArduPilot ignores NAV_WAYPOINT's yaw), DO_GIMBAL_MANAGER_PITCHYAW
-(pitch, yaw 0 relative to the vehicle, flags 12 = roll and pitch lock) and IMAGE_START_CAPTURE
-(one image, sequence number from 1); at the end NAV_LAND at the airport (when the last waypoint
-is right above it), NAV_RETURN_TO_LAUNCH, or nothing (a part that more parts follow).
+per waypoint NAV_WAYPOINT (param4 yaw = heading, param1 hold = capture time at viewpoints). A
+viewpoint's waypoint is preceded by DO_GIMBAL_MANAGER_PITCHYAW (pitch, yaw 0 relative to the
+vehicle, flags 12 = roll and pitch lock) - and for ArduPilot, which ignores NAV_WAYPOINT's yaw,
+CONDITION_YAW (absolute heading) - so the camera is aimed on the way in and settles during the
+hold, and followed by IMAGE_START_CAPTURE (one image, sequence number from 1). At the end:
+NAV_LAND at the airport (when the last waypoint is right above it), NAV_RETURN_TO_LAUNCH, or
+nothing (a part that more parts follow).
 Navigation items use frame 3 (global, relative altitude) or 0 (global, AMSL) in absolute mode;
 DO_ and CONDITION_ items use frame 2 (mission). Unset params are None (null in .plan).
 """
@@ -75,17 +77,19 @@ def build_items(plan: MissionPlan, cfg: ExportConfig) -> list[Item]:
                                                        0.0, 0.0]))
     shot = 0
     for pt, alt in zip(plan.points, alts, strict=True):
+        if pt.photo:  # aim on the way in, so the hold at the waypoint lets the gimbal settle
+            if cfg.mavlink_firmware == "ardupilot":
+                items.append(Item(CONDITION_YAW, FRAME_MISSION,
+                                  [round(pt.heading_deg, 4), plan.yaw_rate_dps, 0.0, 0.0, 0.0,
+                                   0.0, 0.0]))
+            items.append(Item(DO_GIMBAL_MANAGER_PITCHYAW, FRAME_MISSION,
+                              [round(pt.pitch_deg, 4), 0.0, None, None, float(GIMBAL_FLAGS),
+                               0.0, 0.0]))
         hold = plan.capture_s if pt.photo else 0.0
         items.append(Item(NAV_WAYPOINT, frame, [hold, 0.0, 0.0, round(pt.heading_deg, 4),
                                                 pt.lat, pt.lon, float(alt)]))
         if pt.photo:
             shot += 1
-            items.append(Item(CONDITION_YAW, FRAME_MISSION,
-                              [round(pt.heading_deg, 4), plan.yaw_rate_dps, 0.0, 0.0, 0.0,
-                               0.0, 0.0]))
-            items.append(Item(DO_GIMBAL_MANAGER_PITCHYAW, FRAME_MISSION,
-                              [round(pt.pitch_deg, 4), 0.0, None, None, float(GIMBAL_FLAGS),
-                               0.0, 0.0]))
             items.append(Item(IMAGE_START_CAPTURE, FRAME_MISSION,
                               [0.0, 0.0, 1.0, float(shot), 0.0, 0.0, 0.0]))
     if plan.finish == "land":
@@ -116,39 +120,48 @@ def items_to_mission(items: list[Item], fmt: str, where: str, home: tuple | None
     speed = None
     finish = "hover"
     last: MissionItem | None = None
+    yaw = None                      # pending CONDITION_YAW heading
+    gimbal: tuple | None = None     # gimbal state: (pitch, yaw, yaw is absolute)
+
+    def aim(item: MissionItem) -> None:
+        if gimbal is None:
+            return
+        item.gimbal_pitch_deg = gimbal[0]
+        if gimbal[1] is not None:
+            base = 0.0 if gimbal[2] else (item.heading_deg or 0.0)
+            item.gimbal_yaw_deg = float(np.mod(base + gimbal[1], 360.0))
+
     for it in items:
         p = it.params
         if it.command == NAV_TAKEOFF:
             out.append(MissionItem("takeoff", p[4], p[5], p[6]))
+            last = None
         elif it.command == NAV_WAYPOINT:
-            last = MissionItem("waypoint", p[4], p[5], p[6], heading_deg=_v(p[3]),
-                               speed_mps=speed)
+            last = MissionItem("waypoint", p[4], p[5], p[6], speed_mps=speed,
+                               heading_deg=_v(p[3]) if _v(p[3]) is not None else yaw)
+            aim(last)
             out.append(last)
         elif it.command == NAV_LAND:
             out.append(MissionItem("land", p[4], p[5], p[6]))
-            finish = "land"
+            finish, last = "land", None
         elif it.command == NAV_RETURN_TO_LAUNCH:
             out.append(MissionItem("rth", np.nan, np.nan, np.nan))
-            finish = "rth"
+            finish, last = "rth", None
         elif it.command == DO_CHANGE_SPEED and _v(p[1]) and p[1] > 0:
             speed = float(p[1])
-        elif last is None:
-            continue
         elif it.command == CONDITION_YAW and _v(p[0]) is not None and not p[3]:
-            last.heading_deg = float(p[0])
-        elif it.command == DO_GIMBAL_MANAGER_PITCHYAW:
-            last.gimbal_pitch_deg = _v(p[0])
-            yaw = _v(p[1])
-            flags = int(p[4] or 0)
-            if yaw is not None:
-                base = 0.0 if flags & GIMBAL_YAW_LOCK else (last.heading_deg or 0.0)
-                last.gimbal_yaw_deg = float(np.mod(base + yaw, 360.0))
-        elif it.command == DO_MOUNT_CONTROL:
-            last.gimbal_pitch_deg = _v(p[0])
-            last.gimbal_yaw_deg = _v(p[2])
-        elif it.command == IMAGE_START_CAPTURE or (it.command == DO_DIGICAM_CONTROL
-                                                   and (p[4] or 0) == 1):
+            yaw = float(p[0])
+        elif it.command in (DO_GIMBAL_MANAGER_PITCHYAW, DO_MOUNT_CONTROL):
+            if it.command == DO_MOUNT_CONTROL:  # legacy: p1 pitch, p3 yaw (vehicle frame)
+                gimbal = (_v(p[0]), _v(p[2]), False)
+            else:
+                gimbal = (_v(p[0]), _v(p[1]), bool(int(p[4] or 0) & GIMBAL_YAW_LOCK))
+            if last is not None and not last.photo:  # QGC style: gimbal item after the waypoint
+                aim(last)
+        elif last is not None and (it.command == IMAGE_START_CAPTURE or (
+                it.command == DO_DIGICAM_CONTROL and (p[4] or 0) == 1)):
             last.photo = True
+            aim(last)
     for m in out:
         if m.heading_deg is not None:
             m.heading_deg = float(np.mod(m.heading_deg, 360.0))
