@@ -448,7 +448,8 @@ def test_cli_format_option_and_inspect(tmp_path):
     ok = run_cli("export-missions", ws.root, "--format", "qgc-plan,dji-wpml", "--out", out,
                  check=True)
     assert "mission files" in ok.stdout
-    assert sorted(p.name for p in out.iterdir()) == ["dji-wpml", "index.json", "qgc-plan"]
+    assert sorted(p.name for p in out.iterdir()) == ["dji-wpml", "fleet.geojson", "fleet.kml",
+                                                     "index.json", "qgc-plan"]
     proc = run_cli("inspect", out / "dji-wpml" / "A_sortie01of02.kmz", "--json", check=True)
     (row,) = json.loads(proc.stdout)["missions"]
     routes = make_routes()

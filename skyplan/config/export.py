@@ -18,8 +18,8 @@ class ExportConfig(Section):
 
     formats: list[MissionFormat] = Field(
         default_factory=lambda: list(ALL_FORMATS),
-        description="mission formats to write (the fleet overview KML/GeoJSON come with "
-                    "'kml' / 'geojson')")
+        description="mission formats to write per drone and sortie (fleet.kml and "
+                    "fleet.geojson are always written)")
     height_mode: Literal["relative", "absolute"] = Field(
         "relative", description="heights relative to the take-off point (airport), or absolute "
                                 "(ellipsoidal for DJI WGS84, AMSL for MAVLink/KML)")

@@ -215,11 +215,9 @@ def build_documents(plan: MissionPlan, cfg: ExportConfig) -> tuple[bytes, bytes]
     b.w(cs, "positioningType", "GPS")
     b.w(tf, "autoFlightSpeed", speed)
     b.w(tf, "globalHeight", _num(hts["tpl"][0], 3))
-    b.w(tf, "caliFlightEnable", "0")
     b.w(tf, "gimbalPitchMode", "usePointSetting")
     _heading_param(b, tf, plan.points[0].heading_deg, "globalWaypointHeadingParam")
     b.w(tf, "globalWaypointTurnMode", "toPointAndStopWithDiscontinuityCurvature")
-    b.w(tf, "globalUseStraightLine", "1")
     _placemarks(b, tf, plan, hts, cfg, template=True)
 
     wkml, wdoc = b.root()

@@ -126,12 +126,12 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
                     "route_waypoints": [plan.points[0].route_index,
                                         plan.points[-1].route_index]})
             res.split_sorties[fmt] = sum(1 for p in plans[fmt] if p.part == 2)
-        if "kml" in formats:
-            kml.write(plans["kml"], Workspace.fleet_file(tmp, ".kml"), "skyplan fleet overview")
-            res.files.append({"path": "fleet.kml", "format": "kml", "drone": None})
-        if "geojson" in formats:
-            geojson.write(plans["geojson"], Workspace.fleet_file(tmp, ".geojson"))
-            res.files.append({"path": "fleet.geojson", "format": "geojson", "drone": None})
+        # the fleet overview (every drone and sortie, unsplit) is always written
+        overview = plans.get("kml") or build_plans(routes, cfg, "kml", frame)
+        kml.write(overview, Workspace.fleet_file(tmp, ".kml"), "skyplan fleet overview")
+        geojson.write(overview, Workspace.fleet_file(tmp, ".geojson"))
+        res.files += [{"path": "fleet.kml", "format": "kml", "drone": None},
+                      {"path": "fleet.geojson", "format": "geojson", "drone": None}]
         first = plans[formats[0]] if formats else []
         res.n_waypoints = sum(len(p.points) for p in first)
         res.n_photos = sum(sum(q.photo for q in p.points) for p in first)
