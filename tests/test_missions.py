@@ -354,12 +354,17 @@ def _snapshot(folder: Path) -> dict:
     return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
 
 
-@pytest.mark.parametrize("case", ["none", "stale", "failing", "altitude"])
+@pytest.mark.parametrize("case", ["none", "stale", "failing", "altitude", "above_takeoff"])
 def test_refusals_leave_no_output(tmp_path, case):
     routes = make_routes()
     if case == "altitude":
         w = routes.drones[1].sorties[0].waypoints[3]
         w.position = (w.position[0], w.position[1], 121.0)
+    if case == "above_takeoff":  # 118 m above the origin, 123 m above a sunken airport
+        d = routes.drones[1]
+        d.airport = (d.airport[0], d.airport[1], -5.0)
+        w = d.sorties[0].waypoints[3]
+        w.position = (w.position[0], w.position[1], 118.0)
     ws = make_ws(tmp_path / "ws", routes, validate={"none": None, "failing": False}.get(case,
                                                                                         True))
     if case == "stale":
@@ -371,7 +376,8 @@ def test_refusals_leave_no_output(tmp_path, case):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
     key = {"none": "not been validated", "stale": "stale", "failing": "failed validation",
-           "altitude": "above the maximum altitude"}[case]
+           "altitude": "above the maximum altitude",
+           "above_takeoff": "above the maximum altitude"}[case]
     assert key in lines[0]
     assert not ws.missions_dir.exists()
     assert ws.read_manifest("export-missions") is None

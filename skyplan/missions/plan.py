@@ -42,16 +42,20 @@ def format_limits(cfg: SkyplanConfig, fmt: str) -> Limits:
 
 
 def check_altitudes(routes: Routes, cfg: SkyplanConfig) -> None:
-    """Refuse any waypoint above the configured maximum altitude (SafetyError)."""
+    """Refuse any waypoint above the maximum altitude (SafetyError), measured both above the
+    origin and above the take-off point (the airport), whichever is higher."""
     top = cfg.drone.max_altitude_m
     for d in routes.drones:
+        az = float(d.airport[2])
         for k, s in enumerate(d.sorties, 1):
             for i, w in enumerate(s.waypoints):
-                z = w.position[2]
-                if not np.isfinite(z) or z > top:
+                z = float(w.position[2])
+                high = max(z, z - az)
+                if not np.isfinite(high) or high > top:
                     raise SafetyError(
-                        f"waypoint {i} of drone {d.id} sortie {k} is at {z:.2f} m, above the "
-                        f"maximum altitude {top:g} m", "routes.json",
+                        f"waypoint {i} of drone {d.id} sortie {k} is {high:.2f} m high (above "
+                        f"origin or take-off), above the maximum altitude {top:g} m",
+                        "routes.json",
                         "replan with a lower stand-off or raise drone.max_altitude_m if legal")
 
 
