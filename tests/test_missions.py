@@ -181,6 +181,9 @@ def test_wpml_structure(exported):
         assert wl.nsmap["wpml"] == "http://www.dji.com/wpmz/1.0.6"
         assert wl.findtext(".//{*}droneEnumValue") == "89"
         assert wl.findtext(".//{*}payloadEnumValue") == "50"
+        # return home above the plan's highest waypoint (30 m above the origin)
+        air_z = AIR_A[2] if f.name.startswith("A_") else AIR_B[2]
+        assert float(wl.findtext(".//{*}globalRTHHeight")) == pytest.approx(30.0 - air_z)
 
 
 def test_plan_follows_qgc_loader_rules(exported):
@@ -495,3 +498,17 @@ def test_ardupilot_plan_has_condition_yaw(tmp_path):
     got = [w for w in m.waypoints if w.photo]
     assert len(got) == len(vps)
     assert max(abs(g.gimbal_pitch_deg - v.pitch_deg) for g, v in zip(got, vps, strict=True)) < 0.1
+
+
+def test_read_by_content(exported, tmp_path):
+    """inspect's reader recognises files by content when the extension says nothing."""
+    ws, _ = exported
+    for fmt in FORMATS:
+        src = _files(ws, fmt)[0]
+        dst = tmp_path / f"{src.stem}.txt"
+        shutil.copy(src, dst)
+        (m,) = read_mission(dst)
+        assert m.format == fmt and m.drone == "A" and len(m.waypoints) > 0
+    (tmp_path / "x.txt").write_text("hello\n")
+    with pytest.raises(Exception, match="unknown mission format"):
+        read_mission(tmp_path / "x.txt")

@@ -29,6 +29,8 @@ def register(app: typer.Typer) -> None:
         split = {k: v for k, v in res.split_sorties.items() if v}
         info(f"{len(res.files)} mission files in {res.out_dir}: {res.n_waypoints} waypoints, "
              f"{res.n_photos} photos" + (f"; sorties split for limits: {split}" if split else ""))
+        info(f"return-home height: {res.rth_height_m:.1f} m above take-off (DJI files carry it; "
+             "set the autopilot's RTL altitude to at least this for MAVLink missions)")
 
     @app.command()
     def inspect(

@@ -97,7 +97,7 @@ def _mission_config(b: _Builder, doc: etree._Element, plan: MissionPlan, cfg: Ex
             f"{plan.airport_lat:.8f},{plan.airport_lon:.8f},{_num(ah, 3)}")
     b.w(mc, "globalTransitionalSpeed", _num(min(cfg.transitional_speed_mps, 15.0), 2))
     if not template:
-        b.w(mc, "globalRTHHeight", _num(max(plan.max_rel_height(), 2.0), 2))
+        b.w(mc, "globalRTHHeight", _num(plan.rth_height_rel, 2))
     di = b.w(mc, "droneInfo")
     b.w(di, "droneEnumValue", str(cfg.dji_drone_enum))
     b.w(di, "droneSubEnumValue", str(cfg.dji_drone_sub_enum))

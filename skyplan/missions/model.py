@@ -65,6 +65,7 @@ class MissionPlan:
     yaw_rate_dps: float
     takeoff_climb_m: float = 3.0
     airport_tolerance_m: float = 1.0
+    rth_height_rel: float = 20.0  # return-home height above take-off: the plan's highest point
 
     @property
     def name(self) -> str:
@@ -105,9 +106,6 @@ class MissionPlan:
         if np.hypot(*(first.enu[:2] - self.airport_enu[:2])) <= self.airport_tolerance_m:
             return max(rel, 1.0)
         return float(np.clip(min(rel, self.takeoff_climb_m), 1.0, None))
-
-    def max_rel_height(self) -> float:
-        return float(self.heights(TAKEOFF).max())
 
 
 @dataclass

@@ -8,6 +8,8 @@ two consecutive waypoints closer than the format's minimum spacing, is split int
 one after the other on the same battery: part 1 takes off, the last part lands or returns,
 the parts between end hovering at their last waypoint (the next part starts there and flies the
 planned straight segment to its first waypoint). No waypoint is ever dropped or moved.
+The return-home height is the highest waypoint of the whole plan above the take-off point
+(every structure viewed from above lies below it).
 """
 
 from __future__ import annotations
@@ -125,6 +127,8 @@ def build_plans(routes: Routes, cfg: SkyplanConfig, fmt: str, frame: GeoFrame
     """Every mission file of one format: per drone, per sortie, per part."""
     lim = format_limits(cfg, fmt)
     plans: list[MissionPlan] = []
+    top = max(float(w.position[2]) for d in routes.drones for s in d.sorties
+              for w in s.waypoints)
     for d in routes.drones:
         for k in range(len(d.sorties)):
             pts, airport = sortie_points(d, k, cfg, frame)
@@ -142,5 +146,6 @@ def build_plans(routes: Routes, cfg: SkyplanConfig, fmt: str, frame: GeoFrame
                     frame=frame, speed_mps=pts[0].speed_mps, capture_s=cfg.drone.capture_s,
                     yaw_rate_dps=cfg.drone.yaw_rate_dps,
                     takeoff_climb_m=cfg.export.takeoff_climb_m,
-                    airport_tolerance_m=cfg.export.airport_tolerance_m))
+                    airport_tolerance_m=cfg.export.airport_tolerance_m,
+                    rth_height_rel=max(top - float(airport[2]), 2.0)))
     return plans

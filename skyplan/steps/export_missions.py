@@ -35,6 +35,7 @@ class ExportResult:
     n_waypoints: int = 0
     n_photos: int = 0
     split_sorties: dict[str, int] = field(default_factory=dict)
+    rth_height_m: float = 0.0
 
 
 def parse_formats(text: str | None, default: list[str]) -> list[str]:
@@ -132,6 +133,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
         geojson.write(overview, Workspace.fleet_file(tmp, ".geojson"))
         res.files += [{"path": "fleet.kml", "format": "kml", "drone": None},
                       {"path": "fleet.geojson", "format": "geojson", "drone": None}]
+        res.rth_height_m = max(p.rth_height_rel for p in overview)
         first = plans[formats[0]] if formats else []
         res.n_waypoints = sum(len(p.points) for p in first)
         res.n_photos = sum(sum(q.photo for q in p.points) for p in first)
@@ -139,6 +141,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
             "format": "skyplan-missions", "version": 1,
             "routes_sha256": hashlib.sha256(raw).hexdigest(),
             "height_mode": cfg.export.height_mode, "formats": formats,
+            "rth_height_m": round(res.rth_height_m, 2),
             "waypoints": res.n_waypoints, "photos": res.n_photos, "files": res.files})
     inside = out_dir.resolve().is_relative_to(ws.root.resolve())
     outputs = [ws.root / out_dir.resolve().relative_to(ws.root.resolve())] if inside else []
