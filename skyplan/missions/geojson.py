@@ -75,7 +75,7 @@ def write(plans: list[MissionPlan], path: Path) -> None:
     fc = build(plans)
     if not fc.is_valid:
         raise ValueError(f"invalid GeoJSON built: {fc.errors()}")
-    Path(path).write_text(gj.dumps(fc, indent=1, allow_nan=False) + "\n")
+    Path(path).write_text(gj.dumps(fc, allow_nan=False) + "\n")
 
 
 def read(path: Path) -> list[Mission]:

@@ -52,7 +52,7 @@ def build(plan: MissionPlan, cfg: ExportConfig) -> dict:
 
 
 def write(plan: MissionPlan, cfg: ExportConfig, path: Path) -> None:
-    Path(path).write_text(json.dumps(build(plan, cfg), indent=2, allow_nan=False) + "\n")
+    Path(path).write_text(json.dumps(build(plan, cfg), allow_nan=False) + "\n")
 
 
 def read(path: Path) -> list[Mission]:
