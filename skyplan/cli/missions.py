@@ -61,6 +61,7 @@ def register(app: typer.Typer) -> None:
             dur = int(round(r["duration_s"]))
             table.add_row(str(r["drone"] or ""), r["sortie_short"], str(r["waypoints"]),
                           str(r["photos"]), f"{r['length_m']:.1f}",
+                          "" if r["min_alt_m"] is None else
                           f"{r['min_alt_m']:.1f}..{r['max_alt_m']:.1f}", r["height_ref"],
                           str(r["finish"] or ""), f"{dur // 60}:{dur % 60:02d}")
         console.print(table)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from skyplan.missions.geodesy import TAKEOFF, local_segments
@@ -52,8 +50,8 @@ def summarize(m: Mission, default_speed_mps: float = 5.0, capture_s: float = 2.0
         "format": m.format, "drone": m.drone, "sortie": label, "sortie_short": short,
         "waypoints": len(wps),
         "photos": m.n_photos, "length_m": round(float(seg.sum()), 2),
-        "min_alt_m": round(float(walt.min()), 2) if walt.size else math.nan,
-        "max_alt_m": round(float(walt.max()), 2) if walt.size else math.nan,
+        "min_alt_m": round(float(walt.min()), 2) if walt.size else None,
+        "max_alt_m": round(float(walt.max()), 2) if walt.size else None,
         "height_ref": m.height_ref, "finish": m.finish,
         "duration_s": round(flight_s + capture_s * m.n_photos, 1),
     }
