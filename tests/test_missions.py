@@ -428,6 +428,10 @@ def test_absolute_heights(tmp_path):
     with zipfile.ZipFile(ws.missions_dir / "dji-wpml" / "A_sortie01of02.kmz") as zf:
         tpl = etree.parse(io.BytesIO(zf.read("wpmz/template.kml")))
     assert tpl.findtext(".//{*}heightMode") == "EGM96"
+    assert check_wpml(ws.missions_dir / "dji-wpml" / "A_sortie01of02.kmz") == []
+    assert check_plan(ws.missions_dir / "qgc-plan" / "A_sortie01of02.plan") == []
+    Schema("ogckml22.xsd").assertValid(etree.parse(str(ws.missions_dir / "fleet.kml")))
+    assert geojson.loads((ws.missions_dir / "fleet.geojson").read_text()).is_valid
 
 
 def test_absolute_without_geoid_is_refused(tmp_path):
