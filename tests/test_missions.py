@@ -516,3 +516,11 @@ def test_read_by_content(exported, tmp_path):
     (tmp_path / "x.txt").write_text("hello\n")
     with pytest.raises(Exception, match="unknown mission format"):
         read_mission(tmp_path / "x.txt")
+
+
+def test_deterministic(tmp_path):
+    ws = make_ws(tmp_path / "ws")
+    cfg = ws.load_config()
+    export_missions.run(ws, cfg, ["dji-wpml", "litchi-csv"], tmp_path / "o1")
+    export_missions.run(ws, cfg, ["dji-wpml", "litchi-csv"], tmp_path / "o2")
+    assert _snapshot(tmp_path / "o1") == _snapshot(tmp_path / "o2")
