@@ -221,6 +221,13 @@ def test_checkers_catch_defects(exported, tmp_path):
     wpl = _files(ws, "mavlink-wpl")[0].read_text().replace("\t", " ", 3)
     (tmp_path / "bad.waypoints").write_text(wpl)
     assert check_wpl_text(tmp_path / "bad.waypoints")
+    # the OGC schema rejects elements out of order (a Placemark's name after its geometry)
+    doc = etree.parse(str(_files(ws, "kml")[0]))
+    pm = doc.find(".//{http://www.opengis.net/kml/2.2}Placemark")
+    pm.append(pm.find("{http://www.opengis.net/kml/2.2}name"))
+    assert not Schema("ogckml22.xsd").validate(doc)
+    # an invalid GeoJSON geometry is reported by the geojson package
+    assert not geojson.Point((114.0,)).is_valid
 
 
 def _enu_relative(lat, lon, rel, airport, cfg) -> np.ndarray:
