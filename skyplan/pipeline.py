@@ -28,12 +28,46 @@ class Step:
     module: str
     needs_gt: bool = False
 
+    def manifest_name(self, ws: Workspace) -> str:
+        return self.name
+
     def call(self, ws: Workspace, cfg: SkyplanConfig):
         return importlib.import_module(self.module).run(ws, cfg)
 
 
+@dataclass(frozen=True)
+class PlannerStep(Step):
+    """The viewpoint stage: skyplan's planner, or the baseline pattern the workspace last used.
+
+    `skyplan baseline WS --pattern P` and `skyplan viewpoints WS` both write viewpoints.json;
+    whichever ran last owns the stage, so `run` never replaces a baseline plan by skyplan's.
+    """
+
+    def _baseline(self, ws: Workspace) -> dict | None:
+        base = ws.read_manifest("baseline")
+        if base is None:
+            return None
+        own = ws.read_manifest(self.name)
+        if own is not None and own.get("finished_at", "") > base.get("finished_at", ""):
+            return None
+        return base
+
+    def manifest_name(self, ws: Workspace) -> str:
+        return "baseline" if self._baseline(ws) else self.name
+
+    def call(self, ws: Workspace, cfg: SkyplanConfig):
+        base = self._baseline(ws)
+        if base is None:
+            return super().call(ws, cfg)
+        from skyplan.steps import baseline
+
+        return baseline.run(ws, cfg, base["pattern"])
+
+
 # The chain, in order. Only steps that exist are listed.
-STEPS: list[Step] = []
+STEPS: list[Step] = [
+    Step("scan", "skyplan.steps.scan", needs_gt=True),
+]
 
 
 @dataclass
@@ -68,7 +102,7 @@ def run_chain(ws: Workspace, start: str | None = None, stop: str | None = None,
             report.skipped.append(step.name)
             info(f"[dim]skip {step.name}: no ground truth in this workspace[/dim]")
             continue
-        if not force and ws.is_fresh(step.name, cfg):
+        if not force and ws.is_fresh(step.manifest_name(ws), cfg):
             report.skipped.append(step.name)
             info(f"[dim]fresh {step.name}[/dim]")
             continue
