@@ -1,13 +1,15 @@
 """Command-line interface: thin typer adapters that parse options and call a step.
 
-Each ``skyplan/cli/<group>.py`` module defines ``register(app)``; errors of the
-:class:`~skyplan.errors.SkyplanError` family become one line on stderr and a non-zero exit
+Each ``skyplan/cli/<group>.py`` module defines ``register(app)`` (found automatically);
+errors of the :class:`~skyplan.errors.SkyplanError` family become one line on stderr
+and a non-zero exit
 (a traceback only with ``--debug``).
 """
 
 from __future__ import annotations
 
 import importlib
+import pkgutil
 import sys
 
 import typer
@@ -16,11 +18,17 @@ from skyplan import __version__
 from skyplan.errors import SkyplanError
 from skyplan.ui import err_console, set_quiet
 
-# One entry per command module; each adds its commands to the app.
-COMMAND_MODULES = [
-    "skyplan.cli.workspace",
-    "skyplan.cli.scan",
-]
+# Every module in this package that defines ``register(app)`` adds its commands; their
+# ``ORDER`` (default 100) sets where they appear in ``--help``.
+
+def _command_modules() -> list:
+    mods = []
+    for info in pkgutil.iter_modules(__path__):
+        mod = importlib.import_module(f"{__name__}.{info.name}")
+        if hasattr(mod, "register"):
+            mods.append(mod)
+    return sorted(mods, key=lambda m: (getattr(m, "ORDER", 100), m.__name__))
+
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Plan multi-drone 3D-scanning flights and measure the reconstructed model.")
@@ -44,8 +52,8 @@ def _root(
     _debug["on"] = debug
 
 
-for _name in COMMAND_MODULES:
-    importlib.import_module(_name).register(app)
+for _mod in _command_modules():
+    _mod.register(app)
 
 
 def main() -> None:
