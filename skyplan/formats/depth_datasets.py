@@ -60,7 +60,7 @@ def write_tum(scan: ScanSet, dst: str | Path, rate_hz: float = 30.0) -> Path:
     (dst / "groundtruth.txt").write_text("# ground truth trajectory\n"
                                          "# timestamp tx ty tz qx qy qz qw\n"
                                          + "\n".join(gt_lines) + "\n")
-    _write_intrinsics(dst / "intrinsics.json", K, w, h)
+    write_intrinsics_json(dst / "intrinsics.json", K, w, h)
     return dst
 
 
@@ -75,11 +75,11 @@ def write_open3d(scan: ScanSet, dst: str | Path) -> Path:
         log.append(f"{i} {i} {i + 1}")
         log += [" ".join(f"{x:.12g}" for x in row) for row in f.world_T_cam]
     (dst / "trajectory.log").write_text("\n".join(log) + "\n")
-    _write_intrinsics(dst / "intrinsic.json", K, w, h)
+    write_intrinsics_json(dst / "intrinsic.json", K, w, h)
     return dst
 
 
-def _write_intrinsics(path: Path, K: np.ndarray, w: int, h: int) -> None:
+def write_intrinsics_json(path: Path, K: np.ndarray, w: int, h: int) -> None:
     """Open3D PinholeCameraIntrinsic JSON (column-major intrinsic_matrix)."""
     path.write_text(json.dumps({"width": int(w), "height": int(h),
                                 "intrinsic_matrix": np.asarray(K, float).T.ravel().tolist()},
