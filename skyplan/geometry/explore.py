@@ -90,6 +90,26 @@ def _segments_points(p: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray
     return np.concatenate([pts, p[-1:]]), np.concatenate([seg, [len(d) - 1]])
 
 
+def _descent_bottoms(distance, xy: np.ndarray, lo: np.ndarray, hi: np.ndarray, z_over: float,
+                     z_low: float, clear: float, sc) -> np.ndarray:
+    """Lowest height each vertical column from ``z_over`` reaches while keeping ``clear``
+    from the mesh (inf: no descent — outside the footprint, disabled, or blocked at once)."""
+    out = np.full(len(xy), np.inf)
+    inside = (xy[:, 0] > lo[0]) & (xy[:, 0] < hi[0]) & (xy[:, 1] > lo[1]) & (xy[:, 1] < hi[1])
+    if not sc.descend or not inside.any() or z_over <= z_low:
+        return out
+    # samples clear/2 apart cannot step over a surface unnoticed (distance is 1-Lipschitz)
+    zs = np.arange(z_over, z_low - 1e-9, -max(sc.check_step_m, 0.5 * clear))
+    cols = xy[inside]
+    pts = np.concatenate([np.repeat(cols, len(zs), axis=0),
+                          np.tile(zs, len(cols))[:, None]], axis=1)
+    blocked = distance(pts).reshape(len(cols), len(zs)) < clear
+    first = np.where(blocked.any(axis=1), blocked.argmax(axis=1), len(zs))
+    bottom = np.where(first == 0, np.inf, zs[np.maximum(first - 1, 0)])
+    out[inside] = bottom
+    return out
+
+
 def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig,
               spacing_scale: float = 1.0) -> ExplorationPath:
     """Safe waypoints around the object box [lo, hi] of the mesh held by ``geo``."""
@@ -129,25 +149,17 @@ def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanCo
         xs = np.arange(lo[0] - 0.5 * d, hi[0] + 0.5 * d + 1e-9, spacing)
         ys = np.arange(lo[1] - 0.5 * d, hi[1] + 0.5 * d + 1e-9, lane)
         add(np.array([xs[0], ys[0], z_over]), "transit", False)  # climb before flying in
-        clear = target + sc.descent_clearance_m
-        for j, y in enumerate(ys):
-            for x in (xs if j % 2 == 0 else xs[::-1]):
-                add(np.array([x, y, z_over]), "overhead")
-                if not sc.descend or not (lo[0] < x < hi[0] and lo[1] < y < hi[1]):
-                    continue
-                # samples clear/2 apart cannot step over a surface unnoticed (1-Lipschitz)
-                zs = np.arange(z_over, z_low - 1e-9, -max(sc.check_step_m, 0.5 * clear))
-                col = np.column_stack([np.full(len(zs), x), np.full(len(zs), y), zs])
-                blocked = np.flatnonzero(distance(col) < clear)
-                z_bottom = zs[blocked[0] - 1] if len(blocked) else z_low
-                if len(blocked) and blocked[0] == 0:
-                    continue
-                levels = z_over - step * np.arange(1, 1000)
-                levels = levels[(levels >= z_bottom) & (levels < top)]
-                if len(levels):
-                    add(np.column_stack([np.full(len(levels), x), np.full(len(levels), y),
-                                         levels]), "descent")
-                    add(np.array([x, y, z_over]), "transit", False)
+        grid = [(x, y) for j, y in enumerate(ys) for x in (xs if j % 2 == 0 else xs[::-1])]
+        bottoms = _descent_bottoms(distance, np.array(grid), lo, hi, z_over, z_low,
+                                   target + sc.descent_clearance_m, sc)
+        for (x, y), z_bottom in zip(grid, bottoms, strict=True):
+            add(np.array([x, y, z_over]), "overhead")
+            levels = z_over - step * np.arange(1, int((z_over - z_low) / step) + 1)
+            levels = levels[(levels >= z_bottom) & (levels < top)]
+            if len(levels):
+                add(np.column_stack([np.full(len(levels), x), np.full(len(levels), y),
+                                     levels]), "descent")
+                add(np.array([x, y, z_over]), "transit", False)
     # a few mm off the round numbers the scenes are built on, so that no ray runs exactly
     # along a mesh edge (where float32 ray casting can slip between two triangles)
     jitter = 1e-3 * np.array([np.sqrt(2.0), np.sqrt(3.0), np.sqrt(5.0)])
