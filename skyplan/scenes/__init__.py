@@ -161,6 +161,7 @@ def scene_info(scene: Scene) -> dict:
             "hidden_labels": [n for n in HIDDEN_LABELS if n in scene.label_names],
             "bounds_min": lo.round(6).tolist(), "bounds_max": hi.round(6).tolist(),
             "area_m2": round(float(areas.sum()), 4),
+            "visible_area_m2": round(float(areas[scene.visible_mask()].sum()), 4),
             "area_per_label_m2": {k: round(a, 4) for k, a in per.items()},
             "n_vertices": int(len(scene.vertices)), "n_triangles": int(len(scene.triangles))}
 
