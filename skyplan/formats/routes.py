@@ -7,8 +7,12 @@ assignment.json: ``format`` "skyplan-assignment", ``method``, ``drones``: list o
 routes.json: ``format`` "skyplan-routes", ``drones``: list of {``id``, ``airport`` [x,y,z],
 ``sorties``: list of {``waypoints``: list of {``position`` [x,y,z], ``viewpoint_id`` (int, or
 null for transit points around obstacles), ``yaw_deg``, ``pitch_deg``}, ``length_m``,
-``duration_s``}, ``length_m``, ``duration_s``}, ``makespan_s``, ``meta``.
+``duration_s``}, ``length_m``, ``duration_s``, ``battery_swap_s``, ``initial_swap``,
+``total_time_s``}, ``makespan_s``, ``meta``.
 Each sortie starts and ends at the drone's airport (a battery swap between sorties).
+``duration_s`` of a drone is the sum of its sorties' flight times; ``total_time_s`` adds the
+battery swaps (between sorties, and before the first when ``initial_swap``); ``makespan_s`` is
+the largest ``total_time_s``. Files without the swap keys read as no swap time.
 """
 
 from __future__ import annotations
@@ -58,6 +62,8 @@ class DroneRoute:
     id: str
     airport: tuple[float, float, float]
     sorties: list[Sortie]
+    battery_swap_s: float = 0.0
+    initial_swap: bool = False
 
     @property
     def length_m(self) -> float:
@@ -67,6 +73,11 @@ class DroneRoute:
     def duration_s(self) -> float:
         return sum(s.duration_s for s in self.sorties)
 
+    @property
+    def total_time_s(self) -> float:
+        swaps = max(0, len(self.sorties) - 1) + (1 if self.initial_swap and self.sorties else 0)
+        return self.duration_s + swaps * self.battery_swap_s
+
 
 @dataclass
 class Routes:
@@ -75,7 +86,7 @@ class Routes:
 
     @property
     def makespan_s(self) -> float:
-        return max((d.duration_s for d in self.drones), default=0.0)
+        return max((d.total_time_s for d in self.drones), default=0.0)
 
 
 def _r(x: float, nd: int = 4) -> float:
@@ -123,7 +134,9 @@ def routes_to_dict(r: Routes) -> dict[str, Any]:
                               for w in s.waypoints],
                 "length_m": _r(s.length_m, 3), "duration_s": _r(s.duration_s, 2)}
                 for s in d.sorties],
-            "length_m": _r(d.length_m, 3), "duration_s": _r(d.duration_s, 2)}
+            "length_m": _r(d.length_m, 3), "duration_s": _r(d.duration_s, 2),
+            "battery_swap_s": _r(d.battery_swap_s, 2), "initial_swap": bool(d.initial_swap),
+            "total_time_s": _r(d.total_time_s, 2)}
             for d in r.drones],
         "makespan_s": _r(r.makespan_s, 2),
         "meta": r.meta,
@@ -144,7 +157,9 @@ def routes_from_dict(data: dict[str, Any], where: str = "routes.json") -> Routes
                 sorties.append(Sortie(waypoints=wps, length_m=float(s["length_m"]),
                                       duration_s=float(s["duration_s"])))
             drones.append(DroneRoute(id=str(d["id"]), airport=tuple(map(float, d["airport"])),
-                                     sorties=sorties))
+                                     sorties=sorties,
+                                     battery_swap_s=float(d.get("battery_swap_s", 0.0)),
+                                     initial_swap=bool(d.get("initial_swap", False))))
         return Routes(drones=drones, meta=dict(data.get("meta", {})))
     except (KeyError, TypeError, ValueError) as err:
         raise InputError(f"malformed routes file ({err})", where,

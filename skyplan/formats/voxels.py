@@ -90,6 +90,21 @@ class VoxelMap:
             out[chunk] = c.min(axis=1)
         return out
 
+    def box_states(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """States of the voxels whose centres lie in the axis-aligned box [lo, hi] (flat array);
+        a box reaching beyond the grid adds one UNKNOWN entry (outside is unknown)."""
+        lo_i = np.ceil((np.asarray(lo, float) - self.origin) / self.voxel_size - 1e-9).astype(int)
+        hi_i = np.floor((np.asarray(hi, float) - self.origin) / self.voxel_size + 1e-9).astype(int)
+        shape = np.asarray(self.shape)
+        outside = bool(np.any(lo_i < 0) or np.any(hi_i >= shape))
+        a = np.clip(lo_i, 0, shape - 1)
+        b = np.clip(hi_i, 0, shape - 1)
+        if np.any(hi_i < lo_i) or np.any(hi_i < 0) or np.any(lo_i >= shape):
+            sub = np.zeros(0, np.uint8)
+        else:
+            sub = self.state[a[0]:b[0] + 1, a[1]:b[1] + 1, a[2]:b[2] + 1].ravel()
+        return np.concatenate([sub, [UNKNOWN]]).astype(np.uint8) if outside else sub
+
 
 def esdf_from_state(state: np.ndarray, voxel_size: float) -> np.ndarray:
     """Euclidean distance (m) from every voxel centre to the nearest non-free voxel centre."""

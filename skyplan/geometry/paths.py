@@ -1,0 +1,171 @@
+"""Collision-free connections in a voxel map: the dense straight-segment test, shortest paths
+around obstacles on a lattice roadmap of the free grid (``scipy.sparse.csgraph.dijkstra``), and
+shortcut smoothing with the same clearance test.
+
+Safe space: clearance from occupied *and unknown* space (``VoxelMap.clearance``: ESDF minus
+half a voxel, trilinear) ≥ the safety distance, and altitude within the drone's limits. A
+lattice node is admissible when its own clearance passes; a lattice edge when both ends are
+admissible and — unless the 1-Lipschitz bound ``min(end clearance) − length/2`` already
+proves it — the dense segment test passes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from skyplan.formats.voxels import VoxelMap
+
+_OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
+                     if (i, j, k) > (0, 0, 0)], int)  # 13 half-neighbourhood offsets
+
+
+class FreeSpace:
+    """Clearance tests and lazily built shortest paths in one voxel map."""
+
+    def __init__(self, vm: VoxelMap, safety_m: float, z_min: float, z_max: float,
+                 stride: int = 2, max_nodes: int = 1_000_000, step_m: float = 0.0):
+        self.vm = vm
+        self.safety = float(safety_m)
+        self.z_min, self.z_max = float(z_min), float(z_max)
+        self.stride = int(stride)
+        self.max_nodes = int(max_nodes)
+        self.step = float(step_m) or 0.25 * vm.voxel_size
+        self._graph = None
+        self.n_queries = 0
+
+    # straight segments ------------------------------------------------------------------
+    def point_ok(self, p: np.ndarray) -> np.ndarray:
+        p = np.atleast_2d(p)
+        return (self.vm.clearance(p) >= self.safety) & (p[:, 2] >= self.z_min - 1e-9) & \
+            (p[:, 2] <= self.z_max + 1e-9)
+
+    def segments_ok(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Dense test of each segment a[i] -> b[i] (clearance ≥ safety along its whole length;
+        the altitude limits hold along it when they hold at both ends)."""
+        a = np.atleast_2d(np.asarray(a, float))
+        b = np.atleast_2d(np.asarray(b, float))
+        if len(a) == 0:
+            return np.zeros(0, bool)
+        z_ok = (np.minimum(a[:, 2], b[:, 2]) >= self.z_min - 1e-9) & \
+            (np.maximum(a[:, 2], b[:, 2]) <= self.z_max + 1e-9)
+        out = z_ok.copy()
+        if z_ok.any():
+            out[z_ok] = self.vm.segment_clearance(a[z_ok], b[z_ok], self.step) >= self.safety
+        return out
+
+    # roadmap ------------------------------------------------------------------------------
+    def _build(self) -> None:
+        vm = self.vm
+        shape = np.asarray(vm.shape)
+        s = self.stride
+        while np.prod(np.ceil(shape / s)) > self.max_nodes:
+            s += 1
+        sub = vm.esdf[::s, ::s, ::s] - 0.5 * vm.voxel_size
+        lshape = np.asarray(sub.shape)
+        h = s * vm.voxel_size
+        zc = vm.origin[2] + np.arange(lshape[2]) * h
+        zok = (zc >= self.z_min) & (zc <= self.z_max)
+        adm = (sub >= self.safety) & zok[None, None, :]
+        node_id = np.full(lshape, -1, np.int64)
+        node_id[adm] = np.arange(int(adm.sum()))
+        lat = np.argwhere(adm)
+        self._pts = vm.origin + lat * h
+        self._cl = sub[adm]
+        self._lat_shape = lshape
+        self._node_id = node_id
+        self._h = h
+        rows, cols, w = [], [], []
+        for off in _OFFSETS:
+            lo = np.maximum(0, -off)
+            hi = lshape - np.maximum(0, off)
+            a = node_id[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+            b = node_id[lo[0] + off[0]:hi[0] + off[0], lo[1] + off[1]:hi[1] + off[1],
+                        lo[2] + off[2]:hi[2] + off[2]]
+            m = (a >= 0) & (b >= 0)
+            ia, ib = a[m], b[m]
+            length = h * float(np.linalg.norm(off))
+            proven = np.minimum(self._cl[ia], self._cl[ib]) - 0.5 * length >= self.safety
+            if (~proven).any():
+                chk = ~proven
+                okc = self.vm.segment_clearance(self._pts[ia[chk]], self._pts[ib[chk]],
+                                                self.step) >= self.safety
+                keep = proven.copy()
+                keep[np.nonzero(chk)[0][okc]] = True
+                ia, ib = ia[keep], ib[keep]
+            rows.append(ia)
+            cols.append(ib)
+            w.append(np.full(len(ia), length))
+        n = len(self._pts)
+        r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
+        self._graph = coo_matrix((ww, (r, c)), shape=(n, n)).tocsr()
+
+    def _attach(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lattice nodes near ``p`` reachable from it in a straight safe segment, and lengths."""
+        rad = 2
+        base = np.rint((p - self.vm.origin) / self._h).astype(int)
+        rng = np.arange(-rad, rad + 1)
+        cand = base + np.stack(np.meshgrid(rng, rng, rng, indexing="ij"), -1).reshape(-1, 3)
+        inside = np.all((cand >= 0) & (cand < self._lat_shape), axis=1)
+        cand = cand[inside]
+        ids = self._node_id[cand[:, 0], cand[:, 1], cand[:, 2]]
+        ids = ids[ids >= 0]
+        if len(ids) == 0:
+            return ids, np.zeros(0)
+        ok = self.segments_ok(np.repeat(p[None], len(ids), 0), self._pts[ids])
+        ids = ids[ok]
+        return ids, np.linalg.norm(self._pts[ids] - p, axis=1)
+
+    def shortest_path(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+        """Safe polyline a -> b (straight when the segment is safe, else around obstacles on
+        the roadmap, then smoothed); None when b cannot be reached from a."""
+        a = np.asarray(a, float)
+        b = np.asarray(b, float)
+        if self.segments_ok(a, b)[0]:
+            return np.stack([a, b])
+        if self._graph is None:
+            self._build()
+        self.n_queries += 1
+        sa, la = self._attach(a)
+        sb, lb = self._attach(b)
+        if len(sa) == 0 or len(sb) == 0:
+            return None
+        limit = 3.0 * float(np.linalg.norm(b - a)) + 20.0 * self._h
+        for lim in (limit, np.inf):
+            dist, pred, src = dijkstra(self._graph, directed=False, indices=sa,
+                                       return_predecessors=True, min_only=True, limit=lim)
+            src_off = dict(zip(sa.tolist(), la.tolist(), strict=False))
+            tot = dist[sb] + lb + np.array([src_off.get(int(s), np.inf) for s in src[sb]])
+            k = int(np.argmin(tot))
+            if np.isfinite(tot[k]):
+                break
+        else:
+            return None
+        node = int(sb[k])
+        chain = [node]
+        while pred[node] >= 0:
+            node = int(pred[node])
+            chain.append(node)
+        chain.reverse()
+        poly = np.vstack([a[None], self._pts[chain], b[None]])
+        return self.smooth(poly)
+
+    def smooth(self, poly: np.ndarray) -> np.ndarray:
+        """Greedy shortcutting: from each kept vertex jump to the farthest vertex it sees along a
+        safe straight segment."""
+        poly = np.asarray(poly, float)
+        keep = [0]
+        i = 0
+        n = len(poly)
+        while i < n - 1:
+            js = np.arange(i + 1, n)
+            ok = self.segments_ok(np.repeat(poly[i][None], len(js), 0), poly[js])
+            ok[0] = True  # the original edge is safe by construction
+            i = int(js[np.nonzero(ok)[0].max()])
+            keep.append(i)
+        return poly[keep]
+
+
+def polyline_length(poly: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(poly, axis=0), axis=1).sum())

@@ -1,0 +1,140 @@
+"""Tours: LKH-3 (through the ``elkai`` package) on 3D coordinates or an explicit cost
+matrix, exact enumeration for tiny tours, and the optimal split of a giant tour into
+battery sorties (route-first cluster-second, Beasley 1983: exact for the fixed order).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from elkai import _elkai
+
+from skyplan.errors import InfeasibleError
+
+BRUTE_MAX = 8  # tours of at most this many nodes are enumerated exactly
+
+
+def _params(runs: int, max_trials: int, seed: int) -> str:
+    return (f"RUNS = {runs}\nMAX_TRIALS = {max_trials}\nINITIAL_PERIOD = 100\n"
+            f"SEED = {seed + 1}\nPROBLEM_FILE = :stdin:\n")
+
+
+def _brute(cost: np.ndarray) -> np.ndarray:
+    n = len(cost)
+    best, best_c = None, np.inf
+    for perm in itertools.permutations(range(1, n)):
+        if n > 2 and perm[0] > perm[-1]:  # each cycle once (symmetric costs)
+            continue
+        order = (0, *perm)
+        c = cost[list(order), list(order[1:]) + [0]].sum()
+        if c < best_c:
+            best, best_c = order, c
+    return np.asarray(best, int)
+
+
+def _rotate(order: list[int] | np.ndarray, start: int = 0) -> np.ndarray:
+    order = np.asarray(order, int)
+    k = int(np.nonzero(order == start)[0][0])
+    return np.roll(order, -k)
+
+
+def tour_matrix(cost: np.ndarray, runs: int = 1, max_trials: int = 100, seed: int = 0
+                ) -> np.ndarray:
+    """Cyclic tour (node order starting at node 0) minimising a symmetric cost matrix."""
+    cost = np.asarray(cost, float)
+    n = len(cost)
+    if n <= BRUTE_MAX:
+        return _brute(cost)
+    top = max(float(cost.max()), 1e-9)
+    imat = np.rint(cost * min(1000.0, 5e7 / top)).astype(np.int64)  # LKH needs integers
+    text = (f"TYPE : TSP\nDIMENSION : {n}\nEDGE_WEIGHT_TYPE : EXPLICIT\n"
+            "EDGE_WEIGHT_FORMAT : FULL_MATRIX\nEDGE_WEIGHT_SECTION\n"
+            + "\n".join(" ".join(map(str, row)) for row in imat.tolist()) + "\n")
+    sol = _elkai.solve_problem(_params(runs, max_trials, seed), text)
+    return _rotate(np.asarray(sol, int) - 1)
+
+
+def tour_coords(points: np.ndarray, runs: int = 1, max_trials: int = 100, seed: int = 0
+                ) -> np.ndarray:
+    """Cyclic tour (starting at node 0) minimising Euclidean 3D length (LKH EUC_3D, mm units)."""
+    p = np.asarray(points, float)
+    n = len(p)
+    if n <= BRUTE_MAX:
+        return _brute(np.linalg.norm(p[:, None] - p[None], axis=2))
+    q = (p - p.min(axis=0)) * 1000.0
+    text = (f"TYPE : TSP\nDIMENSION : {n}\nEDGE_WEIGHT_TYPE : EUC_3D\nNODE_COORD_SECTION\n"
+            + "".join(f"{i + 1} {x:.1f} {y:.1f} {z:.1f}\n" for i, (x, y, z) in enumerate(q)))
+    sol = _elkai.solve_problem(_params(runs, max_trials, seed), text)
+    return _rotate(np.asarray(sol, int) - 1)
+
+
+def cycle_cost(order: np.ndarray, cost: np.ndarray) -> float:
+    order = np.asarray(order, int)
+    return float(cost[order, np.roll(order, -1)].sum())
+
+
+@dataclass
+class Split:
+    """Sorties as inclusive index ranges into the tour order (excluding the depot)."""
+
+    ranges: list[tuple[int, int]]
+    times: list[float]
+    initial_swap: bool
+    total_s: float  # sum of sortie times plus swaps between (and before, if initial_swap)
+
+
+def split_sorties(to_depot: np.ndarray, step: np.ndarray, service: np.ndarray, fixed_s: float,
+                  budget_first: float, budget: float, swap_s: float, ids=None) -> Split:
+    """Optimal partition of a fixed visiting order into consecutive sorties from the depot.
+
+    ``to_depot[i]``: time depot -> node i (= node i -> depot); ``step[i]``: time node i ->
+    node i+1 (len n−1); ``service[i]``: time spent at node i; ``fixed_s``: per-sortie overhead.
+    Sortie i..j takes ``fixed + to_depot[i] + sum(step[i:j]) + sum(service[i..j]) +
+    to_depot[j]``; it must fit ``budget_first`` when it is the first one (or ``budget`` after an
+    initial battery swap), ``budget`` otherwise. Minimises total time including swaps.
+    """
+    n = len(to_depot)
+    S = np.concatenate([[0.0], np.cumsum(step)])  # S[k] = time node 0 -> node k along order
+    R = np.concatenate([[0.0], np.cumsum(service)])
+    single = fixed_s + 2 * to_depot + service
+    bad = np.nonzero(single > budget + 1e-9)[0]
+    if len(bad):
+        k = int(bad[0])
+        name = f"viewpoint {ids[k]}" if ids is not None else f"node {k}"
+        raise InfeasibleError(f"{name} needs {single[k]:.0f} s out and back, more than a full "
+                              f"battery gives ({budget:.0f} s after reserve)", "route",
+                              "move the airport closer or use a drone with more endurance")
+    best = np.full(n + 1, np.inf)  # best[k]: min time to serve nodes 0..k-1
+    best[0] = 0.0
+    arg = np.full(n + 1, -1, int)
+    swap0 = np.zeros(n + 1, bool)
+    for j in range(n):
+        i = np.arange(j + 1)
+        t = fixed_s + to_depot[i] + (S[j] - S[i]) + (R[j + 1] - R[i]) + to_depot[j]
+        tot = best[i] + t + np.where(i > 0, swap_s, 0.0)
+        ok = t <= np.where(i > 0, budget, budget_first) + 1e-9
+        # first sortie after an initial swap
+        alt = t[0] + swap_s if t[0] <= budget + 1e-9 else np.inf
+        tot = np.where(ok, tot, np.inf)
+        k = int(np.argmin(tot))
+        if alt < tot[k]:
+            best[j + 1], arg[j + 1], swap0[j + 1] = alt, 0, True
+        else:
+            best[j + 1], arg[j + 1] = tot[k], k
+    if not np.isfinite(best[n]):
+        raise InfeasibleError("no split of the tour fits the battery", "route",
+                              "raise endurance or lower reserve_frac")
+    ranges, j = [], n
+    initial = False
+    while j > 0:
+        i = int(arg[j])
+        ranges.append((i, j - 1))
+        if i == 0:
+            initial = bool(swap0[j])
+        j = i
+    ranges.reverse()
+    times = [float(fixed_s + to_depot[i] + S[j] - S[i] + R[j + 1] - R[i] + to_depot[j])
+             for i, j in ranges]
+    return Split(ranges=ranges, times=times, initial_swap=initial, total_s=float(best[n]))

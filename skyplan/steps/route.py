@@ -1,0 +1,309 @@
+"""`skyplan route`: per drone a collision-free tour from its airport through its viewpoints and
+back, split into battery sorties (paper §3.3, TSP).
+
+Per drone, nodes are the top of its take-off column (the depot) and its viewpoints. Costs are
+flight seconds: length / speed plus turning time between viewpoint attitudes. Lazy collision
+costs: start from straight-line lengths (a lower bound), solve the tour with LKH-3, densely
+check the edges the tour (and its sortie split) uses, replace blocked edges by the length of a
+shortest path around obstacles, and repeat until the tour uses only checked edges. The tour is
+then split optimally into sorties (:func:`skyplan.geometry.tsp.split_sorties`), in whichever
+direction is faster. Transit points (path corners, airport, take-off column top) have
+``viewpoint_id`` null and keep the previous waypoint's heading and pitch (the airport takes the
+first viewpoint's), so the drone turns only on arriving at a viewpoint. The plan is checked by
+:func:`skyplan.steps.validate.check_routes` before anything is written.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from skyplan.config import SkyplanConfig
+from skyplan.errors import InfeasibleError, InputError, SafetyError
+from skyplan.formats.routes import (
+    DroneRoute,
+    Routes,
+    Sortie,
+    Waypoint,
+    read_assignment,
+    write_routes,
+)
+from skyplan.formats.viewpoints import read_viewpoints
+from skyplan.formats.voxels import VoxelMap, read_voxel_map
+from skyplan.geometry.flight import (
+    DroneSpec,
+    climb_height,
+    ground_zone_m,
+    resolve_fleet,
+    sortie_time,
+    turn_time,
+)
+from skyplan.geometry.paths import FreeSpace, polyline_length
+from skyplan.geometry.tsp import split_sorties, tour_coords, tour_matrix
+from skyplan.steps.validate import check_routes, column_ok, validation_report
+from skyplan.workspace import Workspace, write_json
+
+PLAN_MARGIN_M = 1e-3  # planning clearance margin over the safety distance (file rounding)
+
+
+@dataclass
+class DroneTask:
+    spec: DroneSpec
+    points: np.ndarray  # (n, 3)
+    yaw: np.ndarray
+    pitch: np.ndarray
+    ids: list[int]
+
+
+def make_freespace(vm: VoxelMap, cfg: SkyplanConfig) -> FreeSpace:
+    dc, rc = cfg.drone, cfg.routing
+    return FreeSpace(vm, dc.safety_distance_m + PLAN_MARGIN_M, dc.min_altitude_m,
+                     dc.max_altitude_m, rc.path_stride_voxels, rc.path_max_nodes,
+                     rc.check_step_m)
+
+
+def check_airport(spec: DroneSpec, vm: VoxelMap, cfg: SkyplanConfig, fs: FreeSpace) -> float:
+    """Height of the take-off column; raises when the airport or its column is not safe."""
+    h = climb_height(spec.airport, cfg, vm.voxel_size)
+    a = spec.airport
+    ok, why = column_ok(vm, a, a[2] + h, fs.safety, ground_zone_m(cfg.drone, vm.voxel_size),
+                        fs.step)
+    if not ok or not fs.point_ok(a + [0.0, 0.0, h])[0]:
+        raise InputError(f"airport of drone {spec.id} at ({a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f}) is "
+                         f"inside an obstacle or unknown space ({why or 'column top not safe'})",
+                         "config: fleet.drones", "move the airport to open, scanned ground")
+    return h
+
+
+class _Edges:
+    """Lazily checked costs between nodes: straight when safe, else a path around obstacles."""
+
+    def __init__(self, P: np.ndarray, fs: FreeSpace, ids: list, drone: str, dense: bool):
+        self.P = P
+        self.fs = fs
+        self.L = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2) if dense else None
+        self.known: dict[tuple[int, int], np.ndarray] = {}
+        self.ids = ids
+        self.drone = drone
+        self.n_blocked = 0
+
+    def length(self, i: int, j: int) -> float:
+        if self.L is not None:
+            return float(self.L[i, j])
+        poly = self.known.get((min(i, j), max(i, j)))
+        return polyline_length(poly) if poly is not None else float(
+            np.linalg.norm(self.P[i] - self.P[j]))
+
+    def ensure(self, pairs: np.ndarray) -> bool:
+        """Check unchecked pairs; True when some cost went up (a blocked straight segment)."""
+        pairs = np.sort(np.asarray(pairs, int).reshape(-1, 2), axis=1)
+        new = [tuple(p) for p in np.unique(pairs, axis=0).tolist()
+               if tuple(p) not in self.known and p[0] != p[1]]
+        if not new:
+            return False
+        a = np.array(new, int)
+        ok = self.fs.segments_ok(self.P[a[:, 0]], self.P[a[:, 1]])
+        changed = False
+        for (i, j), good in zip(new, ok, strict=False):
+            if good:
+                self.known[(i, j)] = self.P[[i, j]]
+                continue
+            poly = self.fs.shortest_path(self.P[i], self.P[j])
+            if poly is None:
+                who = "the airport" if i == 0 else f"viewpoint {self.ids[i - 1]}"
+                raise InfeasibleError(f"viewpoint {self.ids[j - 1]} is unreachable from {who} "
+                                      "through safe space", f"route: drone {self.drone}",
+                                      "check the voxel map; remove or move that viewpoint")
+            self.known[(i, j)] = poly
+            self.n_blocked += 1
+            if self.L is not None:
+                self.L[i, j] = self.L[j, i] = polyline_length(poly)
+            changed = True
+        return changed
+
+    def poly(self, i: int, j: int) -> np.ndarray:
+        p = self.known[(min(i, j), max(i, j))]
+        return p if i <= j else p[::-1]
+
+
+def plan_drone(task: DroneTask, vm: VoxelMap, cfg: SkyplanConfig, fs: FreeSpace) -> DroneRoute:
+    """Tour, collision-free legs and sorties of one drone."""
+    dc, rc = cfg.drone, cfg.routing
+    spec = task.spec
+    h = check_airport(spec, vm, cfg, fs)
+    ap = spec.airport
+    top = ap + [0.0, 0.0, h]
+    if len(task.points) == 0:
+        return DroneRoute(id=spec.id, airport=tuple(ap), sorties=[],
+                          battery_swap_s=rc.battery_swap_s)
+    P = np.vstack([top[None], task.points])
+    n = len(P)
+    v = spec.speed_mps
+    use_matrix = n <= rc.tsp_matrix_max
+    edges = _Edges(P, fs, task.ids, spec.id, use_matrix)
+    rot = None
+    if use_matrix:
+        rot = np.zeros((n, n))
+        rot[1:, 1:] = turn_time(task.yaw[:, None], task.pitch[:, None], task.yaw[None, :],
+                                task.pitch[None, :], dc)
+    service = np.full(n - 1, dc.capture_s)
+
+    def split_for(seq: np.ndarray):
+        step = np.zeros(0)
+        if len(seq) > 1:
+            lens = np.array([edges.length(a, b) for a, b in zip(seq[:-1], seq[1:], strict=True)])
+            step = lens / v + turn_time(task.yaw[seq[:-1] - 1], task.pitch[seq[:-1] - 1],
+                                        task.yaw[seq[1:] - 1], task.pitch[seq[1:] - 1], dc)
+        to_dep = (np.array([edges.length(0, b) for b in seq]) + h) / v
+        return split_sorties(to_dep, step, service, dc.takeoff_landing_s, spec.budget_first_s,
+                             spec.budget_full_s, rc.battery_swap_s,
+                             ids=[task.ids[i - 1] for i in seq])
+
+    seq = None
+    for _ in range(rc.lazy_iters):
+        if use_matrix:
+            order = tour_matrix(edges.L / v + rot, rc.tsp_runs, rc.tsp_max_trials, cfg.seed)
+        elif seq is None:
+            order = tour_coords(P, rc.tsp_runs, rc.tsp_max_trials, cfg.seed)
+        else:
+            break  # large tours: one solve, blocked edges repaired by paths (no re-solve)
+        seq = order[1:]
+        changed = edges.ensure(np.stack([seq[:-1], seq[1:]], axis=1)) if len(seq) > 1 \
+            else False
+        while True:  # the split's depot legs must be checked too
+            best = None
+            for cand in (seq, seq[::-1]):
+                sp = split_for(cand)
+                if best is None or sp.total_s < best[1].total_s - 1e-9:
+                    best = (cand, sp)
+            ends = [(0, best[0][i]) for r in best[1].ranges for i in r]
+            if not edges.ensure(np.array(ends)):
+                break
+            changed = True
+        if not changed:
+            break
+    seq, sp = best
+    if use_matrix:  # the loop may have stopped on its iteration limit: make every leg checked
+        edges.ensure(np.stack([seq[:-1], seq[1:]], axis=1)) if len(seq) > 1 else None
+        edges.ensure(np.array([(0, seq[i]) for r in sp.ranges for i in r]))
+        sp = split_for(seq)
+    sorties = []
+    for i0, i1 in sp.ranges:
+        nodes = [0, *seq[i0:i1 + 1].tolist(), 0]
+        first = nodes[1] - 1
+        att = (float(task.yaw[first]), float(task.pitch[first]))
+        wps = [Waypoint(tuple(ap), None, *att), Waypoint(tuple(top), None, *att)]
+        for a, b in zip(nodes[:-1], nodes[1:], strict=False):
+            poly = edges.poly(a, b)
+            for q in poly[1:-1]:
+                wps.append(Waypoint(tuple(q), None, *att))
+            if b == 0:
+                wps.append(Waypoint(tuple(top), None, *att))
+            else:
+                att = (float(task.yaw[b - 1]), float(task.pitch[b - 1]))
+                wps.append(Waypoint(tuple(P[b]), int(task.ids[b - 1]), *att))
+        wps.append(Waypoint(tuple(ap), None, *att))
+        pos = np.array([w.position for w in wps])
+        length, dur = sortie_time(pos, np.array([w.yaw_deg for w in wps]),
+                                  np.array([w.pitch_deg for w in wps]), len(nodes) - 2, v, dc)
+        sorties.append(Sortie(waypoints=wps, length_m=length, duration_s=dur))
+    route = DroneRoute(id=spec.id, airport=tuple(float(x) for x in ap), sorties=sorties,
+                       battery_swap_s=rc.battery_swap_s, initial_swap=sp.initial_swap)
+    route._stats = {"blocked_edges": edges.n_blocked}  # type: ignore[attr-defined]
+    return route
+
+
+def plan_routes(tasks: list[DroneTask], vm: VoxelMap, cfg: SkyplanConfig,
+                fs: FreeSpace | None = None) -> Routes:
+    """Plan all drones (no file I/O). Raises on unsafe viewpoints or airports."""
+    fs = fs or make_freespace(vm, cfg)
+    for t in tasks:
+        if len(t.points) == 0:
+            continue
+        bad = np.nonzero(~fs.point_ok(t.points))[0]
+        if len(bad):
+            k = int(bad[0])
+            p = t.points[k]
+            c = float(vm.clearance(p[None])[0])
+            raise InputError(f"viewpoint {t.ids[k]} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) is "
+                             f"inside an obstacle or too close to it (clearance {c:.2f} m < "
+                             f"{cfg.drone.safety_distance_m} m) or outside the altitude limits",
+                             "viewpoints.json", "rerun `skyplan viewpoints` or remove it")
+    drones = [plan_drone(t, vm, cfg, fs) for t in tasks]
+    blocked = sum(getattr(d, "_stats", {}).get("blocked_edges", 0) for d in drones)
+    return Routes(drones=drones, meta={"blocked_edges": blocked,
+                                       "path_queries": fs.n_queries})
+
+
+@dataclass
+class RouteResult:
+    n_drones: int
+    n_sorties: int
+    n_waypoints: int
+    n_transit: int
+    makespan_s: float
+    length_m: float
+
+
+def tasks_from_workspace(ws: Workspace, cfg: SkyplanConfig) -> tuple[list[DroneTask], list[int]]:
+    """Drone tasks from ``assignment.json`` + ``viewpoints.json``, with consistency checks."""
+    vs = read_viewpoints(ws.viewpoints)
+    asg = read_assignment(ws.assignment)
+    specs = resolve_fleet(cfg, len(asg.drones))
+    by_spec = {s.id: s for s in specs}
+    byid = vs.by_id()
+    counts = Counter(i for d in asg.drones for i in d.viewpoint_ids)
+    for vid, c in counts.items():
+        if vid not in byid:
+            raise InputError(f"viewpoint {vid} of the assignment is not in viewpoints.json",
+                             str(ws.assignment), "rerun `skyplan assign`")
+        if c > 1:
+            raise InputError(f"viewpoint {vid} is assigned {c} times", str(ws.assignment),
+                             "rerun `skyplan assign`")
+    missing = [i for i in vs.ids if i not in counts]
+    if missing:
+        raise InputError(f"viewpoint {missing[0]} of viewpoints.json is not assigned to any drone",
+                         str(ws.assignment), "rerun `skyplan assign`")
+    tasks = []
+    for d in asg.drones:
+        spec = by_spec.get(d.id)
+        if spec is None:
+            raise InputError(f"drone {d.id} of the assignment is not in the fleet",
+                             str(ws.assignment), "rerun `skyplan assign` after fleet changes")
+        vps = [byid[i] for i in d.viewpoint_ids]
+        tasks.append(DroneTask(spec=spec,
+                               points=np.array([v.position for v in vps], float).reshape(-1, 3),
+                               yaw=np.array([v.yaw_deg for v in vps], float),
+                               pitch=np.array([v.pitch_deg for v in vps], float),
+                               ids=[int(v.id) for v in vps]))
+    return tasks, list(counts)
+
+
+def run(ws: Workspace, cfg: SkyplanConfig) -> RouteResult:
+    """Read assignment, viewpoints and voxel map; write ``routes.json`` (and the matching
+    ``validation.json``) only when the independent check passes."""
+    started = time.time()
+    tasks, ids = tasks_from_workspace(ws, cfg)
+    vm = read_voxel_map(ws.occupancy)
+    routes = plan_routes(tasks, vm, cfg)
+    viol = check_routes(routes, vm, cfg, ids)
+    if viol:
+        v = viol[0]
+        raise SafetyError(f"planned routes fail validation ({len(viol)} violations; first: "
+                          f"{v['kind']} drone {v['drone']} sortie {v['sortie']}: {v['detail']})",
+                          "route", "nothing was written; report this as a bug")
+    write_routes(ws.routes, routes)
+    write_json(ws.validation, validation_report(ws.routes.read_bytes(), routes, []))
+    ws.write_manifest("route", cfg, ("drone", "fleet", "routing"),
+                      [ws.assignment, ws.viewpoints, ws.occupancy], [ws.routes, ws.validation],
+                      started)
+    n_wp = sum(len(s.waypoints) for d in routes.drones for s in d.sorties)
+    n_tr = sum(1 for d in routes.drones for s in d.sorties for w in s.waypoints
+               if w.viewpoint_id is None)
+    return RouteResult(n_drones=len(routes.drones),
+                       n_sorties=sum(len(d.sorties) for d in routes.drones), n_waypoints=n_wp,
+                       n_transit=n_tr, makespan_s=routes.makespan_s,
+                       length_m=sum(d.length_m for d in routes.drones))
