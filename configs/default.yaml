@@ -74,6 +74,20 @@ viewpoints:
   neighbor_radius_m: 1.0
 routing:
   endurance_scale: 2.4
+  allocation: compact
+  capacity_slack: 0.1
+  compact_iters: 8
+  rebalance_iters: 4
+  mass_neighbours: 2
+  tsp_max_trials: 100
+  tsp_runs: 1
+  tsp_matrix_max: 2500
+  lazy_iters: 8
+  path_stride_voxels: 2
+  path_max_nodes: 3000000
+  check_step_m: 0.0
+  takeoff_height_m: 6.0
+  battery_swap_s: 120.0
 export:
   wpml_version: 1.0.6
 capture:
@@ -86,4 +100,3 @@ evaluate:
   threshold_m: 0.1
 baseline:
   oblique_tilt_deg: 45.0
-
