@@ -109,7 +109,6 @@ def test_each_planted_violation_is_caught(planned):
 
 def test_validate_cli(planned, tmp_path):
     vm, cfg, data = planned
-    from skyplan.formats.viewpoints import write_viewpoints
     from tests.routing_scenes import viewpoint_set
 
     vs = viewpoint_set([[-4.0, 0, 5], [4.0, 0, 5], [-4, 4, 5], [4, 4, 5]])
