@@ -151,7 +151,7 @@ def vrp_makespan(pts, yaw, pitch, specs, cfg, tops, seconds) -> float:
 
     from skyplan.geometry.flight import turn_time
 
-    U, n = len(specs), len(pts)
+    U = len(specs)
     nodes = np.vstack([tops, pts])
     N = len(nodes)
     D = np.linalg.norm(nodes[:, None] - nodes[None], axis=2)
@@ -226,7 +226,7 @@ def bench_makespan(quick: bool) -> dict:
             row["ortools_vrp_30s"] = {"makespan_s": vrp_makespan(pts, yaw, pitch, specs, cfg,
                                                                  tops, 30),
                                       "s": time.perf_counter() - t0}
-        for k, v in row.items():
+        for v in row.values():
             if isinstance(v, dict) and "makespan_s" in v:
                 v["vs_lower_bound"] = v["makespan_s"] / row["lower_bound_s"]
         out[label] = row

@@ -138,23 +138,27 @@ def allocate(inp: AllocationInput, cfg: SkyplanConfig, voxel: float = 0.25, ids=
     times = estimate_times(inp, labels, cfg, voxel)
     best_times = times
     history = [round(float(times.max()), 2)]
+    alpha = 0.5  # step towards the equal-time target; halved after a round that did not help
     for _ in range(rebalance):
-        load = np.bincount(labels, weights=m, minlength=U)
-        rate = np.where(times > 0, load / np.maximum(times, 1e-9), np.nan)
+        load = np.bincount(best_labels, weights=m, minlength=U)
+        rate = np.where(best_times > 0, load / np.maximum(best_times, 1e-9), np.nan)
         fill = np.nanmedian(rate) if np.isfinite(rate).any() else 1.0
         rate = np.where(np.isfinite(rate), rate, fill)
         target = rate / rate.sum() * m.sum()
-        new_load = 0.5 * load + 0.5 * target
-        cap = capacities(m, new_load, 0.0) + 1
+        cap = capacities(m, (1 - alpha) * load + alpha * target, 0.0) + 1
         if method == "compact":
-            labels, _ = compact_territories(inp.points, m, labels, cap, allowed_arg,
+            labels, _ = compact_territories(inp.points, m, best_labels, cap, allowed_arg,
                                             max(1, rc.compact_iters), A)
         else:
             labels = solve_transport(cost, cap, m, allowed_arg).labels
+        if np.array_equal(labels, best_labels):
+            break  # the step became too small to move any viewpoint
         times = estimate_times(inp, labels, cfg, voxel)
         history.append(round(float(times.max()), 2))
         if times.max() < best_times.max() - 1e-9:
             best_labels, best_times = labels, times
+        else:
+            alpha *= 0.5
     meta["makespan_history_s"] = history
     name = {"ot": "omt-eq10", "compact": "omt-eq10+compact"}[method]
     if rebalance > 0:
