@@ -99,7 +99,10 @@ class FreeSpace:
             w.append(np.full(len(ia), length))
         n = len(self._pts)
         r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
-        self._graph = coo_matrix((ww, (r, c)), shape=(n, n)).tocsr()
+        # both directions stored, so Dijkstra runs directed (no per-query transpose)
+        self._graph = coo_matrix((np.concatenate([ww, ww]), (np.concatenate([r, c]),
+                                                            np.concatenate([c, r]))),
+                                 shape=(n, n)).tocsr()
 
     def _attach(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lattice nodes near ``p`` reachable from it in a straight safe segment, and lengths."""
@@ -131,9 +134,9 @@ class FreeSpace:
         sb, lb = self._attach(b)
         if len(sa) == 0 or len(sb) == 0:
             return None
-        limit = 3.0 * float(np.linalg.norm(b - a)) + 20.0 * self._h
-        for lim in (limit, np.inf):
-            dist, pred, src = dijkstra(self._graph, directed=False, indices=sa,
+        d = float(np.linalg.norm(b - a))
+        for lim in (1.3 * d + 10 * self._h, 2.0 * d + 20 * self._h, np.inf):
+            dist, pred, src = dijkstra(self._graph, directed=True, indices=sa,
                                        return_predecessors=True, min_only=True, limit=lim)
             src_off = dict(zip(sa.tolist(), la.tolist(), strict=False))
             tot = dist[sb] + lb + np.array([src_off.get(int(s), np.inf) for s in src[sb]])
