@@ -219,3 +219,18 @@ def test_route_cli_and_bad_input(tmp_path):
     far = viewpoint_set(ring[:3] + [[19.0, -19.0, 4.0]])
     fails(tmp_path / "far", box_map(lo=(-20, -20, -1), hi=(20, 20, 16)), far, cfg4,
           _asg({"A": [0, 1, 2, 3], "B": []}), "viewpoint 3")
+
+
+def test_large_share_uses_coordinates_engine_and_repairs_blocked_legs():
+    vm = box_map(boxes=[((-0.5, -10.0, 0.0), (0.5, 10.0, 12.0))])
+    cfg = config(fleet=[{"id": "A", "airport": (-10.0, -15.0, 0.0)}],
+                 routing={"tsp_matrix_max": 5})
+    spec = resolve_fleet(cfg)[0]
+    rng = np.random.default_rng(5)
+    pts = np.column_stack([rng.choice([-1, 1], 30) * rng.uniform(3, 8, 30),
+                           rng.uniform(-8, 8, 30), rng.uniform(3, 10, 30)])
+    task = DroneTask(spec=spec, points=pts, yaw=np.zeros(30), pitch=np.zeros(30),
+                     ids=list(range(30)))
+    routes = plan_routes([task], vm, cfg)
+    assert routes.meta["blocked_edges"] >= 1
+    assert check_routes(routes, vm, cfg, list(range(30))) == []
