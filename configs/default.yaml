@@ -88,7 +88,7 @@ routing:
   allocation: compact
   capacity_slack: 0.1
   compact_iters: 8
-  rebalance_iters: 4
+  rebalance_iters: 6
   mass_neighbours: 2
   tsp_max_trials: 100
   tsp_runs: 1

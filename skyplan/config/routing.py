@@ -22,7 +22,7 @@ class RoutingConfig(Section):
         "endurance times (1 + this); the slack lets the distance/endurance cost decide")
     compact_iters: int = Field(8, ge=0, le=100, description="clustering/transport iterations")
     rebalance_iters: int = Field(
-        4, ge=0, le=50, description="makespan re-balancing rounds (tour times -> new shares)")
+        6, ge=0, le=50, description="makespan re-balancing rounds (tour times -> new shares)")
     mass_neighbours: int = Field(
         2, ge=1, le=16, description="local travel estimate of a viewpoint's work: mean distance "
         "to this many nearest viewpoints, at cruise speed")

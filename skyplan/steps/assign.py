@@ -26,7 +26,7 @@ from skyplan.errors import InfeasibleError, InputError
 from skyplan.formats.routes import Assignment, DroneAssignment, write_assignment
 from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints
 from skyplan.geometry.flight import DroneSpec, climb_height, resolve_fleet, turn_time
-from skyplan.geometry.transport import capacities, compact_territories, solve_transport
+from skyplan.geometry.transport import capacities, centroids, compact_territories, solve_transport
 from skyplan.geometry.tsp import split_sorties, tour_coords
 from skyplan.workspace import Workspace
 
@@ -81,11 +81,15 @@ def reach_mask(inp: AllocationInput, cfg: SkyplanConfig, voxel: float, ids) -> n
 
 
 def estimate_times(inp: AllocationInput, labels: np.ndarray, cfg: SkyplanConfig,
-                   voxel: float) -> np.ndarray:
-    """Each drone's time for its share: Euclidean LKH tour with turning, optimal sortie split."""
+                   voxel: float, which=None, base: np.ndarray | None = None) -> np.ndarray:
+    """Each drone's time for its share: Euclidean LKH tour with turning, optimal sortie split.
+    ``which``: only these drones (the others are copied from ``base``)."""
     dc, rc = cfg.drone, cfg.routing
-    out = np.zeros(len(inp.specs))
+    out = np.zeros(len(inp.specs)) if base is None else np.array(base, float, copy=True)
     for u, s in enumerate(inp.specs):
+        if which is not None and u not in which:
+            continue
+        out[u] = 0.0
         idx = np.nonzero(labels == u)[0]
         if len(idx) == 0:
             continue
@@ -104,6 +108,33 @@ def estimate_times(inp: AllocationInput, labels: np.ndarray, cfg: SkyplanConfig,
                            ids=idx[seq])
         out[u] = sp.total_s
     return out
+
+
+def _boundary_move(inp: AllocationInput, m: np.ndarray, labels: np.ndarray, times: np.ndarray,
+                   rate: np.ndarray, allowed: np.ndarray, airports: np.ndarray):
+    """Move half the time gap's worth of work from the slowest drone to the faster of its two
+    nearest territories, taking the viewpoints nearest that territory. None if impossible."""
+    U = len(times)
+    if U < 2:
+        return None
+    u = int(np.argmax(times))
+    c = centroids(inp.points, m.astype(float), labels, U, airports)
+    order = [w for w in np.argsort(np.linalg.norm(c - c[u], axis=1)) if w != u][:2]
+    w = int(min(order, key=lambda k: times[k]))
+    if times[w] >= times[u]:
+        return None
+    mine = np.nonzero((labels == u) & allowed[w])[0]
+    if len(mine) <= 1:
+        return None
+    gap_mass = 0.5 * (times[u] - times[w]) * rate[u]
+    pref = np.linalg.norm(inp.points[mine] - c[w], axis=1) - \
+        np.linalg.norm(inp.points[mine] - c[u], axis=1)
+    srt = mine[np.argsort(pref)]
+    k = int(np.searchsorted(np.cumsum(m[srt]), gap_mass)) + 1
+    k = min(max(k, 1), len(srt) - 1)
+    new = labels.copy()
+    new[srt[:k]] = w
+    return new, {u, w}
 
 
 def allocate(inp: AllocationInput, cfg: SkyplanConfig, voxel: float = 0.25, ids=None,
@@ -139,26 +170,40 @@ def allocate(inp: AllocationInput, cfg: SkyplanConfig, voxel: float = 0.25, ids=
     best_times = times
     history = [round(float(times.max()), 2)]
     alpha = 0.5  # step towards the equal-time target; halved after a round that did not help
+    moves = 0
     for _ in range(rebalance):
         load = np.bincount(best_labels, weights=m, minlength=U)
         rate = np.where(best_times > 0, load / np.maximum(best_times, 1e-9), np.nan)
         fill = np.nanmedian(rate) if np.isfinite(rate).any() else 1.0
         rate = np.where(np.isfinite(rate), rate, fill)
-        target = rate / rate.sum() * m.sum()
-        cap = capacities(m, (1 - alpha) * load + alpha * target, 0.0) + 1
-        if method == "compact":
-            labels, _ = compact_territories(inp.points, m, best_labels, cap, allowed_arg,
-                                            max(1, rc.compact_iters), A)
-        else:
-            labels = solve_transport(cost, cap, m, allowed_arg).labels
-        if np.array_equal(labels, best_labels):
-            break  # the step became too small to move any viewpoint
-        times = estimate_times(inp, labels, cfg, voxel)
-        history.append(round(float(times.max()), 2))
-        if times.max() < best_times.max() - 1e-9:
-            best_labels, best_times = labels, times
-        else:
-            alpha *= 0.5
+        improved = False
+        if alpha > 1e-3:  # (a) global: shares proportional to the achieved rates, re-clustered
+            target = rate / rate.sum() * m.sum()
+            cap = capacities(m, (1 - alpha) * load + alpha * target, 0.0) + 1
+            if method == "compact":
+                labels, _ = compact_territories(inp.points, m, best_labels, cap, allowed_arg,
+                                                max(1, rc.compact_iters), A)
+            else:
+                labels = solve_transport(cost, cap, m, allowed_arg).labels
+            if not np.array_equal(labels, best_labels):
+                times = estimate_times(inp, labels, cfg, voxel)
+                history.append(round(float(times.max()), 2))
+                if times.max() < best_times.max() - 1e-9:
+                    best_labels, best_times, improved = labels, times, True
+            if not improved:
+                alpha *= 0.5
+        if not improved:  # (b) local: move boundary work from the slowest drone to a neighbour
+            cand = _boundary_move(inp, m, best_labels, best_times, rate, allowed, A)
+            if cand is not None:
+                labels, pair = cand
+                times = estimate_times(inp, labels, cfg, voxel, which=pair, base=best_times)
+                history.append(round(float(times.max()), 2))
+                if times.max() < best_times.max() - 1e-9:
+                    best_labels, best_times, improved = labels, times, True
+                    moves += 1
+        if not improved and alpha <= 1e-3:
+            break
+    meta["boundary_moves"] = moves
     meta["makespan_history_s"] = history
     name = {"ot": "omt-eq10", "compact": "omt-eq10+compact"}[method]
     if rebalance > 0:
