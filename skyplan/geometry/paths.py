@@ -123,36 +123,56 @@ class FreeSpace:
     def shortest_path(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
         """Safe polyline a -> b (straight when the segment is safe, else around obstacles on
         the roadmap, then smoothed); None when b cannot be reached from a."""
+        return self.shortest_paths(a, np.asarray(b, float)[None])[0]
+
+    def shortest_paths(self, a: np.ndarray, targets: np.ndarray) -> list[np.ndarray | None]:
+        """:meth:`shortest_path` from ``a`` to each of ``targets`` (one Dijkstra for all)."""
         a = np.asarray(a, float)
-        b = np.asarray(b, float)
-        if self.segments_ok(a, b)[0]:
-            return np.stack([a, b])
+        targets = np.atleast_2d(np.asarray(targets, float))
+        out: list[np.ndarray | None] = [None] * len(targets)
+        straight = self.segments_ok(np.repeat(a[None], len(targets), 0), targets)
+        todo = []
+        for t, ok in enumerate(straight):
+            if ok:
+                out[t] = np.stack([a, targets[t]])
+            else:
+                todo.append(t)
+        if not todo:
+            return out
         if self._graph is None:
             self._build()
-        self.n_queries += 1
         sa, la = self._attach(a)
-        sb, lb = self._attach(b)
-        if len(sa) == 0 or len(sb) == 0:
-            return None
-        d = float(np.linalg.norm(b - a))
+        if len(sa) == 0:
+            return out
+        attach = {t: self._attach(targets[t]) for t in todo}
+        todo = [t for t in todo if len(attach[t][0])]
+        self.n_queries += len(todo)
+        src_off = np.full(len(self._pts), np.inf)
+        src_off[sa] = la
+        d = float(np.linalg.norm(targets[todo] - a, axis=1).max()) if todo else 0.0
         for lim in (1.3 * d + 10 * self._h, 2.0 * d + 20 * self._h, np.inf):
+            if not todo:
+                break
             dist, pred, src = dijkstra(self._graph, directed=True, indices=sa,
                                        return_predecessors=True, min_only=True, limit=lim)
-            src_off = dict(zip(sa.tolist(), la.tolist(), strict=False))
-            tot = dist[sb] + lb + np.array([src_off.get(int(s), np.inf) for s in src[sb]])
-            k = int(np.argmin(tot))
-            if np.isfinite(tot[k]):
-                break
-        else:
-            return None
-        node = int(sb[k])
-        chain = [node]
-        while pred[node] >= 0:
-            node = int(pred[node])
-            chain.append(node)
-        chain.reverse()
-        poly = np.vstack([a[None], self._pts[chain], b[None]])
-        return self.smooth(poly)
+            left = []
+            for t in todo:
+                sb, lb = attach[t]
+                tot = dist[sb] + lb + np.where(src[sb] >= 0, src_off[np.maximum(src[sb], 0)],
+                                               np.inf)
+                k = int(np.argmin(tot))
+                if not np.isfinite(tot[k]):
+                    left.append(t)
+                    continue
+                node = int(sb[k])
+                chain = [node]
+                while pred[node] >= 0:
+                    node = int(pred[node])
+                    chain.append(node)
+                chain.reverse()
+                out[t] = self.smooth(np.vstack([a[None], self._pts[chain], targets[t][None]]))
+            todo = left
+        return out
 
     def smooth(self, poly: np.ndarray) -> np.ndarray:
         """Greedy shortcutting: from each kept vertex jump to the farthest vertex it sees along a

@@ -107,21 +107,25 @@ class _Edges:
         a = np.array(new, int)
         ok = self.fs.segments_ok(self.P[a[:, 0]], self.P[a[:, 1]])
         changed = False
-        for (i, j), good in zip(new, ok, strict=False):
+        blocked: dict[int, list[int]] = {}
+        for (i, j), good in zip(new, ok, strict=True):
             if good:
                 self.known[(i, j)] = self.P[[i, j]]
-                continue
-            poly = self.fs.shortest_path(self.P[i], self.P[j])
-            if poly is None:
-                who = "the airport" if i == 0 else f"viewpoint {self.ids[i - 1]}"
-                raise InfeasibleError(f"viewpoint {self.ids[j - 1]} is unreachable from {who} "
-                                      "through safe space", f"route: drone {self.drone}",
-                                      "check the voxel map; remove or move that viewpoint")
-            self.known[(i, j)] = poly
-            self.n_blocked += 1
-            if self.L is not None:
-                self.L[i, j] = self.L[j, i] = polyline_length(poly)
-            changed = True
+            else:
+                blocked.setdefault(i, []).append(j)
+        for i, js in blocked.items():
+            polys = self.fs.shortest_paths(self.P[i], self.P[js])
+            for j, poly in zip(js, polys, strict=True):
+                if poly is None:
+                    who = "the airport" if i == 0 else f"viewpoint {self.ids[i - 1]}"
+                    raise InfeasibleError(f"viewpoint {self.ids[j - 1]} is unreachable from "
+                                          f"{who} through safe space", f"route: drone {self.drone}",
+                                          "check the voxel map; remove or move that viewpoint")
+                self.known[(i, j)] = poly
+                self.n_blocked += 1
+                if self.L is not None:
+                    self.L[i, j] = self.L[j, i] = polyline_length(poly)
+                changed = True
         return changed
 
     def poly(self, i: int, j: int) -> np.ndarray:
