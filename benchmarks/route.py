@@ -237,16 +237,21 @@ def bench_makespan(quick: bool) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller instances, no OR-Tools runs")
+    ap.add_argument("--parts", default="tours,assign,makespan",
+                    help="comma-separated subset; others are kept from the previous results")
     args = ap.parse_args()
     t0 = time.time()
-    res = {"machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
-           "python": platform.python_version(), "quick": args.quick}
-    res["tours"] = bench_tours(args.quick)
-    res["assign"] = bench_assign(args.quick)
-    res["makespan"] = bench_makespan(args.quick)
+    out = Path(__file__).resolve().parent / "results" / "route.json"
+    res = json.loads(out.read_text()) if out.exists() else {}
+    res.update({"machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+                "python": platform.python_version(), "quick": args.quick})
+    parts = args.parts.split(",")
+    for name, fn in (("tours", bench_tours), ("assign", bench_assign),
+                     ("makespan", bench_makespan)):
+        if name in parts:
+            res[name] = fn(args.quick)
     res["wall_s"] = time.time() - t0
     res["peak_rss_mb"] = peak_mb()
-    out = Path(__file__).resolve().parent / "results" / "route.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1, default=float) + "\n")
     print(f"wrote {out}")
