@@ -98,19 +98,33 @@ def centroids(points: np.ndarray, masses: np.ndarray, labels: np.ndarray, n: int
 
 def compact_territories(points: np.ndarray, masses: np.ndarray, labels: np.ndarray,
                         cap: np.ndarray, allowed: np.ndarray | None, iters: int,
-                        fallback: np.ndarray) -> tuple[np.ndarray, int]:
+                        fallback: np.ndarray, nearest: int = 6) -> tuple[np.ndarray, int]:
     """Capacity-constrained clustering: alternate centroids and exact transport on squared
     distance to the centroids (a capacity-constrained power diagram, so each share is a
-    contiguous region). Returns the labels and the iterations done."""
+    contiguous region). With many drones each viewpoint only gets arcs to its ``nearest``
+    centroids and its current drone (all arcs again if that is infeasible). Returns the labels
+    and the iterations done."""
     U = len(cap)
+    V = len(labels)
     done = 0
     for _ in range(iters):
         c = centroids(points, masses, labels, U, fallback)
         d2 = ((points[None, :, :] - c[:, None, :]) ** 2).sum(axis=2)
-        new = solve_transport(d2, cap, masses, allowed).labels
+        mask = allowed
+        if U > nearest + 1:
+            near = np.argpartition(d2, nearest, axis=0)[:nearest]
+            mask = np.zeros((U, V), bool)
+            mask[near, np.arange(V)[None, :]] = True
+            mask[labels, np.arange(V)] = True
+            if allowed is not None:
+                mask &= allowed
+        try:
+            new = solve_transport(d2, cap, masses, mask).labels
+        except InfeasibleError:
+            new = solve_transport(d2, cap, masses, allowed).labels
         done += 1
         changed = int((new != labels).sum())
         labels = new
-        if changed <= max(0, len(labels) // 1000):
+        if changed <= max(0, V // 1000):
             break
     return labels, done
