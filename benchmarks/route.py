@@ -234,10 +234,64 @@ def bench_makespan(quick: bool) -> dict:
     return out
 
 
+def bench_route_step(quick: bool) -> dict:
+    """Collision-free routes on a courtyard building map (70 x 70 x 26 m at 0.25 m voxels)."""
+    import skyplan.geometry.paths as paths
+    from skyplan.steps.route import DroneTask, plan_routes
+    from skyplan.steps.validate import check_routes
+    from tests.routing_scenes import box_map, config
+
+    calls = []
+    orig = paths.dijkstra
+
+    def timed(*a, **k):
+        t = time.perf_counter()
+        r = orig(*a, **k)
+        calls.append(time.perf_counter() - t)
+        return r
+
+    paths.dijkstra = timed
+    walls = [((-20, -20, 0), (20, -12, 15)), ((-20, 12, 0), (20, 20, 15)),
+             ((-20, -20, 0), (-12, 20, 15)), ((12, -20, 0), (20, 0, 15))]
+    t0 = time.perf_counter()
+    vm = box_map(lo=(-35, -35, -1), hi=(35, 35, 25), voxel=0.25, boxes=walls)
+    t_map = time.perf_counter() - t0
+    cfg = config(fleet=[{"id": "A", "airport": (-30, -30, 0)}, {"id": "B", "airport": (30, 30, 0)}],
+                 planning={"occupancy_voxel_m": 0.25}, drone={"safety_distance_m": 1.5})
+    specs = resolve_fleet(cfg)
+    rng = np.random.default_rng(0)
+    pts = []
+    for z in (3, 7, 11):
+        for x in np.linspace(-22, 22, 23):
+            pts += [[x, -22.5, z], [x, 22.5, z]]
+        for y in np.linspace(-10, 10, 11):
+            pts += [[-9.5, y, z], [9.5, y, z]]
+    pts = np.array(pts, float)
+    lab = (pts[:, 0] > 0).astype(int)
+    tasks = []
+    for u in range(2):
+        k = int((lab == u).sum())
+        tasks.append(DroneTask(spec=specs[u], points=pts[lab == u], yaw=rng.uniform(0, 360, k),
+                               pitch=np.zeros(k), ids=np.nonzero(lab == u)[0].tolist()))
+    t0 = time.perf_counter()
+    routes = plan_routes(tasks, vm, cfg)
+    t_plan = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    viol = check_routes(routes, vm, cfg, list(range(len(pts))))
+    t_val = time.perf_counter() - t0
+    paths.dijkstra = orig
+    row = {"voxels": int(np.prod(vm.shape)), "viewpoints": len(pts), "map_s": t_map,
+           "plan_s": t_plan, "dijkstra_calls": len(calls), "dijkstra_s": float(sum(calls)),
+           "blocked_edges": routes.meta["blocked_edges"], "validate_s": t_val,
+           "violations": len(viol), "makespan_s": routes.makespan_s}
+    print("route_step", json.dumps(row, default=float), flush=True)
+    return row
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller instances, no OR-Tools runs")
-    ap.add_argument("--parts", default="tours,assign,makespan",
+    ap.add_argument("--parts", default="tours,assign,makespan,route_step",
                     help="comma-separated subset; others are kept from the previous results")
     args = ap.parse_args()
     t0 = time.time()
@@ -247,7 +301,7 @@ def main() -> None:
                 "python": platform.python_version(), "quick": args.quick})
     parts = args.parts.split(",")
     for name, fn in (("tours", bench_tours), ("assign", bench_assign),
-                     ("makespan", bench_makespan)):
+                     ("makespan", bench_makespan), ("route_step", bench_route_step)):
         if name in parts:
             res[name] = fn(args.quick)
     res["wall_s"] = time.time() - t0
