@@ -90,6 +90,7 @@ routing:
   compact_iters: 8
   rebalance_iters: 6
   mass_neighbours: 2
+  estimate_lkh_max: 2000
   tsp_max_trials: 100
   tsp_runs: 1
   tsp_matrix_max: 2500

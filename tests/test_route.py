@@ -234,3 +234,14 @@ def test_large_share_uses_coordinates_engine_and_repairs_blocked_legs():
     routes = plan_routes([task], vm, cfg)
     assert routes.meta["blocked_edges"] >= 1
     assert check_routes(routes, vm, cfg, list(range(30))) == []
+
+
+def test_morton_order_is_a_cheap_valid_tour():
+    from skyplan.geometry.tsp import morton_order
+
+    p = np.random.default_rng(0).random((500, 3)) * 100
+    o = morton_order(p)
+    assert sorted(o.tolist()) == list(range(500))
+    C = np.linalg.norm(p[:, None] - p[None], axis=2)
+    rand = cycle_cost(np.random.default_rng(1).permutation(500), C)
+    assert cycle_cost(o, C) < 0.3 * rand  # far better than a random order

@@ -26,6 +26,9 @@ class RoutingConfig(Section):
     mass_neighbours: int = Field(
         2, ge=1, le=16, description="local travel estimate of a viewpoint's work: mean distance "
         "to this many nearest viewpoints, at cruise speed")
+    estimate_lkh_max: int = Field(
+        2000, ge=3, description="re-balancing estimates a share's tour with LKH-3 up to this many "
+        "viewpoints, with a space-filling-curve order above (fast, same bias for all drones)")
     # tours ---------------------------------------------------------------------------
     tsp_max_trials: int = Field(100, ge=1, description="LKH-3 MAX_TRIALS per tour")
     tsp_runs: int = Field(1, ge=1, le=50, description="LKH-3 RUNS per tour")

@@ -70,6 +70,18 @@ def tour_coords(points: np.ndarray, runs: int = 1, max_trials: int = 100, seed: 
     return _rotate(np.asarray(sol, int) - 1)
 
 
+def morton_order(points: np.ndarray, bits: int = 10) -> np.ndarray:
+    """Cheap tour: visiting order along a 3D Z-order (Morton) curve, O(n log n)."""
+    p = np.asarray(points, float)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    q = ((p - lo) / np.maximum(hi - lo, 1e-9) * (2**bits - 1)).astype(np.int64)
+    code = np.zeros(len(p), np.int64)
+    for b in range(bits):
+        for k in range(3):
+            code |= ((q[:, k] >> b) & 1) << (3 * b + k)
+    return np.argsort(code, kind="stable")
+
+
 def cycle_cost(order: np.ndarray, cost: np.ndarray) -> float:
     order = np.asarray(order, int)
     return float(cost[order, np.roll(order, -1)].sum())

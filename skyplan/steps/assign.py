@@ -27,7 +27,7 @@ from skyplan.formats.routes import Assignment, DroneAssignment, write_assignment
 from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints
 from skyplan.geometry.flight import DroneSpec, climb_height, resolve_fleet, turn_time
 from skyplan.geometry.transport import capacities, centroids, compact_territories, solve_transport
-from skyplan.geometry.tsp import split_sorties, tour_coords
+from skyplan.geometry.tsp import morton_order, split_sorties, tour_coords
 from skyplan.workspace import Workspace
 
 MASS_UNIT_S = 0.1  # integer transport mass unit
@@ -96,8 +96,12 @@ def estimate_times(inp: AllocationInput, labels: np.ndarray, cfg: SkyplanConfig,
         ch = climb_height(s.airport, cfg, voxel)
         top = s.airport + [0.0, 0.0, ch]
         pts = np.vstack([top[None], inp.points[idx]])
-        order = tour_coords(pts, runs=1, max_trials=min(rc.tsp_max_trials, 30), seed=cfg.seed)
-        seq = order[1:] - 1
+        if len(pts) <= rc.estimate_lkh_max:
+            order = tour_coords(pts, runs=1, max_trials=min(rc.tsp_max_trials, 30),
+                                seed=cfg.seed)
+            seq = order[1:] - 1
+        else:  # very large shares: a space-filling-curve order (same bias for every drone)
+            seq = morton_order(inp.points[idx])
         p = inp.points[idx[seq]]
         step = np.linalg.norm(np.diff(p, axis=0), axis=1) / s.speed_mps + \
             turn_time(inp.yaw[idx[seq]][:-1], inp.pitch[idx[seq]][:-1],
