@@ -96,7 +96,7 @@ routing:
   tsp_matrix_max: 2500
   lazy_iters: 8
   path_stride_voxels: 2
-  path_max_nodes: 3000000
+  path_max_nodes: 1000000
   check_step_m: 0.0
   takeoff_height_m: 6.0
   battery_swap_s: 120.0

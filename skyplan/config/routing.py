@@ -41,7 +41,7 @@ class RoutingConfig(Section):
     path_stride_voxels: int = Field(
         2, ge=1, le=16, description="roadmap lattice step in occupancy voxels")
     path_max_nodes: int = Field(
-        3_000_000, ge=1000, description="coarsen the lattice until it has at most this many nodes")
+        1_000_000, ge=1000, description="coarsen the lattice until it has at most this many nodes")
     check_step_m: float = Field(
         0.0, ge=0, description="sampling step of the dense segment check; 0: voxel/4")
     # sorties and take-off --------------------------------------------------------------
