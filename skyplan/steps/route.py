@@ -232,10 +232,22 @@ def plan_routes(tasks: list[DroneTask], vm: VoxelMap, cfg: SkyplanConfig,
             k = int(bad[0])
             p = t.points[k]
             c = float(vm.clearance(p[None])[0])
-            raise InputError(f"viewpoint {t.ids[k]} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) is "
-                             f"inside an obstacle or too close to it (clearance {c:.2f} m < "
-                             f"{cfg.drone.safety_distance_m} m) or outside the altitude limits",
-                             "viewpoints.json", "rerun `skyplan viewpoints` or remove it")
+            where = f"viewpoint {t.ids[k]} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f})"
+            if c < fs.safety:
+                what = (f"{where} is inside an obstacle or unknown space, or too close to it "
+                        f"(clearance {c:.2f} m < safety {cfg.drone.safety_distance_m} m)")
+            else:
+                what = (f"{where} is outside the altitude limits [{cfg.drone.min_altitude_m}, "
+                        f"{cfg.drone.max_altitude_m}] m")
+            raise InputError(what, "viewpoints.json", "rerun `skyplan viewpoints` or remove it")
+        dc = cfg.drone
+        bad = np.nonzero((t.pitch < dc.gimbal_pitch_min_deg - 1e-6) |
+                         (t.pitch > dc.gimbal_pitch_max_deg + 1e-6) | ~np.isfinite(t.yaw))[0]
+        if len(bad):
+            k = int(bad[0])
+            raise InputError(f"viewpoint {t.ids[k]} has pitch {t.pitch[k]:.1f}° outside the gimbal "
+                             f"limits [{dc.gimbal_pitch_min_deg}, {dc.gimbal_pitch_max_deg}]",
+                             "viewpoints.json", "rerun `skyplan viewpoints` with this drone")
     drones = [plan_drone(t, vm, cfg, fs) for t in tasks]
     blocked = sum(getattr(d, "_stats", {}).get("blocked_edges", 0) for d in drones)
     return Routes(drones=drones, meta={"blocked_edges": blocked,
