@@ -250,8 +250,12 @@ def plan_routes(tasks: list[DroneTask], vm: VoxelMap, cfg: SkyplanConfig,
                              "viewpoints.json", "rerun `skyplan viewpoints` with this drone")
     drones = [plan_drone(t, vm, cfg, fs) for t in tasks]
     blocked = sum(getattr(d, "_stats", {}).get("blocked_edges", 0) for d in drones)
-    return Routes(drones=drones, meta={"blocked_edges": blocked,
-                                       "path_queries": fs.n_queries})
+    return Routes(drones=drones, meta={
+        "engine": "LKH-3 (elkai), lazy collision-free legs, optimal sortie split",
+        "blocked_edges": blocked, "path_queries": fs.n_queries,
+        "safety_distance_m": cfg.drone.safety_distance_m,
+        "takeoff_height_m": {t.spec.id: round(climb_height(t.spec.airport, cfg, vm.voxel_size), 3)
+                             for t in tasks}})
 
 
 @dataclass
