@@ -168,8 +168,9 @@ def _asg(groups: dict[str, list[int]]) -> Assignment:
 
 def test_route_cli_and_bad_input(tmp_path):
     vm = box_map(boxes=[((-2.0, -2.0, 0.0), (2.0, 2.0, 6.0))])
-    fleet = [{"id": "A", "airport": (-12.0, -12.0, 0.0)}, {"id": "B", "airport": (12.0, 12.0, 0.0)}]
-    cfg = config(fleet=fleet)
+    fleet = [{"id": "A", "airport": (-12.0, -12.0, 0.0)},
+             {"id": "B", "airport": (12.0, 12.0, 0.0), "speed_mps": 8.0, "endurance_s": 2000.0}]
+    cfg = config(fleet=fleet)  # heterogeneous: B is faster and not fully charged
     ring = [[6 * np.cos(a), 6 * np.sin(a), 4.0] for a in np.linspace(0, 2 * np.pi, 12,
                                                                       endpoint=False)]
     vs = viewpoint_set(ring)
@@ -184,6 +185,14 @@ def test_route_cli_and_bad_input(tmp_path):
     data = json.loads(ws.routes.read_text())
     assert {d["id"] for d in data["drones"]} == {"A", "B"}
     assert data["makespan_s"] > 0
+    b = next(d for d in data["drones"] if d["id"] == "B")
+    s0 = b["sorties"][0]
+    L = sum(np.linalg.norm(np.subtract(q["position"], p["position"]))
+            for p, q in zip(s0["waypoints"][:-1], s0["waypoints"][1:], strict=True))
+    n_ph = sum(w["viewpoint_id"] is not None for w in s0["waypoints"])
+    # B's own speed; no turning (all viewpoints share heading and pitch)
+    assert s0["duration_s"] == pytest.approx(cfg.drone.takeoff_landing_s + L / 8.0 +
+                                             n_ph * cfg.drone.capture_s, abs=0.02)
 
     def fails(tmp, vm_, vs_, cfg_, asg, text):
         w = _workspace(tmp, vm_, vs_, cfg_, asg)
