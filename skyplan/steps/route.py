@@ -189,11 +189,9 @@ def plan_drone(task: DroneTask, vm: VoxelMap, cfg: SkyplanConfig, fs: FreeSpace)
             changed = True
         if not changed:
             break
+    # every leg of the chosen tour and every depot leg of its split has been checked in the
+    # last round (also when the loop stopped on its iteration limit)
     seq, sp = best
-    if use_matrix:  # the loop may have stopped on its iteration limit: make every leg checked
-        edges.ensure(np.stack([seq[:-1], seq[1:]], axis=1)) if len(seq) > 1 else None
-        edges.ensure(np.array([(0, seq[i]) for r in sp.ranges for i in r]))
-        sp = split_for(seq)
     sorties = []
     for i0, i1 in sp.ranges:
         nodes = [0, *seq[i0:i1 + 1].tolist(), 0]
