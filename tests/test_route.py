@@ -123,6 +123,9 @@ def test_wall_forces_safe_detour():
     # going around is longer than straight through
     assert routes.drones[0].length_m > 2 * np.linalg.norm(pts[0] - spec.airport)
     assert np.isfinite(P).all()
+    # stopping the lazy loop after one round still flies only checked legs
+    cfg1 = config(fleet=[{"id": "A", "airport": (-10.0, -15.0, 0.0)}], routing={"lazy_iters": 1})
+    assert check_routes(plan_routes([task], vm, cfg1), vm, cfg1, [0, 1, 2, 3]) == []
 
 
 def test_long_tour_splits_into_sorties():
