@@ -46,7 +46,7 @@ from skyplan.geometry.tsp import split_sorties, tour_coords, tour_matrix
 from skyplan.steps.validate import check_routes, column_ok, validation_report
 from skyplan.workspace import Workspace, write_json
 
-PLAN_MARGIN_M = 1e-3  # planning clearance margin over the safety distance (file rounding)
+PLAN_MARGIN_M = 0.0  # planning clearance margin over the safety distance (validate has 1 mm)
 
 
 @dataclass

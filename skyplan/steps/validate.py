@@ -33,6 +33,7 @@ from skyplan.geometry.flight import ground_zone_m, resolve_fleet, sortie_time
 from skyplan.workspace import Workspace, read_json, write_json
 
 POS_TOL = 2e-3  # m: positions are stored to 0.1 mm
+CLEAR_TOL = 1e-3  # m: clearance tolerance for that rounding (planned clearance ≥ safety exactly)
 
 
 def _viol(kind: str, drone, sortie, detail: str, waypoint=None, segment=None) -> dict:
@@ -60,7 +61,7 @@ def column_ok(vm: VoxelMap, airport: np.ndarray, z_top: float, safety: float,
     if z_top > zg:
         c = float(vm.segment_clearance(np.array([[a[0], a[1], zg]]),
                                        np.array([[a[0], a[1], z_top]]), step)[0])
-        if c < safety:
+        if c < safety - CLEAR_TOL:
             return False, f"take-off column clearance {c:.3f} m < {safety} m"
     return True, ""
 
@@ -115,7 +116,7 @@ def check_routes(routes: Routes, vm: VoxelMap, cfg: SkyplanConfig,
             other = np.nonzero(~col_seg)[0]
             if len(other):
                 cl = vm.segment_clearance(a[other], b[other], step)
-                for j in np.nonzero(cl < safety)[0]:
+                for j in np.nonzero(cl < safety - CLEAR_TOL)[0]:
                     out.append(_viol("clearance", d.id, k, f"segment clearance {cl[j]:.3f} m < "
                                      f"safety {safety} m", segment=other[j]))
             for j in np.nonzero(col_seg)[0]:
