@@ -85,6 +85,21 @@ viewpoints:
   neighbor_radius_m: 1.0
 routing:
   endurance_scale: 2.4
+  allocation: compact
+  capacity_slack: 0.1
+  compact_iters: 8
+  rebalance_iters: 6
+  mass_neighbours: 2
+  estimate_lkh_max: 2000
+  tsp_max_trials: 100
+  tsp_runs: 1
+  tsp_matrix_max: 2500
+  lazy_iters: 8
+  path_stride_voxels: 2
+  path_max_nodes: 1000000
+  check_step_m: 0.0
+  takeoff_height_m: 6.0
+  battery_swap_s: 120.0
 export:
   formats:
   - dji-wpml
