@@ -227,8 +227,48 @@ class Workspace:
         return self.root / "sfm"
 
     @property
+    def poses(self) -> Path:
+        """Pose list of the captured photos (contract 9)."""
+        return self.images_dir / "poses.json"
+
+    @property
+    def planned_model(self) -> Path:
+        """Planned poses as a COLMAP text model (folder)."""
+        return self.images_dir / "planned"
+
+    @property
+    def sfm_database(self) -> Path:
+        return self.sfm_dir / "database.db"
+
+    @property
+    def sfm_model(self) -> Path:
+        """The geo-registered sparse COLMAP model (binary; folder)."""
+        return self.sfm_dir / "model"
+
+    @property
+    def sfm_points(self) -> Path:
+        """Reconstructed point cloud (dense when MVS ran, else the sparse points)."""
+        return self.sfm_dir / "points.ply"
+
+    @property
+    def sfm_report(self) -> Path:
+        return self.sfm_dir / "report.json"
+
+    @property
     def eval_dir(self) -> Path:
         return self.root / "eval"
+
+    @property
+    def eval_report(self) -> Path:
+        return self.eval_dir / "report.json"
+
+    @property
+    def eval_histogram(self) -> Path:
+        return self.eval_dir / "error_histogram.png"
+
+    @property
+    def eval_error_cloud(self) -> Path:
+        return self.eval_dir / "error_cloud.ply"
 
     # manifests -----------------------------------------------------------------------
     @property

@@ -12,3 +12,14 @@ class EvaluateConfig(Section):
 
     voxel_m: float = Field(0.1, gt=0, description="voxel filter size for both clouds")
     threshold_m: float = Field(0.1, gt=0, description="tau for accuracy/completeness/F-score")
+    gt_samples_per_voxel: float = Field(
+        8.0, gt=0, description="Monte Carlo density of the GT sampling, samples per voxel area")
+    max_gt_samples: int = Field(3_000_000, ge=1000, description="cap on GT samples")
+    icp_max_distance_m: float = Field(
+        0.0, ge=0, description="ICP correspondence distance (0 = 3 x voxel_m)")
+    icp_max_iterations: int = Field(50, ge=1, description="ICP iterations")
+    fpfh_radius_voxels: float = Field(5.0, gt=0, description="FPFH radius in voxel sizes")
+    ransac_iterations: int = Field(100_000, ge=1000, description="FPFH RANSAC iterations")
+    histogram_bins: int = Field(50, ge=5, description="bins of the error histogram")
+    histogram_max_m: float = Field(
+        0.0, ge=0, description="upper edge of the histogram (0 = 5 x threshold_m)")
