@@ -25,6 +25,9 @@ _M4 = np.uint32(0x27D4EB2F)
 _S16 = np.uint32(16)
 _INV16 = np.float32(2.0 / 65535.0)
 _N_HUE = 3  # coarse octaves with independent RGB values
+_DECAY = 0.9
+_LUM_GAIN = 1.6
+_SHARP = 4.0
 
 
 def _octave_params(seed: int, n: int):
@@ -96,8 +99,8 @@ def albedo(points: np.ndarray, seed: int, footprint_m: np.ndarray | float | None
     n_oct = max(_N_HUE + 1, int(np.ceil(np.log2(coarsest_m / finest_m))) + 1)
     rot, offset, salts, colour = _octave_params(seed, n_oct)
     wavelengths = coarsest_m / 2.0 ** np.arange(n_oct)
-    amps = (0.8 ** np.arange(n_oct)).astype(np.float32)
-    amps[_N_HUE:] *= 1.6  # luminance octaves are single-channel: give them more weight
+    amps = (_DECAY ** np.arange(n_oct)).astype(np.float32)
+    amps[_N_HUE:] *= _LUM_GAIN  # luminance octaves are single-channel: more weight
     fp = None if footprint_m is None else np.broadcast_to(
         np.asarray(footprint_m, dtype=np.float32), (pts.shape[0],))
     out = np.empty((pts.shape[0], 3), dtype=np.float32)
@@ -120,7 +123,10 @@ def albedo(points: np.ndarray, seed: int, footprint_m: np.ndarray | float | None
                 for ch, v in enumerate(_noise(coords, salts[k], 3)):
                     acc[ch] += a * v
             else:
-                v = _noise(coords, salts[k], 1)[0] * a
+                v = _noise(coords, salts[k], 1)[0]
+                if _SHARP:
+                    v = np.tanh(np.float32(_SHARP) * v)
+                v = v * a
                 acc += colour[k][:, None] * v
         rgb = np.float32(0.5) + np.float32(0.5) * np.tanh(np.float32(1.3) * acc)
         lum = rgb.mean(axis=0, keepdims=True)
