@@ -19,6 +19,7 @@ from skyplan.ui import err_console, set_quiet
 # One entry per command module; each adds its commands to the app.
 COMMAND_MODULES = [
     "skyplan.cli.workspace",
+    "skyplan.cli.photos",
 ]
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,

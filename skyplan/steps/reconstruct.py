@@ -214,6 +214,9 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
     matching = choose_matching(cfg, n, bool(positions))
     opts = colmap_options(cfg, n)
     pycolmap.set_random_seed(int(cfg.seed))
+    pycolmap.logging.minloglevel = 2  # COLMAP's own INFO/WARNING log stays quiet
+    info(f"reconstruct: {n} images from {folder}; positions: {pos_source}; "
+         f"{matching} matching, {cfg.reconstruct.mapper} mapping")
     timings: dict[str, float] = {}
     rc = cfg.reconstruct
     with atomic_dir(ws.sfm_dir) as tmp:
@@ -237,11 +240,13 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
         with pycolmap.Database.open(db_path) as db:
             n_kp = [db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()]
             _write_pose_priors(db, positions)
+        info(f"  features: {np.mean(n_kp):.0f} per image ({timings['extraction_s']:.1f} s)")
         t = time.time()
         _match(pycolmap, db_path, matching, opts)
         timings["matching_s"] = time.time() - t
         with pycolmap.Database.open(db_path) as db:
             verified_pairs = int(db.num_verified_image_pairs())
+        info(f"  matching: {verified_pairs} verified image pairs ({timings['matching_s']:.1f} s)")
         t = time.time()
         out = tmp / "mapper"
         out.mkdir()

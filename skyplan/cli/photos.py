@@ -1,0 +1,61 @@
+"""Photo commands: `capture`, `reconstruct`, `evaluate`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from skyplan.ui import info
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def capture(
+        workspace: Path = typer.Argument(..., help="workspace folder"),
+    ) -> None:
+        """Render the planned photos of the ground-truth scene (JPEG + EXIF, poses)."""
+        from skyplan.steps import capture as step
+        from skyplan.workspace import Workspace
+
+        ws = Workspace(workspace)
+        res = step.run(ws, ws.load_config())
+        info(f"captured {res.n_images} photos {res.width}x{res.height} px "
+             f"({res.images_per_s:.1f} images/s, GSD x{res.gsd_scale:g} of full size) "
+             f"-> {ws.images_dir}")
+
+    @app.command()
+    def reconstruct(
+        workspace: Path = typer.Argument(..., help="workspace folder"),
+        images: Path = typer.Option(None, "--images", help="reconstruct this folder of photos "
+                                    "(EXIF only) instead of WS/images"),
+    ) -> None:
+        """Structure from motion (COLMAP), geo-registered to the mission frame."""
+        from skyplan.steps import reconstruct as step
+        from skyplan.workspace import Workspace
+
+        ws = Workspace(workspace)
+        res = step.run(ws, ws.load_config(), images=images)
+        r = res.report
+        geo = r["georegistration"]
+        geo_txt = (f"geo-registered from {geo['source']} (camera centres within "
+                   f"{geo['centre_error_median_m']:.3f} m median)" if res.georegistered
+                   else "NOT geo-registered (" + geo.get("note", "no positions") + ")")
+        info(f"registered {res.registered}/{res.captured} images, {res.points} points, "
+             f"reprojection error {res.mean_reprojection_error_px:.2f} px "
+             f"({res.matching} matching, {res.mapper} mapping); {geo_txt}")
+        info(("dense: " if res.dense else "sparse only: ") + r["dense_note"])
+
+    @app.command()
+    def evaluate(
+        workspace: Path = typer.Argument(..., help="workspace folder"),
+    ) -> None:
+        """Score the reconstruction against the ground truth (paper §5.2 protocol)."""
+        from skyplan.steps import evaluate as step
+        from skyplan.workspace import Workspace
+
+        ws = Workspace(workspace)
+        r = step.run(ws, ws.load_config()).report
+        info(f"error median {r['error_median_m']:.3f} m, p90 {r['error_p90_m']:.3f} m; at "
+             f"tau {r['tau_m']:g} m: accuracy {r['accuracy']:.3f}, completeness "
+             f"{r['completeness']:.3f}, F-score {r['fscore']:.3f} -> {ws.eval_report}")
