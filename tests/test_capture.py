@@ -111,8 +111,8 @@ def test_rendered_pixels_show_the_textured_surface(captured):
     expect = albedo(pts, 7, footprint_m=footprint) * shade
     got = img[v, u]
     assert z.min() > 0
-    assert np.median(np.abs(got - expect)) < 0.08
-    assert np.corrcoef(got.ravel(), expect.ravel())[0, 1] > 0.7
+    assert np.median(np.abs(got - expect)) < 0.04
+    assert np.corrcoef(got.ravel(), expect.ravel())[0, 1] > 0.9
 
 
 def test_capture_cli_and_bad_input(captured, tmp_path):

@@ -26,7 +26,7 @@ from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.images import IMAGE_SUFFIXES, read_exif, read_poses
 from skyplan.ui import info
-from skyplan.workspace import Workspace, atomic_dir, write_json
+from skyplan.workspace import Workspace, atomic_dir, file_digest, write_json
 
 SECTIONS = ("reconstruct", "geo", "seed")
 
@@ -214,7 +214,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
     matching = choose_matching(cfg, n, bool(positions))
     opts = colmap_options(cfg, n)
     pycolmap.set_random_seed(int(cfg.seed))
-    pycolmap.logging.minloglevel = 2  # COLMAP's own INFO/WARNING log stays quiet
+    pycolmap.logging.minloglevel = 3  # COLMAP logs nothing below FATAL: we report ourselves
     info(f"reconstruct: {n} images from {folder}; positions: {pos_source}; "
          f"{matching} matching, {cfg.reconstruct.mapper} mapping")
     timings: dict[str, float] = {}
@@ -304,10 +304,11 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
                              if k in ("extraction_s", "matching_s", "mapping_s")},
         }
         write_json(tmp / ws.sfm_report.name, report)
-    inputs = [folder] if not own else [ws.images_dir]
-    ws.write_manifest("reconstruct", cfg, SECTIONS, inputs,
-                      [ws.sfm_model, ws.sfm_points, ws.sfm_report], started,
-                      extra={"images": str(folder)})
+    extra: dict[str, Any] = {"images": str(folder)}
+    if not own:  # a folder outside the workspace: recorded by digest, not as a WS input
+        extra["images_digest"] = file_digest(folder)
+    ws.write_manifest("reconstruct", cfg, SECTIONS, [ws.images_dir] if own else [],
+                      [ws.sfm_model, ws.sfm_points, ws.sfm_report], started, extra=extra)
     return ReconstructResult(captured=n, registered=registered, points=report["points3D"],
                              mean_reprojection_error_px=report["mean_reprojection_error_px"],
                              georegistered=geo["georegistered"], dense=dense, matching=matching,

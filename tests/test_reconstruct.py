@@ -1,0 +1,149 @@
+"""`skyplan reconstruct` and `skyplan evaluate` end to end on a tiny textured scene.
+
+Scene: an asymmetric pair of boxes (2 x 1.6 x 1.8 m overall) on a 12 m ground square, photographed
+from two orbits (36 photos, 400 x 267 px). Stated tolerances: >= 34 of 36 images register;
+geo-registered camera centres within 5 cm of the planned positions (1.2 % of the 4.5 m orbit
+radius); median distance of reconstructed points to the GT mesh below 2 cm (0.5 % of the 4 m
+object, 0.17 % of the scene).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import open3d as o3d
+import pycolmap
+import pytest
+from PIL import Image
+
+from skyplan.formats.images import read_poses
+from skyplan.steps import capture
+from skyplan.workspace import Workspace
+from tests.photo_scene import install_test_scene, orbit_routes, small_config
+from tests.util import run_cli
+
+CONTRACT_KEYS = {"tau_m", "error_mean_m", "error_median_m", "error_p90_m", "accuracy",
+                 "completeness", "fscore", "registered_images", "captured_images",
+                 "mean_reprojection_error_px", "per_region", "histogram"}
+
+
+@pytest.fixture(scope="module")
+def photos(tmp_path_factory):
+    ws = Workspace(tmp_path_factory.mktemp("rec") / "ws")
+    cfg = small_config(400)
+    ws.root.mkdir()
+    ws.save_config(cfg)
+    install_test_scene(ws)
+    orbit_routes(ws)
+    capture.run(ws, cfg)
+    return ws
+
+
+def _centre_errors(model_dir, poses) -> np.ndarray:
+    rec = pycolmap.Reconstruction(str(model_dir))
+    planned = {p.image: p.centre for p in poses}
+    return np.array([np.linalg.norm(rec.images[i].projection_center() - planned[rec.images[i]
+                                                                                  .name])
+                     for i in rec.reg_image_ids()])
+
+
+def _median_mesh_distance(ws: Workspace, points_path) -> float:
+    mesh = o3d.t.io.read_triangle_mesh(str(ws.gt_mesh))
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(mesh)
+    pts = np.asarray(o3d.io.read_point_cloud(str(points_path)).points, dtype=np.float32)
+    return float(np.median(scene.compute_distance(o3d.core.Tensor(pts)).numpy()))
+
+
+@pytest.mark.slow
+def test_reconstruct_and_evaluate_end_to_end(photos):
+    ws = photos
+    proc = run_cli("reconstruct", ws.root)
+    assert proc.returncode == 0, proc.stderr
+    assert "sparse only" in proc.stdout and "no CUDA" in proc.stdout or pycolmap.has_cuda
+    rep = json.loads(ws.sfm_report.read_text())
+    assert rep["captured_images"] == 36
+    assert rep["registered_images"] >= 34
+    assert rep["georegistered"] and rep["positions_source"] == "poses.json"
+    assert rep["matching"] == "exhaustive" and rep["mapper"] == "incremental"
+    assert rep["mean_reprojection_error_px"] < 1.5
+    assert (ws.sfm_database).exists() and (ws.sfm_model / "images.bin").exists()
+    # independent checks against the plan and the ground truth
+    err = _centre_errors(ws.sfm_model, read_poses(ws.poses))
+    assert len(err) == rep["registered_images"] and err.max() < 0.05
+    assert _median_mesh_distance(ws, ws.sfm_points) < 0.02
+
+    proc = run_cli("evaluate", ws.root)
+    assert proc.returncode == 0, proc.stderr
+    ev = json.loads(ws.eval_report.read_text())
+    assert CONTRACT_KEYS <= set(ev)
+    assert ev["registered_images"] == rep["registered_images"] and ev["captured_images"] == 36
+    assert ev["accuracy"] > 0.9 and ev["error_median_m"] < ev["tau_m"]
+    assert ev["point_to_mesh"]["median_m"] < 0.02
+    assert {"ground", "facade", "roof"} <= set(ev["per_region"])
+    assert ev["per_region"]["facade"]["completeness"] > 0.5
+    assert sum(ev["histogram"]["counts"]) == ev["points"]["recon_voxel"]
+    assert ws.eval_histogram.exists() and ws.eval_error_cloud.exists()
+
+
+@pytest.mark.slow
+def test_reconstruct_user_folder_with_exif_only(photos, tmp_path):
+    """A user's folder: JPEGs with EXIF focal length and GPS, no poses, no scene."""
+    folder = tmp_path / "my photos"
+    folder.mkdir()
+    poses = read_poses(photos.poses)
+    for p in poses[:20]:  # the lower orbit (20 photos), renamed like a camera would
+        shutil.copy(photos.images_dir / p.image, folder / f"DSC{p.viewpoint_id:04d}.JPG")
+    ws = Workspace(tmp_path / "ws")
+    assert run_cli("init", ws.root).returncode == 0
+    proc = run_cli("reconstruct", ws.root, "--images", folder)
+    assert proc.returncode == 0, proc.stderr
+    rep = json.loads(ws.sfm_report.read_text())
+    assert rep["captured_images"] == 20 and rep["registered_images"] >= 19
+    assert rep["positions_source"] == "exif-gps" and rep["georegistered"]
+    assert rep["cameras"][0]["focal_source"] == "exif"
+    for p in poses:
+        p.image = f"DSC{p.viewpoint_id:04d}.JPG"
+    err = _centre_errors(ws.sfm_model, poses)
+    assert err.max() < 0.05
+
+
+def _one_line_failure(proc, *words):
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+def test_reconstruct_bad_inputs(tmp_path):
+    ws = Workspace(tmp_path / "ws")
+    assert run_cli("init", ws.root).returncode == 0
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "notes.txt").write_text("no photos here")
+    _one_line_failure(run_cli("reconstruct", ws.root, "--images", empty), "no images")
+    _one_line_failure(run_cli("reconstruct", ws.root), "image folder not found")
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    Image.new("RGB", (64, 48), (90, 120, 30)).save(broken / "a.jpg")
+    (broken / "b.jpg").write_bytes(b"\xff\xd8\xff\xe0 this is not a jpeg")
+    _one_line_failure(run_cli("reconstruct", ws.root, "--images", broken), "unreadable image",
+                      "b.jpg")
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    Image.new("RGB", (64, 48)).save(mixed / "a.jpg")
+    Image.new("RGB", (80, 48)).save(mixed / "b.jpg")
+    _one_line_failure(run_cli("reconstruct", ws.root, "--images", mixed), "different sizes",
+                      "camera information")
+    flat = tmp_path / "flat"
+    flat.mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(6):  # featureless photos: nothing can register
+        Image.new("RGB", (120, 80), tuple(int(c) for c in rng.integers(0, 255, 3))).save(
+            flat / f"{i}.jpg")
+    _one_line_failure(run_cli("reconstruct", ws.root, "--images", flat),
+                      "only 0 of 6 images registered", "texture")
+    assert not ws.sfm_dir.exists()  # no partial output from any failure
