@@ -79,11 +79,42 @@ export:
 capture:
   scale: 0.125
   jpeg_quality: 92
+  supersample: 1
+  sun_azimuth_deg: 135.0
+  sun_elevation_deg: 50.0
+  ambient: 0.35
+  sky_rgb:
+  - 0.62
+  - 0.74
+  - 0.9
+  make: skyplan
+  start_time_utc: '2026-01-01T10:00:00'
 reconstruct:
   mapper: incremental
+  matching: auto
+  exhaustive_max_images: 60
+  spatial_neighbors: 30
+  sequential_overlap: 10
+  max_num_features: 8192
+  max_image_size: -1
+  camera_model: SIMPLE_RADIAL
+  refine_intrinsics: true
+  num_threads: 2
+  min_registered_frac: 0.5
+  min_registered: 3
+  georegister_max_error_m: 1.0
+  dense: auto
+  geo_max_offset_km: 50.0
 evaluate:
   voxel_m: 0.1
   threshold_m: 0.1
+  gt_samples_per_voxel: 8.0
+  max_gt_samples: 3000000
+  icp_max_distance_m: 0.0
+  icp_max_iterations: 50
+  fpfh_radius_voxels: 5.0
+  ransac_iterations: 100000
+  histogram_bins: 50
+  histogram_max_m: 0.0
 baseline:
   oblique_tilt_deg: 45.0
-

@@ -76,8 +76,52 @@ def _pcd(points: np.ndarray, normals: np.ndarray | None = None) -> o3d.geometry.
 
 
 def _robust_extent(p: np.ndarray) -> float:
-    lo, hi = np.percentile(p, [5, 95], axis=0)
-    return float(np.linalg.norm(hi - lo))
+    """Rotation-invariant size: RMS distance to the centroid of the nearest 95 % of points."""
+    r = np.linalg.norm(p - np.median(p, axis=0), axis=1)
+    r = np.sort(r)[: max(1, int(0.95 * len(r)))]
+    return float(np.sqrt((r**2).mean()))
+
+
+def _salient(pc: o3d.geometry.PointCloud, radius: float) -> np.ndarray:
+    """Indices of non-planar points (edges, corners): surface variation above 0.04, else the
+    most curved 10 %."""
+    pc.estimate_covariances(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=30))
+    ev = np.linalg.eigvalsh(np.asarray(pc.covariances))
+    var = ev[:, 0] / np.maximum(ev.sum(axis=1), 1e-12)
+    idx = np.flatnonzero(var > 0.04)
+    if len(idx) < 100:
+        idx = np.argsort(var)[-max(100, len(var) // 10):]
+    return np.sort(idx)
+
+
+def similarity_icp(src: np.ndarray, tgt: np.ndarray, tgt_normals: np.ndarray, T: np.ndarray,
+                   max_dist: float, iterations: int) -> np.ndarray:
+    """Point-to-plane ICP for a similarity (scale, rotation, translation), Gauss-Newton on
+    the linearised residual n . ((1+ds) p + w x p + dt - q); returns the refined 4x4."""
+    tree = cKDTree(tgt)
+    T = np.asarray(T, dtype=float).copy()
+    for _ in range(iterations):
+        p = src @ T[:3, :3].T + T[:3, 3]
+        d, j = tree.query(p, distance_upper_bound=max_dist, workers=2)
+        ok = np.isfinite(d)
+        if ok.sum() < 10:
+            break
+        p, q, n = p[ok], tgt[j[ok]], tgt_normals[j[ok]]
+        c = p.mean(axis=0)  # linearise about the centroid: better conditioned scale
+        pc = p - c
+        A = np.column_stack([np.einsum("ij,ij->i", n, pc), np.cross(pc, n), n])
+        b = np.einsum("ij,ij->i", n, q - p)
+        x, *_ = np.linalg.lstsq(A, b, rcond=None)
+        ds, w, dt = x[0], x[1:4], x[4:7]
+        th = np.linalg.norm(w)
+        R = np.eye(3) if th < 1e-12 else o3d.geometry.get_rotation_matrix_from_axis_angle(w)
+        step = np.eye(4)
+        step[:3, :3] = (1.0 + ds) * R
+        step[:3, 3] = c + dt - step[:3, :3] @ c
+        T = step @ T
+        if abs(ds) < 1e-7 and th < 1e-7 and np.linalg.norm(dt) < 1e-7:
+            break
+    return T
 
 
 def register(recon: np.ndarray, gt: np.ndarray, gt_normals: np.ndarray, georegistered: bool,
@@ -98,19 +142,24 @@ def register(recon: np.ndarray, gt: np.ndarray, gt_normals: np.ndarray, georegis
         src = _pcd(recon)
         src.transform(T0)
         rad = ev.fpfh_radius_voxels * voxel
-        src.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel, max_nn=30))
-        f_src = o3d.pipelines.registration.compute_fpfh_feature(
-            src, o3d.geometry.KDTreeSearchParamHybrid(radius=rad, max_nn=100))
-        f_tgt = o3d.pipelines.registration.compute_fpfh_feature(
-            tgt, o3d.geometry.KDTreeSearchParamHybrid(radius=rad, max_nn=100))
-        dist = 1.5 * voxel
         reg = o3d.pipelines.registration
+        src.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel, max_nn=30))
+        feats = []
+        for pc in (src, tgt):
+            f = reg.compute_fpfh_feature(
+                pc, o3d.geometry.KDTreeSearchParamHybrid(radius=rad, max_nn=100))
+            idx = _salient(pc, 2.0 * voxel)  # planes (ground!) match anywhere: leave them out
+            sub = pc.select_by_index(idx)
+            fs = reg.Feature()
+            fs.data = np.asarray(f.data)[:, idx]
+            feats.append((sub, fs))
+        dist = 1.5 * voxel
         res = reg.registration_ransac_based_on_feature_matching(
-            src, tgt, f_src, f_tgt, True, dist,
+            feats[0][0], feats[1][0], feats[0][1], feats[1][1], False, dist,
             reg.TransformationEstimationPointToPoint(False), 3,
             [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
              reg.CorrespondenceCheckerBasedOnDistance(dist)],
-            reg.RANSACConvergenceCriteria(ev.ransac_iterations, 0.999))
+            reg.RANSACConvergenceCriteria(ev.ransac_iterations, 0.9999))
         T = res.transformation @ T0
         info.update(coarse="FPFH + RANSAC (after scale normalisation)",
                     coarse_fitness=float(res.fitness), initial_scale=float(s))
@@ -121,11 +170,16 @@ def register(recon: np.ndarray, gt: np.ndarray, gt_normals: np.ndarray, georegis
     if georegistered:
         res = reg.registration_icp(src, tgt, icp_dist, T,
                                    reg.TransformationEstimationPointToPlane(), crit)
-    else:  # a scale is still free: point-to-point with scaling
+    else:  # a scale is still free: point-to-point with scaling, then point-to-plane Sim3
         res = reg.registration_icp(src, tgt, icp_dist, T,
                                    reg.TransformationEstimationPointToPoint(True), crit)
+        T_sim = similarity_icp(recon, gt, gt_normals, np.asarray(res.transformation),
+                               icp_dist, ev.icp_max_iterations)
+        res = reg.evaluate_registration(src, tgt, icp_dist, T_sim)
+        res.transformation = T_sim
     T = np.asarray(res.transformation)
-    info.update(icp=("point-to-plane" if georegistered else "point-to-point with scale"),
+    info.update(icp=("point-to-plane" if georegistered else
+                     "point-to-point with scale, then point-to-plane similarity"),
                 icp_max_distance_m=float(icp_dist), icp_fitness=float(res.fitness),
                 icp_inlier_rmse_m=float(res.inlier_rmse),
                 transform=[[round(float(x), 9) for x in row] for row in T],
