@@ -33,32 +33,33 @@ class Renderer:
         self.sun = direction_from_angles(sun_azimuth_deg, sun_elevation_deg).astype(np.float32)
         self.ambient = np.float32(ambient)
         self.sky = np.asarray(sky_rgb, dtype=np.float32)
-        self._dirs_cam = camera.ray_directions(self.ss).reshape(-1, 3)
+        self._dirs_soa = np.ascontiguousarray(camera.ray_directions(self.ss).reshape(-1, 3).T)
         self._pixel_angle = np.float32(camera.pixel_angle_rad)
 
     def render(self, world_T_cam: np.ndarray) -> np.ndarray:
         """RGB image (H, W, 3) uint8 seen from an OpenCV ``world_T_cam`` pose."""
         R = world_T_cam[:3, :3].astype(np.float32)
         origin = world_T_cam[:3, 3].astype(np.float32)
-        d = self._dirs_cam @ R.T
-        rays = np.empty((d.shape[0], 6), dtype=np.float32)
+        dc = self._dirs_soa
+        rays = np.empty((dc.shape[1], 6), dtype=np.float32)
         rays[:, :3] = origin
-        rays[:, 3:] = d
-        ans = self.scene.cast_rays(o3d.core.Tensor(rays), nthreads=0)
+        for k in range(3):  # world directions, component by component (contiguous maths)
+            rays[:, 3 + k] = R[k, 0] * dc[0] + R[k, 1] * dc[1] + R[k, 2] * dc[2]
+        ans = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=0)
         t = ans["t_hit"].numpy()
-        hit = np.isfinite(t)
-        img = np.empty((d.shape[0], 3), dtype=np.float32)
+        hit = np.flatnonzero(np.isfinite(t))
+        img = np.empty((t.shape[0], 3), dtype=np.float32)
         img[:] = self.sky
-        if hit.any():
+        if hit.size:
             th = t[hit]
-            dh = d[hit]
+            dh = rays[hit, 3:]
             n = ans["primitive_normals"].numpy()[hit]
-            cos_v = np.einsum("ij,ij->i", n, dh)
-            n[cos_v > 0] *= -1.0  # two-sided: face the camera
+            cos_v = (n * dh).sum(axis=1)
+            sign = np.where(cos_v > 0, np.float32(-1.0), np.float32(1.0))  # face the camera
             pts = origin + dh * th[:, None]
-            footprint = th * self._pixel_angle / (np.maximum(np.abs(cos_v), 0.25) * self.ss)
+            footprint = th * (self._pixel_angle / self.ss) / np.maximum(np.abs(cos_v), 0.25)
             col = albedo(pts, self.seed, footprint_m=footprint)
-            lam = np.clip(n @ self.sun, 0.0, 1.0)
+            lam = np.clip((n @ self.sun) * sign, 0.0, 1.0)
             col *= (self.ambient + (1.0 - self.ambient) * lam)[:, None]
             img[hit] = col
         cam = self.camera

@@ -4,10 +4,10 @@
 every photo of the same surface agrees and no pattern repeats (repeating patterns make
 structure-from-motion match the wrong places). The texture is a sum of value-noise octaves,
 each on its own randomly rotated and offset integer lattice with hashed corner values (no
-table, hence no period), wavelengths from ``coarsest_m`` down to ``finest_m``. The three
-coarsest octaves carry independent R, G, B values (hue patches); every finer octave adds a
-scalar noise along its own random colour direction (local luminance contrast, which is what
-SIFT sees). A contrast curve keeps the result colourful with strong local contrast.
+table, hence no period), wavelengths from ``coarsest_m`` down to ``finest_m``; each octave
+adds its scalar noise along its own random colour axis: chroma axes for the three coarsest
+(hue patches), mostly-luminance axes, through a steep tanh, for the finer ones (sharp blobs
+of local contrast, which is what SIFT sees). A contrast curve keeps the result colourful.
 
 With ``footprint_m`` (the size of the surface patch one pixel sees) octaves finer than two
 footprints fade out: cheap texture-space anti-aliasing, the idea behind mip-mapping.
@@ -24,14 +24,14 @@ _M3 = np.uint32(0xC2B2AE3D)
 _M4 = np.uint32(0x27D4EB2F)
 _S16 = np.uint32(16)
 _INV16 = np.float32(2.0 / 65535.0)
-_N_HUE = 3  # coarse octaves with independent RGB values
-_DECAY = 0.9
+_N_HUE = 3  # coarse octaves that carry the hue
+_DECAY = 1.0
 _LUM_GAIN = 1.6
-_SHARP = 4.0
+_SHARP = 3.0  # steepness of the fine octaves' contrast curve (sharper blobs for SIFT)
 
 
 def _octave_params(seed: int, n: int):
-    """Per-octave rotation (n,3,3), lattice offset (n,3), salts (n,3) and colour dirs (n,3)."""
+    """Per-octave rotation (n,3,3), lattice offset (n,3), salts (n,) and colour axes (n,3)."""
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x7E57])
     q = rng.normal(size=(n, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
@@ -42,14 +42,17 @@ def _octave_params(seed: int, n: int):
         np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
     ], axis=1)
     offset = rng.uniform(0.0, 4096.0, size=(n, 3))
-    salts = rng.integers(1, 2**32 - 1, size=(n, 3), dtype=np.uint64).astype(np.uint32)
+    salts = rng.integers(1, 2**32 - 1, size=n, dtype=np.uint64).astype(np.uint32)
     colour = rng.normal(size=(n, 3))
-    colour = 0.55 + 0.45 * colour / np.linalg.norm(colour, axis=1, keepdims=True)
+    colour /= np.linalg.norm(colour, axis=1, keepdims=True)
+    # coarse octaves: chroma (mixed-sign colour axes); finer ones: mostly luminance
+    colour[_N_HUE:] = 0.55 + 0.45 * colour[_N_HUE:]
+    chroma = colour[:_N_HUE] - colour[:_N_HUE].mean(axis=1, keepdims=True)  # no grey part
+    colour[:_N_HUE] = 1.1 * chroma / np.linalg.norm(chroma, axis=1, keepdims=True)
     return rot, offset, salts, colour.astype(np.float32)
 
 
-def _noise(c: tuple[np.ndarray, np.ndarray, np.ndarray], salts: np.ndarray,
-           channels: int) -> list[np.ndarray]:
+def _noise(c: tuple[np.ndarray, np.ndarray, np.ndarray], salt: np.uint32) -> np.ndarray:
     """Trilinear value noise in [-1, 1] of lattice coordinates ``c`` (3 float32 arrays)."""
     n = c[0].shape[0]
     w0, w1, hb = [], [], []
@@ -60,31 +63,26 @@ def _noise(c: tuple[np.ndarray, np.ndarray, np.ndarray], salts: np.ndarray,
         w1.append(f)
         w0.append(np.float32(1.0) - f)
         hb.append(b.astype(np.int32).view(np.uint32) * m)
-    out = [np.zeros(n, np.float32) for _ in range(channels)]
+    out = np.zeros(n, np.float32)
     h = np.empty(n, np.uint32)
     tf = np.empty(n, np.float32)
     for dx in (0, 1):
         hx = hb[0] + _M1 if dx else hb[0]
         wx = w1[0] if dx else w0[0]
         for dy in (0, 1):
-            hxy = hx ^ (hb[1] + _M2 if dy else hb[1])
+            hxy = hx ^ (hb[1] + _M2 if dy else hb[1]) ^ salt
             wxy = wx * (w1[1] if dy else w0[1])
             for dz in (0, 1):
-                hz = hb[2] + _M3 if dz else hb[2]
-                w = wxy * (w1[2] if dz else w0[2])
-                for ch in range(channels):
-                    np.bitwise_xor(hxy, hz, out=h)
-                    h ^= salts[ch]
-                    h *= _M4
-                    h ^= h >> _S16
-                    h *= _M2
-                    np.right_shift(h, _S16, out=h)
-                    tf[:] = h
-                    tf *= w
-                    out[ch] += tf
-    for o in out:
-        o *= _INV16
-        o -= np.float32(1.0)
+                np.bitwise_xor(hxy, hb[2] + _M3 if dz else hb[2], out=h)
+                h *= _M4  # integer hash of the lattice corner
+                h ^= h >> _S16
+                h *= _M2
+                np.right_shift(h, _S16, out=h)
+                tf[:] = h
+                tf *= wxy * (w1[2] if dz else w0[2])
+                out += tf
+    out *= _INV16
+    out -= np.float32(1.0)
     return out
 
 
@@ -119,15 +117,10 @@ def albedo(points: np.ndarray, seed: int, footprint_m: np.ndarray | float | None
             m = (rot[k] / wavelengths[k]).astype(np.float32)
             coords = tuple(m[i, 0] * p[0] + m[i, 1] * p[1] + m[i, 2] * p[2]
                            + np.float32(offset[k, i]) for i in range(3))
-            if k < _N_HUE:
-                for ch, v in enumerate(_noise(coords, salts[k], 3)):
-                    acc[ch] += a * v
-            else:
-                v = _noise(coords, salts[k], 1)[0]
-                if _SHARP:
-                    v = np.tanh(np.float32(_SHARP) * v)
-                v = v * a
-                acc += colour[k][:, None] * v
+            v = _noise(coords, salts[k])
+            if k >= _N_HUE:
+                v = np.tanh(np.float32(_SHARP) * v)
+            acc += colour[k][:, None] * (v * a)
         rgb = np.float32(0.5) + np.float32(0.5) * np.tanh(np.float32(1.3) * acc)
         lum = rgb.mean(axis=0, keepdims=True)
         rgb = np.clip(lum + np.float32(1.3) * (rgb - lum), 0.0, 1.0)
