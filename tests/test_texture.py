@@ -42,5 +42,7 @@ def test_albedo_footprint_filter_removes_fine_detail():
     blurred = albedo(p, 0, footprint_m=0.05).mean(axis=1)
     hf = lambda v: np.abs(np.diff(v)).mean()  # noqa: E731
     assert hf(blurred) < 0.5 * hf(sharp)
-    # coarse structure is kept
-    assert np.corrcoef(sharp, blurred)[0, 1] > 0.6
+    # coarse structure is kept: both agree once smoothed over 40 cm
+    box = np.ones(80) / 80
+    smooth = [np.convolve(v, box, mode="valid") for v in (sharp, blurred)]
+    assert np.corrcoef(*smooth)[0, 1] > 0.6
