@@ -21,5 +21,9 @@ class EvaluateConfig(Section):
     fpfh_radius_voxels: float = Field(5.0, gt=0, description="FPFH radius in voxel sizes")
     ransac_iterations: int = Field(100_000, ge=1000, description="FPFH RANSAC iterations")
     histogram_bins: int = Field(50, ge=5, description="bins of the error histogram")
+    exclude_regions: list[str] = Field(
+        default_factory=lambda: ["base"],
+        description="GT regions left out of the evaluation (surfaces no camera can see, e.g. "
+                    "the underside of a slab)")
     histogram_max_m: float = Field(
         0.0, ge=0, description="upper edge of the histogram (0 = 5 x threshold_m)")

@@ -16,6 +16,8 @@ All work is vectorised float32/uint32 numpy on contiguous coordinate arrays.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 _M1 = np.uint32(0x9E3779B1)
@@ -87,11 +89,13 @@ def _noise(c: tuple[np.ndarray, np.ndarray, np.ndarray], salt: np.uint32) -> np.
 
 
 def albedo(points: np.ndarray, seed: int, footprint_m: np.ndarray | float | None = None,
-           finest_m: float = 0.01, coarsest_m: float = 3.0, chunk: int = 1 << 18) -> np.ndarray:
+           finest_m: float = 0.01, coarsest_m: float = 3.0, chunk: int = 1 << 17,
+           threads: int = 2) -> np.ndarray:
     """Colour (N,3) float32 in [0,1] of 3D ``points`` (N,3) metres, deterministic in ``seed``.
 
     ``footprint_m``: optional per-point (or scalar) pixel footprint in metres; octaves whose
-    wavelength is under two footprints fade out (anti-aliasing).
+    wavelength is under two footprints fade out (anti-aliasing). Chunks of points run on
+    ``threads`` threads (numpy releases the GIL); the result does not depend on either.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     n_oct = max(_N_HUE + 1, int(np.ceil(np.log2(coarsest_m / finest_m))) + 1)
@@ -102,7 +106,8 @@ def albedo(points: np.ndarray, seed: int, footprint_m: np.ndarray | float | None
     fp = None if footprint_m is None else np.broadcast_to(
         np.asarray(footprint_m, dtype=np.float32), (pts.shape[0],))
     out = np.empty((pts.shape[0], 3), dtype=np.float32)
-    for s in range(0, pts.shape[0], chunk):
+
+    def one_chunk(s: int) -> None:
         p = np.ascontiguousarray(pts[s:s + chunk].T, dtype=np.float32)  # (3, n)
         acc = np.zeros((3, p.shape[1]), dtype=np.float32)
         for k in range(n_oct):
@@ -125,4 +130,12 @@ def albedo(points: np.ndarray, seed: int, footprint_m: np.ndarray | float | None
         lum = rgb.mean(axis=0, keepdims=True)
         rgb = np.clip(lum + np.float32(1.3) * (rgb - lum), 0.0, 1.0)
         out[s:s + chunk] = (rgb * np.float32(0.88) + np.float32(0.08)).T
+
+    starts = range(0, pts.shape[0], chunk)
+    if threads > 1 and len(starts) > 1:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            list(pool.map(one_chunk, starts))
+    else:
+        for s in starts:
+            one_chunk(s)
     return out

@@ -242,6 +242,13 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
     sfm = read_json(ws.sfm_report, "SfM report") if ws.sfm_report.exists() else {}
     geo = bool(sfm.get("georegistered", False))
 
+    excluded = [nm for nm in ev.exclude_regions if nm in names]
+    if labels is not None and excluded:
+        keep_tri = ~np.isin(labels, [names.index(nm) for nm in excluded])
+        if not keep_tri.any():
+            raise InputError("every ground-truth triangle is in an excluded region",
+                             "evaluate.exclude_regions", "exclude fewer regions")
+        F, labels = F[keep_tri], labels[keep_tri]
     rng = np.random.default_rng(int(cfg.seed))
     area = float(0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]),
                                       axis=1).sum())
@@ -314,7 +321,7 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
         "dense": sfm.get("dense"), "georegistered": geo,
         "points": {"recon_raw": int(len(recon_raw)), "recon_voxel": int(len(recon)),
                    "gt_samples": int(n_samples), "gt_voxel": int(len(gt))},
-        "gt_area_m2": area,
+        "gt_area_m2": area, "excluded_regions": excluded,
         "registration": reg_info,
         "per_region": per_region,
         "histogram": {"bin_edges_m": [float(x) for x in edges], "counts": counts.tolist(),
