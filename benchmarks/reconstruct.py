@@ -4,8 +4,8 @@ Prints and saves ``benchmarks/results/reconstruct.json``:
 - capture throughput (images/s) at ~1 MP (the default scale 1/8 of the 60 MP camera) and at
   the small size the SfM runs use;
 - SIFT extraction, matching and mapping throughput (images/s) on the same photos;
-- incremental vs global mapping on the same database: time, registered fraction, points,
-  reprojection error, camera-centre error after geo-registration;
+- incremental vs global mapping on the same database (same features and matches): time,
+  registered fraction, points, reprojection error, camera-centre error after geo-registration;
 - peak memory (ru_maxrss).
 
 Scene: the built-in ``sculpture`` when ``skyplan.scenes`` provides it, else the test boxes of
@@ -83,8 +83,10 @@ def main() -> None:
         res = capture.run(ws, cfg)
         out["capture_1mp"] = {"width": res.width, "height": res.height,
                               "megapixels": round(res.width * res.height / 1e6, 3),
-                              "images_per_s": round(res.images_per_s, 3)}
-        print(f"capture {res.width}x{res.height}: {res.images_per_s:.2f} images/s")
+                              "images_per_s": round(res.images_per_s, 3),
+                              "cpu_s_per_image": round(res.cpu_s_per_image, 3)}
+        print(f"capture {res.width}x{res.height}: {res.images_per_s:.2f} images/s, "
+              f"{res.cpu_s_per_image:.2f} CPU s per image")
         # SfM-sized photos
         cfg.capture.scale = args.sfm_width / cfg.camera.width_px
         res = capture.run(ws, cfg)
@@ -92,33 +94,57 @@ def main() -> None:
                               "images_per_s": round(res.images_per_s, 3)}
         print(f"capture {res.width}x{res.height}: {res.images_per_s:.2f} images/s")
         planned = {p.image: p.centre for p in read_poses(ws.poses)}
-        for mapper in ("incremental", "global"):
-            cfg.reconstruct.mapper = mapper
-            t = time.time()
-            r = reconstruct.run(ws, cfg)
-            wall = time.time() - t
-            import pycolmap
+        import pycolmap
 
-            rec = pycolmap.Reconstruction(str(ws.sfm_model))
-            err = [np.linalg.norm(rec.images[i].projection_center() - planned[rec.images[i].name])
-                   for i in rec.reg_image_ids()]
-            rep = r.report
-            out[mapper] = {
-                "wall_s": round(wall, 2), "timings_s": rep["timings_s"],
-                "images_per_s": rep["images_per_s"],
-                "registered": r.registered, "registered_fraction": round(r.registered / r.captured,
-                                                                         3),
-                "points3D": r.points,
-                "mean_reprojection_error_px": round(r.mean_reprojection_error_px, 3),
-                "mean_keypoints_per_image": round(rep["mean_keypoints_per_image"], 1),
-                "centre_error_median_m": round(float(np.median(err)), 4),
-                "centre_error_max_m": round(float(np.max(err)), 4),
-                "matching": rep["matching"]}
-            print(f"{mapper}: {r.registered}/{r.captured} registered, {r.points} points, "
-                  f"mapping {rep['timings_s']['mapping_s']:.1f} s, total {wall:.1f} s")
-        inc, glo = out["incremental"], out["global"]
+        def centre_errors(rec) -> list[float]:
+            return [float(np.linalg.norm(rec.images[i].projection_center()
+                                         - planned[rec.images[i].name]))
+                    for i in rec.reg_image_ids()]
+
+        # full step with incremental mapping: extraction, matching, mapping, registration
+        cfg.reconstruct.mapper = "incremental"
+        t = time.time()
+        r = reconstruct.run(ws, cfg)
+        wall = time.time() - t
+        rep = r.report
+        err = centre_errors(pycolmap.Reconstruction(str(ws.sfm_model)))
+        out["steps_images_per_s"] = rep["images_per_s"]
+        out["incremental"] = {
+            "wall_s_whole_step": round(wall, 2), "timings_s": rep["timings_s"],
+            "mapping_s": rep["timings_s"]["mapping_s"], "registered": r.registered,
+            "registered_fraction": round(r.registered / r.captured, 3), "points3D": r.points,
+            "mean_reprojection_error_px": round(r.mean_reprojection_error_px, 3),
+            "mean_keypoints_per_image": round(rep["mean_keypoints_per_image"], 1),
+            "centre_error_median_m": round(float(np.median(err)), 4),
+            "centre_error_max_m": round(float(np.max(err)), 4), "matching": rep["matching"]}
+        print(f"incremental: {r.registered}/{r.captured} registered, {r.points} points, "
+              f"mapping {rep['timings_s']['mapping_s']:.1f} s, step {wall:.1f} s")
+        # global mapping on a copy of the same database (same features and matches)
+        db = tmp / "global.db"
+        shutil.copy(ws.sfm_database, db)
+        gout = tmp / "global"
+        gout.mkdir()
+        opts = reconstruct.colmap_options(cfg, r.captured)
+        t = time.time()
+        recs = pycolmap.global_mapping(db, ws.images_dir, gout, opts["global"])
+        g_map = time.time() - t
+        grec = max(recs.values(), key=lambda x: x.num_reg_images())
+        positions = {k: v for k, v in planned.items()}
+        geo = reconstruct._georegister(pycolmap, grec, positions, "poses.json", opts["ransac"],
+                                       cfg)
+        err = centre_errors(grec)
+        out["global"] = {
+            "mapping_s": round(g_map, 3), "registered": grec.num_reg_images(),
+            "registered_fraction": round(grec.num_reg_images() / r.captured, 3),
+            "points3D": grec.num_points3D(),
+            "mean_reprojection_error_px": round(grec.compute_mean_reprojection_error(), 3),
+            "georegistered": geo["georegistered"],
+            "centre_error_median_m": round(float(np.median(err)), 4),
+            "centre_error_max_m": round(float(np.max(err)), 4)}
+        print(f"global: {grec.num_reg_images()}/{r.captured} registered, "
+              f"{grec.num_points3D()} points, mapping {g_map:.1f} s")
         out["global_vs_incremental_mapping_time"] = round(
-            glo["timings_s"]["mapping_s"] / max(inc["timings_s"]["mapping_s"], 1e-9), 3)
+            g_map / max(out["incremental"]["mapping_s"], 1e-9), 3)
         out["peak_rss_mib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
         dest = ROOT / "benchmarks" / "results" / "reconstruct.json"
         dest.parent.mkdir(parents=True, exist_ok=True)

@@ -115,6 +115,8 @@ evaluate:
   fpfh_radius_voxels: 5.0
   ransac_iterations: 100000
   histogram_bins: 50
+  exclude_regions:
+  - base
   histogram_max_m: 0.0
 baseline:
   oblique_tilt_deg: 45.0

@@ -98,9 +98,14 @@ def test_reconstruct_user_folder_with_exif_only(photos, tmp_path):
         shutil.copy(photos.images_dir / p.image, folder / f"DSC{p.viewpoint_id:04d}.JPG")
     ws = Workspace(tmp_path / "ws")
     assert run_cli("init", ws.root).returncode == 0
+    cfg = ws.load_config()
+    cfg.reconstruct.exhaustive_max_images = 10  # 20 photos: spatial matching from EXIF GPS
+    cfg.reconstruct.spatial_neighbors = 8
+    ws.save_config(cfg)
     proc = run_cli("reconstruct", ws.root, "--images", folder)
     assert proc.returncode == 0, proc.stderr
     rep = json.loads(ws.sfm_report.read_text())
+    assert rep["matching"] == "spatial"
     assert rep["captured_images"] == 20 and rep["registered_images"] >= 19
     assert rep["positions_source"] == "exif-gps" and rep["georegistered"]
     assert rep["cameras"][0]["focal_source"] == "exif"

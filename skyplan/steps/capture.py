@@ -46,6 +46,7 @@ class CaptureResult:
     gsd_scale: float
     wall_s: float
     images_per_s: float
+    cpu_s_per_image: float
 
 
 @dataclass
@@ -112,6 +113,7 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> CaptureResult:
     t0 = calendar.timegm(time.strptime(cfg.capture.start_time_utc, "%Y-%m-%dT%H:%M:%S"))
     poses: list[PoseRecord] = []
     t_render = time.time()
+    cpu0 = time.process_time()
     with atomic_dir(ws.images_dir) as tmp:
         for i, s in enumerate(track(shots, "capture")):
             T = world_T_cam(s.position, s.yaw_deg, s.pitch_deg)
@@ -129,12 +131,14 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> CaptureResult:
         write_poses(tmp / ws.poses.name, poses)
         write_colmap_text_model(tmp / ws.planned_model.name, poses)
     wall = time.time() - t_render
+    cpu = (time.process_time() - cpu0) / len(poses)
     outputs = [ws.images_dir]
     ws.write_manifest("capture", cfg, SECTIONS, [ws.routes, ws.gt_mesh, ws.scene_info],
                       outputs, started,
                       extra={"n_images": len(poses), "width": cam.width, "height": cam.height,
-                             "images_per_s": round(len(poses) / max(wall, 1e-9), 3)})
+                             "images_per_s": round(len(poses) / max(wall, 1e-9), 3),
+                             "cpu_s_per_image": round(cpu, 4)})
     return CaptureResult(n_images=len(poses), width=cam.width, height=cam.height,
                          gsd_scale=1.0 / cfg.capture.scale, wall_s=wall,
-                         images_per_s=len(poses) / max(wall, 1e-9))
+                         images_per_s=len(poses) / max(wall, 1e-9), cpu_s_per_image=cpu)
 
