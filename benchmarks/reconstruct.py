@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
 import shutil
@@ -70,7 +71,7 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="skyplan-bench-rec-"))
     out: dict = {"machine": f"{platform.machine()}, {platform.processor() or 'cpu'}, "
                             "2 cores shared with other jobs while measured",
-                 "images": args.images}
+                 "images": args.images, "load_avg_1min_start": round(os.getloadavg()[0], 2)}
     try:
         ws = Workspace(tmp / "ws")
         ws.root.mkdir(parents=True)
@@ -145,6 +146,7 @@ def main() -> None:
               f"{grec.num_points3D()} points, mapping {g_map:.1f} s")
         out["global_vs_incremental_mapping_time"] = round(
             g_map / max(out["incremental"]["mapping_s"], 1e-9), 3)
+        out["load_avg_1min_end"] = round(os.getloadavg()[0], 2)
         out["peak_rss_mib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
         dest = ROOT / "benchmarks" / "results" / "reconstruct.json"
         dest.parent.mkdir(parents=True, exist_ok=True)
