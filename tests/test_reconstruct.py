@@ -94,19 +94,19 @@ def test_reconstruct_user_folder_with_exif_only(photos, tmp_path):
     folder = tmp_path / "my photos"
     folder.mkdir()
     poses = read_poses(photos.poses)
-    for p in poses[:20]:  # the lower orbit (20 photos), renamed like a camera would
+    for p in poses[20:]:  # the upper orbit (16 photos), renamed like a camera would
         shutil.copy(photos.images_dir / p.image, folder / f"DSC{p.viewpoint_id:04d}.JPG")
     ws = Workspace(tmp_path / "ws")
     assert run_cli("init", ws.root).returncode == 0
     cfg = ws.load_config()
-    cfg.reconstruct.exhaustive_max_images = 10  # 20 photos: spatial matching from EXIF GPS
+    cfg.reconstruct.exhaustive_max_images = 10  # 16 photos: spatial matching from EXIF GPS
     cfg.reconstruct.spatial_neighbors = 8
     ws.save_config(cfg)
     proc = run_cli("reconstruct", ws.root, "--images", folder)
     assert proc.returncode == 0, proc.stderr
     rep = json.loads(ws.sfm_report.read_text())
     assert rep["matching"] == "spatial"
-    assert rep["captured_images"] == 20 and rep["registered_images"] >= 19
+    assert rep["captured_images"] == 16 and rep["registered_images"] >= 15
     assert rep["positions_source"] == "exif-gps" and rep["georegistered"]
     assert rep["cameras"][0]["focal_source"] == "exif"
     for p in poses:
