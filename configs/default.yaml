@@ -11,6 +11,7 @@ scanner:
   pairs: 4
   fisheye_fov_deg: 220.0
   baseline_m: 0.12
+  fisheye_image_px: 2160
   face_resolution_px: 128
   min_range_m: 0.5
   best_range_m: 6.0
@@ -68,6 +69,16 @@ geo:
 scan:
   standoff_m: 4.0
   spacing_m: 3.0
+  ring_step_m: 3.0
+  low_pass_m: null
+  outer_offset_m: 12.0
+  outer_rings: 2
+  overhead: true
+  descend: true
+  descent_clearance_m: 1.0
+  clearance_margin_m: 0.3
+  check_step_m: 0.1
+  max_poses: 3000
 fuse:
   block_resolution: 8
 viewpoints:
@@ -75,7 +86,33 @@ viewpoints:
 routing:
   endurance_scale: 2.4
 export:
+  formats:
+  - dji-wpml
+  - qgc-plan
+  - mavlink-wpl
+  - litchi-csv
+  - kml
+  - geojson
+  height_mode: relative
+  geoid_undulation_m: null
+  speed_mps: null
+  transitional_speed_mps: 5.0
+  finish: auto
+  takeoff_climb_m: 3.0
+  airport_tolerance_m: 1.0
+  rc_lost_action: goBack
   wpml_version: 1.0.6
+  dji_drone_enum: 89
+  dji_drone_sub_enum: 0
+  dji_payload_enum: 50
+  dji_payload_position: 0
+  dji_max_waypoints: 99
+  litchi_max_waypoints: 99
+  mavlink_max_waypoints: 1000
+  dji_min_spacing_m: 0.5
+  litchi_min_spacing_m: 0.5
+  mavlink_min_spacing_m: 0.0
+  mavlink_firmware: px4
 capture:
   scale: 0.125
   jpeg_quality: 92
