@@ -11,6 +11,7 @@ from skyplan.ui import info
 ORDER = 50
 
 
+
 def register(app: typer.Typer) -> None:
     @app.command()
     def assign(
