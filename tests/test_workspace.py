@@ -42,3 +42,12 @@ def test_manifest_freshness(tmp_path):
     assert not ws.is_fresh("s", cfg2)
     src.write_text("changed")
     assert not ws.is_fresh("s", cfg)
+
+
+def test_atomic_outputs_are_readable(tmp_path):
+    p = tmp_path / "f.txt"
+    with atomic_path(p) as tmp:
+        tmp.write_text("x")
+    with atomic_dir(tmp_path / "d") as tmp:
+        (tmp / "y").write_text("y")
+    assert p.stat().st_mode & 0o044 and (tmp_path / "d").stat().st_mode & 0o055
