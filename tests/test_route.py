@@ -257,3 +257,16 @@ def test_morton_order_is_a_cheap_valid_tour():
     C = np.linalg.norm(p[:, None] - p[None], axis=2)
     rand = cycle_cost(np.random.default_rng(1).permutation(500), C)
     assert cycle_cost(o, C) < 0.3 * rand  # far better than a random order
+
+
+def test_airport_outside_the_scanned_grid_is_refused():
+    from skyplan.errors import InputError
+
+    vm = box_map()
+    cfg = config(fleet=[{"id": "Z", "airport": (30.0, 0.0, 0.0)}])  # grid ends at x = 20
+    task = DroneTask(spec=resolve_fleet(cfg)[0], points=np.array([[0.0, 0, 5]]), yaw=np.zeros(1),
+                     pitch=np.zeros(1), ids=[7])
+    with pytest.raises(InputError, match="airport of drone Z"):
+        plan_routes([task], vm, cfg)
+    st = vm.box_states(np.array([19.0, -1, 1]), np.array([25.0, 1, 2]))
+    assert (st == 0).any()  # the part beyond the grid counts as unknown
