@@ -175,6 +175,7 @@ def allocate(inp: AllocationInput, cfg: SkyplanConfig, voxel: float = 0.25, ids=
     history = [round(float(times.max()), 2)]
     alpha = 0.5  # step towards the equal-time target; halved after a round that did not help
     moves = 0
+    tried = {hash(best_labels.tobytes())}  # allocations already estimated: never twice
     for _ in range(rebalance):
         load = np.bincount(best_labels, weights=m, minlength=U)
         rate = np.where(best_times > 0, load / np.maximum(best_times, 1e-9), np.nan)
@@ -189,7 +190,9 @@ def allocate(inp: AllocationInput, cfg: SkyplanConfig, voxel: float = 0.25, ids=
                                                 max(1, rc.compact_iters), A)
             else:
                 labels = solve_transport(cost, cap, m, allowed_arg).labels
-            if not np.array_equal(labels, best_labels):
+            key = hash(labels.tobytes())
+            if key not in tried:
+                tried.add(key)
                 times = estimate_times(inp, labels, cfg, voxel)
                 history.append(round(float(times.max()), 2))
                 if times.max() < best_times.max() - 1e-9:
@@ -198,8 +201,9 @@ def allocate(inp: AllocationInput, cfg: SkyplanConfig, voxel: float = 0.25, ids=
                 alpha *= 0.5
         if not improved:  # (b) local: move boundary work from the slowest drone to a neighbour
             cand = _boundary_move(inp, m, best_labels, best_times, rate, allowed, A)
-            if cand is not None:
+            if cand is not None and hash(cand[0].tobytes()) not in tried:
                 labels, pair = cand
+                tried.add(hash(labels.tobytes()))
                 times = estimate_times(inp, labels, cfg, voxel, which=pair, base=best_times)
                 history.append(round(float(times.max()), 2))
                 if times.max() < best_times.max() - 1e-9:
