@@ -15,58 +15,53 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from skyplan.config import SkyplanConfig
-from skyplan.errors import InputError
+from skyplan.errors import InputError, SafetyError
 from skyplan.ui import info
 from skyplan.workspace import Workspace
 
 
 @dataclass(frozen=True)
 class Step:
-    """One step of the chain: the module whose ``run(ws, cfg)`` performs it."""
+    """One stage of the chain: the module whose ``run(ws, cfg)`` performs it.
+
+    ``alternatives`` name other steps that write the same outputs (``baseline`` for
+    ``viewpoints``, ``import-depth`` for ``scan``); whichever of them ran last owns the stage,
+    so `run` never replaces a baseline plan by skyplan's or imported depth by a simulated scan.
+    """
 
     name: str
     module: str
     needs_gt: bool = False
+    alternatives: tuple[str, ...] = ()
+
+    def provider(self, ws: Workspace) -> tuple[str, dict | None]:
+        """The step that last wrote this stage's outputs, and its manifest."""
+        best, man = self.name, ws.read_manifest(self.name)
+        for alt in self.alternatives:
+            other = ws.read_manifest(alt)
+            if other is not None and (man is None or
+                                      other.get("finished_at", "") >= man.get("finished_at", "")):
+                best, man = alt, other
+        return best, man
 
     def manifest_name(self, ws: Workspace) -> str:
-        return self.name
+        return self.provider(ws)[0]
 
     def call(self, ws: Workspace, cfg: SkyplanConfig):
+        name, man = self.provider(ws)
+        if name == "baseline":
+            from skyplan.steps import baseline
+
+            return baseline.run(ws, cfg, man["pattern"])
+        if name != self.name:
+            raise InputError(f"the outputs of '{self.name}' came from `skyplan {name}` and are "
+                             "stale", str(ws.root), f"rerun `skyplan {name}` first")
         return importlib.import_module(self.module).run(ws, cfg)
-
-
-@dataclass(frozen=True)
-class PlannerStep(Step):
-    """The viewpoint stage: skyplan's planner, or the baseline pattern the workspace last used.
-
-    `skyplan baseline WS --pattern P` and `skyplan viewpoints WS` both write viewpoints.json;
-    whichever ran last owns the stage, so `run` never replaces a baseline plan by skyplan's.
-    """
-
-    def _baseline(self, ws: Workspace) -> dict | None:
-        base = ws.read_manifest("baseline")
-        if base is None:
-            return None
-        own = ws.read_manifest(self.name)
-        if own is not None and own.get("finished_at", "") > base.get("finished_at", ""):
-            return None
-        return base
-
-    def manifest_name(self, ws: Workspace) -> str:
-        return "baseline" if self._baseline(ws) else self.name
-
-    def call(self, ws: Workspace, cfg: SkyplanConfig):
-        base = self._baseline(ws)
-        if base is None:
-            return super().call(ws, cfg)
-        from skyplan.steps import baseline
-
-        return baseline.run(ws, cfg, base["pattern"])
 
 
 # The chain, in order. Only steps that exist are listed.
 STEPS: list[Step] = [
-    Step("scan", "skyplan.steps.scan", needs_gt=True),
+    Step("scan", "skyplan.steps.scan", needs_gt=True, alternatives=("import-depth",)),
 ]
 
 
@@ -98,7 +93,7 @@ def run_chain(ws: Workspace, start: str | None = None, stop: str | None = None,
     report = RunReport()
     has_gt = ws.gt_mesh.exists()
     for step in select(start, stop):
-        if step.needs_gt and not has_gt:
+        if step.needs_gt and not has_gt and step.manifest_name(ws) == step.name:
             report.skipped.append(step.name)
             info(f"[dim]skip {step.name}: no ground truth in this workspace[/dim]")
             continue
@@ -109,7 +104,10 @@ def run_chain(ws: Workspace, start: str | None = None, stop: str | None = None,
         if on_step:
             on_step(step.name)
         t0 = time.time()
-        step.call(ws, cfg)
+        res = step.call(ws, cfg)
+        if getattr(res, "ok", True) is False:
+            raise SafetyError(f"step '{step.name}' found the plan unsafe", str(ws.root),
+                              f"see {step.name}'s report in the workspace and fix the plan")
         report.seconds[step.name] = round(time.time() - t0, 2)
         report.ran.append(step.name)
     return report

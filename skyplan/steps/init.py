@@ -6,9 +6,34 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from skyplan.config import SkyplanConfig, load_config
+import numpy as np
+
+from skyplan.config import FleetConfig, FleetDrone, SkyplanConfig, load_config
 from skyplan.errors import InputError
 from skyplan.workspace import Workspace
+
+
+AIRPORT_MARGIN_M = 8.0
+
+
+def stock_fleet_beside(scene) -> FleetConfig:
+    """The stock two-drone fleet with its airports on open ground at the scene's south corners.
+
+    The stock airports (±25, −25) suit no scene in particular; a workspace created with a
+    scene and the stock fleet gets airports ``AIRPORT_MARGIN_M`` beyond the structure's
+    footprint, clamped inside the ground, so they lie on scanned free ground.
+    """
+    ground = {scene.label_names.index(n) for n in ("ground", "base") if n in scene.label_names}
+    solid = ~np.isin(scene.labels, sorted(ground))
+    tri = scene.triangles[solid] if solid.any() else scene.triangles
+    pts = scene.vertices[np.unique(tri)]
+    lo, hi = pts[:, :2].min(0), pts[:, :2].max(0)
+    glo, ghi = scene.vertices[:, :2].min(0) + 3.0, scene.vertices[:, :2].max(0) - 3.0
+    y = float(np.clip(lo[1] - AIRPORT_MARGIN_M, glo[1], ghi[1]))
+    xs = np.clip([lo[0] - AIRPORT_MARGIN_M, hi[0] + AIRPORT_MARGIN_M], glo[0], ghi[0])
+    drones = [FleetDrone(id=d.id, airport=(round(float(x), 2), round(y, 2), 0.0))
+              for d, x in zip(FleetConfig().drones, xs, strict=True)]
+    return FleetConfig(drones=drones)
 
 
 @dataclass
@@ -40,6 +65,8 @@ def run(root: str | Path, config_file: str | Path | None = None, force: bool = F
         from skyplan.scenes import get_scene
 
         sc = get_scene(scene, seed=cfg.seed)
+        if cfg.fleet == FleetConfig():
+            cfg.fleet = stock_fleet_beside(sc)
     created = not ws.root.exists()
     ws.root.mkdir(parents=True, exist_ok=True)
     try:
