@@ -12,7 +12,6 @@ from skyplan.config import FleetConfig, FleetDrone, SkyplanConfig, load_config
 from skyplan.errors import InputError
 from skyplan.workspace import Workspace
 
-
 AIRPORT_MARGIN_M = 8.0
 
 
