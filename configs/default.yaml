@@ -11,6 +11,7 @@ scanner:
   pairs: 4
   fisheye_fov_deg: 220.0
   baseline_m: 0.12
+  fisheye_image_px: 2160
   face_resolution_px: 128
   min_range_m: 0.5
   best_range_m: 6.0
@@ -68,10 +69,49 @@ geo:
 scan:
   standoff_m: 4.0
   spacing_m: 3.0
+  ring_step_m: 3.0
+  low_pass_m: null
+  outer_offset_m: 12.0
+  outer_rings: 2
+  overhead: true
+  descend: true
+  descent_clearance_m: 1.0
+  clearance_margin_m: 0.3
+  check_step_m: 0.1
+  max_poses: 3000
 fuse:
   block_resolution: 8
 viewpoints:
+  max_distance_m: 30.0
   neighbor_radius_m: 1.0
+  section_thickness_m: 0.0
+  section_points: 24
+  line_fit_neighbors: 6
+  min_section_points: 5
+  parallel_deg: 2.0
+  straight_radius_factor: 25.0
+  tangent_side_check: true
+  repair_cone_deg:
+  - 10.0
+  - 20.0
+  - 35.0
+  - 50.0
+  - 60.0
+  repair_azimuths: 8
+  repair_distance_factors:
+  - 1.0
+  - 0.8
+  - 1.25
+  - 0.6
+  - 0.4
+  pool_cone_deg: 20.0
+  pool_cone_views: 4
+  cover_density: 2
+  selection: multicover
+  min_parallax_deg: 5.0
+  occlusion_tol_m: 0.0
+  coverage_samples: 20000
+  reconstructability_dmax_factor: 0.0
 routing:
   endurance_scale: 2.4
 export:
@@ -86,4 +126,3 @@ evaluate:
   threshold_m: 0.1
 baseline:
   oblique_tilt_deg: 45.0
-

@@ -30,7 +30,8 @@ from skyplan.workspace import Workspace
 
 # coarse settings: d = 8 m, spacing 2.2 m -> hundreds of samples on a pavilion-sized scene
 COARSE = {"planning": {"gsd_m": 0.00086, "voxel_size_m": 0.2, "overlap_front": 0.6,
-                       "overlap_side": 0.6, "occupancy_voxel_m": 0.5}}
+                       "overlap_side": 0.6, "occupancy_voxel_m": 0.5},
+          "viewpoints": {"coverage_samples": 4000}}
 
 
 def coarse_cfg(**over) -> SkyplanConfig:

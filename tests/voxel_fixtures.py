@@ -125,16 +125,19 @@ def occupancy_from_solids(solids: list[Mesh], ground_z: float | None, lo, hi,
 def write_perfect_voxels(ws: Workspace, solids: list[Mesh], ground_half: float | None = None,
                          ground_center=(0.0, 0.0), cfg: SkyplanConfig | None = None,
                          surface_spacing: float | None = None, margin: float | None = None,
-                         seed: int = 0) -> Mesh:
+                         seed: int = 0, ground_z: float | None = None,
+                         sample_mask: np.ndarray | None = None) -> Mesh:
     """Write ``WS/voxels/`` (surface, mesh, occupancy) and the fuse manifest; returns the mesh.
 
-    The grid reaches ``margin`` (default: 1.5 x the GSD stand-off + 3 m, at most 25 m)
+    ``ground_z``: below it is occupied (default: 0 with ``ground_half``, else none);
+    ``sample_mask``: triangles of the merged mesh the surface cloud is drawn from (default
+    all). The grid reaches ``margin`` (default: 1.5 x the GSD stand-off + 3 m, at most 25 m)
     beyond the mesh so stand-off cameras lie in known free space.
     """
     started = time.time()
     cfg = cfg or ws.load_config()
     parts = list(solids)
-    gz = None
+    gz = ground_z
     if ground_half is not None:
         parts.append(ground(ground_half, 0.0, ground_center))
         gz = 0.0
@@ -143,7 +146,8 @@ def write_perfect_voxels(ws: Workspace, solids: list[Mesh], ground_half: float |
     area = 0.5 * np.linalg.norm(np.cross(mesh[0][mesh[1][:, 1]] - mesh[0][mesh[1][:, 0]],
                                          mesh[0][mesh[1][:, 2]] - mesh[0][mesh[1][:, 0]]),
                                 axis=1).sum()
-    pts, _, nrm, _ = sample_mesh_area(mesh[0], mesh[1], int(area / spacing**2) + 1, seed)
+    tris = mesh[1] if sample_mask is None else mesh[1][np.asarray(sample_mask, bool)]
+    pts, _, nrm, _ = sample_mesh_area(mesh[0], tris, int(area / spacing**2) + 1, seed)
     # a scan only sees exposed surface: drop points whose outside is inside another solid
     # (faces where solids touch each other or the ground)
     probe = (pts + 0.02 * nrm).astype(np.float32)
@@ -169,6 +173,17 @@ def write_perfect_voxels(ws: Workspace, solids: list[Mesh], ground_half: float |
     write_voxel_map(ws.occupancy, vm)
     ws.write_manifest("fuse", cfg, ("planning", "fuse"), [],
                       [ws.surface, ws.voxel_mesh, ws.occupancy], started)
+    return mesh
+
+
+def write_scene_voxels(ws: Workspace, name: str, cfg: SkyplanConfig | None = None) -> Mesh:
+    """Perfect voxels of a built-in scene (``skyplan.scenes``), plus its ground truth."""
+    from skyplan.scenes import get_scene
+
+    sc = get_scene(name)
+    mesh = (np.asarray(sc.vertices, float), np.asarray(sc.triangles, np.int32))
+    write_perfect_voxels(ws, [mesh], cfg=cfg, ground_z=0.0, sample_mask=sc.visible_mask())
+    write_gt(ws, mesh, sc.labels, list(sc.label_names))
     return mesh
 
 

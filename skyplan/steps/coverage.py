@@ -82,13 +82,23 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
     """Coverage and reconstructability of ``viewpoints`` on a mesh (contract 6).
 
     Uses the camera that ``viewpoints`` declares; the GSD target and limits, incidence limit
-    and k come from ``cfg.planning``. With ``return_samples`` the per-sample arrays are
+    and k come from ``cfg.planning``. Triangles labelled with a hidden region
+    (``skyplan.scenes.HIDDEN_LABELS``, faces that only close the solids) are not sampled but
+    still occlude. With ``return_samples`` the per-sample arrays are
     returned under ``"_samples"`` (points, normals, area weight, counts, h).
     """
     pl, vc = cfg.planning, cfg.viewpoints
     cam = viewpoints.camera
     n = int(n_samples or vc.coverage_samples)
-    pts, tri, nrm, w_area = sample_mesh_area(vertices, triangles, n, seed=cfg.seed)
+    from skyplan.scenes import HIDDEN_LABELS
+
+    tri_idx = np.arange(len(triangles))
+    if labels is not None and label_names:
+        hidden = [label_names.index(h) for h in HIDDEN_LABELS if h in label_names]
+        tri_idx = tri_idx[~np.isin(np.asarray(labels), hidden)]       # closing-only faces
+    pts, tri, nrm, w_area = sample_mesh_area(vertices, np.asarray(triangles)[tri_idx], n,
+                                             seed=cfg.seed)
+    tri = tri_idx[tri]
     w = np.full(len(pts), w_area)
     k = pl.min_views
     gsd_lim = pl.gsd_max_factor * pl.gsd_m
@@ -141,6 +151,8 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
         per = {}
         for li, name in enumerate(label_names):
             m = lab == li
+            if name in HIDDEN_LABELS:
+                continue
             if not m.any():
                 continue
             per[name] = {"area_m2": round(float(w[m].sum()), 4),
