@@ -114,7 +114,7 @@ def _assert_refused(ws, *args, code=None, words=()):
     assert not ws.viewpoints.exists() and not ws.viewpoints_csv.exists()
 
 
-def test_bad_input_refused_without_partial_output(tmp_path):
+def test_bad_voxels_refused_without_partial_output(tmp_path):
     cfg = coarse_cfg()
     ws = Workspace(tmp_path / "empty")
     ws.root.mkdir()
@@ -135,6 +135,12 @@ def test_bad_input_refused_without_partial_output(tmp_path):
     ws.surface.write_bytes(good)
     ws.write_manifest("fuse", cfg, ("planning",), [], [ws.surface, ws.voxel_mesh, ws.occupancy],
                       0.0)
+    assert vp.run(ws, cfg).viewpoints.viewpoints                     # restored: it plans
+
+
+def test_bad_settings_refused_without_partial_output(tmp_path):
+    cfg = coarse_cfg()
+    ws, _ = make_ws(tmp_path, [vf.box((-2, -2, 0), (2, 2, 3))], cfg, ground_half=8.0)
     # a GSD no feasible distance reaches: 0.1 mm needs 0.93 m < safety distance 1.5 m
     ws.save_config(coarse_cfg(planning={"gsd_m": 0.0001}))
     _assert_refused(ws, code=3, words=("safety distance",))
@@ -158,7 +164,7 @@ def test_bad_input_refused_without_partial_output(tmp_path):
             with pytest.raises(ConfigError, match=key):
                 load_config(ws.config_path)
     ws.save_config(cfg)
-    assert run_cli("viewpoints", ws.root).returncode == 0
+    assert vp.run(ws, cfg).viewpoints.viewpoints
     assert read_viewpoints(ws.viewpoints).viewpoints
 
 

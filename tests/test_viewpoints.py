@@ -179,6 +179,9 @@ def test_plane_wall_yaw_is_minus_normal(pavilion, method):
     ws, cfg = pavilion["ws"], coarse_cfg(planning={"method": method})
     dense, dn = vp.read_surface(ws)
     scene = raycasting_scene(*vp.read_mesh(ws.voxel_mesh))
+    from skyplan.formats.voxels import read_voxel_map
+
+    vm = read_voxel_map(ws.occupancy)
     idx = even_subsample(dense, 1.0, seed=0)
     t = dense[idx]
     checked = 0
@@ -189,7 +192,7 @@ def test_plane_wall_yaw_is_minus_normal(pavilion, method):
             other = 1 - axis
             m = ((np.abs(t[:, axis] - 3 * side) < 0.02) & (np.abs(t[:, other]) < 1.8)
                  & (t[:, 2] > 1.1) & (t[:, 2] < 2.9))
-            u, _ = vp.shooting_directions(dense, dn, idx[m], cfg, scene)
+            u, _ = vp.shooting_directions(dense, dn, idx[m], cfg, scene, vm)
             normal = np.zeros(3)
             normal[axis] = side
             want, _ = angles_from_direction(-normal)

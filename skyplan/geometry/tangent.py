@@ -76,19 +76,18 @@ def tangent_directions_2d(P: np.ndarray, T: np.ndarray, valid: np.ndarray, A: np
         t, v, p, a = T[sl], valid[sl], P[sl], A[sl]
         cnt = v.sum(axis=1)
         normals, ratio = _line_normals(t, v, k_fit)
-        # eq. 4-5: pairwise intersections of the normal lines t_i + λ n_i
-        ni, nj = normals[:, :, None, :], normals[:, None, :, :]
-        cross = ni[..., 0] * nj[..., 1] - ni[..., 1] * nj[..., 0]
-        dt = t[:, None, :, :] - t[:, :, None, :]                           # t_j - t_i
-        num = dt[..., 0] * nj[..., 1] - dt[..., 1] * nj[..., 0]
+        # eq. 4-5: pairwise intersections of the normal lines t_i + λ n_i (pairs i < j)
         kk = t.shape[1]
-        upper = np.triu(np.ones((kk, kk), bool), 1)[None]
-        ok = (upper & v[:, :, None] & v[:, None, :]
-              & (np.abs(cross) >= np.sin(np.radians(parallel_deg))))
+        ii, jj = np.triu_indices(kk, 1)
+        ni, nj = normals[:, ii], normals[:, jj]
+        cross = ni[..., 0] * nj[..., 1] - ni[..., 1] * nj[..., 0]
+        dt = t[:, jj] - t[:, ii]                                             # t_j - t_i
+        num = dt[..., 0] * nj[..., 1] - dt[..., 1] * nj[..., 0]
+        ok = v[:, ii] & v[:, jj] & (np.abs(cross) >= np.sin(np.radians(parallel_deg)))
         lam = np.where(ok, num / np.where(ok, cross, 1.0), 0.0)
-        X = t[:, :, None, :] + lam[..., None] * ni                         # (m, K, K, 2)
-        npair = ok.sum(axis=(1, 2))
-        o_c = (X * ok[..., None]).sum(axis=(1, 2)) / np.maximum(npair, 1)[:, None]
+        X = t[:, ii] + lam[..., None] * ni                                  # (m, pairs, 2)
+        npair = ok.sum(axis=1)
+        o_c = (X * ok[..., None]).sum(axis=1) / np.maximum(npair, 1)[:, None]
         rad = np.linalg.norm(o_c - p, axis=1)
         # step II and III
         ao, ap = np.linalg.norm(a - o_c, axis=1), np.linalg.norm(a - p, axis=1)

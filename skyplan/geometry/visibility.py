@@ -7,6 +7,7 @@ batched Open3D ray cast.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,27 +81,36 @@ def observations(cam_pos: np.ndarray, heading_deg: np.ndarray, pitch_deg: np.nda
     fx, fy = camera.fx_px, camera.fy_px
     cx, cy = 0.5 * camera.width_px, 0.5 * camera.height_px
     cos_max = np.cos(np.radians(max_incidence_deg)) - 1e-9
+    X, Y, Z = (np.ascontiguousarray(R[:, :, i]) for i in range(3))
+    # cheap cone pre-test: inside the cone through the image corners
+    cos_diag = 1.0 / np.sqrt(1.0 + (cx / fx) ** 2 + (cy / fy) ** 2) - 1e-9
     parts = []
     for s in range(0, len(cam_pos), chunk_views):
         cp = cam_pos[s:s + chunk_views]
-        lists = tree.query_ball_point(cp, max_range, workers=-1)
-        lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-        if lens.sum() == 0:
+        # the smallest ball around the frustum cone (tip at the camera, slant length range)
+        a = max_range / (2.0 * cos_diag)
+        if a < max_range:
+            lists = tree.query_ball_point(cp + a * Z[s:s + chunk_views], a * (1 + 1e-9),
+                                          workers=-1)
+        else:
+            lists = tree.query_ball_point(cp, max_range, workers=-1)
+        lens = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
+        total = int(lens.sum())
+        if total == 0:
             continue
         view = np.repeat(np.arange(s, s + len(cp)), lens)
-        smp = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists if len(x)])
+        smp = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=total)
         v = pts[smp] - cam_pos[view]
-        pc = np.einsum("nc,ncd->nd", v, R[view])                       # camera coordinates
-        zc = pc[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = fx * pc[:, 0] / zc + cx
-            w = fy * pc[:, 1] / zc + cy
-        ok = (zc > 1e-6) & (u >= 0) & (u < camera.width_px) & (w >= 0) & (w < camera.height_px)
-        rng = np.linalg.norm(v, axis=1)
+        rng = np.sqrt(np.einsum("nc,nc->n", v, v))
+        zc = np.einsum("nc,nc->n", v, Z[view])
+        ci = -np.einsum("nc,nc->n", v, normals[smp]) / np.maximum(rng, 1e-12)
+        ok = (zc >= cos_diag * rng) & (zc > 1e-6) & (ci >= cos_max) & (rng <= max_range)
+        view, smp, v, rng, zc, ci = view[ok], smp[ok], v[ok], rng[ok], zc[ok], ci[ok]
+        u = fx * np.einsum("nc,nc->n", v, X[view]) / zc + cx
+        w = fy * np.einsum("nc,nc->n", v, Y[view]) / zc + cy
+        ok = (u >= 0) & (u < camera.width_px) & (w >= 0) & (w < camera.height_px)
+        view, smp, v, rng, ci = view[ok], smp[ok], v[ok], rng[ok], ci[ok]
         ray = -v / np.maximum(rng, 1e-12)[:, None]
-        ci = np.einsum("nc,nc->n", ray, normals[smp])
-        ok &= (ci >= cos_max) & (rng <= max_range)
-        view, smp, rng, ci, ray = view[ok], smp[ok], rng[ok], ci[ok], ray[ok]
         if scene is not None and len(view):
             hit = first_hit(scene, cam_pos[view], -ray)
             vis = hit >= rng - occlusion_tol

@@ -146,7 +146,8 @@ def inside_along(scene, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
 
 
 def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
-                        cfg: SkyplanConfig, scene) -> tuple[np.ndarray, dict[str, Any]]:
+                        cfg: SkyplanConfig, scene, vm: VoxelMap
+                        ) -> tuple[np.ndarray, dict[str, Any]]:
     """Unit shooting directions (camera -> surface) of the samples ``dense[idx]``."""
     vc = cfg.viewpoints
     P = dense[idx]
@@ -164,16 +165,21 @@ def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
     undefined = np.linalg.norm(u, axis=1) < 0.5
     u[undefined] = -dense_n[idx][undefined]
     stats["fallback_normal"] = int(undefined.sum())
-    # Side check against the fused mesh (deviation, see docs): a ray from P towards the
-    # camera must not hit a back face first (that would mean the camera side is inside the
-    # solid). Always applied where the centroid test had no answer (centroid on the line).
+    # Side check (deviation, see docs): a ray from P towards the camera must not hit a back
+    # face of the fused mesh first (the camera side would be inside the solid); the occupancy
+    # grid backs it up 1.5 voxels away (meshes with coincident faces). Always applied where
+    # the centroid test had no answer (centroid on the line).
+    eps = 0.1 * cfg.planning.voxel_size_m
+    delta = 1.5 * vm.voxel_size
+    cam_in = vm.state_at(P - delta * u) != FREE           # camera side not known free
+    far_in = vm.state_at(P + delta * u) != FREE
     if scene is not None:
-        eps = 0.1 * cfg.planning.voxel_size_m
-        cam_in = inside_along(scene, P - eps * u, -u)
-        far_in = inside_along(scene, P + eps * u, u)
-        flip = cam_in & ~far_in
-    else:
-        flip = np.zeros(len(P), bool)
+        ray_cam = inside_along(scene, P - eps * u, -u)
+        ray_far = inside_along(scene, P + eps * u, u)
+        decided = ray_cam | ray_far
+        cam_in = np.where(decided, ray_cam, cam_in)
+        far_in = np.where(decided, ray_far, far_in)
+    flip = cam_in & ~far_in
     amb = (res["pitch_case"] == 3) | (res["yaw_case"] == 3)
     if not vc.tangent_side_check:
         flip &= amb
@@ -269,7 +275,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
 
     t0 = time.perf_counter()
     scene = raycasting_scene(*mesh) if len(mesh[1]) else None
-    u, dstats = shooting_directions(dense, dense_n, idx, cfg, scene)
+    u, dstats = shooting_directions(dense, dense_n, idx, cfg, scene, vm)
     timings["direction"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

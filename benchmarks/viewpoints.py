@@ -1,0 +1,219 @@
+"""Benchmark of `skyplan viewpoints`: throughput, memory, stage split, view count vs bound.
+
+Part A (throughput): synthetic box cities whose fused surface gives 10k ... 1M samples
+(1 m sample spacing, a dense cloud at 1/3 m, analytic occupancy). Each size runs in its
+own process (peak RSS per size), with the paper's tangent method and, as the baseline in
+the same run, the TSDF-normal method. Part B (quality): tangent vs normal on the built-in
+scenes with perfect-knowledge voxels: GT coverage, reconstructability, direction error.
+
+    python benchmarks/viewpoints.py [--max-samples 1000000] [--skip-scenes]
+
+Prints a table and writes benchmarks/results/viewpoints.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("OMP_NUM_THREADS", "2")
+
+
+def box_city(n_samples: int, spacing: float = 1.0, seed: int = 0):
+    """Boxes on a ground square with about ``n_samples`` * spacing² of exposed surface."""
+    from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN, VoxelMap, esdf_from_state
+    from skyplan.geometry.sampling import sample_mesh_area
+    from tests.voxel_fixtures import box, ground, merge
+
+    rng = np.random.default_rng(seed)
+    # one block: 20 m pitch, a box of 10-14 m side and 6-14 m height -> ~ 900 m² per block
+    blocks = max(1, int(round(np.sqrt(n_samples * spacing**2 / 900.0))))
+    half = blocks * 10.0 + 10.0
+    boxes = []
+    for i in range(blocks):
+        for j in range(blocks):
+            cx, cy = -half + 20.0 + 20.0 * i, -half + 20.0 + 20.0 * j
+            a, b = rng.uniform(5, 7, 2)
+            boxes.append(((cx - a, cy - b, 0.0), (cx + a, cy + b, rng.uniform(6, 14))))
+    mesh = merge(*[box(lo, hi) for lo, hi in boxes], ground(half))
+    v, t = mesh
+    area = 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]),
+                                axis=1).sum()
+    dense, _, nrm, _ = sample_mesh_area(v, t, int(area / (spacing / 3) ** 2), seed)
+    lo = np.array([b[0] for b in boxes])
+    hi = np.array([b[1] for b in boxes])
+    # hidden: box bottoms and ground under boxes
+    inside = np.zeros(len(dense), bool)
+    for k in range(len(boxes)):
+        m = np.all((dense[:, :2] > lo[k, :2] - 1e-6) & (dense[:, :2] < hi[k, :2] + 1e-6), 1)
+        inside |= m & (dense[:, 2] < 1e-6)
+    dense, nrm = dense[~inside], nrm[~inside]
+    vox = 1.0
+    glo = np.array([-half - 12, -half - 12, -2.0])
+    shape = np.ceil((np.array([half + 12, half + 12, 34.0]) - glo) / vox).astype(int)
+    origin = glo + 0.5 * vox
+    state = np.full(shape, FREE, np.uint8)
+    zc = origin[2] + np.arange(shape[2]) * vox
+    state[:, :, zc <= 0.5 * vox] = OCCUPIED
+    for (a, b) in boxes:
+        ia = np.floor((np.array(a) - origin) / vox + 0.5).astype(int)
+        ib = np.ceil((np.array(b) - origin) / vox - 0.5).astype(int) + 1
+        state[ia[0]:ib[0], ia[1]:ib[1], max(ia[2], 0):ib[2]] = OCCUPIED
+    state[[0, -1]] = UNKNOWN
+    state[:, [0, -1]] = UNKNOWN
+    state[:, :, [0, -1]] = UNKNOWN
+    vm = VoxelMap(state, esdf_from_state(state, vox), origin, vox)
+    return dense, nrm, vm, mesh, float(area)
+
+
+def one(n: int, method: str) -> dict:
+    from skyplan.config import SkyplanConfig
+    from skyplan.steps.viewpoints import plan
+
+    # spacing 1 m: d = 5 m, overlaps 0.6/0.6 on the default camera -> footprint 5.1 x 3.4 m
+    cfg = SkyplanConfig.model_validate({
+        "planning": {"gsd_m": 0.000537, "overlap_front": 0.7, "overlap_side": 0.7,
+                     "voxel_size_m": 0.2, "occupancy_voxel_m": 1.0, "method": method},
+        "viewpoints": {"pool_cone_views": 2}})
+    t0 = time.perf_counter()
+    dense, nrm, vm, mesh, area = box_city(n, spacing=1.0)
+    t_scene = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = plan(dense, nrm, vm, mesh, cfg)
+    wall = time.perf_counter() - t0
+    s = res.stats
+    return {"target_samples": n, "method": method, "samples": s["samples"],
+            "dense_points": s["dense_points"], "mesh_area_m2": round(area, 1),
+            "wall_s": round(wall, 3), "scene_build_s": round(t_scene, 2),
+            "samples_per_s": round(s["samples"] / wall, 1), "timings_s": s["timings_s"],
+            "pool": s["pool"], "selected": s["selected"],
+            "lower_bound_views_issue": s["lower_bound_views_issue"],
+            "lower_bound_views_k_cover": s["lower_bound_views_k_cover"],
+            "no_feasible_pose": s["no_feasible_pose"], "demand_met_frac": s["demand_met_frac"],
+            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
+
+
+def scenes() -> list[dict]:
+    import open3d as o3d
+
+    import tests.voxel_fixtures as vf
+    from skyplan.formats.voxels import read_voxel_map
+    from skyplan.geometry.sampling import even_subsample
+    from skyplan.geometry.visibility import raycasting_scene
+    from skyplan.scenes import get_scene
+    from skyplan.steps import coverage as cov
+    from skyplan.steps import viewpoints as vp
+    from skyplan.workspace import Workspace
+    from tests.test_coverage import SCENES
+    from tests.test_viewpoints import coarse_cfg
+
+    out = []
+    import tempfile
+
+    for name, pl in SCENES.items():
+        tmp = Path(tempfile.mkdtemp(prefix=f"vpbench-{name}-"))
+        cfg = coarse_cfg(planning=pl)
+        ws = Workspace(tmp)
+        ws.save_config(cfg)
+        mesh = vf.write_scene_voxels(ws, name, cfg)
+        sc = get_scene(name)
+        dense, dn = vp.read_surface(ws)
+        gt = o3d.t.geometry.RaycastingScene()
+        gt.add_triangles(o3d.core.Tensor(mesh[0].astype(np.float32)),
+                         o3d.core.Tensor(mesh[1].astype(np.uint32)))
+        idx = even_subsample(dense, vp.standoff(cfg)["spacing_m"], seed=0, normals=dn)
+        cp = gt.compute_closest_points(o3d.core.Tensor(dense[idx].astype(np.float32)))
+        n_true = cp["primitive_normals"].numpy()
+        lab = sc.labels[cp["primitive_ids"].numpy()]
+        for method in ("tangent", "normal"):
+            c = coarse_cfg(planning={**pl, "method": method})
+            u, dstats = vp.shooting_directions(dense, dn, idx, c,
+                                               raycasting_scene(*vp.read_mesh(ws.voxel_mesh)),
+                                               read_voxel_map(ws.occupancy))
+            err = np.degrees(np.arccos(np.clip(-(u * n_true).sum(1), -1, 1)))
+            res = vp.run(ws, c)
+            s = cov.coverage_on_mesh(mesh[0], mesh[1], sc.labels, sc.label_names,
+                                     res.viewpoints, c, n_samples=20000)
+            per_err = {ln: round(float(np.median(err[lab == i])), 2)
+                       for i, ln in enumerate(sc.label_names) if (lab == i).any()}
+            out.append({
+                "scene": name, "method": method, "samples": res.stats["samples"],
+                "selected": res.stats["selected"], "pool": res.stats["pool"],
+                "no_feasible_pose": res.stats["no_feasible_pose"],
+                "repaired": res.stats["repaired"],
+                "direction_err_deg_median": round(float(np.median(err)), 2),
+                "direction_err_deg_p90": round(float(np.percentile(err, 90)), 2),
+                "direction_wrong_side_frac": round(float((err > 90).mean()), 4),
+                "direction_err_median_per_region": per_err,
+                "side_flips": dstats.get("side_flips"),
+                "gt_frac_ge1": round(s["frac_ge1"], 4), "gt_frac_ge3": round(s["frac_ge3"], 4),
+                "gt_frac_h_ge3": round(s["frac_h_ge3"], 4), "gt_mean_h": round(s["mean_h"], 3),
+                "per_region_frac_ge3": {k: round(v["frac_ge3"], 3)
+                                        for k, v in s["per_region"].items()},
+                "plan_s": res.stats["timings_s"]})
+            print(f"{name:9s} {method:7s} views {out[-1]['selected']:5d}  "
+                  f"dir err med {out[-1]['direction_err_deg_median']:6.2f}° "
+                  f"p90 {out[-1]['direction_err_deg_p90']:6.2f}°  "
+                  f"GT ≥1 {s['frac_ge1']:.3f} ≥3 {s['frac_ge3']:.3f} h≥3 {s['frac_h_ge3']:.3f}",
+                  flush=True)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--max-samples", type=int, default=1_000_000)
+    ap.add_argument("--skip-scenes", action="store_true")
+    ap.add_argument("--one", type=int, default=None)
+    ap.add_argument("--method", default="tangent")
+    ap.add_argument("--timeout", type=float, default=900.0)
+    a = ap.parse_args()
+    if a.one is not None:
+        print(json.dumps(one(a.one, a.method)))
+        return
+    rows = []
+    for n in [10_000, 30_000, 100_000, 300_000, 1_000_000]:
+        if n > a.max_samples:
+            break
+        for method in ("tangent", "normal"):
+            try:
+                p = subprocess.run([sys.executable, __file__, "--one", str(n), "--method",
+                                    method], capture_output=True, text=True, timeout=a.timeout,
+                                   cwd=ROOT)
+            except subprocess.TimeoutExpired:
+                print(f"{n}: {method} timed out after {a.timeout} s", flush=True)
+                rows.append({"target_samples": n, "method": method, "timeout_s": a.timeout})
+                continue
+            if p.returncode != 0:
+                print(p.stderr[-2000:])
+                rows.append({"target_samples": n, "method": method, "error": p.stderr[-300:]})
+                continue
+            r = json.loads(p.stdout.strip().splitlines()[-1])
+            rows.append(r)
+            print(f"{r['samples']:8d} samples {method:7s} {r['wall_s']:8.2f} s "
+                  f"{r['samples_per_s']:9.0f}/s  peak {r['peak_rss_mb']:7.0f} MB  "
+                  f"stages {r['timings_s']}  views {r['selected']} "
+                  f"(bounds {r['lower_bound_views_k_cover']:.0f} k-cover, "
+                  f"{r['lower_bound_views_issue']:.0f} issue formula)", flush=True)
+    quality = [] if a.skip_scenes else scenes()
+    out = {"machine": f"{platform.machine()} {os.cpu_count()} cores, "
+                      "shared with other jobs while measured",
+           "python": platform.python_version(), "throughput": rows, "scenes": quality}
+    res_dir = ROOT / "benchmarks" / "results"
+    res_dir.mkdir(parents=True, exist_ok=True)
+    (res_dir / "viewpoints.json").write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {res_dir / 'viewpoints.json'}")
+
+
+if __name__ == "__main__":
+    main()
