@@ -89,14 +89,18 @@ def one(n: int, method: str) -> dict:
     t0 = time.perf_counter()
     dense, nrm, vm, mesh, area = box_city(n, spacing=1.0)
     t_scene = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF)
     res = plan(dense, nrm, vm, mesh, cfg)
     wall = time.perf_counter() - t0
+    c1 = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
     s = res.stats
     return {"target_samples": n, "method": method, "samples": s["samples"],
             "dense_points": s["dense_points"], "mesh_area_m2": round(area, 1),
             "wall_s": round(wall, 3), "scene_build_s": round(t_scene, 2),
-            "samples_per_s": round(s["samples"] / wall, 1), "timings_s": s["timings_s"],
+            "samples_per_s": round(s["samples"] / wall, 1), "cpu_s": round(cpu, 2),
+            "samples_per_cpu_s": round(s["samples"] / max(cpu, 1e-9), 1),
+            "load_avg_1min": round(os.getloadavg()[0], 2), "timings_s": s["timings_s"],
             "pool": s["pool"], "selected": s["selected"],
             "lower_bound_views_issue": s["lower_bound_views_issue"],
             "lower_bound_views_k_cover": s["lower_bound_views_k_cover"],
@@ -177,6 +181,8 @@ def main() -> None:
     ap.add_argument("--one", type=int, default=None)
     ap.add_argument("--method", default="tangent")
     ap.add_argument("--timeout", type=float, default=900.0)
+    ap.add_argument("--min-samples", type=int, default=0)
+    ap.add_argument("--out", default="viewpoints.json")
     a = ap.parse_args()
     if a.one is not None:
         print(json.dumps(one(a.one, a.method)))
@@ -185,6 +191,8 @@ def main() -> None:
     for n in [10_000, 30_000, 100_000, 300_000, 1_000_000]:
         if n > a.max_samples:
             break
+        if n < a.min_samples:
+            continue
         for method in ("tangent", "normal"):
             try:
                 p = subprocess.run([sys.executable, __file__, "--one", str(n), "--method",
@@ -201,7 +209,8 @@ def main() -> None:
             r = json.loads(p.stdout.strip().splitlines()[-1])
             rows.append(r)
             print(f"{r['samples']:8d} samples {method:7s} {r['wall_s']:8.2f} s "
-                  f"{r['samples_per_s']:9.0f}/s  peak {r['peak_rss_mb']:7.0f} MB  "
+                  f"{r['samples_per_s']:9.0f}/s  cpu {r['cpu_s']:8.1f} s "
+                  f"(load {r['load_avg_1min']})  peak {r['peak_rss_mb']:7.0f} MB  "
                   f"stages {r['timings_s']}  views {r['selected']} "
                   f"(bounds {r['lower_bound_views_k_cover']:.0f} k-cover, "
                   f"{r['lower_bound_views_issue']:.0f} issue formula)", flush=True)
@@ -211,8 +220,8 @@ def main() -> None:
            "python": platform.python_version(), "throughput": rows, "scenes": quality}
     res_dir = ROOT / "benchmarks" / "results"
     res_dir.mkdir(parents=True, exist_ok=True)
-    (res_dir / "viewpoints.json").write_text(json.dumps(out, indent=1) + "\n")
-    print(f"wrote {res_dir / 'viewpoints.json'}")
+    (res_dir / a.out).write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {res_dir / a.out}")
 
 
 if __name__ == "__main__":

@@ -170,7 +170,8 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
                        k_section: int, k_fit: int, min_points: int, parallel_deg: float,
                        straight_factor: float, bins: int = 24,
                        dense_normals: np.ndarray | None = None,
-                       sample_normals: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                       sample_normals: np.ndarray | None = None,
+                       progress=None) -> dict[str, np.ndarray]:
     """3-D shooting directions from a horizontal (yaw) and a vertical (pitch) section.
 
     The vertical section through P contains the vertical axis and the yaw direction
@@ -178,6 +179,7 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     horizontal section gives no yaw (flat roofs, eave undersides), vertical sections along x
     and along y are combined as the two slopes of a height field. Returns ``direction``
     (M, 3) unit, zero where undefined, ``yaw_case`` and ``pitch_case`` (:data:`CASES`).
+    ``progress(iterable, description, total)`` may wrap the section loop (a progress bar).
     With normals given, section points facing away from P's side (n·n_P < −0.5: the far face
     of a thin slab) are left out of T.
     """
@@ -209,7 +211,8 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
             for b in np.unique(b_yaw[has_yaw])]
     if len(noyaw):
         jobs += [(0, noyaw, "x"), (bins // 2, noyaw, "y")]
-    for b, ids, kind in jobs:
+    wrap = progress or (lambda it, desc, total: it)
+    for b, ids, kind in wrap(jobs, "vertical sections", len(jobs)):
         ang = np.pi * b / bins
         e = np.array([np.cos(ang), np.sin(ang), 0.0])
         q = np.array([-np.sin(ang), np.cos(ang), 0.0])

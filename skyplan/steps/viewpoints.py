@@ -158,7 +158,7 @@ def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
     res = tangent_directions(dense, P, vc.neighbor_radius_m, half, vc.section_points,
                              vc.line_fit_neighbors, vc.min_section_points, vc.parallel_deg,
                              vc.straight_radius_factor, dense_normals=dense_n,
-                             sample_normals=dense_n[idx])
+                             sample_normals=dense_n[idx], progress=track)
     u = res["direction"]
     stats["yaw_cases"] = {CASES[k]: int((res["yaw_case"] == k).sum()) for k in CASES}
     stats["pitch_cases"] = {CASES[k]: int((res["pitch_case"] == k).sum()) for k in CASES}
