@@ -3,7 +3,7 @@
 - ``surface.ply``: points sampled evenly by area on the mesh (about one per
   ``surface_spacing**2``), with the outward unit triangle normals; points on faces hidden
   inside another solid or under the ground (touching faces) are left out, as a scan would;
-- ``mesh.ply``: the mesh itself;
+- ``mesh.ply``: the mesh itself (only the ``sample_mask`` triangles when given);
 - ``occupancy.npz`` (:mod:`skyplan.formats.voxels`): occupied inside the closed solids, on
   the surface and below the ground plane; free elsewhere inside the grid; a one-voxel
   unknown border;
@@ -167,8 +167,9 @@ def write_perfect_voxels(ws: Workspace, solids: list[Mesh], ground_half: float |
     with atomic_path(ws.surface) as tmp:
         o3d.io.write_point_cloud(str(tmp.with_suffix(".ply")), pcd)
         tmp.with_suffix(".ply").replace(tmp)
+    seen = mesh if sample_mask is None else (mesh[0], tris)
     with atomic_path(ws.voxel_mesh) as tmp:
-        o3d.io.write_triangle_mesh(str(tmp.with_suffix(".ply")), _legacy(mesh))
+        o3d.io.write_triangle_mesh(str(tmp.with_suffix(".ply")), _legacy(seen))
         tmp.with_suffix(".ply").replace(tmp)
     write_voxel_map(ws.occupancy, vm)
     ws.write_manifest("fuse", cfg, ("planning", "fuse"), [],
@@ -178,12 +179,12 @@ def write_perfect_voxels(ws: Workspace, solids: list[Mesh], ground_half: float |
 
 def write_scene_voxels(ws: Workspace, name: str, cfg: SkyplanConfig | None = None) -> Mesh:
     """Perfect voxels of a built-in scene (``skyplan.scenes``), plus its ground truth."""
-    from skyplan.scenes import get_scene
+    from skyplan.scenes import get_scene, install_scene
 
     sc = get_scene(name)
     mesh = (np.asarray(sc.vertices, float), np.asarray(sc.triangles, np.int32))
     write_perfect_voxels(ws, [mesh], cfg=cfg, ground_z=0.0, sample_mask=sc.visible_mask())
-    write_gt(ws, mesh, sc.labels, list(sc.label_names))
+    install_scene(ws, sc)
     return mesh
 
 

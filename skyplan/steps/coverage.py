@@ -177,17 +177,18 @@ def _read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def heatmap(path, samples: dict[str, np.ndarray], title: str, k: int) -> None:
-    """PNG: top view and two side views of the samples coloured by valid-view count."""
+    """PNG: views from above, below, south and west of the samples coloured by view count."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     p, c = samples["points"], np.minimum(samples["count"], 2 * k)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 5))
-    for ax, (i, j, depth, name) in zip(axes, [(0, 1, 2, "top (x, y)"), (0, 2, 1, "south (x, z)"),
-                                              (1, 2, 0, "west (y, z)")], strict=True):
-        o = np.argsort(p[:, depth] * (1 if name.startswith("top") else -1))
+    fig, axes = plt.subplots(1, 4, figsize=(20, 5))
+    panels = [(0, 1, 2, 1, "from above (x, y)"), (0, 1, 2, -1, "from below (x, y)"),
+              (0, 2, 1, -1, "from the south (x, z)"), (1, 2, 0, -1, "from the west (y, z)")]
+    for ax, (i, j, depth, sgn, name) in zip(axes, panels, strict=True):
+        o = np.argsort(sgn * p[:, depth])                # nearest to the viewer drawn last
         sc = ax.scatter(p[o, i], p[o, j], c=c[o], s=2, cmap="viridis", vmin=0, vmax=2 * k)
         ax.set_aspect("equal")
         ax.set_title(name)

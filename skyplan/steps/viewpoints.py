@@ -58,6 +58,12 @@ def check_fuse_outputs(ws: Workspace) -> None:
         raise InputError("no fuse manifest: the voxel map is of unknown origin",
                          str(ws.manifest_path("fuse")), "rerun `skyplan fuse`")
     outs = man.get("outputs", {})
+    whole = ws.rel(ws.voxels_dir)
+    if whole in outs:                          # a manifest that records the folder as one
+        if outs[whole] != file_digest(ws.voxels_dir):
+            raise InputError("stale voxel map: WS/voxels differs from what `skyplan fuse` "
+                             "wrote", str(ws.voxels_dir), "rerun `skyplan fuse`")
+        return
     for p in (ws.surface, ws.voxel_mesh, ws.occupancy):
         rel = ws.rel(p)
         if rel not in outs or outs[rel] != file_digest(p):
