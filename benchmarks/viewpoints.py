@@ -215,11 +215,19 @@ def main() -> None:
                   f"(bounds {r['lower_bound_views_k_cover']:.0f} k-cover, "
                   f"{r['lower_bound_views_issue']:.0f} issue formula)", flush=True)
     quality = [] if a.skip_scenes else scenes()
-    out = {"machine": f"{platform.machine()} {os.cpu_count()} cores, "
-                      "shared with other jobs while measured",
-           "python": platform.python_version(), "throughput": rows, "scenes": quality}
     res_dir = ROOT / "benchmarks" / "results"
     res_dir.mkdir(parents=True, exist_ok=True)
+    # parts not run this time are kept from the previous results file
+    old = {}
+    if (res_dir / a.out).exists():
+        old = json.loads((res_dir / a.out).read_text())
+    out = {"machine": f"{platform.machine()} {os.cpu_count()} cores, "
+                      "shared with other jobs while measured",
+           "python": platform.python_version(),
+           "throughput": sorted({(r["target_samples"], r["method"]): r
+                                 for r in old.get("throughput", []) + rows}.values(),
+                                key=lambda r: (r["target_samples"], r["method"])),
+           "scenes": quality or old.get("scenes", [])}
     (res_dir / a.out).write_text(json.dumps(out, indent=1) + "\n")
     print(f"wrote {res_dir / a.out}")
 

@@ -18,6 +18,7 @@ from scipy.spatial import cKDTree
 # Area per pick of the maximal phase-grid Poisson-disk set on a plane, in units of rr**2.
 # Measured on 40 m x 40 m planes at random orientations (tests/test_viewpoints.py checks it).
 DENSITY_K = 1.48
+NEAR_PICKS = 8      # picks within rr looked at for a same-side conflict
 
 
 def disk_radius_for_spacing(spacing: float) -> float:
@@ -29,17 +30,17 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
                    normals: np.ndarray | None = None, max_rounds: int = 8) -> np.ndarray:
     """Indices of an even subset of ``points`` (N, 3): one pick per ``spacing**2`` of surface.
 
-    With ``normals``, distances are measured in (x, y, z, λ·n) with λ = rr/√2, so the two
-    faces of a thin wall or slab (normals 90° or more apart) do not suppress each other;
-    a cell then takes one pick per round until no candidate is left.
+    With ``normals``, two points conflict only when they are closer than rr *and* face the
+    same side (n_i·n_j > 0), so the two faces of a thin wall or slab (normals 90° or more
+    apart) do not suppress each other while a rounded edge is still sampled once; a cell
+    then takes one pick per round until no candidate is left.
     """
     pts = np.asarray(points, dtype=float)
     if len(pts) == 0:
         return np.zeros(0, dtype=np.int64)
     rr = disk_radius_for_spacing(spacing)
     cell = rr / np.sqrt(3.0)
-    feat = pts if normals is None else np.hstack([pts, np.asarray(normals, float)
-                                                  * (1.01 * rr / np.sqrt(2.0))])
+    nrm = None if normals is None else np.asarray(normals, float)
     rng = np.random.default_rng(seed)
     ijk = np.floor((pts - pts.min(axis=0)) / cell).astype(np.int64)
     dims = ijk.max(axis=0) + 1
@@ -49,6 +50,7 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
     alive = np.ones(len(pts), bool)            # neither picked nor within rr of a pick
     picked: list[np.ndarray] = []
     tree = None
+    pick_n = None
     phases = rng.permutation(27)
     for _ in range(max_rounds if normals is not None else 1):
         for ph in phases:
@@ -56,8 +58,14 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
             if len(cand) == 0:
                 continue
             if tree is not None:
-                d, _ = tree.query(feat[cand], k=1, distance_upper_bound=rr)
-                near = np.isfinite(d)
+                if nrm is None:
+                    d, _ = tree.query(pts[cand], k=1, distance_upper_bound=rr)
+                    near = np.isfinite(d)
+                else:
+                    d, j = tree.query(pts[cand], k=NEAR_PICKS, distance_upper_bound=rr)
+                    hit = np.isfinite(d)
+                    pn = pick_n[np.where(hit, j, 0)]
+                    near = np.any(hit & (np.einsum("nkc,nc->nk", pn, nrm[cand]) > 0), axis=1)
                 alive[cand[near]] = False
                 cand = cand[~near]
                 if len(cand) == 0:
@@ -66,7 +74,10 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
             new = cand[first]
             alive[new] = False
             picked.append(new)
-            tree = cKDTree(feat[np.concatenate(picked)])
+            allp = np.concatenate(picked)
+            tree = cKDTree(pts[allp])
+            if nrm is not None:
+                pick_n = nrm[allp]
         if not alive.any():
             break
     return np.sort(np.concatenate(picked)) if picked else np.zeros(0, dtype=np.int64)
