@@ -276,3 +276,49 @@ def test_camera_rotations_match_angles_module():
     R = camera_rotations(h, p)
     for i in range(4):
         assert np.allclose(R[i], camera_rotation(h[i], p[i]))
+
+
+# --- selection -----------------------------------------------------------------------------
+def test_greedy_multicover_meets_demand_and_is_near_optimal():
+    from itertools import combinations
+
+    from skyplan.geometry.multicover import greedy_multicover
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        V, S = 9, 14
+        pairs = np.unique(np.stack([rng.integers(0, V, 45), rng.integers(0, S, 45)], 1), axis=0)
+        v, s = pairs[:, 0], pairs[:, 1]
+        dem = np.minimum(np.bincount(s, minlength=S), 2)
+        sel = greedy_multicover(v, s, V, S, dem)
+        ch = np.zeros(V, bool)
+        ch[sel] = True
+        assert np.all(np.bincount(s[ch[v]], minlength=S) >= dem)
+        best = next(n for n in range(V + 1) for c in combinations(range(V), n)
+                    if np.all(np.bincount(s[np.isin(v, c)], minlength=S) >= dem))
+        assert len(sel) <= best + 2                 # greedy + pruning stays close to optimum
+
+
+def test_parallax_fix_adds_a_wider_view():
+    from skyplan.geometry.visibility import Pairs
+
+    # sample 0 seen by views 0, 1 (rays 1 deg apart) and view 2 (30 deg away)
+    def ray(deg):
+        a = math.radians(deg)
+        return [math.sin(a), 0.0, math.cos(a)]
+
+    obs = Pairs(view=np.array([0, 1, 2]), sample=np.array([0, 0, 0]),
+                range_m=np.ones(3), cos_inc=np.ones(3),
+                ray=np.array([ray(0), ray(1), ray(30)]))
+    sel, added = vp._parallax_fix(obs, np.array([0, 1]), 3, 1, 5.0)
+    assert added == 1 and sel.tolist() == [0, 1, 2]
+    sel, added = vp._parallax_fix(obs, np.array([0, 2]), 3, 1, 5.0)
+    assert added == 0 and sel.tolist() == [0, 2]
+
+
+def test_uncovered_samples_are_counted(pavilion):
+    m = pavilion[("sel", "tangent")].meta
+    assert m["primary_feasible"] + m["repaired"] + m["no_feasible_pose"] == m["samples"]
+    assert m["coverable_points"] + m["uncovered_points"] == m["cover_points"]
+    # the ground under the eave cannot be seen at <= 60 deg from 1.5 m clear air: reported
+    assert m["no_feasible_pose"] > 0 and m["uncovered_points"] > 0
