@@ -87,6 +87,9 @@ def test_coverage_cli_writes_report_and_heatmaps(tmp_path):
     labels = np.zeros(len(mesh[1]), np.int32)
     labels[:12] = 1
     vf.write_gt(ws, mesh, labels, ["ground", "building"])
+    p = run_cli("coverage", ws.root)                                 # no viewpoints yet
+    assert p.returncode != 0 and p.stderr.strip().startswith("error:")
+    assert "\n" not in p.stderr.strip() and not ws.coverage_dir.exists()
     assert run_cli("viewpoints", ws.root).returncode == 0
     p = run_cli("coverage", ws.root)
     assert p.returncode == 0, p.stderr

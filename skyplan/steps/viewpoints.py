@@ -83,9 +83,12 @@ def read_surface(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     if not pcd.has_normals():
         raise InputError("fused surface has no normals", str(ws.surface), "rerun `skyplan fuse`")
     nrm = np.asarray(pcd.normals, dtype=float)
-    nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-12)[:, None]
-    ok = np.all(np.isfinite(pts), axis=1) & np.all(np.isfinite(nrm), axis=1)
-    return pts[ok], nrm[ok]
+    length = np.linalg.norm(nrm, axis=1)
+    ok = np.all(np.isfinite(pts), axis=1) & np.isfinite(length) & (length > 0.5)
+    if not ok.any():
+        raise InputError("fused surface has no usable point (non-finite or zero normals)",
+                         str(ws.surface), "rerun `skyplan fuse`")
+    return pts[ok], nrm[ok] / length[ok, None]
 
 
 def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
