@@ -98,7 +98,36 @@ fuse:
   border_voxels: 2
   max_grid_voxels: 300000000
 viewpoints:
+  max_distance_m: 30.0
   neighbor_radius_m: 1.0
+  section_thickness_m: 0.0
+  section_points: 24
+  line_fit_neighbors: 6
+  min_section_points: 5
+  parallel_deg: 2.0
+  straight_radius_factor: 25.0
+  tangent_side_check: true
+  repair_cone_deg:
+  - 10.0
+  - 20.0
+  - 35.0
+  - 50.0
+  - 60.0
+  repair_azimuths: 8
+  repair_distance_factors:
+  - 1.0
+  - 0.8
+  - 1.25
+  - 0.6
+  - 0.4
+  pool_cone_deg: 20.0
+  pool_cone_views: 4
+  cover_density: 2
+  selection: multicover
+  min_parallax_deg: 5.0
+  occlusion_tol_m: 0.0
+  coverage_samples: 20000
+  reconstructability_dmax_factor: 0.0
 routing:
   endurance_scale: 2.4
   allocation: compact
