@@ -46,8 +46,8 @@ def _scene(ws: Workspace) -> tuple[str, tuple[float, float, float], float]:
 
         scene = get_scene("sculpture")
         install_scene(ws, scene, seed=3)
-        v = scene.vertices[np.unique(scene.triangles[scene.labels != scene.label_names.index(
-            "ground")])] if "ground" in scene.label_names else scene.vertices
+        skip = [scene.label_names.index(n) for n in ("ground", "base") if n in scene.label_names]
+        v = scene.vertices[np.unique(scene.triangles[~np.isin(scene.labels, skip)])]
         lo, hi = v.min(0), v.max(0)
         c = (lo + hi) / 2
         r = float(np.linalg.norm(hi[:2] - lo[:2])) * 0.5 + 2.5

@@ -245,7 +245,10 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
         _match(pycolmap, db_path, matching, opts)
         timings["matching_s"] = time.time() - t
         with pycolmap.Database.open(db_path) as db:
-            verified_pairs = int(db.num_verified_image_pairs())
+            _, inliers = db.read_two_view_geometry_num_inliers()
+            # pairs that passed geometric verification (COLMAP also stores failed ones)
+            verified_pairs = int(np.sum(np.asarray(inliers) >=
+                                        opts["verification"].min_num_inliers))
         info(f"  matching: {verified_pairs} verified image pairs ({timings['matching_s']:.1f} s)")
         t = time.time()
         out = tmp / "mapper"
