@@ -13,6 +13,7 @@ patch-match stereo + fusion only when pycolmap has CUDA, else the sparse points 
 
 from __future__ import annotations
 
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -276,14 +277,15 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
             dense_note = ("pycolmap has no CUDA: dense MVS (patch-match) skipped, points.ply "
                           "is the sparse SfM model")
         else:
-            dense = _dense(pycolmap, model_dir, folder, tmp / "dense", points_path)
-            dense_note = "dense patch-match stereo + fusion" if dense else \
-                "dense fusion produced no points: points.ply is the sparse model"
+            try:
+                dense = _dense(pycolmap, model_dir, folder, tmp / "dense", points_path)
+                dense_note = "dense patch-match stereo + fusion" if dense else \
+                    "dense fusion produced no points: points.ply is the sparse model"
+            except Exception as err:  # a CUDA/runtime failure: keep the sparse result
+                dense_note = f"dense MVS failed ({err}): points.ply is the sparse model"
         if not dense:
             rec.export_PLY(points_path)
         timings["dense_s"] = time.time() - t
-        import shutil
-
         shutil.rmtree(out, ignore_errors=True)
         reg_names = sorted(rec.images[i].name for i in rec.reg_image_ids())
         report = {
@@ -413,7 +415,5 @@ def _dense(pycolmap: Any, model_dir: Path, images: Path, work: Path, points_path
     fused = pycolmap.stereo_fusion(points_path, work, output_type="PLY")
     info(f"dense fusion: {fused.num_points3D()} points")
     ok = points_path.exists() and fused.num_points3D() > 0
-    import shutil
-
     shutil.rmtree(work, ignore_errors=True)
     return ok
