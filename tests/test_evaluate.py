@@ -131,6 +131,9 @@ def test_fpfh_ransac_recovers_large_offset_when_not_georegistered(tmp_path):
 
 def test_per_region_completeness_and_cli(tmp_path):
     ws, _ = _workspace(tmp_path, np.eye(4), georegistered=True, drop_label=0)  # no ground
+    write_json(ws.coverage_dir / "report.json", {"surfaces": {"gt": {
+        "frac_ge1": 0.9, "frac_ge3": 0.8, "frac_h_ge3": 0.7,
+        "per_region": {"facade": {"frac_ge1": 0.95, "frac_ge3": 0.85}}}}})
     proc = run_cli("evaluate", ws.root)
     assert proc.returncode == 0, proc.stderr
     rep = json.loads(ws.eval_report.read_text())
@@ -138,6 +141,9 @@ def test_per_region_completeness_and_cli(tmp_path):
     assert pr["ground"]["completeness"] < 0.1
     assert pr["facade"]["completeness"] > 0.95 and pr["roof"]["completeness"] > 0.95
     assert pr["facade"]["error_median_m"] < rep["tau_m"]
+    # the predicted coverage sits beside the measured completeness
+    assert pr["facade"]["predicted_frac_ge3"] == 0.85 and "predicted_frac_ge3" not in pr["roof"]
+    assert rep["predicted_coverage"] == {"frac_ge1": 0.9, "frac_ge3": 0.8, "frac_h_ge3": 0.7}
     assert ws.eval_histogram.exists()
     # missing ground truth: one line, non-zero exit, no eval output
     ws.gt_mesh.unlink()

@@ -152,3 +152,26 @@ def test_reconstruct_bad_inputs(tmp_path):
     _one_line_failure(run_cli("reconstruct", ws.root, "--images", flat),
                       "only 0 of 6 images registered", "texture")
     assert not ws.sfm_dir.exists()  # no partial output from any failure
+
+
+def test_matching_rule_and_colmap_options():
+    from skyplan.config import SkyplanConfig
+    from skyplan.errors import InputError
+    from skyplan.steps.reconstruct import choose_matching, colmap_options
+
+    cfg = SkyplanConfig()
+    assert choose_matching(cfg, 60, True) == "exhaustive"
+    assert choose_matching(cfg, 61, True) == "spatial"
+    assert choose_matching(cfg, 61, False) == "sequential"
+    cfg.reconstruct.matching = "spatial"
+    with pytest.raises(InputError, match="positions"):
+        choose_matching(cfg, 10, False)
+    cfg.reconstruct.matching = "sequential"
+    assert choose_matching(cfg, 10, True) == "sequential"
+    cfg.seed = 11
+    o = colmap_options(cfg, 40)
+    assert o["extraction"].num_threads == 2 and o["matching"].num_threads == 2
+    assert o["incremental"].random_seed == 11 and o["incremental"].mapper.random_seed == 11
+    assert o["global"].random_seed == 11 and o["verification"].ransac.random_seed == 11
+    assert o["spatial"].max_num_neighbors == cfg.reconstruct.spatial_neighbors
+    assert o["sequential"].overlap == cfg.reconstruct.sequential_overlap
