@@ -151,6 +151,13 @@ def test_reconstruct_bad_inputs(tmp_path):
             flat / f"{i}.jpg")
     _one_line_failure(run_cli("reconstruct", ws.root, "--images", flat),
                       "only 0 of 6 images registered", "texture")
+    noise = tmp_path / "noise"
+    noise.mkdir()
+    for i in range(6):  # textured but unrelated photos: features, no overlap
+        arr = rng.integers(0, 255, (160, 240, 3), dtype=np.uint8).repeat(2, 0).repeat(2, 1)
+        Image.fromarray(arr).save(noise / f"{i}.jpg")
+    _one_line_failure(run_cli("reconstruct", ws.root, "--images", noise),
+                      "of 6 images registered", "overlap")
     assert not ws.sfm_dir.exists()  # no partial output from any failure
 
 
