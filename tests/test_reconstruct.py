@@ -154,7 +154,7 @@ def test_reconstruct_bad_inputs(tmp_path):
     noise = tmp_path / "noise"
     noise.mkdir()
     for i in range(6):  # textured but unrelated photos: features, no overlap
-        arr = rng.integers(0, 255, (160, 240, 3), dtype=np.uint8).repeat(2, 0).repeat(2, 1)
+        arr = rng.integers(0, 255, (60, 90, 3), dtype=np.uint8).repeat(2, 0).repeat(2, 1)
         Image.fromarray(arr).save(noise / f"{i}.jpg")
     _one_line_failure(run_cli("reconstruct", ws.root, "--images", noise),
                       "of 6 images registered", "overlap")
