@@ -97,7 +97,7 @@ def albedo(points: np.ndarray, seed: int, footprint_m: np.ndarray | float | None
     wavelength is under two footprints fade out (anti-aliasing). Chunks of points run on
     ``threads`` threads (numpy releases the GIL); the result does not depend on either.
     """
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    pts = np.asarray(points).reshape(-1, 3)  # float32 or float64; chunks go to float32
     n_oct = max(_N_HUE + 1, int(np.ceil(np.log2(coarsest_m / finest_m))) + 1)
     rot, offset, salts, colour = _octave_params(seed, n_oct)
     wavelengths = coarsest_m / 2.0 ** np.arange(n_oct)
