@@ -62,6 +62,16 @@ class Step:
 # The chain, in order. Only steps that exist are listed.
 STEPS: list[Step] = [
     Step("scan", "skyplan.steps.scan", needs_gt=True, alternatives=("import-depth",)),
+    Step("fuse", "skyplan.steps.fuse"),
+    Step("viewpoints", "skyplan.steps.viewpoints", alternatives=("baseline",)),
+    Step("coverage", "skyplan.steps.coverage"),
+    Step("assign", "skyplan.steps.assign"),
+    Step("route", "skyplan.steps.route"),
+    Step("validate", "skyplan.steps.validate"),
+    Step("export-missions", "skyplan.steps.export_missions"),
+    Step("capture", "skyplan.steps.capture", needs_gt=True),
+    Step("reconstruct", "skyplan.steps.reconstruct"),
+    Step("evaluate", "skyplan.steps.evaluate", needs_gt=True),
 ]
 
 

@@ -8,6 +8,8 @@ import typer
 
 from skyplan.ui import console, err_console, info
 
+ORDER = 45
+
 ORDER = 80  # after the chain's steps, before run/demo
 
 

@@ -8,6 +8,8 @@ import typer
 
 from skyplan.ui import info
 
+ORDER = 30
+
 
 def register(app: typer.Typer) -> None:
     @app.command()

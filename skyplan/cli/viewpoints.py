@@ -11,6 +11,7 @@ from skyplan.ui import info
 ORDER = 40
 
 
+
 def register(app: typer.Typer) -> None:
     @app.command()
     def viewpoints(
