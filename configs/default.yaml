@@ -98,18 +98,131 @@ fuse:
   border_voxels: 2
   max_grid_voxels: 300000000
 viewpoints:
+  max_distance_m: 30.0
   neighbor_radius_m: 1.0
+  section_thickness_m: 0.0
+  section_points: 24
+  line_fit_neighbors: 6
+  min_section_points: 5
+  parallel_deg: 2.0
+  straight_radius_factor: 25.0
+  tangent_side_check: true
+  repair_cone_deg:
+  - 10.0
+  - 20.0
+  - 35.0
+  - 50.0
+  - 60.0
+  repair_azimuths: 8
+  repair_distance_factors:
+  - 1.0
+  - 0.8
+  - 1.25
+  - 0.6
+  - 0.4
+  pool_cone_deg: 20.0
+  pool_cone_views: 4
+  cover_density: 2
+  selection: multicover
+  min_parallax_deg: 5.0
+  occlusion_tol_m: 0.0
+  coverage_samples: 20000
+  reconstructability_dmax_factor: 0.0
 routing:
   endurance_scale: 2.4
+  allocation: compact
+  capacity_slack: 0.1
+  compact_iters: 8
+  rebalance_iters: 6
+  mass_neighbours: 2
+  estimate_lkh_max: 2000
+  tsp_max_trials: 100
+  tsp_runs: 1
+  tsp_matrix_max: 2500
+  lazy_iters: 8
+  path_stride_voxels: 2
+  path_max_nodes: 1000000
+  check_step_m: 0.0
+  takeoff_height_m: 6.0
+  battery_swap_s: 120.0
 export:
+  formats:
+  - dji-wpml
+  - qgc-plan
+  - mavlink-wpl
+  - litchi-csv
+  - kml
+  - geojson
+  height_mode: relative
+  geoid_undulation_m: null
+  speed_mps: null
+  transitional_speed_mps: 5.0
+  finish: auto
+  takeoff_climb_m: 3.0
+  airport_tolerance_m: 1.0
+  rc_lost_action: goBack
   wpml_version: 1.0.6
+  dji_drone_enum: 89
+  dji_drone_sub_enum: 0
+  dji_payload_enum: 50
+  dji_payload_position: 0
+  dji_max_waypoints: 99
+  litchi_max_waypoints: 99
+  mavlink_max_waypoints: 1000
+  dji_min_spacing_m: 0.5
+  litchi_min_spacing_m: 0.5
+  mavlink_min_spacing_m: 0.0
+  mavlink_firmware: px4
 capture:
   scale: 0.125
   jpeg_quality: 92
+  supersample: 1
+  sun_azimuth_deg: 135.0
+  sun_elevation_deg: 50.0
+  ambient: 0.35
+  sky_rgb:
+  - 0.62
+  - 0.74
+  - 0.9
+  make: skyplan
+  start_time_utc: '2026-01-01T10:00:00'
 reconstruct:
   mapper: incremental
+  matching: auto
+  exhaustive_max_images: 60
+  spatial_neighbors: 30
+  sequential_overlap: 10
+  max_num_features: 8192
+  max_image_size: -1
+  camera_model: SIMPLE_RADIAL
+  refine_intrinsics: true
+  num_threads: 2
+  min_registered_frac: 0.5
+  min_registered: 3
+  georegister_max_error_m: 1.0
+  dense: auto
+  geo_max_offset_km: 50.0
 evaluate:
   voxel_m: 0.1
   threshold_m: 0.1
+  gt_samples_per_voxel: 8.0
+  max_gt_samples: 3000000
+  icp_max_distance_m: 0.0
+  icp_max_iterations: 50
+  fpfh_radius_voxels: 5.0
+  ransac_iterations: 100000
+  histogram_bins: 50
+  exclude_regions:
+  - base
+  histogram_max_m: 0.0
 baseline:
+  geometry: auto
+  margin_m: 3.0
+  grid_angle_deg: null
+  ground_threshold_m: 0.3
   oblique_tilt_deg: 45.0
+  double_grid_tilt_deg: 20.0
+  orbit_radii_m: []
+  orbit_heights_m: []
+  orbit_angle_step_deg: 10.0
+  orbit_target_height_m: null
