@@ -87,6 +87,7 @@ fuse:
   min_incidence_weight: 0.1
   normal_window_px: 5
   weight_threshold: 0.05
+  occupied_margin_voxels: 0.5
   carve_stride_px: 2
   carve_step_voxels: 0.5
   surface_margin_voxels: 1.0

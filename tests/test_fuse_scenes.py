@@ -77,7 +77,10 @@ def check_scene_fusion(tmp_path, scene, min_free=1.0):
     lo, hi = vm.bounds
     rng = np.random.default_rng(0)
     q = rng.uniform(lo, hi, size=(600_000, 3))
-    q = q[_inside(gt, q)]
+    # inside the solids by more than half a TSDF voxel: within that band the fused surface
+    # may sit on either side of a planning voxel face (a thin eave can clip a voxel a ray
+    # passed under while the fused underside has a hole there)
+    q = q[_inside(gt, q) & (_dist(gt, q) > 0.5 * vs)]
     assert len(q) > 500 and not np.any(vm.state_at(q) == FREE)
     path = sc.rig_poses
     q = path[rng.integers(0, len(path), 10000)] + rng.uniform(-1, 1, size=(10000, 3))

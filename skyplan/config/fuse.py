@@ -36,6 +36,11 @@ class FuseConfig(Section):
         0.05, ge=0, description="minimum accumulated weight of a TSDF voxel for the surface "
         "and mesh extraction",
     )
+    occupied_margin_voxels: float = Field(
+        0.5, ge=0, description="a planning voxel is occupied when a fused surface sample comes "
+        "within this many TSDF voxels of it (the fused surface's error; capped below half a "
+        "planning voxel)",
+    )
     carve_stride_px: int = Field(
         2, ge=1, le=16, description="every n-th pixel (both axes) casts a carving ray"
     )

@@ -1,6 +1,7 @@
 """Three-state planning grid from depth rays: occupied surface, carved free space, unknown rest.
 
-- occupied: voxels that contain a sample of the fused surface;
+- occupied: voxels that contain a sample of the fused surface, or come within a small margin
+  of one (the fused surface's own error);
 - weak: voxels that contain only surface below the extraction weight (far, noisy, grazing
   observations) or observed TSDF voxels behind a surface (tsdf < 0): they stop carving like
   occupied ones but stay unknown, never free;
@@ -55,10 +56,21 @@ class OccupancyGrid:
         flat = (idx[..., 0] * n[1] + idx[..., 1]) * n[2] + idx[..., 2]
         return flat, inside
 
-    def mark_occupied(self, points: np.ndarray, weak: bool = False) -> None:
-        """Mark the voxels containing ``points`` occupied (or ``weak``: blocking, not free)."""
-        flat, inside = self.flat_index(points)
-        (self.weak if weak else self.occupied).reshape(-1)[flat[inside]] = True
+    def mark_occupied(self, points: np.ndarray, weak: bool = False, margin: float = 0.0
+                      ) -> None:
+        """Mark the voxels within ``margin`` of ``points`` occupied (``weak``: blocking only).
+
+        ``margin`` (< half a voxel) absorbs the fused surface's own error: a voxel that the
+        true surface only clips is marked even if the fused points fall just outside it.
+        """
+        target = (self.weak if weak else self.occupied).reshape(-1)
+        pts = np.asarray(points, float)
+        m = min(float(margin), 0.49 * self.voxel_size)
+        offsets = (np.array(np.meshgrid([-m, m], [-m, m], [-m, m])).reshape(3, -1).T
+                   if m > 0 else np.zeros((1, 3)))
+        for off in offsets:  # the corners of the margin cube reach every voxel it touches
+            flat, inside = self.flat_index(pts + off)
+            target[flat[inside]] = True
         self._blocker = self._blocker_wide = None
 
     def prepare(self) -> None:

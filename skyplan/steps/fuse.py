@@ -214,9 +214,10 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
             f"({fu.max_grid_voxels})", "config planning.occupancy_voxel_m",
             "use a coarser planning.occupancy_voxel_m, a shorter fuse.no_return_carve_m, "
             "or raise fuse.max_grid_voxels")
-    grid.mark_occupied(surface_pts)
+    tol = fu.occupied_margin_voxels * pl.voxel_size_m
+    grid.mark_occupied(surface_pts, margin=tol)
     if weak_pts is not None and len(weak_pts):
-        grid.mark_occupied(weak_pts, weak=True)
+        grid.mark_occupied(weak_pts, weak=True, margin=tol)
     step = fu.carve_step_voxels * ovs
     grid.prepare()
 
