@@ -143,6 +143,19 @@ def default_threads() -> int:
     return max(1, n or (os.cpu_count() or 1))
 
 
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def shared_pool(n: int) -> ThreadPoolExecutor:
+    """One process-wide pool per thread count (grids come and go; their threads need not).
+
+    Work on it must not wait on the pool itself (nothing here nests).
+    """
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(n, thread_name_prefix="skyplan-tsdf")
+    return _POOLS[n]
+
+
 class WeightedTSDF:
     """A TSDF ``VoxelBlockGrid`` (attributes ``tsdf``, ``weight``, float32) on the CPU."""
 
@@ -167,7 +180,7 @@ class WeightedTSDF:
         # numpy releases the GIL in its loops: chunks of blocks run on a small thread pool
         self.chunk_blocks = max(1, int(chunk_blocks))
         n = threads or default_threads()
-        self._pool = ThreadPoolExecutor(n) if n > 1 else None
+        self._pool = shared_pool(n) if n > 1 else None
 
     # integration ------------------------------------------------------------------------
     def _blocks(self, depth: np.ndarray, K: np.ndarray, cam_T_world: np.ndarray):

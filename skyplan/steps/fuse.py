@@ -11,7 +11,6 @@ Reads ``WS/scan/`` and writes, all at once (a failure leaves the previous ``WS/v
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,6 +36,7 @@ from skyplan.geometry.tsdf import (
     default_threads,
     incidence_cosine,
     observation_weights,
+    shared_pool,
 )
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
@@ -230,8 +230,7 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
     # frames on a few threads (numpy releases the GIL); they only ever set voxels to True
     threads = default_threads()
     if threads > 1:
-        with ThreadPoolExecutor(threads) as pool:
-            list(pool.map(carve_frame, spans))
+        list(shared_pool(threads).map(carve_frame, spans))
     else:
         for span in spans:
             carve_frame(span)
