@@ -82,8 +82,7 @@ class Rig:
 
     @property
     def K(self) -> np.ndarray:
-        f = self.res / 2.0
-        c = (self.res - 1) / 2.0
+        f = c = self.res / 2.0
         return np.array([[f, 0, c], [0, f, c], [0, 0, 1.0]])
 
 
@@ -94,9 +93,10 @@ def raycaster(mesh: o3d.geometry.TriangleMesh) -> o3d.t.geometry.RaycastingScene
 
 
 def render_depth(sc, K, T, w, h) -> np.ndarray:
-    """Exact z-depth (m, inf = no hit) through pixel centres (integer coordinates)."""
+    """Exact z-depth (m, inf = no hit) through pixel centres (u + 0.5, v + 0.5)."""
     u, v = np.meshgrid(np.arange(w), np.arange(h))
-    dc = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
+    uc, vc = u + 0.5, v + 0.5  # pixel (u, v) covers [u, u+1): its ray through the centre
+    dc = np.stack([(uc - K[0, 2]) / K[0, 0], (vc - K[1, 2]) / K[1, 1], np.ones_like(uc)], -1)
     dw = dc.reshape(-1, 3) @ T[:3, :3].T
     rays = np.concatenate([np.broadcast_to(T[:3, 3], dw.shape), dw], 1).astype(np.float32)
     t = sc.cast_rays(o3c.Tensor(rays))["t_hit"].numpy().reshape(h, w)
@@ -160,7 +160,7 @@ def visible_samples(mesh, scan: ScanSet, n: int = 20000, seed: int = 0, max_rang
         with np.errstate(divide="ignore", invalid="ignore"):
             u = f.K[0, 0] * pc[:, 0] / z + f.K[0, 2]
             v = f.K[1, 1] * pc[:, 1] / z + f.K[1, 2]
-        inview = (z > 0.05) & (u >= 0) & (u <= f.width - 1) & (v >= 0) & (v <= f.height - 1)
+        inview = (z > 0.05) & (u >= 0) & (u < f.width) & (v >= 0) & (v < f.height)
         d_all = T[:3, 3] - pts
         dist_all = np.linalg.norm(d_all, axis=1)
         inview &= (dist_all <= max_range)

@@ -177,8 +177,8 @@ def test_weights_fall_with_depth_and_incidence():
     # a plane tilted 50 degrees about the camera's x axis (normal n): cos = |n.r| / |r|
     ang = np.radians(50)
     n = np.array([0.0, np.sin(ang), -np.cos(ang)])
-    yv = (np.arange(32)[:, None] - K[1, 2]) / K[1, 1]
-    xv = (np.arange(32)[None, :] - K[0, 2]) / K[0, 0]
+    yv = (np.arange(32)[:, None] + 0.5 - K[1, 2]) / K[1, 1]  # pixel centres
+    xv = (np.arange(32)[None, :] + 0.5 - K[0, 2]) / K[0, 0]
     z = -3.0 * np.cos(ang) / (n[1] * yv + n[2]) * np.ones((1, 32))
     cos = incidence_cosine(z.astype(np.float32), K, 3)
     r = np.stack([np.broadcast_to(xv, (32, 32)), np.broadcast_to(yv, (32, 32)),

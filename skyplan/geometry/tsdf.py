@@ -90,8 +90,7 @@ def incidence_cosine(depth: np.ndarray, K: np.ndarray, window: int = 5,
         dm = np.where(cnt == n * n, blk.sum(axis=(1, 3)) / np.float32(n * n), np.float32(0.0))
         Kd = np.array(K, float)
         Kd[:2] /= n
-        Kd[0, 2] = (K[0, 2] + 0.5) / n - 0.5
-        Kd[1, 2] = (K[1, 2] + 0.5) / n - 0.5
+        Kd[:2, 2] = K[:2, 2] / n  # pixel (u, v) covers [u, u+1): block i covers [n i, n i + n)
         small = incidence_cosine(dm.astype(np.float32), Kd, max(1, window // n + 1))
         full = np.zeros_like(d)
         full[:hc, :wc] = np.repeat(np.repeat(small, n, axis=0), n, axis=1)
@@ -101,8 +100,8 @@ def incidence_cosine(depth: np.ndarray, K: np.ndarray, window: int = 5,
     h, w = d.shape
     fx, fy, cx, cy = (np.float32(K[0, 0]), np.float32(K[1, 1]), np.float32(K[0, 2]),
                       np.float32(K[1, 2]))
-    rx = ((np.arange(w, dtype=np.float32) - cx) / fx)[None, :]
-    ry = ((np.arange(h, dtype=np.float32) - cy) / fy)[:, None]
+    rx = ((np.arange(w, dtype=np.float32) + np.float32(0.5) - cx) / fx)[None, :]  # centres
+    ry = ((np.arange(h, dtype=np.float32) + np.float32(0.5) - cy) / fy)[:, None]
     zu = _one_sided_gradient(z, valid, 1)
     zv = _one_sided_gradient(z, valid, 0)
     usable = valid & (np.abs(zu) < _BIG) & (np.abs(zv) < _BIG)
@@ -198,7 +197,8 @@ class WeightedTSDF:
         """Blocks within the truncation distance of every valid pixel (for sparse frames)."""
         v, u = np.nonzero((depth > 0) & (depth <= self.depth_max))
         z = depth[v, u].astype(float)
-        pc = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=1)
+        pc = np.stack([(u + 0.5 - K[0, 2]) / K[0, 0] * z, (v + 0.5 - K[1, 2]) / K[1, 1] * z, z],
+                      axis=1)
         world_T_cam = np.linalg.inv(cam_T_world)
         pw = pc @ world_T_cam[:3, :3].T + world_T_cam[:3, 3]
         corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
@@ -258,11 +258,12 @@ class WeightedTSDF:
         u *= iz
         v = (bo[:, 1:2] + loc[None, :, 1]).ravel()
         v *= iz
-        # pixel centres on integers: padded index floor(x + 1.5) = round(x) + 1, x >= -1
+        # pixel (u, v) covers [u, u+1) (Open3D's and the scan's convention): padded index
+        # floor(x) + 1 = int(x + 1) for x >= -1
         np.clip(u, -1.0, w, out=u)
         np.clip(v, -1.0, h, out=v)
-        u += np.float32(1.5)
-        v += np.float32(1.5)
+        u += np.float32(1.0)
+        v += np.float32(1.0)
         lin = v.astype(np.int32)
         lin *= w + 2
         lin += u.astype(np.int32)

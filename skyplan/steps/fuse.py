@@ -163,7 +163,7 @@ def _check_pixels(stats: dict, scan: ScanSet, dmax: float) -> None:
 def _rays(cf: _CarveFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unit world directions of a carve frame's pixels and the length of the pixel ray per z."""
     K = cf.K
-    dc = np.stack([(cf.u - K[0, 2]) / K[0, 0], (cf.v - K[1, 2]) / K[1, 1],
+    dc = np.stack([(cf.u + 0.5 - K[0, 2]) / K[0, 0], (cf.v + 0.5 - K[1, 2]) / K[1, 1],
                    np.ones(len(cf.u))], axis=1)
     scale = np.linalg.norm(dc, axis=1)
     dw = (dc / scale[:, None]) @ cf.T[:3, :3].T
