@@ -305,6 +305,33 @@ def test_config_fields_validated():
         SkyplanConfig.model_validate({"fuse": {"weighting": "magic"}})
 
 
+def test_unit_weight_kernel_matches_open3d_integrate():
+    """With weights 1 the custom kernel is Open3D's own integration (same pixel convention)."""
+    mesh = box_mesh()
+    rig = Rig(res=48)
+    from tests.synthetic_scan import render_depth
+    T = np.eye(4)
+    T[:3, :3] = rig.rotations[1]
+    T[:3, 3] = ring_positions(n=4)[3]
+    z = render_depth(raycaster(mesh), rig.K, T, 48, 48).astype(np.float32)
+    z[~np.isfinite(z)] = 0
+    grids = []
+    for weight in (None, np.ones_like(z)):
+        t = WeightedTSDF(0.1, 4.0, 8, 1000, 15.0)
+        t.integrate(z, rig.K, T, weight)
+        hm = t.vbg.hashmap()
+        buf = hm.active_buf_indices().numpy()
+        buf = buf[np.lexsort(hm.key_tensor().numpy()[buf].T)]
+        grids.append((t.vbg.attribute("tsdf").numpy().reshape(-1, 512)[buf],
+                      t.vbg.attribute("weight").numpy().reshape(-1, 512)[buf]))
+    (t_o3d, w_o3d), (t_own, w_own) = grids
+    both = (w_o3d > 0) & (w_own > 0)
+    assert both.sum() > 0.99 * (w_o3d > 0).sum() > 1000
+    # identical but where float rounding puts a projection on the other side of a pixel edge
+    # (this axis-aligned scene puts many voxels exactly on pixel edges)
+    assert np.mean(np.abs(t_o3d - t_own)[both] < 1e-4) > 0.99
+
+
 def test_threaded_kernel_is_deterministic():
     """Chunks of blocks on several threads give bit-identical TSDF to one thread."""
     mesh = box_mesh()
