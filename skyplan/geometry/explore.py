@@ -140,9 +140,13 @@ def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanCo
     for z in heights:
         add(np.column_stack([ring_xy, np.full(len(ring_xy), z)]), "ring")
     z_over = min(top + d, z_cap)
+    # the top outer ring flies at the photo stand-off above the roof, so the sky where the
+    # planned cameras (and survey-altitude baselines) will fly gets observed as free space
+    d_photo = cfg.camera.distance_for_gsd(cfg.planning.gsd_m)
+    z_high = min(max(z_over, top + d_photo + dr.safety_distance_m), z_cap)
     if sc.outer_rings > 0 and sc.outer_offset_m > d:
         outer_xy = rounded_rectangle(lo[:2], hi[:2], sc.outer_offset_m, 2 * spacing)
-        for z in np.linspace(z_over, max(z_low, 0.5 * top), sc.outer_rings):
+        for z in np.linspace(z_high, max(z_low, 0.5 * top), sc.outer_rings):
             add(np.column_stack([outer_xy, np.full(len(outer_xy), z)]), "outer")
     if sc.overhead and z_over >= top + target:  # (not when max altitude is below the roof)
         lane = max(d, spacing)
