@@ -22,13 +22,13 @@ def register(app: typer.Typer) -> None:
 
         ws = Workspace(workspace)
         r = step.run(ws)
-        lo = ", ".join(f"{x:.2f}" for x in r.bounds_min)
-        hi = ", ".join(f"{x:.2f}" for x in r.bounds_max)
+        lo = ", ".join(f"{x:.1f}" for x in r.bounds_min)
+        hi = ", ".join(f"{x:.1f}" for x in r.bounds_max)
         info(f"fused {r.frames} frames ({r.valid_pixels} depth pixels) into "
              f"{r.tsdf_voxels} TSDF voxels in {r.tsdf_blocks} blocks")
         info(f"surface: {r.surface_points} points, mesh {r.mesh_triangles} triangles, "
              f"{r.surface_area_m2:.1f} m2")
-        info(f"occupancy grid {'x'.join(map(str, r.grid_shape))} voxels, [{lo}] .. [{hi}] m")
+        info(f"grid {'x'.join(map(str, r.grid_shape))} voxels over [{lo}] .. [{hi}] m")
         info(f"grid: {r.unknown_fraction:.1%} unknown, {r.free_fraction:.1%} free, "
              f"{r.occupied_fraction:.2%} occupied")
         info(f"wrote {ws.rel(ws.voxels_dir)}/: " + ", ".join(p.name for p in r.outputs))
