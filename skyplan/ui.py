@@ -27,7 +27,7 @@ def is_quiet() -> bool:
 def info(msg: str) -> None:
     """A line of normal output (suppressed by --quiet)."""
     if not _state["quiet"]:
-        console.print(msg)
+        console.print(msg, soft_wrap=True)
 
 
 def track(items: Iterable[T], description: str, total: int | None = None) -> Iterator[T]:
