@@ -81,6 +81,23 @@ scan:
   max_poses: 3000
 fuse:
   block_resolution: 8
+  block_count: 20000
+  weighting: stereo
+  noise_floor_voxels: 0.5
+  min_incidence_weight: 0.1
+  normal_window_px: 5
+  weight_threshold: 0.05
+  occupied_margin_voxels: 0.5
+  carve_stride_px: 2
+  carve_step_voxels: 0.5
+  surface_margin_voxels: 1.0
+  carve_sigma: 3.0
+  no_return_carve_m: null
+  zero_is_no_return: false
+  no_return_erode_px: 2
+  occupancy_weight_threshold: 1.0e-06
+  border_voxels: 2
+  max_grid_voxels: 300000000
 viewpoints:
   max_distance_m: 30.0
   neighbor_radius_m: 1.0
@@ -114,16 +131,91 @@ viewpoints:
   reconstructability_dmax_factor: 0.0
 routing:
   endurance_scale: 2.4
+  allocation: compact
+  capacity_slack: 0.1
+  compact_iters: 8
+  rebalance_iters: 6
+  mass_neighbours: 2
+  estimate_lkh_max: 2000
+  tsp_max_trials: 100
+  tsp_runs: 1
+  tsp_matrix_max: 2500
+  lazy_iters: 8
+  path_stride_voxels: 2
+  path_max_nodes: 1000000
+  check_step_m: 0.0
+  takeoff_height_m: 6.0
+  battery_swap_s: 120.0
 export:
+  formats:
+  - dji-wpml
+  - qgc-plan
+  - mavlink-wpl
+  - litchi-csv
+  - kml
+  - geojson
+  height_mode: relative
+  geoid_undulation_m: null
+  speed_mps: null
+  transitional_speed_mps: 5.0
+  finish: auto
+  takeoff_climb_m: 3.0
+  airport_tolerance_m: 1.0
+  rc_lost_action: goBack
   wpml_version: 1.0.6
+  dji_drone_enum: 89
+  dji_drone_sub_enum: 0
+  dji_payload_enum: 50
+  dji_payload_position: 0
+  dji_max_waypoints: 99
+  litchi_max_waypoints: 99
+  mavlink_max_waypoints: 1000
+  dji_min_spacing_m: 0.5
+  litchi_min_spacing_m: 0.5
+  mavlink_min_spacing_m: 0.0
+  mavlink_firmware: px4
 capture:
   scale: 0.125
   jpeg_quality: 92
+  supersample: 1
+  sun_azimuth_deg: 135.0
+  sun_elevation_deg: 50.0
+  ambient: 0.35
+  sky_rgb:
+  - 0.62
+  - 0.74
+  - 0.9
+  make: skyplan
+  start_time_utc: '2026-01-01T10:00:00'
 reconstruct:
   mapper: incremental
+  matching: auto
+  exhaustive_max_images: 60
+  spatial_neighbors: 30
+  sequential_overlap: 10
+  max_num_features: 8192
+  max_image_size: -1
+  camera_model: SIMPLE_RADIAL
+  refine_intrinsics: true
+  num_threads: 2
+  min_registered_frac: 0.5
+  min_registered: 3
+  georegister_max_error_m: 1.0
+  dense: auto
+  geo_max_offset_km: 50.0
 evaluate:
   voxel_m: 0.1
   threshold_m: 0.1
+  gt_samples_per_voxel: 8.0
+  max_gt_samples: 3000000
+  icp_max_distance_m: 0.0
+  icp_max_iterations: 50
+  fpfh_radius_voxels: 5.0
+  ransac_iterations: 100000
+  histogram_bins: 50
+  exclude_regions:
+  - base
+  histogram_max_m: 0.0
 baseline:
   geometry: auto
   margin_m: 3.0

@@ -15,25 +15,64 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from skyplan.config import SkyplanConfig
-from skyplan.errors import InputError
+from skyplan.errors import InputError, SafetyError
 from skyplan.ui import info
 from skyplan.workspace import Workspace
 
 
 @dataclass(frozen=True)
 class Step:
-    """One step of the chain: the module whose ``run(ws, cfg)`` performs it."""
+    """One stage of the chain: the module whose ``run(ws, cfg)`` performs it.
+
+    ``alternatives`` name other steps that write the same outputs (``baseline`` for
+    ``viewpoints``, ``import-depth`` for ``scan``); whichever of them ran last owns the stage,
+    so `run` never replaces a baseline plan by skyplan's or imported depth by a simulated scan.
+    """
 
     name: str
     module: str
     needs_gt: bool = False
+    alternatives: tuple[str, ...] = ()
+
+    def provider(self, ws: Workspace) -> tuple[str, dict | None]:
+        """The step that last wrote this stage's outputs, and its manifest."""
+        best, man = self.name, ws.read_manifest(self.name)
+        for alt in self.alternatives:
+            other = ws.read_manifest(alt)
+            if other is not None and (man is None or
+                                      other.get("finished_at", "") >= man.get("finished_at", "")):
+                best, man = alt, other
+        return best, man
+
+    def manifest_name(self, ws: Workspace) -> str:
+        return self.provider(ws)[0]
 
     def call(self, ws: Workspace, cfg: SkyplanConfig):
+        name, man = self.provider(ws)
+        if name == "baseline":
+            from skyplan.steps import baseline
+
+            return baseline.run(ws, cfg, man["pattern"])
+        if name != self.name:
+            raise InputError(f"the outputs of '{self.name}' came from `skyplan {name}` and are "
+                             "stale", str(ws.root), f"rerun `skyplan {name}` first")
         return importlib.import_module(self.module).run(ws, cfg)
 
 
 # The chain, in order. Only steps that exist are listed.
-STEPS: list[Step] = []
+STEPS: list[Step] = [
+    Step("scan", "skyplan.steps.scan", needs_gt=True, alternatives=("import-depth",)),
+    Step("fuse", "skyplan.steps.fuse"),
+    Step("viewpoints", "skyplan.steps.viewpoints", alternatives=("baseline",)),
+    Step("coverage", "skyplan.steps.coverage"),
+    Step("assign", "skyplan.steps.assign"),
+    Step("route", "skyplan.steps.route"),
+    Step("validate", "skyplan.steps.validate"),
+    Step("export-missions", "skyplan.steps.export_missions"),
+    Step("capture", "skyplan.steps.capture", needs_gt=True),
+    Step("reconstruct", "skyplan.steps.reconstruct"),
+    Step("evaluate", "skyplan.steps.evaluate", needs_gt=True),
+]
 
 
 @dataclass
@@ -64,18 +103,21 @@ def run_chain(ws: Workspace, start: str | None = None, stop: str | None = None,
     report = RunReport()
     has_gt = ws.gt_mesh.exists()
     for step in select(start, stop):
-        if step.needs_gt and not has_gt:
+        if step.needs_gt and not has_gt and step.manifest_name(ws) == step.name:
             report.skipped.append(step.name)
             info(f"[dim]skip {step.name}: no ground truth in this workspace[/dim]")
             continue
-        if not force and ws.is_fresh(step.name, cfg):
+        if not force and ws.is_fresh(step.manifest_name(ws), cfg):
             report.skipped.append(step.name)
             info(f"[dim]fresh {step.name}[/dim]")
             continue
         if on_step:
             on_step(step.name)
         t0 = time.time()
-        step.call(ws, cfg)
+        res = step.call(ws, cfg)
+        if getattr(res, "ok", True) is False:
+            raise SafetyError(f"step '{step.name}' found the plan unsafe", str(ws.root),
+                              f"see {step.name}'s report in the workspace and fix the plan")
         report.seconds[step.name] = round(time.time() - t0, 2)
         report.ran.append(step.name)
     return report

@@ -42,6 +42,12 @@ from skyplan.errors import InputError
 CONFIG_NAME = "skyplan.yaml"
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary file path beside ``path``; rename it onto ``path`` on success."""
@@ -53,6 +59,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        os.chmod(tmp_path, 0o644 & ~_umask())
         os.replace(tmp_path, path)
     finally:
         if tmp_path.exists():
@@ -67,6 +74,7 @@ def atomic_dir(path: str | Path) -> Iterator[Path]:
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
         yield tmp
+        os.chmod(tmp, 0o755 & ~_umask())
         old = None
         if path.exists():
             old = path.with_name(f".{path.name}.old.{os.getpid()}")
@@ -217,6 +225,21 @@ class Workspace:
     def missions_dir(self) -> Path:
         return self.root / "missions"
 
+    @staticmethod
+    def mission_file(folder: Path, fmt: str, stem: str, ext: str) -> Path:
+        """One mission file inside an export folder: FOLDER/FORMAT/STEM.EXT."""
+        return Path(folder) / fmt / f"{stem}{ext}"
+
+    @staticmethod
+    def fleet_file(folder: Path, ext: str) -> Path:
+        """The fleet overview of an export folder: FOLDER/fleet.EXT (.kml, .geojson)."""
+        return Path(folder) / f"fleet{ext}"
+
+    @staticmethod
+    def missions_index(folder: Path) -> Path:
+        """What an export folder holds (index.json)."""
+        return Path(folder) / "index.json"
+
     # photos and model ----------------------------------------------------------------
     @property
     def images_dir(self) -> Path:
@@ -227,8 +250,48 @@ class Workspace:
         return self.root / "sfm"
 
     @property
+    def poses(self) -> Path:
+        """Pose list of the captured photos (contract 9)."""
+        return self.images_dir / "poses.json"
+
+    @property
+    def planned_model(self) -> Path:
+        """Planned poses as a COLMAP text model (folder)."""
+        return self.images_dir / "planned"
+
+    @property
+    def sfm_database(self) -> Path:
+        return self.sfm_dir / "database.db"
+
+    @property
+    def sfm_model(self) -> Path:
+        """The geo-registered sparse COLMAP model (binary; folder)."""
+        return self.sfm_dir / "model"
+
+    @property
+    def sfm_points(self) -> Path:
+        """Reconstructed point cloud (dense when MVS ran, else the sparse points)."""
+        return self.sfm_dir / "points.ply"
+
+    @property
+    def sfm_report(self) -> Path:
+        return self.sfm_dir / "report.json"
+
+    @property
     def eval_dir(self) -> Path:
         return self.root / "eval"
+
+    @property
+    def eval_report(self) -> Path:
+        return self.eval_dir / "report.json"
+
+    @property
+    def eval_histogram(self) -> Path:
+        return self.eval_dir / "error_histogram.png"
+
+    @property
+    def eval_error_cloud(self) -> Path:
+        return self.eval_dir / "error_cloud.ply"
 
     # manifests -----------------------------------------------------------------------
     @property

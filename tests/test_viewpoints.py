@@ -30,7 +30,8 @@ from skyplan.workspace import Workspace
 
 # coarse settings: d = 8 m, spacing 2.2 m -> hundreds of samples on a pavilion-sized scene
 COARSE = {"planning": {"gsd_m": 0.00086, "voxel_size_m": 0.2, "overlap_front": 0.6,
-                       "overlap_side": 0.6, "occupancy_voxel_m": 0.5}}
+                       "overlap_side": 0.6, "occupancy_voxel_m": 0.5},
+          "viewpoints": {"coverage_samples": 4000}}
 
 
 def coarse_cfg(**over) -> SkyplanConfig:
@@ -178,6 +179,9 @@ def test_plane_wall_yaw_is_minus_normal(pavilion, method):
     ws, cfg = pavilion["ws"], coarse_cfg(planning={"method": method})
     dense, dn = vp.read_surface(ws)
     scene = raycasting_scene(*vp.read_mesh(ws.voxel_mesh))
+    from skyplan.formats.voxels import read_voxel_map
+
+    vm = read_voxel_map(ws.occupancy)
     idx = even_subsample(dense, 1.0, seed=0)
     t = dense[idx]
     checked = 0
@@ -188,7 +192,7 @@ def test_plane_wall_yaw_is_minus_normal(pavilion, method):
             other = 1 - axis
             m = ((np.abs(t[:, axis] - 3 * side) < 0.02) & (np.abs(t[:, other]) < 1.8)
                  & (t[:, 2] > 1.1) & (t[:, 2] < 2.9))
-            u, _ = vp.shooting_directions(dense, dn, idx[m], cfg, scene)
+            u, _ = vp.shooting_directions(dense, dn, idx[m], cfg, scene, vm)
             normal = np.zeros(3)
             normal[axis] = side
             want, _ = angles_from_direction(-normal)
@@ -272,3 +276,49 @@ def test_camera_rotations_match_angles_module():
     R = camera_rotations(h, p)
     for i in range(4):
         assert np.allclose(R[i], camera_rotation(h[i], p[i]))
+
+
+# --- selection -----------------------------------------------------------------------------
+def test_greedy_multicover_meets_demand_and_is_near_optimal():
+    from itertools import combinations
+
+    from skyplan.geometry.multicover import greedy_multicover
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        V, S = 9, 14
+        pairs = np.unique(np.stack([rng.integers(0, V, 45), rng.integers(0, S, 45)], 1), axis=0)
+        v, s = pairs[:, 0], pairs[:, 1]
+        dem = np.minimum(np.bincount(s, minlength=S), 2)
+        sel = greedy_multicover(v, s, V, S, dem)
+        ch = np.zeros(V, bool)
+        ch[sel] = True
+        assert np.all(np.bincount(s[ch[v]], minlength=S) >= dem)
+        best = next(n for n in range(V + 1) for c in combinations(range(V), n)
+                    if np.all(np.bincount(s[np.isin(v, c)], minlength=S) >= dem))
+        assert len(sel) <= best + 2                 # greedy + pruning stays close to optimum
+
+
+def test_parallax_fix_adds_a_wider_view():
+    from skyplan.geometry.visibility import Pairs
+
+    # sample 0 seen by views 0, 1 (rays 1 deg apart) and view 2 (30 deg away)
+    def ray(deg):
+        a = math.radians(deg)
+        return [math.sin(a), 0.0, math.cos(a)]
+
+    obs = Pairs(view=np.array([0, 1, 2]), sample=np.array([0, 0, 0]),
+                range_m=np.ones(3), cos_inc=np.ones(3),
+                ray=np.array([ray(0), ray(1), ray(30)]))
+    sel, added = vp._parallax_fix(obs, np.array([0, 1]), 3, 1, 5.0)
+    assert added == 1 and sel.tolist() == [0, 1, 2]
+    sel, added = vp._parallax_fix(obs, np.array([0, 2]), 3, 1, 5.0)
+    assert added == 0 and sel.tolist() == [0, 2]
+
+
+def test_uncovered_samples_are_counted(pavilion):
+    m = pavilion[("sel", "tangent")].meta
+    assert m["primary_feasible"] + m["repaired"] + m["no_feasible_pose"] == m["samples"]
+    assert m["coverable_points"] + m["uncovered_points"] == m["cover_points"]
+    # the ground under the eave cannot be seen at <= 60 deg from 1.5 m clear air: reported
+    assert m["no_feasible_pose"] > 0 and m["uncovered_points"] > 0

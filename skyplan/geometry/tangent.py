@@ -76,19 +76,18 @@ def tangent_directions_2d(P: np.ndarray, T: np.ndarray, valid: np.ndarray, A: np
         t, v, p, a = T[sl], valid[sl], P[sl], A[sl]
         cnt = v.sum(axis=1)
         normals, ratio = _line_normals(t, v, k_fit)
-        # eq. 4-5: pairwise intersections of the normal lines t_i + λ n_i
-        ni, nj = normals[:, :, None, :], normals[:, None, :, :]
-        cross = ni[..., 0] * nj[..., 1] - ni[..., 1] * nj[..., 0]
-        dt = t[:, None, :, :] - t[:, :, None, :]                           # t_j - t_i
-        num = dt[..., 0] * nj[..., 1] - dt[..., 1] * nj[..., 0]
+        # eq. 4-5: pairwise intersections of the normal lines t_i + λ n_i (pairs i < j)
         kk = t.shape[1]
-        upper = np.triu(np.ones((kk, kk), bool), 1)[None]
-        ok = (upper & v[:, :, None] & v[:, None, :]
-              & (np.abs(cross) >= np.sin(np.radians(parallel_deg))))
+        ii, jj = np.triu_indices(kk, 1)
+        ni, nj = normals[:, ii], normals[:, jj]
+        cross = ni[..., 0] * nj[..., 1] - ni[..., 1] * nj[..., 0]
+        dt = t[:, jj] - t[:, ii]                                             # t_j - t_i
+        num = dt[..., 0] * nj[..., 1] - dt[..., 1] * nj[..., 0]
+        ok = v[:, ii] & v[:, jj] & (np.abs(cross) >= np.sin(np.radians(parallel_deg)))
         lam = np.where(ok, num / np.where(ok, cross, 1.0), 0.0)
-        X = t[:, :, None, :] + lam[..., None] * ni                         # (m, K, K, 2)
-        npair = ok.sum(axis=(1, 2))
-        o_c = (X * ok[..., None]).sum(axis=(1, 2)) / np.maximum(npair, 1)[:, None]
+        X = t[:, ii] + lam[..., None] * ni                                  # (m, pairs, 2)
+        npair = ok.sum(axis=1)
+        o_c = (X * ok[..., None]).sum(axis=1) / np.maximum(npair, 1)[:, None]
         rad = np.linalg.norm(o_c - p, axis=1)
         # step II and III
         ao, ap = np.linalg.norm(a - o_c, axis=1), np.linalg.norm(a - p, axis=1)
@@ -171,7 +170,8 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
                        k_section: int, k_fit: int, min_points: int, parallel_deg: float,
                        straight_factor: float, bins: int = 24,
                        dense_normals: np.ndarray | None = None,
-                       sample_normals: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                       sample_normals: np.ndarray | None = None,
+                       progress=None) -> dict[str, np.ndarray]:
     """3-D shooting directions from a horizontal (yaw) and a vertical (pitch) section.
 
     The vertical section through P contains the vertical axis and the yaw direction
@@ -179,6 +179,7 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     horizontal section gives no yaw (flat roofs, eave undersides), vertical sections along x
     and along y are combined as the two slopes of a height field. Returns ``direction``
     (M, 3) unit, zero where undefined, ``yaw_case`` and ``pitch_case`` (:data:`CASES`).
+    ``progress(iterable, description, total)`` may wrap the section loop (a progress bar).
     With normals given, section points facing away from P's side (n·n_P < −0.5: the far face
     of a thin slab) are left out of T.
     """
@@ -210,7 +211,8 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
             for b in np.unique(b_yaw[has_yaw])]
     if len(noyaw):
         jobs += [(0, noyaw, "x"), (bins // 2, noyaw, "y")]
-    for b, ids, kind in jobs:
+    wrap = progress or (lambda it, desc, total: it)
+    for b, ids, kind in wrap(jobs, "vertical sections", len(jobs)):
         ang = np.pi * b / bins
         e = np.array([np.cos(ang), np.sin(ang), 0.0])
         q = np.array([-np.sin(ang), np.cos(ang), 0.0])

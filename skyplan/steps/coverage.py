@@ -82,13 +82,23 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
     """Coverage and reconstructability of ``viewpoints`` on a mesh (contract 6).
 
     Uses the camera that ``viewpoints`` declares; the GSD target and limits, incidence limit
-    and k come from ``cfg.planning``. With ``return_samples`` the per-sample arrays are
+    and k come from ``cfg.planning``. Triangles labelled with a hidden region
+    (``skyplan.scenes.HIDDEN_LABELS``, faces that only close the solids) are not sampled but
+    still occlude. With ``return_samples`` the per-sample arrays are
     returned under ``"_samples"`` (points, normals, area weight, counts, h).
     """
     pl, vc = cfg.planning, cfg.viewpoints
     cam = viewpoints.camera
     n = int(n_samples or vc.coverage_samples)
-    pts, tri, nrm, w_area = sample_mesh_area(vertices, triangles, n, seed=cfg.seed)
+    from skyplan.scenes import HIDDEN_LABELS
+
+    tri_idx = np.arange(len(triangles))
+    if labels is not None and label_names:
+        hidden = [label_names.index(h) for h in HIDDEN_LABELS if h in label_names]
+        tri_idx = tri_idx[~np.isin(np.asarray(labels), hidden)]       # closing-only faces
+    pts, tri, nrm, w_area = sample_mesh_area(vertices, np.asarray(triangles)[tri_idx], n,
+                                             seed=cfg.seed)
+    tri = tri_idx[tri]
     w = np.full(len(pts), w_area)
     k = pl.min_views
     gsd_lim = pl.gsd_max_factor * pl.gsd_m
@@ -141,6 +151,8 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
         per = {}
         for li, name in enumerate(label_names):
             m = lab == li
+            if name in HIDDEN_LABELS:
+                continue
             if not m.any():
                 continue
             per[name] = {"area_m2": round(float(w[m].sum()), 4),
@@ -165,17 +177,18 @@ def _read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def heatmap(path, samples: dict[str, np.ndarray], title: str, k: int) -> None:
-    """PNG: top view and two side views of the samples coloured by valid-view count."""
+    """PNG: views from above, below, south and west of the samples coloured by view count."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     p, c = samples["points"], np.minimum(samples["count"], 2 * k)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 5))
-    for ax, (i, j, depth, name) in zip(axes, [(0, 1, 2, "top (x, y)"), (0, 2, 1, "south (x, z)"),
-                                              (1, 2, 0, "west (y, z)")], strict=True):
-        o = np.argsort(p[:, depth] * (1 if name.startswith("top") else -1))
+    fig, axes = plt.subplots(1, 4, figsize=(20, 5))
+    panels = [(0, 1, 2, 1, "from above (x, y)"), (0, 1, 2, -1, "from below (x, y)"),
+              (0, 2, 1, -1, "from the south (x, z)"), (1, 2, 0, -1, "from the west (y, z)")]
+    for ax, (i, j, depth, sgn, name) in zip(axes, panels, strict=True):
+        o = np.argsort(sgn * p[:, depth])                # nearest to the viewer drawn last
         sc = ax.scatter(p[o, i], p[o, j], c=c[o], s=2, cmap="viridis", vmin=0, vmax=2 * k)
         ax.set_aspect("equal")
         ax.set_title(name)

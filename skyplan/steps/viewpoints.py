@@ -58,6 +58,12 @@ def check_fuse_outputs(ws: Workspace) -> None:
         raise InputError("no fuse manifest: the voxel map is of unknown origin",
                          str(ws.manifest_path("fuse")), "rerun `skyplan fuse`")
     outs = man.get("outputs", {})
+    whole = ws.rel(ws.voxels_dir)
+    if whole in outs:                          # a manifest that records the folder as one
+        if outs[whole] != file_digest(ws.voxels_dir):
+            raise InputError("stale voxel map: WS/voxels differs from what `skyplan fuse` "
+                             "wrote", str(ws.voxels_dir), "rerun `skyplan fuse`")
+        return
     for p in (ws.surface, ws.voxel_mesh, ws.occupancy):
         rel = ws.rel(p)
         if rel not in outs or outs[rel] != file_digest(p):
@@ -77,9 +83,12 @@ def read_surface(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     if not pcd.has_normals():
         raise InputError("fused surface has no normals", str(ws.surface), "rerun `skyplan fuse`")
     nrm = np.asarray(pcd.normals, dtype=float)
-    nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-12)[:, None]
-    ok = np.all(np.isfinite(pts), axis=1) & np.all(np.isfinite(nrm), axis=1)
-    return pts[ok], nrm[ok]
+    length = np.linalg.norm(nrm, axis=1)
+    ok = np.all(np.isfinite(pts), axis=1) & np.isfinite(length) & (length > 0.5)
+    if not ok.any():
+        raise InputError("fused surface has no usable point (non-finite or zero normals)",
+                         str(ws.surface), "rerun `skyplan fuse`")
+    return pts[ok], nrm[ok] / length[ok, None]
 
 
 def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
@@ -146,7 +155,8 @@ def inside_along(scene, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
 
 
 def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
-                        cfg: SkyplanConfig, scene) -> tuple[np.ndarray, dict[str, Any]]:
+                        cfg: SkyplanConfig, scene, vm: VoxelMap
+                        ) -> tuple[np.ndarray, dict[str, Any]]:
     """Unit shooting directions (camera -> surface) of the samples ``dense[idx]``."""
     vc = cfg.viewpoints
     P = dense[idx]
@@ -157,23 +167,28 @@ def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
     res = tangent_directions(dense, P, vc.neighbor_radius_m, half, vc.section_points,
                              vc.line_fit_neighbors, vc.min_section_points, vc.parallel_deg,
                              vc.straight_radius_factor, dense_normals=dense_n,
-                             sample_normals=dense_n[idx])
+                             sample_normals=dense_n[idx], progress=track)
     u = res["direction"]
     stats["yaw_cases"] = {CASES[k]: int((res["yaw_case"] == k).sum()) for k in CASES}
     stats["pitch_cases"] = {CASES[k]: int((res["pitch_case"] == k).sum()) for k in CASES}
     undefined = np.linalg.norm(u, axis=1) < 0.5
     u[undefined] = -dense_n[idx][undefined]
     stats["fallback_normal"] = int(undefined.sum())
-    # Side check against the fused mesh (deviation, see docs): a ray from P towards the
-    # camera must not hit a back face first (that would mean the camera side is inside the
-    # solid). Always applied where the centroid test had no answer (centroid on the line).
+    # Side check (deviation, see docs): a ray from P towards the camera must not hit a back
+    # face of the fused mesh first (the camera side would be inside the solid); the occupancy
+    # grid backs it up 1.5 voxels away (meshes with coincident faces). Always applied where
+    # the centroid test had no answer (centroid on the line).
+    eps = 0.1 * cfg.planning.voxel_size_m
+    delta = 1.5 * vm.voxel_size
+    cam_in = vm.state_at(P - delta * u) != FREE           # camera side not known free
+    far_in = vm.state_at(P + delta * u) != FREE
     if scene is not None:
-        eps = 0.1 * cfg.planning.voxel_size_m
-        cam_in = inside_along(scene, P - eps * u, -u)
-        far_in = inside_along(scene, P + eps * u, u)
-        flip = cam_in & ~far_in
-    else:
-        flip = np.zeros(len(P), bool)
+        ray_cam = inside_along(scene, P - eps * u, -u)
+        ray_far = inside_along(scene, P + eps * u, u)
+        decided = ray_cam | ray_far
+        cam_in = np.where(decided, ray_cam, cam_in)
+        far_in = np.where(decided, ray_far, far_in)
+    flip = cam_in & ~far_in
     amb = (res["pitch_case"] == 3) | (res["yaw_case"] == 3)
     if not vc.tangent_side_check:
         flip &= amb
@@ -269,7 +284,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
 
     t0 = time.perf_counter()
     scene = raycasting_scene(*mesh) if len(mesh[1]) else None
-    u, dstats = shooting_directions(dense, dense_n, idx, cfg, scene)
+    u, dstats = shooting_directions(dense, dense_n, idx, cfg, scene, vm)
     timings["direction"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -1,0 +1,335 @@
+"""Weighted TSDF fusion on an Open3D ``VoxelBlockGrid`` (CPU) and per-pixel observation weights.
+
+Open3D's built-in ``VoxelBlockGrid.integrate`` averages every observation with weight 1. The
+paper (§3.1) weights observations by scanning distance and angle, so :class:`WeightedTSDF`
+runs its own integration kernel: Open3D finds and activates the blocks a frame touches (C++),
+and the per-voxel projection and weighted running average run as a few numpy passes over the
+voxels of those blocks, writing into the grid's attribute buffers in place. Voxel positions are
+built per block (block origin + a fixed table of in-block offsets), which avoids Open3D's
+per-voxel coordinate tensor and a general 3x3 matmul over every voxel; the blocks are
+processed in cache-sized chunks on a thread pool (numpy releases the GIL), since Open3D's own
+kernel is multi-threaded too. Chunks never share a block, so their updates never collide.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+import open3d.core as o3c
+
+
+def _box_sum(a: np.ndarray, k: int) -> np.ndarray:
+    """Sum over the k x k window centred on each pixel (zero outside), separably."""
+    r = k // 2
+    h, w = a.shape
+    p = np.zeros((h + 2 * r, w + 2 * r), np.float32)
+    p[r:r + h, r:r + w] = a
+    rows = p[:, 0:w].copy()
+    for i in range(1, k):
+        rows += p[:, i:i + w]
+    out = rows[0:h].copy()
+    for i in range(1, k):
+        out += rows[i:i + h]
+    return out
+
+
+def _box_mean(d: np.ndarray, valid: np.ndarray, k: int) -> np.ndarray:
+    """Mean of the valid depths in each k x k window; 0 at invalid pixels."""
+    num = _box_sum(np.where(valid, d, np.float32(0.0)), k)
+    den = _box_sum(valid.astype(np.float32), k)
+    out = np.where(valid, num / np.maximum(den, 1.0), 0.0)
+    return out.astype(np.float32)
+
+
+_BIG = np.float32(1e30)
+NO_DEPTH = np.float32(-1e6)  # depth read for pixels without depth, outside the image
+
+
+def _one_sided_gradient(z: np.ndarray, valid: np.ndarray, axis: int) -> np.ndarray:
+    """Per-pixel depth derivative along ``axis``: the central difference where the two
+    one-sided differences agree, else the one of smaller magnitude, so a depth edge on one side
+    does not tilt the normal; ``_BIG`` where neither neighbour is valid."""
+    h, w = z.shape
+    if axis == 1:
+        e = np.full((h, w + 1), _BIG, np.float32)
+        e[:, 1:-1] = np.where(valid[:, 1:] & valid[:, :-1], z[:, 1:] - z[:, :-1], _BIG)
+        fwd, bwd = e[:, 1:], e[:, :-1]
+    else:
+        e = np.full((h + 1, w), _BIG, np.float32)
+        e[1:-1] = np.where(valid[1:] & valid[:-1], z[1:] - z[:-1], _BIG)
+        fwd, bwd = e[1:], e[:-1]
+    af, ab = np.abs(fwd), np.abs(bwd)
+    g = np.where(af <= ab, fwd, bwd)
+    # both sides on one smooth surface (they agree): the central difference, exact to 2nd order
+    agree = np.abs(fwd - bwd) <= np.float32(0.5) * (af + ab)
+    return np.where(agree, np.float32(0.5) * (fwd + bwd), g)
+
+
+def incidence_cosine(depth: np.ndarray, K: np.ndarray, window: int = 5,
+                     downsample: int = 1) -> np.ndarray:
+    """|cos| of the angle between each pixel's ray and the surface normal of the depth image.
+
+    For z(u, v) seen through a pinhole, the normal is n ~ (-a, -b, a r_x + b r_y + z) with
+    a = f_x dz/du, b = f_y dz/dv and the ray r = (r_x, r_y, 1), so cos = z / (|n| |r|). The depth
+    is box-smoothed over valid pixels (``window``) first; each derivative is the one-sided
+    difference (left or right, up or down) with the smaller magnitude, so depth edges do not
+    tilt the normal. Pixels with no usable neighbour get 0 (treated as grazing). ``downsample`` = n
+    computes on n x n pixel means (window / n) and repeats the result: n^2 times less work.
+    """
+    d = np.asarray(depth, np.float32)
+    if downsample > 1:
+        n = int(downsample)
+        h0, w0 = d.shape
+        hc, wc = h0 - h0 % n, w0 - w0 % n
+        blk = d[:hc, :wc].reshape(hc // n, n, wc // n, n)
+        cnt = (blk > 0).sum(axis=(1, 3))
+        dm = np.where(cnt == n * n, blk.sum(axis=(1, 3)) / np.float32(n * n), np.float32(0.0))
+        Kd = np.array(K, float)
+        Kd[:2] /= n
+        Kd[:2, 2] = K[:2, 2] / n  # pixel (u, v) covers [u, u+1): block i covers [n i, n i + n)
+        small = incidence_cosine(dm.astype(np.float32), Kd, max(1, window // n + 1))
+        full = np.zeros_like(d)
+        full[:hc, :wc] = np.repeat(np.repeat(small, n, axis=0), n, axis=1)
+        return np.where(d > 0, full, np.float32(0.0))
+    valid = d > 0
+    z = _box_mean(d, valid, window) if window > 1 else d
+    h, w = d.shape
+    fx, fy, cx, cy = (np.float32(K[0, 0]), np.float32(K[1, 1]), np.float32(K[0, 2]),
+                      np.float32(K[1, 2]))
+    rx = ((np.arange(w, dtype=np.float32) + np.float32(0.5) - cx) / fx)[None, :]  # centres
+    ry = ((np.arange(h, dtype=np.float32) + np.float32(0.5) - cy) / fy)[:, None]
+    zu = _one_sided_gradient(z, valid, 1)
+    zv = _one_sided_gradient(z, valid, 0)
+    usable = valid & (np.abs(zu) < _BIG) & (np.abs(zv) < _BIG)
+    a = np.where(usable, fx * zu, np.float32(0.0))
+    b = np.where(usable, fy * zv, np.float32(0.0))
+    c = a * rx + b * ry + z
+    nn = np.sqrt((a * a + b * b + c * c) * (rx * rx + ry * ry + np.float32(1.0)))
+    cos = np.where(usable, z / np.maximum(nn, np.float32(1e-12)), np.float32(0.0))
+    return np.minimum(cos, np.float32(1.0))
+
+
+def observation_weights(depth: np.ndarray, K: np.ndarray, *, sigma_per_z2: float,
+                        noise_floor_m: float, min_incidence: float, window: int = 5,
+                        cos: np.ndarray | None = None) -> np.ndarray:
+    """Per-pixel TSDF weight: inverse stereo depth variance times the incidence cosine.
+
+    ``w = cos(theta) / (1 + (sigma_z(z) / sigma_0)^2)`` with the stereo noise
+    ``sigma_z = z^2 sigma_d / (f b) = sigma_per_z2 * z^2`` and the noise floor ``sigma_0``: 1 for
+    a frontal pixel whose noise is at the floor, falling as z^-4 with distance and as
+    cos(theta) (clamped at ``min_incidence``) towards grazing. ``cos``: precomputed
+    :func:`incidence_cosine`.
+    """
+    d = np.asarray(depth, np.float32)
+    s = (d * d) * np.float32(sigma_per_z2 / noise_floor_m)
+    w_depth = 1.0 / (1.0 + s * s)
+    if cos is None:
+        cos = incidence_cosine(d, K, window)
+    w = w_depth * np.maximum(cos, np.float32(min_incidence))
+    return np.where(d > 0, w, 0.0).astype(np.float32)
+
+
+def default_threads() -> int:
+    """Worker threads: OMP_NUM_THREADS when set (as Open3D's own kernels), else the CPUs."""
+    try:
+        n = int(os.environ.get("OMP_NUM_THREADS", "0"))
+    except ValueError:
+        n = 0
+    return max(1, n or (os.cpu_count() or 1))
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def shared_pool(n: int) -> ThreadPoolExecutor:
+    """One process-wide pool per thread count (grids come and go; their threads need not).
+
+    Work on it must not wait on the pool itself (nothing here nests).
+    """
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(n, thread_name_prefix="skyplan-tsdf")
+    return _POOLS[n]
+
+
+class WeightedTSDF:
+    """A TSDF ``VoxelBlockGrid`` (attributes ``tsdf``, ``weight``, float32) on the CPU."""
+
+    def __init__(self, voxel_size: float, trunc_voxels: float, block_resolution: int = 8,
+                 block_count: int = 20000, depth_max: float = 15.0, threads: int = 0,
+                 chunk_blocks: int = 48):
+        self.voxel_size = float(voxel_size)
+        self.trunc_voxels = float(trunc_voxels)
+        self.trunc = self.voxel_size * self.trunc_voxels
+        self.res = int(block_resolution)
+        self.depth_max = float(depth_max)
+        self.device = o3c.Device("CPU:0")
+        self.vbg = o3d.t.geometry.VoxelBlockGrid(
+            ["tsdf", "weight"], [o3c.float32, o3c.float32], [[1], [1]], self.voxel_size,
+            self.res, int(block_count), self.device)
+        r = self.res
+        # in-block voxel order of Open3D: linear index = x + y*r + z*r*r
+        zz, yy, xx = np.meshgrid(np.arange(r), np.arange(r), np.arange(r), indexing="ij")
+        self._local = (np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)
+                       * self.voxel_size).astype(np.float32)
+        self.frames = 0
+        # numpy releases the GIL in its loops: chunks of blocks run on a small thread pool
+        self.chunk_blocks = max(1, int(chunk_blocks))
+        n = threads or default_threads()
+        self._pool = shared_pool(n) if n > 1 else None
+
+    # integration ------------------------------------------------------------------------
+    def _blocks(self, depth: np.ndarray, K: np.ndarray, cam_T_world: np.ndarray):
+        img = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(depth, np.float32)))
+        Kt = o3c.Tensor(np.asarray(K, np.float64))
+        Et = o3c.Tensor(np.asarray(cam_T_world, np.float64))
+        try:
+            blocks = self.vbg.compute_unique_block_coordinates(
+                img, Kt, Et, 1.0, self.depth_max, self.trunc_voxels)
+        except RuntimeError:  # Open3D samples pixels sparsely: "no block is touched"
+            blocks = self._blocks_of_points(depth, K, cam_T_world)
+        return img, Kt, Et, blocks
+
+    def _blocks_of_points(self, depth: np.ndarray, K: np.ndarray, cam_T_world: np.ndarray):
+        """Blocks within the truncation distance of every valid pixel (for sparse frames)."""
+        v, u = np.nonzero((depth > 0) & (depth <= self.depth_max))
+        z = depth[v, u].astype(float)
+        pc = np.stack([(u + 0.5 - K[0, 2]) / K[0, 0] * z, (v + 0.5 - K[1, 2]) / K[1, 1] * z, z],
+                      axis=1)
+        world_T_cam = np.linalg.inv(cam_T_world)
+        pw = pc @ world_T_cam[:3, :3].T + world_T_cam[:3, 3]
+        corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+        pts = (pw[:, None, :] + self.trunc * corners[None]).reshape(-1, 3)
+        keys = np.unique(np.floor(pts / (self.res * self.voxel_size)).astype(np.int32), axis=0)
+        return o3c.Tensor(keys)
+
+    def integrate(self, depth: np.ndarray, K: np.ndarray, world_T_cam: np.ndarray,
+                  weight: np.ndarray | None = None) -> None:
+        """Fuse one metric z-depth image (0 = none); ``weight`` per pixel, None = unit weights."""
+        depth = np.asarray(depth, np.float32)
+        depth = np.where(depth <= self.depth_max, depth, np.float32(0.0))
+        cam_T_world = np.linalg.inv(np.asarray(world_T_cam, float))
+        img, Kt, Et, blocks = self._blocks(depth, K, cam_T_world)
+        self.frames += 1
+        if blocks.shape[0] == 0:
+            return
+        if weight is None:
+            self.vbg.integrate(blocks, img, Kt, Et, 1.0, self.depth_max, self.trunc_voxels)
+            return
+        hm = self.vbg.hashmap()
+        hm.activate(blocks)
+        buf, _ = hm.find(blocks)
+        # attribute buffers may move when the hash map grows: take views after activation
+        r3 = self.res ** 3
+        tsdf = self.vbg.attribute("tsdf").numpy().reshape(-1, r3)
+        wsum = self.vbg.attribute("weight").numpy().reshape(-1, r3)
+        keys = blocks.numpy().astype(np.float32)
+        bidx = buf.numpy().astype(np.int64)
+        h, w = depth.shape
+        P = (np.asarray(K, float) @ cam_T_world[:3]).astype(np.float32)  # 3x4 projection
+        A = P[:, :3]
+        borig = (keys * np.float32(self.res * self.voxel_size)) @ A.T + P[:, 3]  # (M, 3)
+        loc = self._local @ A.T  # (r^3, 3) in-block offsets, projected
+        # padded images: a one-pixel border absorbs every out-of-frame projection; pixels
+        # without depth read as far behind the camera, so their sdf fails the truncation test
+        dpad = np.full((h + 2, w + 2), NO_DEPTH, np.float32)
+        dpad[1:-1, 1:-1] = np.where(depth > 0, depth, NO_DEPTH)
+        wpad = np.zeros((h + 2, w + 2), np.float32)
+        wpad[1:-1, 1:-1] = np.maximum(weight, np.float32(1e-12))
+        frame = (dpad.ravel(), wpad.ravel(), w, h, borig, loc, bidx, tsdf, wsum)
+        m = len(bidx)
+        spans = [(a, min(m, a + self.chunk_blocks)) for a in range(0, m, self.chunk_blocks)]
+        if self._pool is not None and len(spans) > 1:
+            list(self._pool.map(lambda ab: self._kernel(frame, *ab), spans))
+        else:
+            for a, b in spans:
+                self._kernel(frame, a, b)
+
+    def _kernel(self, frame, a: int, b: int) -> None:
+        """Weighted update of the voxels of blocks a..b (disjoint from other chunks)."""
+        dflat, wflat, w, h, borig, loc, bidx, tsdf, wsum = frame
+        bo = borig[a:b]
+        z = (bo[:, 2:3] + loc[None, :, 2]).ravel()
+        iz = np.float32(1.0) / np.maximum(z, np.float32(1e-6))  # z <= 0 is masked below
+        u = (bo[:, 0:1] + loc[None, :, 0]).ravel()
+        u *= iz
+        v = (bo[:, 1:2] + loc[None, :, 1]).ravel()
+        v *= iz
+        # pixel (u, v) covers [u, u+1) (Open3D's and the scan's convention): padded index
+        # floor(x) + 1 = int(x + 1) for x >= -1
+        np.clip(u, -1.0, w, out=u)
+        np.clip(v, -1.0, h, out=v)
+        u += np.float32(1.0)
+        v += np.float32(1.0)
+        lin = v.astype(np.int32)
+        lin *= w + 2
+        lin += u.astype(np.int32)
+        sdf = dflat[lin]
+        sdf -= z
+        sel = np.flatnonzero((sdf >= -self.trunc) & (z > 0))
+        if sel.size == 0:
+            return
+        wp = wflat[lin[sel]]
+        s = np.minimum(sdf[sel], self.trunc)
+        s *= np.float32(1.0 / self.trunc)
+        # whole blocks in and out (row copies), the update on the chunk's own contiguous copy
+        rows = bidx[a:b]
+        T = tsdf[rows]
+        W = wsum[rows]
+        Tf, Wf = T.reshape(-1), W.reshape(-1)
+        w0 = Wf[sel]
+        w1 = w0 + wp
+        Tf[sel] = (Tf[sel] * w0 + s * wp) / w1
+        Wf[sel] = w1
+        tsdf[rows] = T
+        wsum[rows] = W
+
+    # results ----------------------------------------------------------------------------
+    @property
+    def n_blocks(self) -> int:
+        return int(self.vbg.hashmap().size())
+
+    def n_observed_voxels(self) -> int:
+        """Voxels with a positive accumulated weight."""
+        buf = self.vbg.hashmap().active_buf_indices().numpy().astype(np.int64)
+        wt = self.vbg.attribute("weight").numpy().reshape(-1, self.res ** 3)
+        return int(np.count_nonzero(wt[buf] > 0))
+
+    def behind_surface(self, min_weight: float) -> np.ndarray:
+        """Positions (N, 3) of observed voxels behind a surface (tsdf < 0, weight >= min)."""
+        if self.n_blocks == 0:
+            return np.zeros((0, 3))
+        hm = self.vbg.hashmap()
+        buf = hm.active_buf_indices().numpy().astype(np.int64)
+        keys = hm.key_tensor().numpy()[buf].astype(np.float64)
+        r3 = self.res ** 3
+        tsdf = self.vbg.attribute("tsdf").numpy().reshape(-1, r3)[buf]
+        wt = self.vbg.attribute("weight").numpy().reshape(-1, r3)[buf]
+        b, v = np.nonzero((tsdf < 0) & (wt >= max(min_weight, 1e-12)))
+        return keys[b] * (self.res * self.voxel_size) + self._local[v].astype(np.float64)
+
+    def surface(self, weight_threshold: float) -> tuple[np.ndarray, np.ndarray]:
+        """Zero-crossing points (N, 3) and unit normals from the TSDF gradient (outward)."""
+        if self.n_blocks == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        pc = self.vbg.extract_point_cloud(float(weight_threshold))
+        if "positions" not in pc.point or pc.point.positions.shape[0] == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        pts = pc.point.positions.numpy().astype(np.float64)
+        nrm = pc.point.normals.numpy().astype(np.float64)
+        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+        return pts, nrm
+
+    def mesh(self, weight_threshold: float) -> o3d.geometry.TriangleMesh:
+        """Marching-cubes mesh of the zero level set, triangles wound outward."""
+        if self.n_blocks == 0:
+            return o3d.geometry.TriangleMesh()
+        m = self.vbg.extract_triangle_mesh(float(weight_threshold)).to_legacy()
+        m.compute_vertex_normals()
+        return m
+
+    def save(self, path: str | Path) -> None:
+        self.vbg.save(str(path))
