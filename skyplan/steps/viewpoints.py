@@ -333,7 +333,12 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     chosen[sel] = True
     m = chosen[obs.view]
     got = np.bincount(obs.sample[m], minlength=len(Q))
-    area = float(len(P)) * geo["spacing_m"] ** 2
+    if len(mesh[1]):                               # fused mesh area, else samples x s²
+        v, t = mesh
+        area = 0.5 * float(np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]],
+                                                   v[t[:, 2]] - v[t[:, 0]]), axis=1).sum())
+    else:
+        area = float(len(P)) * geo["spacing_m"] ** 2
     fp = geo["footprint_w_m"] * geo["footprint_h_m"]
     k = pl.min_views
     vps = []
@@ -355,7 +360,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         "points_ge_k": int((got >= k).sum()),
         "points_ge_k_frac_of_coverable": float((got >= k).sum() / max(1, (cap > 0).sum())),
         "demand_met_frac": float((got >= np.minimum(cap, k)).mean()) if len(cap) else 1.0,
-        "surface_area_m2_est": round(area, 3),
+        "surface_area_m2": round(area, 3),
         "lower_bound_views_issue": round(area / (fp * (1 - pl.overlap_front)
                                                  * (1 - pl.overlap_side)) * k, 1),
         "lower_bound_views_k_cover": round(k * area / fp, 1),
