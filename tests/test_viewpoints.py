@@ -320,5 +320,15 @@ def test_uncovered_samples_are_counted(pavilion):
     m = pavilion[("sel", "tangent")].meta
     assert m["primary_feasible"] + m["repaired"] + m["no_feasible_pose"] == m["samples"]
     assert m["coverable_points"] + m["uncovered_points"] == m["cover_points"]
-    # the ground under the eave cannot be seen at <= 60 deg from 1.5 m clear air: reported
-    assert m["no_feasible_pose"] > 0 and m["uncovered_points"] > 0
+    # a gimbal that cannot look below -20 deg sees no horizontal surface within 60 deg
+    ws = pavilion["ws"]
+    from skyplan.formats.voxels import read_voxel_map
+
+    cfg = coarse_cfg(drone={"gimbal_pitch_min_deg": -20.0})
+    dense, dn = vp.read_surface(ws)
+    res = vp.plan(dense, dn, read_voxel_map(ws.occupancy), vp.read_mesh(ws.voxel_mesh), cfg)
+    m2 = res.stats
+    flat = int((np.abs(dn[:, 2]) > 0.99).mean() * m2["samples"])
+    assert m2["no_feasible_pose"] >= 0.8 * flat and m2["uncovered_points"] > 0
+    assert m2["primary_feasible"] + m2["repaired"] + m2["no_feasible_pose"] == m2["samples"]
+    assert all(v.pitch_deg >= -20.0 - 1e-6 for v in res.viewpoints.viewpoints)

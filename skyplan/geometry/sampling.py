@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 # Measured on 40 m x 40 m planes at random orientations (tests/test_viewpoints.py checks it).
 DENSITY_K = 1.48
 NEAR_PICKS = 8      # picks within rr looked at for a same-side conflict
+SAME_SIDE = -0.5    # n_i·n_j above this: same side (opposite faces of a slab are ~ -1)
 
 
 def disk_radius_for_spacing(spacing: float) -> float:
@@ -31,9 +32,9 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
     """Indices of an even subset of ``points`` (N, 3): one pick per ``spacing**2`` of surface.
 
     With ``normals``, two points conflict only when they are closer than rr *and* face the
-    same side (n_i·n_j > 0), so the two faces of a thin wall or slab (normals 90° or more
-    apart) do not suppress each other while a rounded edge is still sampled once; a cell
-    then takes one pick per round until no candidate is left.
+    same side (n_i·n_j > −0.5, within 120°), so the two faces of a thin wall or slab do not
+    suppress each other while a rounded edge, and the odd noisy normal of a fused surface,
+    is still sampled once; a cell then takes one pick per round until no candidate is left.
     """
     pts = np.asarray(points, dtype=float)
     if len(pts) == 0:
@@ -65,7 +66,8 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
                     d, j = tree.query(pts[cand], k=NEAR_PICKS, distance_upper_bound=rr)
                     hit = np.isfinite(d)
                     pn = pick_n[np.where(hit, j, 0)]
-                    near = np.any(hit & (np.einsum("nkc,nc->nk", pn, nrm[cand]) > 0), axis=1)
+                    near = np.any(hit & (np.einsum("nkc,nc->nk", pn, nrm[cand]) > SAME_SIDE),
+                                  axis=1)
                 alive[cand[near]] = False
                 cand = cand[~near]
                 if len(cand) == 0:
