@@ -81,6 +81,23 @@ scan:
   max_poses: 3000
 fuse:
   block_resolution: 8
+  block_count: 20000
+  weighting: stereo
+  noise_floor_voxels: 0.5
+  min_incidence_weight: 0.1
+  normal_window_px: 5
+  weight_threshold: 0.05
+  occupied_margin_voxels: 0.5
+  carve_stride_px: 2
+  carve_step_voxels: 0.5
+  surface_margin_voxels: 1.0
+  carve_sigma: 3.0
+  no_return_carve_m: null
+  zero_is_no_return: false
+  no_return_erode_px: 2
+  occupancy_weight_threshold: 1.0e-06
+  border_voxels: 2
+  max_grid_voxels: 300000000
 viewpoints:
   max_distance_m: 30.0
   neighbor_radius_m: 1.0
@@ -200,4 +217,13 @@ evaluate:
   - base
   histogram_max_m: 0.0
 baseline:
+  geometry: auto
+  margin_m: 3.0
+  grid_angle_deg: null
+  ground_threshold_m: 0.3
   oblique_tilt_deg: 45.0
+  double_grid_tilt_deg: 20.0
+  orbit_radii_m: []
+  orbit_heights_m: []
+  orbit_angle_step_deg: 10.0
+  orbit_target_height_m: null
