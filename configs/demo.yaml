@@ -8,3 +8,5 @@ planning:
   overlap_side: 0.6
 capture:
   scale: 0.125
+reconstruct:
+  max_num_features: 2048
