@@ -120,11 +120,14 @@ def test_icp_recovers_small_offset_and_error_distribution(tmp_path):
     assert len(cloud.points) == rep["points"]["recon_voxel"] and cloud.has_colors()
 
 
-def test_fpfh_ransac_recovers_large_offset_when_not_georegistered(tmp_path):
+@pytest.mark.parametrize("claims_geo", [False, pytest.param(True, marks=pytest.mark.slow)])
+def test_fpfh_ransac_recovers_large_offset_when_not_georegistered(tmp_path, claims_geo):
+    """Not geo-registered (or claimed so but not overlapping the GT): FPFH + RANSAC + ICP."""
     M = _transform(_rot([0.1, -0.2, 1.0], 35.0), [3.0, -2.0, 1.0])
-    ws, _ = _workspace(tmp_path, M, georegistered=False)
+    ws, _ = _workspace(tmp_path, M, georegistered=claims_geo)
     rep = evaluate.run(ws, ws.load_config()).report
     assert rep["registration"]["coarse"].startswith("FPFH")
+    assert ("geo_overlap_fitness" in rep["registration"]) == claims_geo
     _check_recovered(rep["registration"]["transform"], M, rot_deg=0.5, trans_m=0.04)
     assert rep["accuracy"] > 0.98 and rep["completeness"] > 0.97
 

@@ -133,6 +133,13 @@ def register(recon: np.ndarray, gt: np.ndarray, gt_normals: np.ndarray, georegis
     T = np.eye(4)
     info: dict[str, Any] = {"coarse": "none (model geo-registered)" if georegistered else ""}
     tgt = _pcd(gt, gt_normals)
+    icp_dist = ev.icp_max_distance_m or 3.0 * voxel
+    if georegistered:
+        overlap = o3d.pipelines.registration.evaluate_registration(
+            _pcd(recon), tgt, icp_dist, np.eye(4)).fitness
+        if overlap < 0.2:  # said geo-registered, but it is not in the GT frame: register
+            georegistered = False
+            info["geo_overlap_fitness"] = float(overlap)
     if not georegistered:
         s = _robust_extent(gt) / max(_robust_extent(recon), 1e-12)
         c_r, c_g = np.median(recon, axis=0), np.median(gt, axis=0)
@@ -161,9 +168,10 @@ def register(recon: np.ndarray, gt: np.ndarray, gt_normals: np.ndarray, georegis
              reg.CorrespondenceCheckerBasedOnDistance(dist)],
             reg.RANSACConvergenceCriteria(ev.ransac_iterations, 0.9999))
         T = res.transformation @ T0
-        info.update(coarse="FPFH + RANSAC (after scale normalisation)",
+        info.update(coarse="FPFH + RANSAC (after scale normalisation)"
+                    + (" — the geo-registered model did not overlap the GT" if
+                       "geo_overlap_fitness" in info else ""),
                     coarse_fitness=float(res.fitness), initial_scale=float(s))
-    icp_dist = ev.icp_max_distance_m or 3.0 * voxel
     reg = o3d.pipelines.registration
     src = _pcd(recon)
     crit = reg.ICPConvergenceCriteria(max_iteration=ev.icp_max_iterations)
