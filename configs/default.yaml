@@ -81,10 +81,70 @@ scan:
   max_poses: 3000
 fuse:
   block_resolution: 8
+  block_count: 20000
+  weighting: stereo
+  noise_floor_voxels: 0.5
+  min_incidence_weight: 0.1
+  normal_window_px: 5
+  weight_threshold: 0.05
+  carve_stride_px: 2
+  carve_step_voxels: 0.5
+  surface_margin_voxels: 1.0
+  carve_sigma: 3.0
+  no_return_carve_m: null
+  zero_is_no_return: false
+  no_return_erode_px: 2
+  occupancy_weight_threshold: 1.0e-06
+  border_voxels: 2
+  max_grid_voxels: 300000000
 viewpoints:
+  max_distance_m: 30.0
   neighbor_radius_m: 1.0
+  section_thickness_m: 0.0
+  section_points: 24
+  line_fit_neighbors: 6
+  min_section_points: 5
+  parallel_deg: 2.0
+  straight_radius_factor: 25.0
+  tangent_side_check: true
+  repair_cone_deg:
+  - 10.0
+  - 20.0
+  - 35.0
+  - 50.0
+  - 60.0
+  repair_azimuths: 8
+  repair_distance_factors:
+  - 1.0
+  - 0.8
+  - 1.25
+  - 0.6
+  - 0.4
+  pool_cone_deg: 20.0
+  pool_cone_views: 4
+  cover_density: 2
+  selection: multicover
+  min_parallax_deg: 5.0
+  occlusion_tol_m: 0.0
+  coverage_samples: 20000
+  reconstructability_dmax_factor: 0.0
 routing:
   endurance_scale: 2.4
+  allocation: compact
+  capacity_slack: 0.1
+  compact_iters: 8
+  rebalance_iters: 6
+  mass_neighbours: 2
+  estimate_lkh_max: 2000
+  tsp_max_trials: 100
+  tsp_runs: 1
+  tsp_matrix_max: 2500
+  lazy_iters: 8
+  path_stride_voxels: 2
+  path_max_nodes: 1000000
+  check_step_m: 0.0
+  takeoff_height_m: 6.0
+  battery_swap_s: 120.0
 export:
   formats:
   - dji-wpml
@@ -156,4 +216,13 @@ evaluate:
   - base
   histogram_max_m: 0.0
 baseline:
+  geometry: auto
+  margin_m: 3.0
+  grid_angle_deg: null
+  ground_threshold_m: 0.3
   oblique_tilt_deg: 45.0
+  double_grid_tilt_deg: 20.0
+  orbit_radii_m: []
+  orbit_heights_m: []
+  orbit_angle_step_deg: 10.0
+  orbit_target_height_m: null

@@ -92,7 +92,7 @@ def get_scene(name_or_path: str | Path, seed: int = 0) -> Scene:
         return Scene(name=key, vertices=np.asarray(v, float), triangles=np.asarray(t, np.int32),
                      labels=np.asarray(lab, np.int32), label_names=list(names),
                      texture_seed=seed, source="builtin")
-    path = Path(key)
+    path = Path(key).expanduser()
     if not path.exists():
         raise InputError(f"unknown scene '{key}' (no such built-in scene or file)", key,
                          f"use one of {builtin_names()} or the path of a mesh file")
@@ -101,7 +101,11 @@ def get_scene(name_or_path: str | Path, seed: int = 0) -> Scene:
 
 def import_mesh(path: str | Path, seed: int = 0) -> Scene:
     """Read any mesh Open3D reads; check it is non-empty, finite and of a sensible size;
-    re-centre it (x, y centred on the origin, lowest point at z = 0); label it ``surface``."""
+    re-centre it (x, y centred on the origin, lowest point at z = 0); label it ``surface``.
+
+    glTF/GLB files are +Y up by specification and are turned z-up (x, y, z) -> (x, -z, y);
+    every other format is taken as z-up already.
+    """
     import open3d as o3d
 
     path = Path(path)
@@ -116,6 +120,8 @@ def import_mesh(path: str | Path, seed: int = 0) -> Scene:
         o3d.utility.set_verbosity_level(level)
     v = np.asarray(mesh.vertices, dtype=float)
     t = np.asarray(mesh.triangles, dtype=np.int64)
+    if path.suffix.lower() in (".gltf", ".glb") and len(v):
+        v = np.column_stack([v[:, 0], -v[:, 2], v[:, 1]])
     if len(v) == 0 or len(t) == 0:
         raise InputError("mesh is empty or unreadable (no triangles)", str(path),
                          "export the model as a triangle mesh")
@@ -155,6 +161,7 @@ def scene_info(scene: Scene) -> dict:
             "hidden_labels": [n for n in HIDDEN_LABELS if n in scene.label_names],
             "bounds_min": lo.round(6).tolist(), "bounds_max": hi.round(6).tolist(),
             "area_m2": round(float(areas.sum()), 4),
+            "visible_area_m2": round(float(areas[scene.visible_mask()].sum()), 4),
             "area_per_label_m2": {k: round(a, 4) for k, a in per.items()},
             "n_vertices": int(len(scene.vertices)), "n_triangles": int(len(scene.triangles))}
 
