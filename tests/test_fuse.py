@@ -177,8 +177,8 @@ def test_weights_fall_with_depth_and_incidence():
     # a plane tilted 50 degrees about the camera's x axis (normal n): cos = |n.r| / |r|
     ang = np.radians(50)
     n = np.array([0.0, np.sin(ang), -np.cos(ang)])
-    yv = (np.arange(32)[:, None] - K[1, 2]) / K[1, 1]
-    xv = (np.arange(32)[None, :] - K[0, 2]) / K[0, 0]
+    yv = (np.arange(32)[:, None] + 0.5 - K[1, 2]) / K[1, 1]  # pixel centres
+    xv = (np.arange(32)[None, :] + 0.5 - K[0, 2]) / K[0, 0]
     z = -3.0 * np.cos(ang) / (n[1] * yv + n[2]) * np.ones((1, 32))
     cos = incidence_cosine(z.astype(np.float32), K, 3)
     r = np.stack([np.broadcast_to(xv, (32, 32)), np.broadcast_to(yv, (32, 32)),
@@ -303,6 +303,33 @@ def test_config_fields_validated():
         SkyplanConfig.model_validate({"fuse": {"carve_stride_px": 0}})
     with pytest.raises(ValueError):
         SkyplanConfig.model_validate({"fuse": {"weighting": "magic"}})
+
+
+def test_unit_weight_kernel_matches_open3d_integrate():
+    """With weights 1 the custom kernel is Open3D's own integration (same pixel convention)."""
+    mesh = box_mesh()
+    rig = Rig(res=48)
+    from tests.synthetic_scan import render_depth
+    T = np.eye(4)
+    T[:3, :3] = rig.rotations[1]
+    T[:3, 3] = ring_positions(n=4)[3]
+    z = render_depth(raycaster(mesh), rig.K, T, 48, 48).astype(np.float32)
+    z[~np.isfinite(z)] = 0
+    grids = []
+    for weight in (None, np.ones_like(z)):
+        t = WeightedTSDF(0.1, 4.0, 8, 1000, 15.0)
+        t.integrate(z, rig.K, T, weight)
+        hm = t.vbg.hashmap()
+        buf = hm.active_buf_indices().numpy()
+        buf = buf[np.lexsort(hm.key_tensor().numpy()[buf].T)]
+        grids.append((t.vbg.attribute("tsdf").numpy().reshape(-1, 512)[buf],
+                      t.vbg.attribute("weight").numpy().reshape(-1, 512)[buf]))
+    (t_o3d, w_o3d), (t_own, w_own) = grids
+    both = (w_o3d > 0) & (w_own > 0)
+    assert both.sum() > 0.99 * (w_o3d > 0).sum() > 1000
+    # identical but where float rounding puts a projection on the other side of a pixel edge
+    # (this axis-aligned scene puts many voxels exactly on pixel edges)
+    assert np.mean(np.abs(t_o3d - t_own)[both] < 1e-4) > 0.99
 
 
 def test_threaded_kernel_is_deterministic():

@@ -31,7 +31,13 @@ from skyplan.formats.voxels import (
 )
 from skyplan.geometry import stereo
 from skyplan.geometry.occupancy import OccupancyGrid, triangle_samples
-from skyplan.geometry.tsdf import WeightedTSDF, incidence_cosine, observation_weights
+from skyplan.geometry.tsdf import (
+    WeightedTSDF,
+    default_threads,
+    incidence_cosine,
+    observation_weights,
+    shared_pool,
+)
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 
@@ -157,7 +163,7 @@ def _check_pixels(stats: dict, scan: ScanSet, dmax: float) -> None:
 def _rays(cf: _CarveFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unit world directions of a carve frame's pixels and the length of the pixel ray per z."""
     K = cf.K
-    dc = np.stack([(cf.u - K[0, 2]) / K[0, 0], (cf.v - K[1, 2]) / K[1, 1],
+    dc = np.stack([(cf.u + 0.5 - K[0, 2]) / K[0, 0], (cf.v + 0.5 - K[1, 2]) / K[1, 1],
                    np.ones(len(cf.u))], axis=1)
     scale = np.linalg.norm(dc, axis=1)
     dw = (dc / scale[:, None]) @ cf.T[:3, :3].T
@@ -208,14 +214,26 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
             f"({fu.max_grid_voxels})", "config planning.occupancy_voxel_m",
             "use a coarser planning.occupancy_voxel_m, a shorter fuse.no_return_carve_m, "
             "or raise fuse.max_grid_voxels")
-    grid.mark_occupied(surface_pts)
+    tol = fu.occupied_margin_voxels * pl.voxel_size_m
+    grid.mark_occupied(surface_pts, margin=tol)
     if weak_pts is not None and len(weak_pts):
-        grid.mark_occupied(weak_pts, weak=True)
+        grid.mark_occupied(weak_pts, weak=True, margin=tol)
     step = fu.carve_step_voxels * ovs
-    for o, dw, t0, t1, hit in spans:
+    grid.prepare()
+
+    def carve_frame(span):
+        o, dw, t0, t1, hit = span
         grid.carve(o, dw[hit], t0[hit], t1[hit], step, no_return=False)
         if nr > 0:
             grid.carve(o, dw[~hit], t0[~hit], t1[~hit], step, no_return=True)
+
+    # frames on a few threads (numpy releases the GIL); they only ever set voxels to True
+    threads = default_threads()
+    if threads > 1:
+        list(shared_pool(threads).map(carve_frame, spans))
+    else:
+        for span in spans:
+            carve_frame(span)
     return grid
 
 
