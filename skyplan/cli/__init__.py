@@ -57,9 +57,9 @@ for _mod in _command_modules():
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point (usage errors are click's; our errors are one line)."""
     try:
-        app(standalone_mode=False)
+        app()
     except SkyplanError as err:
         if _debug["on"]:
             raise
@@ -68,14 +68,3 @@ def main() -> None:
     except KeyboardInterrupt:
         err_console.print("interrupted: outputs of the running step were left as they were")
         sys.exit(130)
-    except typer.Exit as ex:
-        sys.exit(ex.exit_code)
-    except typer.Abort:
-        sys.exit(1)
-    except Exception as ex:  # click usage errors and the like
-        import click
-
-        if isinstance(ex, click.ClickException):
-            ex.show()
-            sys.exit(ex.exit_code)
-        raise

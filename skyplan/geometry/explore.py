@@ -6,7 +6,8 @@ around the footprint (the Minkowski sum of the box with a disc, hence never clos
 to anything inside the box) at several heights from the lowest safe height up to above the
 roof line; outer rings that observe free space far
 from the surfaces; a lawn-mower grid above the roof; and vertical descents from that grid into
-pits and courtyards wherever the column below stays clear. Every waypoint and the polyline
+pits and courtyards wherever the column below stays clear; plus a short climb above each
+fleet airport, where the drones take off. Every waypoint and the polyline
 between them is then checked densely against the mesh's distance field, pushed out or
 dropped, and the result is refused (SafetyError) if it still comes closer than the safety
 distance anywhere.
@@ -30,7 +31,7 @@ class ExplorationPath:
 
     positions: np.ndarray  # (N, 3)
     render: np.ndarray  # (N,) bool
-    kind: list[str]  # low, ring, outer, overhead, descent, transit
+    kind: list[str]  # takeoff, low, ring, outer, overhead, descent, transit
     headings: np.ndarray  # (N,) degrees
     min_clearance_m: float = float("nan")
     length_m: float = 0.0
@@ -131,6 +132,12 @@ def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanCo
         kind.extend([k] * len(p))
         render.extend([r] * len(p))
 
+    # the fleet takes off from its airports: scanning above each one observes its take-off
+    # column and the ground around it, so routes can start there
+    for drone in cfg.fleet.drones:
+        ax, ay, az = drone.airport
+        zs = az + np.array([max(z_low - az, target), max(z_low - az, target) + step])
+        add(np.column_stack([np.full(2, ax), np.full(2, ay), zs]), "takeoff")
     close = max(target + 0.7, 0.5 * d)
     if close < d:  # a closer low pass that looks up under eaves and overhangs
         xy = rounded_rectangle(lo[:2], hi[:2], close, spacing)

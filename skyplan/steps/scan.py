@@ -23,7 +23,7 @@ from skyplan.geometry.raycast import CUBE_FACES, DepthRenderer, cube_face_K, cub
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 
-SECTIONS = ("seed", "scanner", "drone", "scan", "camera", "planning")
+SECTIONS = ("seed", "scanner", "drone", "scan", "camera", "planning", "fleet")
 
 
 @dataclass
