@@ -12,11 +12,10 @@ from tests.util import run_cli
 
 # coarse settings: the sculpture scene, small depth faces, big voxels, a coarse GSD
 FAST = {
-    "planning": {"gsd_m": 0.003, "voxel_size_m": 0.25, "occupancy_voxel_m": 0.5,
+    "planning": {"gsd_m": 0.002, "voxel_size_m": 0.25, "occupancy_voxel_m": 0.3,
                  "overlap_front": 0.6, "overlap_side": 0.5},
-    "scanner": {"face_resolution_px": 32},
-    "scan": {"spacing_m": 5.0, "ring_step_m": 4.0, "outer_rings": 1},
-    "fuse": {"no_return_carve_m": 8.0},
+    "scanner": {"face_resolution_px": 64},
+    "scan": {"spacing_m": 5.0, "ring_step_m": 4.0, "outer_rings": 2},
 }
 
 

@@ -98,8 +98,9 @@ def sortie_time(positions: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, n_pho
 
 def ground_zone_m(drone: DroneConfig, voxel_size: float) -> float:
     """Height above the airport within which the take-off column is exempt from the clearance
-    to the ground (only): safety distance plus one voxel."""
-    return drone.safety_distance_m + voxel_size
+    to the ground (only): safety distance plus three voxels — the fused ground's own voxel,
+    the voxel fuse leaves uncarved before a surface, and the ESDF's half-voxel rounding."""
+    return drone.safety_distance_m + 3 * voxel_size
 
 
 def climb_height(airport: np.ndarray, cfg: SkyplanConfig, voxel_size: float) -> float:

@@ -20,14 +20,17 @@ def stock_fleet_beside(scene) -> FleetConfig:
 
     The stock airports (±25, −25) suit no scene in particular; a workspace created with a
     scene and the stock fleet gets airports ``AIRPORT_MARGIN_M`` beyond the structure's
-    footprint, clamped inside the ground, so they lie on scanned free ground.
+    footprint (clamped inside the modelled ground, when the scene has one).
     """
     ground = {scene.label_names.index(n) for n in ("ground", "base") if n in scene.label_names}
     solid = ~np.isin(scene.labels, sorted(ground))
     tri = scene.triangles[solid] if solid.any() else scene.triangles
     pts = scene.vertices[np.unique(tri)]
     lo, hi = pts[:, :2].min(0), pts[:, :2].max(0)
-    glo, ghi = scene.vertices[:, :2].min(0) + 3.0, scene.vertices[:, :2].max(0) - 3.0
+    if "ground" in scene.label_names:  # stay on the modelled ground
+        glo, ghi = scene.vertices[:, :2].min(0) + 3.0, scene.vertices[:, :2].max(0) - 3.0
+    else:  # an imported mesh: open ground is assumed around it
+        glo, ghi = np.full(2, -np.inf), np.full(2, np.inf)
     y = float(np.clip(lo[1] - AIRPORT_MARGIN_M, glo[1], ghi[1]))
     xs = np.clip([lo[0] - AIRPORT_MARGIN_M, hi[0] + AIRPORT_MARGIN_M], glo[0], ghi[0])
     drones = [FleetDrone(id=d.id, airport=(round(float(x), 2), round(y, 2), 0.0))

@@ -52,7 +52,9 @@ def column_ok(vm: VoxelMap, airport: np.ndarray, z_top: float, safety: float,
     a = np.asarray(airport, float)
     zg = a[2] + ground_zone
     v = vm.voxel_size
-    lo = np.array([a[0] - safety, a[1] - safety, a[2] + v])
+    # the fused ground is occupied in its own voxel and fuse stops carving about a voxel
+    # before each surface, so the column is required free from two voxels above the pad
+    lo = np.array([a[0] - safety, a[1] - safety, a[2] + 2 * v])
     hi = np.array([a[0] + safety, a[1] + safety, min(zg, z_top) + safety])
     st = vm.box_states(lo, hi)
     if st.size and np.any(st != FREE):
