@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	bash scripts/demo.sh $(DEMO_DIR)
+	$(BIN)/skyplan demo $(DEMO_DIR)
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -1,5 +1,6 @@
 # The demo's settings: the default rig and camera, tuned so the whole chain runs in minutes
-# on a 2-core machine (1.5 mm GSD, coarser voxels, lower overlap, photos at 1/8 size).
+# on a 2-core machine: 1.5 mm GSD, coarser voxels, lower overlap, photos rendered at 1/16
+# size (the field of view and the GSD-to-pixel relation stay exact), fewer SIFT features.
 preset: default
 planning:
   gsd_m: 0.0015
@@ -7,6 +8,7 @@ planning:
   overlap_front: 0.7
   overlap_side: 0.6
 capture:
-  scale: 0.125
+  scale: 0.0625
 reconstruct:
   max_num_features: 2048
+  spatial_neighbors: 12
