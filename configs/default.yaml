@@ -121,8 +121,13 @@ viewpoints:
   - 1.25
   - 0.6
   - 0.4
+  offaxis_aim: true
+  aim_frame_frac: 0.8
+  altitude_clamp: true
+  densify_factor: 0.3
   pool_cone_deg: 20.0
   pool_cone_views: 4
+  pool_normal_views: 2
   cover_density: 2
   selection: multicover
   min_parallax_deg: 5.0

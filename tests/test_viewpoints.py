@@ -236,7 +236,7 @@ def test_selected_views_are_safe_and_cover(pavilion, method):
     import open3d as o3d
 
     dist = sc.compute_distance(o3d.core.Tensor(pos.astype(np.float32))).numpy()
-    inside = sc.compute_occupancy(o3d.core.Tensor(pos.astype(np.float32))).numpy()
+    inside = sc.compute_occupancy(o3d.core.Tensor(pos.astype(np.float32)), nsamples=5).numpy()
     assert dist.min() >= cfg.drone.safety_distance_m - 1e-3
     assert not inside.any()
     assert np.all(pos[:, 2] >= cfg.drone.min_altitude_m)

@@ -48,11 +48,33 @@ class ViewpointsConfig(Section):
         [1.0, 0.8, 1.25, 0.6, 0.4],
         description="stand-off multiples tried in repairs (kept within [safety, GSD limit])"
     )
+    offaxis_aim: bool = Field(
+        True, description="a repair ray steeper than the gimbal allows keeps the camera on "
+        "the ray and clamps only the camera axis (the target off the image centre); off: "
+        "the ray itself is clamped (needed for undersides such as eaves)"
+    )
+    aim_frame_frac: float = Field(
+        0.8, gt=0, le=1, description="an off-axis target must project within this fraction "
+        "of the half image width/height"
+    )
+    altitude_clamp: bool = Field(
+        True, description="shorten an upward repair ray so the camera stays one occupancy "
+        "voxel above drone.min_altitude_m instead of rejecting it"
+    )
+    densify_factor: float = Field(
+        0.3, gt=0, le=1, description="around samples without a feasible pose or with one "
+        "closer than this x the stand-off, view targets are re-sampled at this x the spacing "
+        "(1 = off)"
+    )
     pool_cone_deg: float = Field(
         20.0, ge=0, lt=80, description="extra candidate views per sample, tilted by this angle"
     )
     pool_cone_views: int = Field(
         4, ge=0, le=12, description="extra candidates per sample (0 = only the best pose)"
+    )
+    pool_normal_views: int = Field(
+        2, ge=0, le=2, description="extra candidates per sample with the ray swung by "
+        "pool_cone_deg about the surface normal (same incidence; 0-2)"
     )
     cover_density: int = Field(
         2, ge=1, le=4, description="the selection covers points this many times denser than "

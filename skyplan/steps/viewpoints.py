@@ -33,7 +33,12 @@ from skyplan.geometry.angles import angles_from_direction, direction_from_angles
 from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_subsample
 from skyplan.geometry.tangent import CASES, tangent_directions
-from skyplan.geometry.visibility import line_of_sight, observations, raycasting_scene
+from skyplan.geometry.visibility import (
+    camera_rotations,
+    line_of_sight,
+    observations,
+    raycasting_scene,
+)
 from skyplan.ui import info, track
 from skyplan.workspace import Workspace, file_digest
 
@@ -138,6 +143,14 @@ def rotate_in_cone(u: np.ndarray, beta_deg: float, phi: np.ndarray | float) -> n
     return math.cos(b) * u + math.sin(b) * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
 
 
+def rotate_about(u: np.ndarray, axis: np.ndarray, deg: float) -> np.ndarray:
+    """Rodrigues rotation of each ``u`` (M, 3) by ``deg`` about the unit ``axis`` (M, 3)."""
+    t = math.radians(deg)
+    k = axis
+    return (u * math.cos(t) + np.cross(k, u) * math.sin(t)
+            + k * np.einsum("nc,nc->n", k, u)[:, None] * (1 - math.cos(t)))
+
+
 def clamp_pitch(u: np.ndarray, lo: float, hi: float) -> np.ndarray:
     h, p = angles_from_direction(u)
     return direction_from_angles(h, np.clip(p, lo, hi))
@@ -198,19 +211,38 @@ def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
 
 
 # --- feasibility ---------------------------------------------------------------------------
+def in_frame(axes: np.ndarray, rays: np.ndarray, cfg: SkyplanConfig) -> np.ndarray:
+    """True where the ray towards a view's target projects inside ``aim_frame_frac`` of the
+    half image of a camera looking along ``axes`` (always true for ``rays == axes``)."""
+    h, p = angles_from_direction(axes)
+    R = camera_rotations(h, p)
+    cam = cfg.camera
+    x, y, z = (np.einsum("nc,nc->n", rays, R[:, :, i]) for i in range(3))
+    m = cfg.viewpoints.aim_frame_frac
+    zz = np.maximum(z, 1e-12)
+    return ((z > 1e-6) & (np.abs(cam.fx_px * x / zz) <= m * 0.5 * cam.width_px + 1e-9)
+            & (np.abs(cam.fy_px * y / zz) <= m * 0.5 * cam.height_px + 1e-9))
+
+
 def feasible(cams: np.ndarray, targets: np.ndarray, dirs: np.ndarray, vm: VoxelMap, scene,
              cfg: SkyplanConfig, tol: float, normals: np.ndarray | None = None,
-             clearance_out: np.ndarray | None = None) -> np.ndarray:
-    """Pose checks: altitude, gimbal, own-target incidence, free known space, safety
-    clearance, line of sight. ``clearance_out`` receives the clearance where computed."""
+             clearance_out: np.ndarray | None = None,
+             rays: np.ndarray | None = None) -> np.ndarray:
+    """Pose checks: altitude, gimbal (on the camera axis ``dirs``), own target in frame and
+    below the incidence limit (on the ray ``rays`` camera -> target, default the axis), free
+    known space, safety clearance, line of sight. ``clearance_out`` receives the clearance
+    where computed."""
     dr = cfg.drone
+    rays = dirs if rays is None else rays
     _, pitch = angles_from_direction(dirs)
     ok = ((cams[:, 2] >= dr.min_altitude_m) & (cams[:, 2] <= dr.max_altitude_m)
           & (pitch >= dr.gimbal_pitch_min_deg - EPS_DEG)
           & (pitch <= dr.gimbal_pitch_max_deg + EPS_DEG))
+    if rays is not dirs:
+        ok &= in_frame(dirs, rays, cfg)
     if normals is not None:
         cos_max = math.cos(math.radians(cfg.planning.incidence_max_deg)) - 1e-9
-        ok &= -np.einsum("nc,nc->n", dirs, normals) >= cos_max
+        ok &= -np.einsum("nc,nc->n", rays, normals) >= cos_max
     i = np.flatnonzero(ok)
     clr = vm.clearance(cams[i])
     if clearance_out is not None:
@@ -219,6 +251,28 @@ def feasible(cams: np.ndarray, targets: np.ndarray, dirs: np.ndarray, vm: VoxelM
     i = np.flatnonzero(ok)
     ok[i] = line_of_sight(scene, cams[i], targets[i], tol)
     return ok
+
+
+def aim(w: np.ndarray, P: np.ndarray, r: np.ndarray | float, cfg: SkyplanConfig,
+        vm: VoxelMap) -> tuple[np.ndarray, np.ndarray]:
+    """Camera position and axis for shooting ray ``w`` (camera -> P) at range ``r``.
+
+    With ``viewpoints.offaxis_aim`` the camera stays on the ray and only its *axis* is
+    clamped into the gimbal range (the target then lies off the image centre, checked by
+    :func:`in_frame`); otherwise the ray itself is clamped (the target on the axis). With
+    ``viewpoints.altitude_clamp`` an upward ray is shortened so the camera stays one voxel
+    above the altitude floor instead of dropping below it (undersides: eaves, overhangs).
+    """
+    dr, vc = cfg.drone, cfg.viewpoints
+    axis = clamp_pitch(w, dr.gimbal_pitch_min_deg, dr.gimbal_pitch_max_deg)
+    ray = w if vc.offaxis_aim else axis
+    r = np.broadcast_to(np.asarray(r, float), (len(w),)).copy()
+    if vc.altitude_clamp:
+        up = ray[:, 2] > 1e-6
+        floor = dr.min_altitude_m + 0.5 * vm.voxel_size
+        r_alt = (P[up, 2] - floor) / ray[up, 2]
+        r[up] = np.minimum(r[up], np.maximum(r_alt, 0.0))
+    return P - r[:, None] * ray, axis
 
 
 def repair_groups(cfg: SkyplanConfig, geo: dict[str, float]) -> list[tuple[float, float]]:
@@ -232,42 +286,81 @@ def repair_groups(cfg: SkyplanConfig, geo: dict[str, float]) -> list[tuple[float
 
 def place_poses(P: np.ndarray, Pn: np.ndarray, u: np.ndarray, cfg: SkyplanConfig,
                 geo: dict[str, float], vm: VoxelMap, scene, tol: float
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, int]]:
-    """Feasible base pose per sample (repairing where needed): cams, dirs, ok, counts.
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, int]]:
+    """Feasible base pose per sample (repairing where needed): cams, rays, axes, ok, counts.
 
     Repairs go through (cone angle, distance factor) groups in order of preference; in a
-    group every azimuth is tried (the pitch clamped into the gimbal range) and the feasible
-    pose with the largest clearance wins.
+    group every azimuth is tried (placed by :func:`aim`) and the feasible pose with the
+    largest clearance wins. ``rays`` point from the camera to its target, ``axes`` are the
+    camera's optical axes (equal unless the target is aimed at off-axis).
     """
-    dr, vc = cfg.drone, cfg.viewpoints
+    vc = cfg.viewpoints
     d = geo["distance_m"]
-    lo, hi = dr.gimbal_pitch_min_deg, dr.gimbal_pitch_max_deg
     cams = P - d * u
     dirs = u.copy()
+    rays = u.copy()
     ok = feasible(cams, P, u, vm, scene, cfg, tol, Pn)
     n_primary = int(ok.sum())
     todo = np.flatnonzero(~ok)
+    n_off = 0
     for beta, f in track(repair_groups(cfg, geo), "repairing poses"):
         if len(todo) == 0:
             break
         n_az = 1 if beta == 0 else vc.repair_azimuths
         best = np.full(len(todo), -np.inf)
-        bc, bw = np.zeros((len(todo), 3)), np.zeros((len(todo), 3))
+        bc, bw, ba = (np.zeros((len(todo), 3)) for _ in range(3))
         for a in range(n_az):
             w = rotate_in_cone(u[todo], beta, 2 * math.pi * a / n_az) if beta > 0 else u[todo]
-            w = clamp_pitch(w, lo, hi)
-            c = P[todo] - f * d * w
+            c, ax = aim(w, P[todo], f * d, cfg, vm)
+            ray = w if vc.offaxis_aim else ax
             clr = np.full(len(todo), -np.inf)
-            good = feasible(c, P[todo], w, vm, scene, cfg, tol, Pn[todo], clr)
+            good = feasible(c, P[todo], ax, vm, scene, cfg, tol, Pn[todo], clr, ray)
             better = good & (clr > best)
-            best[better], bc[better], bw[better] = clr[better], c[better], w[better]
+            best[better], bc[better], bw[better], ba[better] = (
+                clr[better], c[better], ray[better], ax[better])
         found = np.isfinite(best)
         hit = todo[found]
-        cams[hit], dirs[hit], ok[hit] = bc[found], bw[found], True
+        cams[hit], rays[hit], dirs[hit], ok[hit] = bc[found], bw[found], ba[found], True
+        n_off += int((np.einsum("nc,nc->n", bw[found], ba[found]) < 1 - 1e-9).sum())
         todo = todo[~found]
-    return cams, dirs, ok, {"primary_feasible": n_primary,
-                            "repaired": int(ok.sum()) - n_primary,
-                            "no_feasible_pose": int((~ok).sum())}
+    return cams, rays, dirs, ok, {"primary_feasible": n_primary,
+                                  "repaired": int(ok.sum()) - n_primary,
+                                  "repaired_offaxis": n_off,
+                                  "no_feasible_pose": int((~ok).sum())}
+
+
+def densify_targets(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, cams: np.ndarray,
+                    ok: np.ndarray, cfg: SkyplanConfig, geo: dict[str, float]) -> np.ndarray:
+    """Extra view targets (dense indices) where the stand-off spacing is too coarse.
+
+    The sample spacing comes from the footprint at the stand-off d. Where a sample has no
+    feasible pose, or only one much closer than d (undersides: the camera is pulled in
+    under the eave to keep above the altitude floor), its footprint is far smaller and one
+    target per spacing² leaves gaps, or misses the narrow coverable strip altogether. The
+    sample's territory (dense points whose nearest same-side sample it is) is then sampled
+    again at ``densify_factor`` x spacing.
+    """
+    from scipy.spatial import cKDTree
+
+    f = cfg.viewpoints.densify_factor
+    if f >= 1 or len(idx) == 0:
+        return np.zeros(0, np.int64)
+    P = dense[idx]
+    rng_ = np.linalg.norm(P - cams, axis=1)
+    flag = ~ok | (rng_ < f * geo["distance_m"])
+    if not flag.any():
+        return np.zeros(0, np.int64)
+    k = min(4, len(idx))
+    _, nn = cKDTree(P).query(dense, k=k)
+    nn = nn.reshape(len(dense), k)
+    same = np.einsum("nkc,nc->nk", dense_n[idx][nn], dense_n) > 0.5
+    first = np.where(same.any(axis=1), nn[np.arange(len(dense)), same.argmax(axis=1)], -1)
+    terr = np.flatnonzero((first >= 0) & flag[np.maximum(first, 0)])
+    if len(terr) == 0:
+        return np.zeros(0, np.int64)
+    sub = even_subsample(dense[terr], f * geo["spacing_m"], seed=cfg.seed + 2,
+                         normals=dense_n[terr])
+    return np.setdiff1d(terr[sub], idx)
 
 
 # --- the step ------------------------------------------------------------------------------
@@ -289,8 +382,19 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
 
     t0 = time.perf_counter()
     tol = vc.occlusion_tol_m or 0.5 * pl.voxel_size_m
-    cams, dirs, ok, fstats = place_poses(P, Pn, u, cfg, geo, vm, scene, tol)
-    # candidate pool: the base pose plus tilted extras
+    cams, rays, dirs, ok, fstats = place_poses(P, Pn, u, cfg, geo, vm, scene, tol)
+    idx2 = densify_targets(dense, dense_n, idx, cams, ok, cfg, geo)
+    fstats["densified_targets"] = int(len(idx2))
+    if len(idx2):
+        u2, _ = shooting_directions(dense, dense_n, idx2, cfg, scene, vm)
+        c2, r2, a2, ok2, _ = place_poses(dense[idx2], dense_n[idx2], u2, cfg, geo, vm, scene,
+                                         tol)
+        fstats["densified_feasible"] = int(ok2.sum())
+        idx = np.concatenate([idx, idx2])
+        P, Pn = dense[idx], dense_n[idx]
+        cams, rays, dirs = (np.concatenate(x) for x in ((cams, c2), (rays, r2), (dirs, a2)))
+        ok = np.concatenate([ok, ok2])
+    # candidate pool: the base pose plus tilted extras (rays tilted, axes re-aimed)
     base = np.flatnonzero(ok)
     pool_c, pool_d, pool_s = [cams[base]], [dirs[base]], [base]
     if vc.pool_cone_views and vc.pool_cone_deg > 0 and len(base):
@@ -298,12 +402,23 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         off = rng.random(len(base)) * 2 * np.pi
         dist = np.linalg.norm(P[base] - cams[base], axis=1)
         for a in range(vc.pool_cone_views):
-            w = rotate_in_cone(dirs[base], vc.pool_cone_deg,
+            w = rotate_in_cone(rays[base], vc.pool_cone_deg,
                                off + 2 * np.pi * a / vc.pool_cone_views)
-            c = P[base] - dist[:, None] * w
-            good = feasible(c, P[base], w, vm, scene, cfg, tol, Pn[base])
+            c, ax = aim(w, P[base], dist, cfg, vm)
+            ray = w if vc.offaxis_aim else ax
+            good = feasible(c, P[base], ax, vm, scene, cfg, tol, Pn[base], None, ray)
             pool_c.append(c[good])
-            pool_d.append(w[good])
+            pool_d.append(ax[good])
+            pool_s.append(base[good])
+        # the base ray swung about the surface normal: same incidence, other azimuth (the
+        # only useful extras of a pose at the incidence limit, e.g. under an eave)
+        for sgn in (1.0, -1.0)[:vc.pool_normal_views]:
+            w = rotate_about(rays[base], Pn[base], sgn * vc.pool_cone_deg)
+            c, ax = aim(w, P[base], dist, cfg, vm)
+            ray = w if vc.offaxis_aim else ax
+            good = feasible(c, P[base], ax, vm, scene, cfg, tol, Pn[base], None, ray)
+            pool_c.append(c[good])
+            pool_d.append(ax[good])
             pool_s.append(base[good])
     pool_c, pool_d, pool_s = (np.concatenate(x) for x in (pool_c, pool_d, pool_s))
     timings["feasibility"] = time.perf_counter() - t0
@@ -316,6 +431,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
                               normals=dense_n)
     else:
         cidx = idx
+    cidx = np.union1d(cidx, idx2)                # densified targets are cover points too
     Q, Qn = dense[cidx], dense_n[cidx]
     obs = observations(pool_c, heading, pitch, cfg.camera, Q, Qn, geo["range_limit_m"],
                        pl.incidence_max_deg, scene, tol)
