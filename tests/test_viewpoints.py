@@ -236,7 +236,11 @@ def test_selected_views_are_safe_and_cover(pavilion, method):
     import open3d as o3d
 
     dist = sc.compute_distance(o3d.core.Tensor(pos.astype(np.float32))).numpy()
-    inside = sc.compute_occupancy(o3d.core.Tensor(pos.astype(np.float32)), nsamples=5).numpy()
+    # inside a closed solid (the merged mesh with the open ground quad confuses the parity)
+    inside = np.zeros(len(pos), bool)
+    for solid in PAVILION:
+        q = o3d.core.Tensor(pos.astype(np.float32))
+        inside |= raycasting_scene(*solid).compute_occupancy(q).numpy() > 0
     assert dist.min() >= cfg.drone.safety_distance_m - 1e-3
     assert not inside.any()
     assert np.all(pos[:, 2] >= cfg.drone.min_altitude_m)
@@ -320,15 +324,17 @@ def test_uncovered_samples_are_counted(pavilion):
     m = pavilion[("sel", "tangent")].meta
     assert m["primary_feasible"] + m["repaired"] + m["no_feasible_pose"] == m["samples"]
     assert m["coverable_points"] + m["uncovered_points"] == m["cover_points"]
-    # a gimbal that cannot look below -20 deg sees no horizontal surface within 60 deg
+    # a gimbal that cannot look below -10 deg sees no horizontal surface within 60 deg: the
+    # ray must descend >= 30 deg, more than 0.8 x the half vertical field of view (15 deg)
+    # off the axis (at -20 an off-axis target 10 deg below the centre would be valid)
     ws = pavilion["ws"]
     from skyplan.formats.voxels import read_voxel_map
 
-    cfg = coarse_cfg(drone={"gimbal_pitch_min_deg": -20.0})
+    cfg = coarse_cfg(drone={"gimbal_pitch_min_deg": -10.0})
     dense, dn = vp.read_surface(ws)
     res = vp.plan(dense, dn, read_voxel_map(ws.occupancy), vp.read_mesh(ws.voxel_mesh), cfg)
     m2 = res.stats
     flat = int((np.abs(dn[:, 2]) > 0.99).mean() * m2["samples"])
     assert m2["no_feasible_pose"] >= 0.8 * flat and m2["uncovered_points"] > 0
     assert m2["primary_feasible"] + m2["repaired"] + m2["no_feasible_pose"] == m2["samples"]
-    assert all(v.pitch_deg >= -20.0 - 1e-6 for v in res.viewpoints.viewpoints)
+    assert all(v.pitch_deg >= -10.0 - 1e-6 for v in res.viewpoints.viewpoints)

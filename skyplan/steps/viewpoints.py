@@ -383,6 +383,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     t0 = time.perf_counter()
     tol = vc.occlusion_tol_m or 0.5 * pl.voxel_size_m
     cams, rays, dirs, ok, fstats = place_poses(P, Pn, u, cfg, geo, vm, scene, tol)
+    n_base = len(idx)
     idx2 = densify_targets(dense, dense_n, idx, cams, ok, cfg, geo)
     fstats["densified_targets"] = int(len(idx2))
     if len(idx2):
@@ -466,7 +467,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
                              gsd_m=cfg.camera.gsd_at(dist), normal=tuple(Pn[s])))
     stats = {
         **{k_: round(v, 6) for k_, v in geo.items()},
-        "dense_points": int(len(dense)), "samples": int(len(P)),
+        "dense_points": int(len(dense)), "samples": int(n_base),
         **dstats, **fstats,
         "pool": int(len(pool_c)), "selected": int(len(sel)), "parallax_added": int(n_par),
         "cover_points": int(len(Q)),
