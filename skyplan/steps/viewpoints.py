@@ -10,8 +10,10 @@ Stages (timed separately in ``meta.timings_s``):
 3. **feasibility** — camera at P − d·direction; poses in unknown/occupied space, closer than
    the safety distance, outside the altitude or gimbal limits, or with an occluded line of
    sight are repaired (other distances within the GSD limit, directions rotated within
-   cones) or, failing that, counted as uncovered; a few tilted extra candidates per sample
-   widen the pool;
+   cones, the camera axis clamped into the gimbal range with the target off-axis, upward
+   rays shortened to the altitude floor) or, failing that, counted as uncovered; around
+   samples with no or only a close pose the targets are resampled densely; a few tilted
+   extra candidates per sample (cone and about the normal) widen the pool;
 4. **selection** — coverage pairs (frustum, unoccluded, incidence, GSD), then the smallest
    greedy set with ≥ k views per coverable sample and a minimum parallax.
 """
