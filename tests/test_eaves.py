@@ -42,11 +42,12 @@ def pav(tmp_path_factory):
     cfg = _cfg()
     ws.save_config(cfg)
     vf.write_scene_voxels(ws, "pavilion", cfg)
-    return ws, load_scene(ws)
+    out = (ws, load_scene(ws))
+    return (*out, _plan(out, cfg))               # the default plan, shared by the tests
 
 
 def _plan(pav, cfg):
-    ws, sc = pav
+    ws, sc = pav[:2]
     vs = vp.run(ws, cfg).viewpoints
     rep = coverage_on_mesh(sc.vertices, sc.triangles, sc.labels, sc.label_names, vs, cfg)
     return vs, rep["per_region"]
@@ -54,7 +55,7 @@ def _plan(pav, cfg):
 
 def test_eave_underside_is_covered_by_low_offaxis_views(pav):
     cfg = _cfg()
-    vs, per = _plan(pav, cfg)
+    vs, per = pav[2]
     assert per["eave_underside"]["frac_ge3"] >= EAVE_MIN_FRAC_GE3
     assert per["facade"]["frac_ge3"] >= 0.9 and per["roof"]["frac_ge3"] >= 0.9
     # the eave views (lower eave 3.2 m, upper 4.6 m): up-looking, within the gimbal, target
@@ -76,5 +77,5 @@ def test_eave_underside_is_covered_by_low_offaxis_views(pav):
 def test_old_pose_model_misses_the_eave(pav):
     """Ablation: with the pre-fix pose model the same scene leaves the eave uncovered."""
     _, per_old = _plan(pav, _cfg(**OLD))
-    _, per_new = _plan(pav, _cfg())
+    _, per_new = pav[2]
     assert per_new["eave_underside"]["frac_ge3"] >= per_old["eave_underside"]["frac_ge3"] + 0.05
