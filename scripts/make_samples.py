@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from skyplan.config import SkyplanConfig  # noqa: E402
-from skyplan.formats.depth_datasets import write_intrinsics_json  # noqa: E402
+from skyplan.formats.depth_datasets import write_intrinsics_json, write_tum_lists  # noqa: E402
 from skyplan.geometry import stereo  # noqa: E402
 from skyplan.geometry.angles import world_T_cam  # noqa: E402
 from skyplan.geometry.raycast import DepthRenderer  # noqa: E402
@@ -98,11 +98,7 @@ def tum_sequence(dst: Path, n: int = 12, w: int = 80, h: int = 60) -> None:
         for dt in (-0.01, 0.0, 0.01):  # a denser trajectory than the depth stream
             t_ = T[:3, 3] + [5.0 * dt, 0.0, 0.0]  # 5 m/s sideways between the samples
             gt_lines.append(f"{ts + dt:.4f} " + " ".join(f"{x:.7f}" for x in (*t_, *q)))
-    (dst / "depth.txt").write_text("# depth maps\n# timestamp filename\n"
-                                   + "\n".join(depth_lines) + "\n")
-    (dst / "groundtruth.txt").write_text("# ground truth trajectory\n"
-                                         "# timestamp tx ty tz qx qy qz qw\n"
-                                         + "\n".join(gt_lines) + "\n")
+    write_tum_lists(dst, depth_lines, gt_lines)
     write_intrinsics_json(dst / "intrinsics.json", K, w, h)
 
 

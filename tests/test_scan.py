@@ -125,7 +125,7 @@ def test_depth_matches_ground_truth_within_noise(complex_scan):
         zc.append(np.sqrt(a * b))
         sd.append((meas - true)[k].std())
     slope = np.polyfit(np.log(zc), np.log(sd), 1)[0]
-    assert 1.8 < slope < 2.2
+    assert slope == pytest.approx(2.0, abs=0.2)  # sigma_z grows as z^2
     # no-return pixels see nothing within range; dropouts near the configured rate
     far = ~np.isfinite(true_all[free]) | (true_all[free] > cfg.scanner.max_range_m - 0.01)
     assert far.mean() > 1 - 1e-5

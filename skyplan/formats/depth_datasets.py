@@ -35,6 +35,15 @@ def _png(path: Path, depth_m: np.ndarray, scale: float) -> None:
     Image.fromarray(raw.astype(np.uint16)).save(path)
 
 
+def write_tum_lists(dst: Path, depth_lines: list[str], gt_lines: list[str]) -> None:
+    """Write TUM's ``depth.txt`` and ``groundtruth.txt`` (with their comment headers)."""
+    (dst / "depth.txt").write_text("# depth maps\n# timestamp filename\n"
+                                   + "\n".join(depth_lines) + "\n")
+    (dst / "groundtruth.txt").write_text("# ground truth trajectory\n"
+                                         "# timestamp tx ty tz qx qy qz qw\n"
+                                         + "\n".join(gt_lines) + "\n")
+
+
 def write_tum(scan: ScanSet, dst: str | Path, rate_hz: float = 30.0) -> Path:
     """TUM RGB-D layout: depth/*.png (5000/m), depth.txt, groundtruth.txt, intrinsics.json
     (which `import-depth` picks up instead of the Freiburg 1 default).
@@ -55,11 +64,7 @@ def write_tum(scan: ScanSet, dst: str | Path, rate_hz: float = 30.0) -> Path:
         q = Rotation.from_matrix(f.world_T_cam[:3, :3]).as_quat()  # x y z w
         t = f.world_T_cam[:3, 3]
         gt_lines.append(f"{ts} " + " ".join(f"{x:.9f}" for x in (*t, *q)))
-    (dst / "depth.txt").write_text("# depth maps\n# timestamp filename\n"
-                                   + "\n".join(depth_lines) + "\n")
-    (dst / "groundtruth.txt").write_text("# ground truth trajectory\n"
-                                         "# timestamp tx ty tz qx qy qz qw\n"
-                                         + "\n".join(gt_lines) + "\n")
+    write_tum_lists(dst, depth_lines, gt_lines)
     write_intrinsics_json(dst / "intrinsics.json", K, w, h)
     return dst
 
