@@ -20,7 +20,7 @@ import numpy as np
 from skyplan.config.export import ExportConfig
 from skyplan.errors import InfeasibleError, InputError
 from skyplan.missions.geodesy import TAKEOFF
-from skyplan.missions.model import Mission, MissionItem, MissionPlan, parse_name
+from skyplan.missions.model import Mission, MissionItem, MissionPlan, parse_name, read_lines
 
 HEADER = ("latitude,longitude,altitude(m),heading(deg),curvesize(m),rotationdir,gimbalmode,"
           "gimbalpitchangle,"
@@ -71,10 +71,7 @@ def write(plan: MissionPlan, cfg: ExportConfig, path: Path) -> None:
 def read(path: Path) -> list[Mission]:
     """Read a Litchi CSV back (altitudes relative to take-off)."""
     path = Path(path)
-    try:
-        lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"unreadable CSV ({err})", str(path), "check the file") from err
+    lines = read_lines(path, "CSV")
     if not lines or not lines[0].startswith("latitude,longitude,altitude(m)"):
         raise InputError("no Litchi header line", str(path), "is this a Litchi CSV?")
     items = []

@@ -20,7 +20,7 @@ from skyplan.missions.mavlink_items import (
     home_alt,
     items_to_mission,
 )
-from skyplan.missions.model import Mission, MissionPlan, parse_name
+from skyplan.missions.model import Mission, MissionPlan, parse_name, read_lines
 
 HEADER = "QGC WPL 110"
 
@@ -53,10 +53,7 @@ def write(plan: MissionPlan, cfg: ExportConfig, path: Path) -> None:
 def read(path: Path) -> list[Mission]:
     """Read a WPL 110 file back (TAB separated, 12 fields, line 0 = home)."""
     path = Path(path)
-    try:
-        lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"unreadable waypoint file ({err})", str(path), "check the file") from err
+    lines = read_lines(path, "waypoint file")
     if not lines or lines[0].strip() != HEADER:
         raise InputError(f"first line is not '{HEADER}'", str(path), "is this a WPL file?")
     rows = []

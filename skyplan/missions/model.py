@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from skyplan.errors import InputError
 from skyplan.missions.geodesy import ORIGIN, TAKEOFF, GeoFrame
 
 # file names: A_sortie01of03.kmz, A_sortie01of03_part2of3.kmz
@@ -174,3 +176,11 @@ def parse_name(stem: str) -> dict:
 
 __all__ = ["PlanPoint", "MissionPlan", "MissionItem", "Mission", "parse_name", "safe_id",
            "ORIGIN", "TAKEOFF"]
+
+
+def read_lines(path: Path, what: str) -> list[str]:
+    """The non-blank lines of a text mission file; an unreadable one is one clear error."""
+    try:
+        return [ln for ln in Path(path).read_text().splitlines() if ln.strip()]
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(f"unreadable {what} ({err})", str(path), "check the file") from err
