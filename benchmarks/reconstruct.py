@@ -34,6 +34,7 @@ sys.path.insert(0, str(ROOT))
 
 from skyplan.config import SkyplanConfig  # noqa: E402
 from skyplan.formats.images import read_poses  # noqa: E402
+from skyplan.recon import sparse  # noqa: E402
 from skyplan.steps import capture, reconstruct  # noqa: E402
 from skyplan.workspace import Workspace  # noqa: E402
 from tests.photo_scene import install_test_scene, orbit_routes  # noqa: E402
@@ -125,14 +126,13 @@ def main() -> None:
         shutil.copy(ws.sfm_database, db)
         gout = tmp / "global"
         gout.mkdir()
-        opts = reconstruct.colmap_options(cfg, r.captured)
+        opts = sparse.colmap_options(cfg, r.captured)
         t = time.time()
         recs = pycolmap.global_mapping(db, ws.images_dir, gout, opts["global"])
         g_map = time.time() - t
         grec = max(recs.values(), key=lambda x: x.num_reg_images())
         positions = {k: v for k, v in planned.items()}
-        geo = reconstruct._georegister(pycolmap, grec, positions, "poses.json", opts["ransac"],
-                                       cfg)
+        geo = sparse.georegister(grec, positions, "poses.json", opts["ransac"], cfg)
         err = centre_errors(grec)
         out["global"] = {
             "mapping_s": round(g_map, 3), "registered": grec.num_reg_images(),

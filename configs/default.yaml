@@ -197,6 +197,14 @@ reconstruct:
   matching: auto
   exhaustive_max_images: 60
   spatial_neighbors: 30
+  pair_neighbors: 20
+  pair_bridge_neighbors: 8
+  pair_min_overlap: 0.2
+  pair_max_axis_angle_deg: 60.0
+  pair_samples: 20000
+  use_pose_priors: true
+  prior_position_std_m: 1.0
+  merge_models: true
   sequential_overlap: 10
   max_num_features: 8192
   max_image_size: -1
@@ -207,8 +215,28 @@ reconstruct:
   min_registered: 3
   georegister_max_error_m: 1.0
   dense: auto
+  stereo:
+    pairs: 2
+    views: 6
+    min_angle_deg: 3.0
+    good_angle_deg: 10.0
+    max_angle_deg: 35.0
+    max_axis_angle_deg: 45.0
+    max_image_size: 1000
+    block_size: 5
+    uniqueness_ratio: 10
+    lr_max_diff_px: 1.0
+    min_texture: 2.0
+    depth_margin: 1.3
+    max_disparities: 256
+    consistency_rel: 0.01
+    min_consistent: 1
+    voxel_m: 0.0
+    voxel_px: 2.0
+    mesh_min_weight: 2.0
   geo_max_offset_km: 50.0
 evaluate:
+  model: auto
   voxel_m: 0.1
   threshold_m: 0.1
   gt_samples_per_voxel: 8.0

@@ -11,4 +11,3 @@ capture:
   scale: 0.0625
 reconstruct:
   max_num_features: 2048
-  spatial_neighbors: 12

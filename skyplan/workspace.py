@@ -13,7 +13,8 @@ A workspace is a plain folder::
     WS/validation.json         independent safety check of routes.json
     WS/missions/               flight files per drone and sortie
     WS/images/                 photos (JPEG + EXIF), poses.json, planned COLMAP model
-    WS/sfm/                    COLMAP database and model, points.ply
+    WS/sfm/                    COLMAP database and model, points.ply, dense.ply, mesh.ply
+    WS/sfm.failed/             database and COLMAP log of a failed reconstruct
     WS/eval/                   report.json, plots, error cloud
     WS/manifests/STEP.json     what each step consumed and produced
 
@@ -250,6 +251,11 @@ class Workspace:
         return self.root / "sfm"
 
     @property
+    def sfm_failed_dir(self) -> Path:
+        """What a failed reconstruct leaves to debug: database, pairs, COLMAP's log."""
+        return self.root / "sfm.failed"
+
+    @property
     def poses(self) -> Path:
         """Pose list of the captured photos (contract 9)."""
         return self.images_dir / "poses.json"
@@ -270,8 +276,18 @@ class Workspace:
 
     @property
     def sfm_points(self) -> Path:
-        """Reconstructed point cloud (dense when MVS ran, else the sparse points)."""
+        """The sparse SfM points (coloured)."""
         return self.sfm_dir / "points.ply"
+
+    @property
+    def sfm_dense(self) -> Path:
+        """Dense coloured point cloud (CPU stereo or CUDA patch-match)."""
+        return self.sfm_dir / "dense.ply"
+
+    @property
+    def sfm_mesh(self) -> Path:
+        """Mesh of the dense model."""
+        return self.sfm_dir / "mesh.ply"
 
     @property
     def sfm_report(self) -> Path:
@@ -292,6 +308,11 @@ class Workspace:
     @property
     def eval_error_cloud(self) -> Path:
         return self.eval_dir / "error_cloud.ply"
+
+    @property
+    def eval_error_png(self) -> Path:
+        """The error-coloured cloud rendered from above and two sides (paper Fig. 9c)."""
+        return self.eval_dir / "error_cloud.png"
 
     # manifests -----------------------------------------------------------------------
     @property

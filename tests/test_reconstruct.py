@@ -164,15 +164,21 @@ def test_reconstruct_bad_inputs(tmp_path):
 def test_matching_rule_and_colmap_options():
     from skyplan.config import SkyplanConfig
     from skyplan.errors import InputError
-    from skyplan.steps.reconstruct import choose_matching, colmap_options
+    from skyplan.recon.sparse import colmap_options
+    from skyplan.steps.reconstruct import choose_matching
 
     cfg = SkyplanConfig()
     assert choose_matching(cfg, 60, True) == "exhaustive"
     assert choose_matching(cfg, 61, True) == "spatial"
     assert choose_matching(cfg, 61, False) == "sequential"
+    assert choose_matching(cfg, 61, True, has_plan=True) == "viewgraph"
+    assert choose_matching(cfg, 60, True, has_plan=True) == "exhaustive"
     cfg.reconstruct.matching = "spatial"
     with pytest.raises(InputError, match="positions"):
         choose_matching(cfg, 10, False)
+    cfg.reconstruct.matching = "viewgraph"
+    with pytest.raises(InputError, match="planned poses"):
+        choose_matching(cfg, 100, True, has_plan=False)
     cfg.reconstruct.matching = "sequential"
     assert choose_matching(cfg, 10, True) == "sequential"
     cfg.seed = 11
@@ -182,3 +188,4 @@ def test_matching_rule_and_colmap_options():
     assert o["global"].random_seed == 11 and o["verification"].ransac.random_seed == 11
     assert o["spatial"].max_num_neighbors == cfg.reconstruct.spatial_neighbors
     assert o["sequential"].overlap == cfg.reconstruct.sequential_overlap
+    assert o["incremental"].use_prior_position == cfg.reconstruct.use_pose_priors

@@ -44,10 +44,13 @@ def register(app: typer.Typer) -> None:
         geo_txt = (f"geo-registered from {geo['source']} (camera centres within "
                    f"{geo['centre_error_median_m']:.3f} m median)" if res.georegistered
                    else "NOT geo-registered (" + geo.get("note", "no positions") + ")")
-        info(f"registered {res.registered}/{res.captured} images, {res.points} points, "
-             f"reprojection error {res.mean_reprojection_error_px:.2f} px "
+        merged = (f", {r['merged_models']} models merged" if r["merged_models"] > 1 else "")
+        info(f"registered {res.registered}/{res.captured} images in one model{merged}, "
+             f"{res.points} points, reprojection error {res.mean_reprojection_error_px:.2f} px "
              f"({res.matching} matching, {res.mapper} mapping); {geo_txt}")
-        info(("dense: " if res.dense else "sparse only: ") + r["dense_note"])
+        d = r["dense"]
+        info((f"dense ({d['method']}): {ws.sfm_dense.name}, {ws.sfm_mesh.name} — " if res.dense
+              else "sparse only: ") + d["note"])
 
     @app.command()
     def evaluate(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field
 
 from skyplan.config.base import Section
@@ -10,6 +12,9 @@ from skyplan.config.base import Section
 class EvaluateConfig(Section):
     """Evaluation against ground truth."""
 
+    model: Literal["auto", "dense", "sparse"] = Field(
+        "auto", description="which reconstruction to score: auto = sfm/dense.ply when "
+                            "reconstruct wrote it, else the sparse sfm/points.ply")
     voxel_m: float = Field(0.1, gt=0, description="voxel filter size for both clouds")
     threshold_m: float = Field(0.1, gt=0, description="tau for accuracy/completeness/F-score")
     gt_samples_per_voxel: float = Field(

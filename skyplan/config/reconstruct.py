@@ -9,15 +9,64 @@ from pydantic import Field
 from skyplan.config.base import Section
 
 
+class DenseConfig(Section):
+    """CPU dense stereo (skyplan.recon.dense; every threshold in docs/algorithms.md)."""
+
+    pairs: int = Field(2, ge=1, description="stereo partners per reference photo")
+    views: int = Field(6, ge=1, description="consistency partners per reference photo")
+    min_angle_deg: float = Field(3.0, gt=0, description="least triangulation angle of a pair")
+    good_angle_deg: float = Field(
+        10.0, gt=0, description="triangulation angle from which a pair scores fully")
+    max_angle_deg: float = Field(35.0, gt=0, description="largest triangulation angle")
+    max_axis_angle_deg: float = Field(
+        45.0, gt=0, le=90, description="largest angle between the optical axes of a pair")
+    max_image_size: int = Field(1000, ge=64, description="photos downscaled to this side")
+    block_size: int = Field(5, ge=1, description="SGBM block size (odd)")
+    uniqueness_ratio: int = Field(10, ge=0, description="SGBM uniqueness ratio (percent)")
+    lr_max_diff_px: float = Field(1.0, ge=0, description="left-right check tolerance (px)")
+    min_texture: float = Field(
+        2.0, ge=0, description="least grey-level std in the block (8-bit levels)")
+    depth_margin: float = Field(
+        1.3, ge=1, description="sparse depth range widened by this factor on both sides")
+    max_disparities: int = Field(256, ge=16, description="largest SGBM disparity range")
+    consistency_rel: float = Field(
+        0.01, gt=0, description="relative depth agreement of a consistent partner")
+    min_consistent: int = Field(1, ge=0, description="least consistent partners per pixel")
+    voxel_m: float = Field(
+        0.0, ge=0, description="fusion and TSDF voxel (m); 0 = voxel_px pixel footprints")
+    voxel_px: float = Field(
+        2.0, gt=0, description="auto voxel in median pixel footprints of the dense photos")
+    mesh_min_weight: float = Field(
+        2.0, gt=0, description="TSDF weight (depth maps) a mesh vertex needs")
+
+
 class ReconstructConfig(Section):
     """Structure-from-motion settings (turned into pycolmap options in one function)."""
 
     mapper: Literal["incremental", "global"] = Field("incremental", description="SfM mapper")
-    matching: Literal["auto", "exhaustive", "spatial", "sequential"] = Field(
-        "auto", description="auto: exhaustive up to exhaustive_max_images, else spatial when "
-                            "positions are known, else sequential")
+    matching: Literal["auto", "exhaustive", "viewgraph", "spatial", "sequential"] = Field(
+        "auto", description="auto: exhaustive up to exhaustive_max_images, else viewgraph "
+                            "(pairs that see the same surface; needs the plan's poses and the "
+                            "fused mesh), else spatial when positions are known, else "
+                            "sequential")
     exhaustive_max_images: int = Field(60, ge=2, description="largest set matched exhaustively")
     spatial_neighbors: int = Field(30, ge=2, description="spatial matching: neighbours per image")
+    pair_neighbors: int = Field(
+        20, ge=1, description="viewgraph matching: best co-visible partners per photo")
+    pair_bridge_neighbors: int = Field(
+        8, ge=0, description="viewgraph matching: best partners in other view groups per photo")
+    pair_min_overlap: float = Field(
+        0.2, ge=0, le=1, description="viewgraph matching: least shared-surface fraction")
+    pair_max_axis_angle_deg: float = Field(
+        60.0, gt=0, le=90, description="viewgraph matching: largest angle between the axes")
+    pair_samples: int = Field(
+        20000, ge=100, description="viewgraph matching: surface samples of the co-visibility")
+    use_pose_priors: bool = Field(
+        True, description="position priors (poses.json / GPS) in the mapper's bundle adjustment")
+    prior_position_std_m: float = Field(
+        1.0, gt=0, description="standard deviation of the position priors (GNSS)")
+    merge_models: bool = Field(
+        True, description="merge geo-registered sub-models into one (they share the frame)")
     sequential_overlap: int = Field(10, ge=1, description="sequential matching: images ahead")
     max_num_features: int = Field(8192, ge=256, description="SIFT features per image")
     max_image_size: int = Field(
@@ -31,8 +80,10 @@ class ReconstructConfig(Section):
     min_registered: int = Field(3, ge=2, description="fail when fewer images register")
     georegister_max_error_m: float = Field(
         1.0, gt=0, description="RANSAC inlier distance of the camera-centre Sim3 fit")
-    dense: Literal["auto", "off"] = Field(
-        "auto", description="dense MVS (patch-match + fusion) when CUDA is available")
+    dense: Literal["auto", "cpu", "cuda", "off"] = Field(
+        "auto", description="dense model: cuda = COLMAP patch-match (pycolmap with CUDA), "
+                            "cpu = OpenCV semi-global stereo; auto = cuda when available")
+    stereo: DenseConfig = Field(default_factory=DenseConfig, description="CPU dense stereo")
     geo_max_offset_km: float = Field(
         50.0, gt=0, description="user photos farther than this from geo origin use their own "
                                 "mean GPS position as the local ENU origin")

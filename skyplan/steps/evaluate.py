@@ -220,15 +220,14 @@ def _finite(x: Any) -> Any:
 
 
 def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
-    """Score ``WS/sfm/points.ply`` against ``WS/scene/gt_mesh.ply`` into ``WS/eval/``."""
+    """Score the dense (``WS/sfm/dense.ply``) or sparse (``points.ply``) model against
+    ``WS/scene/gt_mesh.ply`` into ``WS/eval/``."""
     started = time.time()
     ev = cfg.evaluate
     if not ws.gt_mesh.exists():
         raise InputError("no ground truth to evaluate against", str(ws.gt_mesh),
                          "evaluate needs a synthetic scene (skyplan init --scene NAME)")
-    if not ws.sfm_points.exists():
-        raise InputError("no reconstructed points", str(ws.sfm_points),
-                         "run `skyplan reconstruct` first")
+    model_path, model_kind = scored_model(ws, ev.model)
     mesh = o3d.io.read_triangle_mesh(str(ws.gt_mesh))
     V, F = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
     if len(F) == 0:
@@ -242,10 +241,10 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
                              str(ws.gt_labels), "reinstall the scene")
         info = read_json(ws.scene_info, "scene info") if ws.scene_info.exists() else {}
         names = list(info.get("label_names", []))
-    rec_pcd = o3d.io.read_point_cloud(str(ws.sfm_points))
+    rec_pcd = o3d.io.read_point_cloud(str(model_path))
     recon_raw = np.asarray(rec_pcd.points)
     if len(recon_raw) < 10:
-        raise InputError(f"only {len(recon_raw)} reconstructed points", str(ws.sfm_points),
+        raise InputError(f"only {len(recon_raw)} reconstructed points", str(model_path),
                          "rerun `skyplan reconstruct` with more images")
     sfm = read_json(ws.sfm_report, "SfM report") if ws.sfm_report.exists() else {}
     geo = bool(sfm.get("georegistered", False))
@@ -326,6 +325,7 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
         "registered_images": sfm.get("registered_images"),
         "captured_images": sfm.get("captured_images"),
         "mean_reprojection_error_px": sfm.get("mean_reprojection_error_px"),
+        "model": model_kind, "model_ply": model_path.name,
         "dense": sfm.get("dense"), "georegistered": geo,
         "points": {"recon_raw": int(len(recon_raw)), "recon_voxel": int(len(recon)),
                    "gt_samples": int(n_samples), "gt_voxel": int(len(gt))},
@@ -342,11 +342,52 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
         write_json(tmp / ws.eval_report.name, _finite(report))
         _histogram_png(tmp / ws.eval_histogram.name, d_acc, d_comp, edges, tau)
         _error_cloud(tmp / ws.eval_error_cloud.name, recon_t, d_acc, hmax)
+        _error_cloud_png(tmp / ws.eval_error_png.name, recon_t, d_acc, hmax,
+                         f"{model_kind} model: distance to GT (paper Fig. 9c)")
     ws.write_manifest("evaluate", cfg, SECTIONS,
-                      [ws.gt_mesh, ws.gt_labels, ws.sfm_points, ws.sfm_report,
+                      [ws.gt_mesh, ws.gt_labels, model_path, ws.sfm_report,
                        ws.coverage_dir / "report.json"],
-                      [ws.eval_report, ws.eval_histogram, ws.eval_error_cloud], started)
+                      [ws.eval_report, ws.eval_histogram, ws.eval_error_cloud,
+                       ws.eval_error_png], started)
     return EvalResult(report=report)
+
+
+def scored_model(ws: Workspace, which: str) -> tuple[Path, str]:
+    """The point cloud ``evaluate.model`` asks for -> (path, "dense" | "sparse")."""
+    if which in ("auto", "dense") and ws.sfm_dense.exists():
+        return ws.sfm_dense, "dense"
+    if which == "dense":
+        raise InputError("no dense model", str(ws.sfm_dense),
+                         "run `skyplan reconstruct` with reconstruct.dense: auto, or set "
+                         "evaluate.model: sparse")
+    if not ws.sfm_points.exists():
+        raise InputError("no reconstructed points", str(ws.sfm_points),
+                         "run `skyplan reconstruct` first")
+    return ws.sfm_points, "sparse"
+
+
+def _error_cloud_png(path: Path, points: np.ndarray, d: np.ndarray, dmax: float,
+                     title: str) -> None:
+    """The error cloud from above, the south and the west, coloured like the PLY."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5), dpi=90)
+    panels = [(0, 1, 2, 1, "from above (x, y)"), (0, 2, 1, -1, "from the south (x, z)"),
+              (1, 2, 0, 1, "from the west (y, z)")]
+    sc = None
+    for ax, (i, j, depth, sgn, name) in zip(axes, panels, strict=True):
+        o = np.argsort(sgn * points[:, depth], kind="stable")     # nearest drawn last
+        sc = ax.scatter(points[o, i], points[o, j], c=np.clip(d[o], 0, dmax), s=1,
+                        cmap="jet", vmin=0, vmax=dmax)
+        ax.set_aspect("equal")
+        ax.set_title(name)
+    fig.colorbar(sc, ax=axes, label="distance to nearest GT point (m)")
+    fig.suptitle(title)
+    fig.savefig(path)
+    plt.close(fig)
 
 
 def _histogram_png(path: Path, d_acc: np.ndarray, d_comp: np.ndarray, edges: np.ndarray,

@@ -25,11 +25,13 @@ from PIL import Image, UnidentifiedImageError
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
-from skyplan.formats.images import IMAGE_SUFFIXES, read_exif, read_poses
+from skyplan.formats.images import IMAGE_SUFFIXES, PoseRecord, read_exif, read_poses
+from skyplan.recon import dense, pairs, sparse
 from skyplan.ui import info
 from skyplan.workspace import Workspace, atomic_dir, file_digest, write_json
 
 SECTIONS = ("reconstruct", "geo", "seed")
+MIN_FEATURES = 100  # mean SIFT features per photo below which the cause is "no texture"
 
 
 @dataclass
@@ -124,81 +126,27 @@ def known_positions(ws: Workspace, cfg: SkyplanConfig, entries: list[ImageEntry]
     return pos, "exif-gps", origin
 
 
-def choose_matching(cfg: SkyplanConfig, n_images: int, has_positions: bool) -> str:
-    """The matching rule: exhaustive for small sets (every pair, most robust), else spatial
-    when camera positions are known (GPS / plan), else sequential in file (= flight) order."""
+def choose_matching(cfg: SkyplanConfig, n_images: int, has_positions: bool,
+                    has_plan: bool = False) -> str:
+    """The matching rule: exhaustive for small sets (every pair, most robust), else the
+    plan's view graph (pairs that see the same surface) when the planned poses and the fused
+    mesh are there, else spatial when camera positions are known (GPS), else sequential in
+    file (= flight) order."""
     m = cfg.reconstruct.matching
     if m != "auto":
         if m == "spatial" and not has_positions:
             raise InputError("spatial matching needs camera positions (poses.json or EXIF GPS)",
                              "reconstruct.matching", "use matching: auto or exhaustive")
+        if m == "viewgraph" and not has_plan:
+            raise InputError("viewgraph matching needs the planned poses (WS/images/poses.json)"
+                             " and the fused mesh (WS/voxels/mesh.ply)", "reconstruct.matching",
+                             "run capture and fuse, or use matching: auto")
         return m
     if n_images <= cfg.reconstruct.exhaustive_max_images:
         return "exhaustive"
+    if has_plan:
+        return "viewgraph"
     return "spatial" if has_positions else "sequential"
-
-
-# --- COLMAP options, built in one place ------------------------------------------------------
-def colmap_options(cfg: SkyplanConfig, n_images: int) -> dict[str, Any]:
-    """Every pycolmap option object this step uses, from ``cfg.reconstruct`` and ``cfg.seed``."""
-    import pycolmap
-
-    rc = cfg.reconstruct
-    seed = int(cfg.seed)
-    threads = int(rc.num_threads)
-    ext = pycolmap.FeatureExtractionOptions()
-    ext.num_threads = threads
-    ext.use_gpu = False
-    ext.max_image_size = rc.max_image_size
-    ext.sift.max_num_features = rc.max_num_features
-    match = pycolmap.FeatureMatchingOptions()
-    match.num_threads = threads
-    match.use_gpu = False
-    verify = pycolmap.TwoViewGeometryOptions()
-    verify.ransac.random_seed = seed
-    verify.ransac.num_threads = 1
-    exhaustive = pycolmap.ExhaustivePairingOptions()
-    spatial = pycolmap.SpatialPairingOptions()
-    spatial.ignore_z = False
-    spatial.max_num_neighbors = min(rc.spatial_neighbors, max(1, n_images - 1))
-    spatial.max_distance = 1e9  # neighbours by count: the plan already bounds spacing
-    spatial.num_threads = threads
-    sequential = pycolmap.SequentialPairingOptions()
-    sequential.overlap = rc.sequential_overlap
-    sequential.num_threads = threads
-    inc = pycolmap.IncrementalPipelineOptions()
-    inc.num_threads = threads
-    inc.random_seed = seed
-    inc.mapper.random_seed = seed
-    inc.mapper.num_threads = threads
-    inc.triangulation.random_seed = seed
-    inc.min_model_size = min(inc.min_model_size, max(3, n_images // 4))
-    inc.ba_refine_focal_length = rc.refine_intrinsics
-    inc.ba_refine_extra_params = rc.refine_intrinsics
-    glob = pycolmap.GlobalPipelineOptions()
-    glob.num_threads = threads
-    glob.random_seed = seed
-    glob.mapper.num_threads = threads
-    glob.mapper.random_seed = seed
-    glob.mapper.rotation_averaging.random_seed = seed
-    glob.mapper.global_positioning.random_seed = seed
-    glob.mapper.global_positioning.use_gpu = False
-    glob.mapper.bundle_adjustment.ceres.use_gpu = False
-    glob.mapper.bundle_adjustment.refine_focal_length = rc.refine_intrinsics
-    glob.mapper.bundle_adjustment.refine_extra_params = rc.refine_intrinsics
-    ransac = pycolmap.RANSACOptions()
-    ransac.random_seed = seed
-    return {"extraction": ext, "matching": match, "verification": verify,
-            "exhaustive": exhaustive, "spatial": spatial, "sequential": sequential,
-            "incremental": inc, "global": glob, "ransac": ransac}
-
-
-def camera_params(model: str, w: int, h: int, f: float) -> str:
-    """COLMAP parameter string of ``model`` for focal ``f`` px, centred principal point."""
-    cx, cy = w / 2.0, h / 2.0
-    return {"SIMPLE_PINHOLE": f"{f},{cx},{cy}", "PINHOLE": f"{f},{f},{cx},{cy}",
-            "SIMPLE_RADIAL": f"{f},{cx},{cy},0", "RADIAL": f"{f},{cx},{cy},0,0",
-            "OPENCV": f"{f},{f},{cx},{cy},0,0,0,0"}[model]
 
 
 # --- the step ----------------------------------------------------------------------------------
@@ -212,208 +160,334 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
     entries = scan_images(folder)
     n = len(entries)
     positions, pos_source, origin = known_positions(ws, cfg, entries, own)
-    matching = choose_matching(cfg, n, bool(positions))
-    opts = colmap_options(cfg, n)
+    plan_poses = _plan_poses(ws, entries) if own else []
+    matching = choose_matching(cfg, n, bool(positions), bool(plan_poses))
+    opts = sparse.colmap_options(cfg, n)
+    opts["incremental"].use_prior_position = cfg.reconstruct.use_pose_priors and bool(positions)
     pycolmap.set_random_seed(int(cfg.seed))
-    pycolmap.logging.minloglevel = 3  # COLMAP logs nothing below FATAL: we report ourselves
     info(f"reconstruct: {n} images from {folder}; positions: {pos_source}; "
          f"{matching} matching, {cfg.reconstruct.mapper} mapping")
     timings: dict[str, float] = {}
     rc = cfg.reconstruct
     with atomic_dir(ws.sfm_dir) as tmp:
-        db_path = tmp / ws.sfm_database.name
-        t = time.time()
-        cameras = []
-        for (w, h, f), names in camera_groups(entries):
-            reader = pycolmap.ImageReaderOptions()
-            reader.camera_model = rc.camera_model
-            if f is not None:
-                reader.camera_params = camera_params(rc.camera_model, w, h, f)
-            pycolmap.extract_features(db_path, folder, image_names=names,
-                                      camera_mode=pycolmap.CameraMode.SINGLE,
-                                      reader_options=reader,
-                                      extraction_options=opts["extraction"],
-                                      device=pycolmap.Device.cpu)
-            cameras.append({"width": w, "height": h, "focal_px": f, "images": len(names),
-                            "focal_source": "exif" if f is not None else
-                            "guess (1.2 x max side; refined by bundle adjustment)"})
-        timings["extraction_s"] = time.time() - t
-        with pycolmap.Database.open(db_path) as db:
-            n_kp = [db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()]
-            _write_pose_priors(db, positions)
-        info(f"  features: {np.mean(n_kp):.0f} per image ({timings['extraction_s']:.1f} s)")
-        t = time.time()
-        _match(pycolmap, db_path, matching, opts)
-        timings["matching_s"] = time.time() - t
-        with pycolmap.Database.open(db_path) as db:
-            _, inliers = db.read_two_view_geometry_num_inliers()
-            # pairs that passed geometric verification (COLMAP also stores failed ones)
-            verified_pairs = int(np.sum(np.asarray(inliers) >=
-                                        opts["verification"].min_num_inliers))
-        info(f"  matching: {verified_pairs} verified image pairs ({timings['matching_s']:.1f} s)")
-        t = time.time()
-        out = tmp / "mapper"
-        out.mkdir()
-        if rc.mapper == "global":
-            recs = pycolmap.global_mapping(db_path, folder, out, opts["global"])
-        else:
-            recs = pycolmap.incremental_mapping(db_path, folder, out, opts["incremental"])
-        timings["mapping_s"] = time.time() - t
-        rec = max(recs.values(), key=lambda r: r.num_reg_images()) if recs else None
-        registered = rec.num_reg_images() if rec is not None else 0
-        _check_registered(cfg, registered, n, n_kp, verified_pairs, folder)
-        t = time.time()
-        geo = _georegister(pycolmap, rec, positions, pos_source, opts["ransac"], cfg)
-        timings["georegistration_s"] = time.time() - t
+        log = _ColmapLog(tmp)
+        try:
+            rec, report = _sparse(ws, cfg, folder, entries, positions, pos_source, plan_poses,
+                                  matching, opts, tmp, timings)
+        except (InputError, RuntimeError, ValueError) as err:
+            log.close()
+            _keep_failed(ws, tmp, log)
+            if isinstance(err, InputError):
+                raise
+            raise InputError(f"COLMAP failed ({err})", str(folder),
+                             f"see {ws.sfm_failed_dir} (database.db, colmap.log)") from err
+        log.close()
         model_dir = tmp / ws.sfm_model.name
         model_dir.mkdir()
         rec.write(model_dir)
-        points_path = tmp / ws.sfm_points.name
-        dense, dense_note = False, ""
+        rec.export_PLY(tmp / ws.sfm_points.name)
         t = time.time()
-        if rc.dense == "off":
-            dense_note = "dense MVS off (reconstruct.dense: off): points.ply is the sparse model"
-        elif not pycolmap.has_cuda:
-            dense_note = ("pycolmap has no CUDA: dense MVS (patch-match) skipped, points.ply "
-                          "is the sparse SfM model")
-        else:
-            try:
-                dense = _dense(pycolmap, model_dir, folder, tmp / "dense", points_path)
-                dense_note = "dense patch-match stereo + fusion" if dense else \
-                    "dense fusion produced no points: points.ply is the sparse model"
-            except Exception as err:  # a CUDA/runtime failure: keep the sparse result
-                dense_note = f"dense MVS failed ({err}): points.ply is the sparse model"
-        if not dense:
-            rec.export_PLY(points_path)
+        dense_info = _dense(ws, cfg, rec, folder, tmp)
         timings["dense_s"] = time.time() - t
-        shutil.rmtree(out, ignore_errors=True)
-        reg_names = sorted(rec.images[i].name for i in rec.reg_image_ids())
-        report = {
-            "images_dir": str(folder), "captured_images": n, "registered_images": registered,
-            "registered_fraction": registered / n, "models": len(recs),
-            "unregistered": sorted({e.name for e in entries} - set(reg_names)),
-            "points3D": int(rec.num_points3D()),
-            "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error()),
-            "mean_track_length": float(rec.compute_mean_track_length()),
-            "mean_observations_per_image": float(rec.compute_mean_observations_per_reg_image()),
-            "mean_keypoints_per_image": float(np.mean(n_kp)) if n_kp else 0.0,
-            "verified_image_pairs": verified_pairs, "matching": matching, "mapper": rc.mapper,
-            "cameras": cameras, "positions_source": pos_source, "enu_origin": origin,
-            "georegistered": geo["georegistered"], "georegistration": geo,
-            "dense": dense, "dense_note": dense_note, "points_ply": ws.sfm_points.name,
+        log.remove()
+        report.update({
+            "enu_origin": origin, "dense": dense_info, "points_ply": ws.sfm_points.name,
             "colmap_version": str(getattr(pycolmap, "COLMAP_version", "")),
             "pycolmap_version": pycolmap.__version__,
             "timings_s": {k: round(v, 3) for k, v in timings.items()},
             "images_per_s": {k.replace("_s", ""): round(n / max(v, 1e-9), 3)
                              for k, v in timings.items()
-                             if k in ("extraction_s", "matching_s", "mapping_s")},
-        }
+                             if k in ("extraction_s", "matching_s", "mapping_s")}})
         write_json(tmp / ws.sfm_report.name, report)
+    shutil.rmtree(ws.sfm_failed_dir, ignore_errors=True)
     extra: dict[str, Any] = {"images": str(folder)}
     if not own:  # a folder outside the workspace: recorded by digest, not as a WS input
         extra["images_digest"] = file_digest(folder)
-    ws.write_manifest("reconstruct", cfg, SECTIONS, [ws.images_dir] if own else [],
-                      [ws.sfm_model, ws.sfm_points, ws.sfm_report], started, extra=extra)
-    return ReconstructResult(captured=n, registered=registered, points=report["points3D"],
+    inputs = [ws.images_dir] if own else []
+    if plan_poses:
+        inputs.append(ws.voxel_mesh)
+    outputs = [ws.sfm_model, ws.sfm_points, ws.sfm_report]
+    outputs += [p for p in (ws.sfm_dense, ws.sfm_mesh) if p.exists()]
+    ws.write_manifest("reconstruct", cfg, SECTIONS, inputs, outputs, started, extra=extra)
+    geo = report["georegistration"]
+    return ReconstructResult(captured=n, registered=report["registered_images"],
+                             points=report["points3D"],
                              mean_reprojection_error_px=report["mean_reprojection_error_px"],
-                             georegistered=geo["georegistered"], dense=dense, matching=matching,
+                             georegistered=geo["georegistered"], dense=dense_info["ok"],
+                             matching=matching,
                              mapper=rc.mapper, report=report)
 
 
-def _write_pose_priors(db: Any, positions: dict[str, np.ndarray]) -> None:
-    """Replace any EXIF-derived priors by ours, in the mission ENU frame (CARTESIAN)."""
+def _plan_poses(ws: Workspace, entries: list[ImageEntry]) -> list[PoseRecord]:
+    """Planned poses of the photos (name order) when every photo has one and the fused mesh
+    exists: what view-graph pairing needs; else []."""
+    if not (ws.poses.exists() and ws.voxel_mesh.exists()):
+        return []
+    by_name = {p.image: p for p in read_poses(ws.poses)}
+    if any(e.name not in by_name for e in entries):
+        return []
+    return [by_name[e.name] for e in entries]
+
+
+def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[ImageEntry],
+            positions: dict[str, np.ndarray], pos_source: str, plan_poses: list[PoseRecord],
+            matching: str, opts: dict[str, Any], tmp: Path, timings: dict[str, float]
+            ) -> tuple[Any, dict[str, Any]]:
+    """Extraction -> priors -> pairing + matching -> mapping -> geo-registration -> merge."""
     import pycolmap
 
-    db.clear_pose_priors()
-    for im in db.read_all_images():
-        p = positions.get(im.name)
-        if p is None:
-            continue
-        prior = pycolmap.PosePrior()
-        prior.corr_data_id = im.data_id
-        prior.position = np.asarray(p, dtype=float)
-        prior.position_covariance = np.eye(3)
-        prior.coordinate_system = pycolmap.PosePriorCoordinateSystem.CARTESIAN
-        db.write_pose_prior(prior)
-
-
-def _match(pycolmap: Any, db_path: Path, matching: str, opts: dict[str, Any]) -> None:
-    kw = {"matching_options": opts["matching"], "verification_options": opts["verification"],
-          "device": pycolmap.Device.cpu}
-    if matching == "exhaustive":
-        pycolmap.match_exhaustive(db_path, pairing_options=opts["exhaustive"], **kw)
-    elif matching == "spatial":
-        pycolmap.match_spatial(db_path, pairing_options=opts["spatial"], **kw)
+    rc = cfg.reconstruct
+    n = len(entries)
+    db_path = tmp / ws.sfm_database.name
+    t = time.time()
+    cameras = []
+    for (w, h, f), names in camera_groups(entries):
+        reader = pycolmap.ImageReaderOptions()
+        reader.camera_model = rc.camera_model
+        if f is not None:
+            reader.camera_params = sparse.camera_params(rc.camera_model, w, h, f)
+        pycolmap.extract_features(db_path, folder, image_names=names,
+                                  camera_mode=pycolmap.CameraMode.SINGLE,
+                                  reader_options=reader, extraction_options=opts["extraction"],
+                                  device=pycolmap.Device.cpu)
+        cameras.append({"width": w, "height": h, "focal_px": f, "images": len(names),
+                        "focal_source": "exif" if f is not None else
+                        "guess (1.2 x max side; refined by bundle adjustment)"})
+    timings["extraction_s"] = time.time() - t
+    with pycolmap.Database.open(db_path) as db:
+        n_kp = [db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()]
+        sparse.write_pose_priors(db, positions, rc.prior_position_std_m)
+    info(f"  features: {np.mean(n_kp):.0f} per image ({timings['extraction_s']:.1f} s)")
+    t = time.time()
+    pair_plan = None
+    if matching == "viewgraph":
+        pair_plan = _pair_plan(ws, cfg, plan_poses)
+        st = pair_plan.stats
+        info(f"  view graph: {st['pairs']} pairs ({st['bridge_pairs']} across "
+             f"{st['candidate_groups']} view groups of sizes {st['candidate_group_sizes']})")
+    timings["pairing_s"] = time.time() - t
+    t = time.time()
+    sparse.match(db_path, matching, opts, pair_plan.name_pairs() if pair_plan else None)
+    timings["matching_s"] = time.time() - t
+    min_inl = opts["verification"].min_num_inliers
+    with pycolmap.Database.open(db_path) as db:
+        groups, verified_pairs = sparse.view_groups(db, min_inl)
+    info(f"  matching: {verified_pairs} verified image pairs, {len(groups)} view group(s) "
+         f"({timings['matching_s']:.1f} s)")
+    t = time.time()
+    out = tmp / "mapper"
+    out.mkdir()
+    if rc.mapper == "global":
+        recs = pycolmap.global_mapping(db_path, folder, out, opts["global"])
     else:
-        pycolmap.match_sequential(db_path, pairing_options=opts["sequential"], **kw)
+        recs = pycolmap.incremental_mapping(db_path, folder, out, opts["incremental"])
+    timings["mapping_s"] = time.time() - t
+    models = sparse.order_models(recs)
+    t = time.time()
+    geos = [sparse.georegister(r, positions, pos_source, opts["ransac"], cfg) for r in models]
+    timings["georegistration_s"] = time.time() - t
+    sizes = [r.num_reg_images() for r in models]
+    info(f"  mapping: {len(models)} model(s) of {sizes} images ({timings['mapping_s']:.1f} s)")
+    rec, geo, merged = (models[0], geos[0], 1) if models else (None, {}, 0)
+    parts = [r for r, g in zip(models, geos, strict=True) if g["georegistered"]]
+    if rc.merge_models and len(parts) > 1 and geos[0]["georegistered"]:
+        t = time.time()
+        rec = sparse.merge_models(parts, db_path, folder, tmp / "merge",
+                                  opts["incremental"])
+        shutil.rmtree(tmp / "merge", ignore_errors=True)
+        geo = sparse.georegister(rec, positions, pos_source, opts["ransac"], cfg)
+        merged = len(parts)
+        timings["merge_s"] = time.time() - t
+        info(f"  merged {merged} geo-registered models: {rec.num_reg_images()} images "
+             f"({timings['merge_s']:.1f} s)")
+    registered = rec.num_reg_images() if rec is not None else 0
+    _check_registered(cfg, registered, n, n_kp, verified_pairs, groups, sizes, folder)
+    shutil.rmtree(out, ignore_errors=True)
+    reg_names = sorted(rec.images[i].name for i in rec.reg_image_ids())
+    report = {
+        "images_dir": str(folder), "captured_images": n, "registered_images": registered,
+        "registered_fraction": registered / n, "models": len(models), "model_sizes": sizes,
+        "merged_models": merged, "view_groups": [len(g) for g in groups],
+        "unregistered": sorted({e.name for e in entries} - set(reg_names)),
+        "points3D": int(rec.num_points3D()),
+        "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error()),
+        "mean_track_length": float(rec.compute_mean_track_length()),
+        "mean_observations_per_image": float(rec.compute_mean_observations_per_reg_image()),
+        "mean_keypoints_per_image": float(np.mean(n_kp)) if n_kp else 0.0,
+        "verified_image_pairs": verified_pairs, "matching": matching, "mapper": rc.mapper,
+        "pairing": pair_plan.stats if pair_plan else {},
+        "pose_priors": bool(opts["incremental"].use_prior_position),
+        "cameras": cameras, "positions_source": pos_source,
+        "georegistered": geo.get("georegistered", False), "georegistration": geo}
+    return rec, report
+
+
+def _pair_plan(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord]) -> pairs.PairPlan:
+    import open3d as o3d
+
+    m = o3d.io.read_triangle_mesh(str(ws.voxel_mesh))
+    v, t = np.asarray(m.vertices, float), np.asarray(m.triangles, np.int64)
+    if len(t) == 0:
+        raise InputError("fused mesh has no triangles", str(ws.voxel_mesh), "rerun fuse")
+    rc, pl = cfg.reconstruct, cfg.planning
+    cam = cfg.camera
+    # farthest useful range: where the photo's GSD is 4x the plan's limit
+    r_max = 4.0 * pl.gsd_max_factor * pl.gsd_m * cam.focal_mm * 1e-3 / cam.pixel_pitch_m
+    return pairs.plan_pairs(poses, v, t, rc.pair_neighbors, rc.pair_bridge_neighbors,
+                            rc.pair_min_overlap, rc.pair_max_axis_angle_deg, rc.pair_samples,
+                            r_max, 80.0, int(cfg.seed))
+
+
+class _ColmapLog:
+    """COLMAP's own log (glog) into ``folder/colmap.log.*`` while the step runs."""
+
+    def __init__(self, folder: Path):
+        import pycolmap
+
+        self.lg = pycolmap.logging
+        self.prefix = folder / "colmap.log."
+        self.lg.logtostderr = False
+        self.lg.alsologtostderr = False
+        self.lg.stderrthreshold = 3
+        self.lg.set_log_destination(self.lg.INFO, str(self.prefix))
+        for lv in (self.lg.WARNING, self.lg.ERROR, self.lg.FATAL):
+            self.lg.set_log_destination(lv, "")
+        self.lg.minloglevel = 0
+
+    def close(self) -> None:
+        """Stop logging (closing the file flushes it)."""
+        self.lg.minloglevel = 3
+        self.lg.set_log_destination(self.lg.INFO, "")
+
+    def files(self) -> list[Path]:
+        return sorted(self.prefix.parent.glob(self.prefix.name + "*"))
+
+    def remove(self) -> None:
+        for f in self.files():
+            f.unlink()
+
+
+def _keep_failed(ws: Workspace, tmp: Path, log: _ColmapLog) -> None:
+    """Database, pair list and COLMAP's log of a failed run -> ``WS/sfm.failed/``."""
+    with atomic_dir(ws.sfm_failed_dir) as keep:
+        for name in (ws.sfm_database.name, "pairs.txt"):
+            if (tmp / name).exists():
+                shutil.copy2(tmp / name, keep / name)
+        with open(keep / "colmap.log", "w") as dst:
+            for f in log.files():
+                dst.write(f.read_text(errors="replace"))
 
 
 def _check_registered(cfg: SkyplanConfig, registered: int, n: int, n_kp: list[int],
-                      verified_pairs: int, folder: Path) -> None:
+                      verified_pairs: int, groups: list[list[str]], model_sizes: list[int],
+                      folder: Path) -> None:
     need = max(cfg.reconstruct.min_registered,
                int(np.ceil(cfg.reconstruct.min_registered_frac * n)))
     if registered >= need:
         return
     mean_kp = float(np.mean(n_kp)) if n_kp else 0.0
-    if mean_kp < 300:
+    big = [len(g) for g in groups if len(g) > 1]
+    if mean_kp < MIN_FEATURES:
         cause = f"too little texture (only {mean_kp:.0f} features per image on average)"
-    elif verified_pairs < n:
-        cause = (f"too little overlap between photos (only {verified_pairs} matching image "
-                 f"pairs for {n} images)")
+        fix = "fly over more textured surfaces, or closer"
+    elif not big or len(big) > 1 or big[0] < need:
+        lone = sum(1 for g in groups if len(g) == 1)
+        if not big:
+            cause = f"no two photos match ({verified_pairs} verified pairs among {n} photos)"
+        else:
+            cause = (f"the photos form {len(big)} view group(s) of sizes {big[:8]}"
+                     f"{' ...' if len(big) > 8 else ''} and {lone} unmatched photo(s); no "
+                     "verified match links the groups")
+        fix = ("fly with more overlap (planning.overlap_*) and bridge views between the "
+               "groups (intermediate heights/pitches)")
     else:
-        cause = (f"weak geometry ({verified_pairs} matching pairs, but the views do not "
-                 "connect into one model: overlap or baseline too small)")
+        cause = (f"weak geometry: {verified_pairs} verified pairs join the views, but the "
+                 f"mapper built {len(model_sizes)} model(s) of {model_sizes[:8]} images that "
+                 "could not be geo-registered and merged")
+        fix = "check the camera positions (poses.json / EXIF GPS) and the overlap"
     raise InputError(f"only {registered} of {n} images registered (need {need}); likely "
                      f"cause: {cause}", str(folder),
-                     "fly with more overlap (planning.overlap_*), closer, or over more "
-                     "textured surfaces")
+                     f"{fix}; database and COLMAP log kept in the workspace's sfm.failed/")
 
 
-def _georegister(pycolmap: Any, rec: Any, positions: dict[str, np.ndarray], source: str,
-                 ransac: Any, cfg: SkyplanConfig) -> dict[str, Any]:
-    """Sim3 from reconstructed camera centres to the known positions, applied to ``rec``."""
-    reg = [rec.images[i] for i in rec.reg_image_ids()]
-    common = [im for im in reg if im.name in positions]
-    if len(common) < 3:
-        return {"georegistered": False, "source": source, "common_images": len(common),
-                "note": "fewer than 3 registered images with known positions: model left in "
-                        "its arbitrary SfM frame"}
-    names = [im.name for im in common]
-    tgt = np.stack([positions[nm] for nm in names])
-    src = np.stack([im.projection_center() for im in common])
-    spread = float(np.sqrt(((tgt - tgt.mean(0)) ** 2).sum(1).mean()))
-    base = cfg.reconstruct.georegister_max_error_m
-    ransac.max_error = base if source == "poses.json" else max(base, 0.05 * spread, 5.0)
-    est = pycolmap.estimate_sim3d_robust(src, tgt, ransac)
-    if not est or est.get("tgt_from_src") is None:
-        return {"georegistered": False, "source": source, "common_images": len(common),
-                "note": "Sim3 RANSAC found no consistent transform"}
-    sim = est["tgt_from_src"]
-    T = np.asarray(sim.matrix(), dtype=float)
-    err = np.linalg.norm(src @ T[:, :3].T + T[:, 3] - tgt, axis=1)
-    inl = err <= ransac.max_error
-    if inl.sum() < 3:
-        return {"georegistered": False, "source": source, "common_images": len(common),
-                "note": "Sim3 RANSAC: fewer than 3 inliers"}
-    rec.transform(sim)
-    centres = np.stack([rec.images[im.image_id].projection_center() for im in common])
-    err = np.linalg.norm(centres - tgt, axis=1)
-    return {"georegistered": True, "source": source, "common_images": len(common),
-            "inliers": int(inl.sum()), "scale": float(np.asarray(sim.scale).reshape(-1)[0]),
-            "matrix_3x4": [[round(float(v), 9) for v in row] for row in T],
-            "ransac_max_error_m": float(ransac.max_error),
-            "centre_error_mean_m": float(err.mean()),
-            "centre_error_median_m": float(np.median(err)),
-            "centre_error_max_m": float(err.max()),
-            "camera_spread_m": spread}
+def _dense(ws: Workspace, cfg: SkyplanConfig, rec: Any, folder: Path, tmp: Path
+           ) -> dict[str, Any]:
+    """The dense model -> ``tmp/dense.ply`` + ``tmp/mesh.ply``; a failure keeps the sparse
+    result and says so (one line)."""
+    import pycolmap
+
+    mode = cfg.reconstruct.dense
+    if mode == "off":
+        return {"ok": False, "method": "off", "note": "dense off (reconstruct.dense: off): "
+                "the sparse model only"}
+    if mode == "cuda" and not pycolmap.has_cuda:
+        raise InputError("reconstruct.dense is cuda but this pycolmap has no CUDA",
+                         "reconstruct.dense", "install pycolmap-cuda12 or use dense: auto/cpu")
+    use_cuda = mode == "cuda" or (mode == "auto" and pycolmap.has_cuda)
+    dense_ply, mesh_ply = tmp / ws.sfm_dense.name, tmp / ws.sfm_mesh.name
+    try:
+        if use_cuda:  # not exercised on CPU-only machines (CI has no CUDA)
+            return _dense_cuda(pycolmap, rec, folder, tmp / "mvs", dense_ply, mesh_ply)
+        return _dense_cpu(ws, cfg, rec, folder, tmp, dense_ply, mesh_ply)
+    except Exception as err:  # noqa: BLE001 - any dense failure keeps the sparse result
+        for p in (dense_ply, mesh_ply):
+            p.unlink(missing_ok=True)
+        shutil.rmtree(tmp / "mvs", ignore_errors=True)
+        note = (f"dense {'cuda' if use_cuda else 'cpu'} failed "
+                f"({err.__class__.__name__}: {err}); the sparse model is kept")
+        info(f"  {note}")
+        return {"ok": False, "method": "cuda" if use_cuda else "cpu", "note": note}
 
 
-def _dense(pycolmap: Any, model_dir: Path, images: Path, work: Path, points_path: Path) -> bool:
-    """Patch-match stereo + fusion (CUDA builds only); writes ``points_path``."""
+def _dense_cpu(ws: Workspace, cfg: SkyplanConfig, rec: Any, folder: Path, tmp: Path,
+               dense_ply: Path, mesh_ply: Path) -> dict[str, Any]:
+    import open3d as o3d
+    import pycolmap
+
+    with pycolmap.Database.open(tmp / ws.sfm_database.name) as db:
+        links = sparse.verified_links(db, 30)
+    res = dense.run_dense(rec, links, folder, cfg.reconstruct.stereo)
+    if len(res.points) == 0:
+        raise ValueError("no depth pixel survived the consistency checks")
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(res.points))
+    pcd.colors = o3d.utility.Vector3dVector(np.clip(res.colors, 0, 1))
+    o3d.io.write_point_cloud(str(dense_ply), pcd, write_ascii=False)
+    o3d.io.write_triangle_mesh(str(mesh_ply), res.mesh, write_ascii=False)
+    st = res.stats
+    info(f"  dense (cpu): {st['points']} points, mesh {st['mesh_triangles']} triangles from "
+         f"{st['views_with_depth']}/{st['views']} depth maps "
+         f"({sum(st['timings_s'].values()):.1f} s, peak {st['peak_rss_mib']:.0f} MiB)")
+    return {"ok": True, "method": "cpu", "note": st["method"], "dense_ply": dense_ply.name,
+            "mesh_ply": mesh_ply.name, **st}
+
+
+def _dense_cuda(pycolmap: Any, rec: Any, images: Path, work: Path, dense_ply: Path,
+                mesh_ply: Path) -> dict[str, Any]:
+    """COLMAP patch-match stereo + fusion + Poisson meshing (CUDA builds of pycolmap)."""
+    import resource
+
+    t = time.time()
+    model_dir = work / "sparse_in"
+    model_dir.mkdir(parents=True)
+    rec.write(model_dir)
     pycolmap.undistort_images(work, model_dir, images)
+    t_und = time.time() - t
+    t = time.time()
     pycolmap.patch_match_stereo(work)
-    fused = pycolmap.stereo_fusion(points_path, work, output_type="PLY")
-    info(f"dense fusion: {fused.num_points3D()} points")
-    ok = points_path.exists() and fused.num_points3D() > 0
+    t_pm = time.time() - t
+    t = time.time()
+    fused = pycolmap.stereo_fusion(dense_ply, work, output_type="PLY")
+    t_fu = time.time() - t
+    t = time.time()
+    pycolmap.poisson_meshing(dense_ply, mesh_ply)
+    t_me = time.time() - t
     shutil.rmtree(work, ignore_errors=True)
-    return ok
+    if not dense_ply.exists() or fused.num_points3D() == 0:
+        raise RuntimeError("patch-match fusion produced no points")
+    return {"ok": True, "method": "cuda", "note": "COLMAP patch-match stereo + stereo "
+            "fusion + Poisson meshing", "points": int(fused.num_points3D()),
+            "dense_ply": dense_ply.name, "mesh_ply": mesh_ply.name,
+            "timings_s": {"undistort_s": round(t_und, 3), "stereo_s": round(t_pm, 3),
+                          "fusion_s": round(t_fu, 3), "mesh_s": round(t_me, 3)},
+            "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                                  1)}

@@ -1,0 +1,243 @@
+"""The COLMAP sparse stage (pycolmap): options, pose priors, matching, view groups,
+geo-registration and the merge of sub-models that share the pose-prior frame.
+
+Merging: the incremental mapper may return several models when some photo groups link only
+through a few weak pairs (the low, upward-looking eave ring and the high, downward views).
+Every model is geo-registered on its own (Sim3 of its camera centres to the known positions),
+so all of them live in the mission frame; :func:`merge_models` puts their cameras into one
+reconstruction (the larger model's pose wins for a photo in two), triangulates all verified
+matches with those poses fixed (tracks now cross the former model borders), then continues
+the incremental mapper from that model with the position priors (it registers the photos no
+model took and bundle-adjusts everything jointly). Merged models are counted in the report.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
+
+from skyplan.config import SkyplanConfig
+
+
+def colmap_options(cfg: SkyplanConfig, n_images: int) -> dict[str, Any]:
+    """Every pycolmap option object of the step, from ``cfg.reconstruct`` and ``cfg.seed``."""
+    import pycolmap
+
+    rc = cfg.reconstruct
+    seed = int(cfg.seed)
+    threads = int(rc.num_threads)
+    ext = pycolmap.FeatureExtractionOptions()
+    ext.num_threads = threads
+    ext.use_gpu = False
+    ext.max_image_size = rc.max_image_size
+    ext.sift.max_num_features = rc.max_num_features
+    match = pycolmap.FeatureMatchingOptions()
+    match.num_threads = threads
+    match.use_gpu = False
+    verify = pycolmap.TwoViewGeometryOptions()
+    verify.ransac.random_seed = seed
+    verify.ransac.num_threads = 1
+    exhaustive = pycolmap.ExhaustivePairingOptions()
+    spatial = pycolmap.SpatialPairingOptions()
+    spatial.ignore_z = False
+    spatial.max_num_neighbors = min(rc.spatial_neighbors, max(1, n_images - 1))
+    spatial.max_distance = 1e9  # neighbours by count: the plan already bounds spacing
+    spatial.num_threads = threads
+    sequential = pycolmap.SequentialPairingOptions()
+    sequential.overlap = rc.sequential_overlap
+    sequential.num_threads = threads
+    imported = pycolmap.ImportedPairingOptions()
+    inc = pycolmap.IncrementalPipelineOptions()
+    inc.num_threads = threads
+    inc.random_seed = seed
+    inc.mapper.random_seed = seed
+    inc.mapper.num_threads = threads
+    inc.triangulation.random_seed = seed
+    inc.min_model_size = min(inc.min_model_size, max(3, n_images // 20))
+    inc.ba_refine_focal_length = rc.refine_intrinsics
+    inc.ba_refine_extra_params = rc.refine_intrinsics
+    inc.use_prior_position = rc.use_pose_priors
+    inc.use_robust_loss_on_prior_position = True
+    glob = pycolmap.GlobalPipelineOptions()
+    glob.num_threads = threads
+    glob.random_seed = seed
+    glob.mapper.num_threads = threads
+    glob.mapper.random_seed = seed
+    glob.mapper.rotation_averaging.random_seed = seed
+    glob.mapper.global_positioning.random_seed = seed
+    glob.mapper.global_positioning.use_gpu = False
+    glob.mapper.bundle_adjustment.ceres.use_gpu = False
+    glob.mapper.bundle_adjustment.refine_focal_length = rc.refine_intrinsics
+    glob.mapper.bundle_adjustment.refine_extra_params = rc.refine_intrinsics
+    ransac = pycolmap.RANSACOptions()
+    ransac.random_seed = seed
+    return {"extraction": ext, "matching": match, "verification": verify,
+            "exhaustive": exhaustive, "spatial": spatial, "sequential": sequential,
+            "imported": imported, "incremental": inc, "global": glob, "ransac": ransac}
+
+
+def camera_params(model: str, w: int, h: int, f: float) -> str:
+    """COLMAP parameter string of ``model`` for focal ``f`` px, centred principal point."""
+    cx, cy = w / 2.0, h / 2.0
+    return {"SIMPLE_PINHOLE": f"{f},{cx},{cy}", "PINHOLE": f"{f},{f},{cx},{cy}",
+            "SIMPLE_RADIAL": f"{f},{cx},{cy},0", "RADIAL": f"{f},{cx},{cy},0,0",
+            "OPENCV": f"{f},{f},{cx},{cy},0,0,0,0"}[model]
+
+
+def write_pose_priors(db: Any, positions: dict[str, np.ndarray], std_m: float) -> None:
+    """Replace any EXIF-derived priors by ours, in the mission ENU frame (CARTESIAN)."""
+    import pycolmap
+
+    db.clear_pose_priors()
+    for im in db.read_all_images():
+        p = positions.get(im.name)
+        if p is None:
+            continue
+        prior = pycolmap.PosePrior()
+        prior.corr_data_id = im.data_id
+        prior.position = np.asarray(p, dtype=float)
+        prior.position_covariance = np.eye(3) * std_m ** 2
+        prior.coordinate_system = pycolmap.PosePriorCoordinateSystem.CARTESIAN
+        db.write_pose_prior(prior)
+
+
+def match(db_path: Path, matching: str, opts: dict[str, Any],
+          pairs: list[tuple[str, str]] | None = None) -> None:
+    """Match and verify: exhaustive / spatial / sequential, or the given name ``pairs``."""
+    import pycolmap
+
+    kw = {"matching_options": opts["matching"], "verification_options": opts["verification"],
+          "device": pycolmap.Device.cpu}
+    if matching == "exhaustive":
+        pycolmap.match_exhaustive(db_path, pairing_options=opts["exhaustive"], **kw)
+    elif matching == "spatial":
+        pycolmap.match_spatial(db_path, pairing_options=opts["spatial"], **kw)
+    elif matching == "sequential":
+        pycolmap.match_sequential(db_path, pairing_options=opts["sequential"], **kw)
+    else:
+        pair_file = db_path.with_name("pairs.txt")
+        pair_file.write_text("".join(f"{a} {b}\n" for a, b in pairs or []))
+        opts["imported"].match_list_path = pair_file
+        pycolmap.match_image_pairs(db_path, pairing_options=opts["imported"], **kw)
+
+
+def view_groups(db: Any, min_inliers: int) -> tuple[list[list[str]], int]:
+    """Photos linked by verified pairs (≥ ``min_inliers``): groups (largest first), pairs."""
+    import pycolmap
+
+    images = sorted(db.read_all_images(), key=lambda im: im.image_id)
+    index = {im.image_id: k for k, im in enumerate(images)}
+    pair_ids, inliers = db.read_two_view_geometry_num_inliers()
+    ok = np.asarray(inliers) >= min_inliers
+    ab = [pycolmap.pair_id_to_image_pair(int(p)) for p, good in zip(pair_ids, ok, strict=True)
+          if good]
+    n = len(images)
+    if ab:
+        i = np.array([index[a] for a, _ in ab])
+        j = np.array([index[b] for _, b in ab])
+    else:
+        i = j = np.zeros(0, np.int64)
+    g = csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    _, label = connected_components(g, directed=False)
+    groups: dict[int, list[str]] = {}
+    for k, im in enumerate(images):
+        groups.setdefault(int(label[k]), []).append(im.name)
+    return sorted(groups.values(), key=lambda g: (-len(g), g[0])), int(ok.sum())
+
+
+def verified_links(db: Any, min_inliers: int) -> dict[tuple[int, int], int]:
+    """(image_id_a, image_id_b) -> inlier count of the verified pairs (≥ ``min_inliers``)."""
+    import pycolmap
+
+    pair_ids, inliers = db.read_two_view_geometry_num_inliers()
+    return {pycolmap.pair_id_to_image_pair(int(p)): int(n)
+            for p, n in zip(pair_ids, inliers, strict=True) if n >= min_inliers}
+
+
+def georegister(rec: Any, positions: dict[str, np.ndarray], source: str, ransac: Any,
+                cfg: SkyplanConfig) -> dict[str, Any]:
+    """Sim3 from reconstructed camera centres to the known positions, applied to ``rec``."""
+    import pycolmap
+
+    reg = [rec.images[i] for i in sorted(rec.reg_image_ids())]
+    common = [im for im in reg if im.name in positions]
+    if len(common) < 3:
+        return {"georegistered": False, "source": source, "common_images": len(common),
+                "note": "fewer than 3 registered images with known positions: model left in "
+                        "its arbitrary SfM frame"}
+    names = [im.name for im in common]
+    tgt = np.stack([positions[nm] for nm in names])
+    src = np.stack([im.projection_center() for im in common])
+    spread = float(np.sqrt(((tgt - tgt.mean(0)) ** 2).sum(1).mean()))
+    base = cfg.reconstruct.georegister_max_error_m
+    ransac.max_error = base if source == "poses.json" else max(base, 0.05 * spread, 5.0)
+    est = pycolmap.estimate_sim3d_robust(src, tgt, ransac)
+    if not est or est.get("tgt_from_src") is None:
+        return {"georegistered": False, "source": source, "common_images": len(common),
+                "note": "Sim3 RANSAC found no consistent transform"}
+    sim = est["tgt_from_src"]
+    T = np.asarray(sim.matrix(), dtype=float)
+    err = np.linalg.norm(src @ T[:, :3].T + T[:, 3] - tgt, axis=1)
+    inl = err <= ransac.max_error
+    if inl.sum() < 3:
+        return {"georegistered": False, "source": source, "common_images": len(common),
+                "note": "Sim3 RANSAC: fewer than 3 inliers"}
+    rec.transform(sim)
+    return {"georegistered": True, "source": source, "common_images": len(common),
+            "inliers": int(inl.sum()), "scale": float(np.asarray(sim.scale).reshape(-1)[0]),
+            "matrix_3x4": [[round(float(v), 9) for v in row] for row in T],
+            "ransac_max_error_m": float(ransac.max_error), "camera_spread_m": spread,
+            **centre_errors(rec, positions)}
+
+
+def centre_errors(rec: Any, positions: dict[str, np.ndarray]) -> dict[str, float]:
+    """Distances of the registered camera centres to the known positions."""
+    ims = [rec.images[i] for i in sorted(rec.reg_image_ids()) if rec.images[i].name in positions]
+    if not ims:
+        return {}
+    err = np.linalg.norm(np.stack([im.projection_center() for im in ims])
+                         - np.stack([positions[im.name] for im in ims]), axis=1)
+    return {"centre_error_mean_m": float(err.mean()),
+            "centre_error_median_m": float(np.median(err)),
+            "centre_error_max_m": float(err.max())}
+
+
+def order_models(recs: dict[int, Any]) -> list[Any]:
+    """Models largest first (ties: smallest image id), a canonical order."""
+    return sorted(recs.values(), key=lambda r: (-r.num_reg_images(),
+                                                min(r.reg_image_ids(), default=0)))
+
+
+def merge_models(parts: list[Any], db_path: Path, image_dir: Path, work: Path,
+                 inc: Any) -> Any:
+    """One reconstruction from geo-registered ``parts`` (largest first): union of poses,
+    triangulation of every verified match with the poses fixed, then the incremental mapper
+    continued from it (registers the rest, joint bundle adjustment with the priors)."""
+    import pycolmap
+
+    merged = pycolmap.Reconstruction()
+    with pycolmap.Database.open(db_path) as db:
+        for cam in sorted(db.read_all_cameras(), key=lambda c: c.camera_id):
+            merged.add_camera_with_trivial_rig(cam)
+        for rec in parts:
+            for iid in sorted(rec.reg_image_ids()):
+                if merged.exists_image(iid):
+                    continue
+                img = rec.images[iid]
+                kp = np.asarray(db.read_keypoints(iid), dtype=np.float64)[:, :2]
+                new = pycolmap.Image(name=img.name, keypoints=kp, camera_id=img.camera_id,
+                                     image_id=iid)
+                merged.add_image_with_trivial_frame(new, img.cam_from_world())
+    seeded = work / "merged_seed"
+    seeded.mkdir(parents=True, exist_ok=True)
+    tri = pycolmap.triangulate_points(merged, db_path, image_dir, seeded, clear_points=True,
+                                      options=inc, refine_intrinsics=False)
+    tri.write(seeded)
+    out = work / "merged"
+    out.mkdir(parents=True, exist_ok=True)
+    recs = pycolmap.incremental_mapping(db_path, image_dir, out, inc, input_path=seeded)
+    return order_models(recs)[0] if recs else tri
