@@ -206,8 +206,9 @@ reconstruct:
   prior_position_std_m: 1.0
   merge_models: true
   sequential_overlap: 10
-  max_num_features: 8192
-  max_image_size: -1
+  max_num_features: 0
+  features_px: 300.0
+  max_image_size: 1600
   camera_model: SIMPLE_RADIAL
   refine_intrinsics: true
   num_threads: 2

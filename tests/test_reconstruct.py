@@ -57,12 +57,28 @@ def _median_mesh_distance(ws: Workspace, points_path) -> float:
     return float(np.median(scene.compute_distance(o3d.core.Tensor(pts)).numpy()))
 
 
+def _completeness(points_path, tau: float) -> dict[str, float]:
+    """Fraction of GT samples (per box region) within ``tau`` of a reconstructed point."""
+    from scipy.spatial import cKDTree
+
+    from skyplan.geometry.sampling import sample_mesh_area
+    from tests.photo_scene import LABELS, scene_mesh
+
+    v, t, lab = scene_mesh()
+    tree = cKDTree(np.asarray(o3d.io.read_point_cloud(str(points_path)).points))
+    out = {}
+    for li in (1, 2):
+        p = sample_mesh_area(v, t[lab == li], 20000, seed=0)[0]
+        out[LABELS[li]] = float((tree.query(p)[0] < tau).mean())
+    return out
+
+
 @pytest.mark.slow
 def test_reconstruct_and_evaluate_end_to_end(photos):
     ws = photos
     proc = run_cli("reconstruct", ws.root)
     assert proc.returncode == 0, proc.stderr
-    assert "sparse only" in proc.stdout and "no CUDA" in proc.stdout or pycolmap.has_cuda
+    assert "dense (cpu)" in proc.stdout or pycolmap.has_cuda
     rep = json.loads(ws.sfm_report.read_text())
     assert rep["captured_images"] == 36
     assert rep["registered_images"] >= 34
@@ -74,18 +90,29 @@ def test_reconstruct_and_evaluate_end_to_end(photos):
     err = _centre_errors(ws.sfm_model, read_poses(ws.poses))
     assert len(err) == rep["registered_images"] and err.max() < 0.05
     assert _median_mesh_distance(ws, ws.sfm_points) < 0.02
+    # the CPU dense model against the ground truth: accurate, and complete on the boxes
+    assert rep["dense"]["ok"] and rep["dense"]["method"] == "cpu"
+    assert {"stereo_s", "consistency_s", "fusion_s", "mesh_s"} <= set(rep["dense"]["timings_s"])
+    assert rep["dense"]["peak_rss_mib"] > 0
+    assert _median_mesh_distance(ws, ws.sfm_dense) < 0.02
+    comp = _completeness(ws.sfm_dense, 0.05)
+    assert comp["facade"] > 0.6 and comp["roof"] > 0.8, comp
+    mesh = o3d.io.read_triangle_mesh(str(ws.sfm_mesh))
+    assert len(mesh.triangles) > 1000
 
     proc = run_cli("evaluate", ws.root)
     assert proc.returncode == 0, proc.stderr
     ev = json.loads(ws.eval_report.read_text())
     assert CONTRACT_KEYS <= set(ev)
     assert ev["registered_images"] == rep["registered_images"] and ev["captured_images"] == 36
+    assert ev["model"] == "dense" and ev["model_ply"] == "dense.ply"
     assert ev["accuracy"] > 0.9 and ev["error_median_m"] < ev["tau_m"]
     assert ev["point_to_mesh"]["median_m"] < 0.02
     assert {"ground", "facade", "roof"} <= set(ev["per_region"])
     assert ev["per_region"]["facade"]["completeness"] > 0.5
     assert sum(ev["histogram"]["counts"]) == ev["points"]["recon_voxel"]
     assert ws.eval_histogram.exists() and ws.eval_error_cloud.exists()
+    assert ws.eval_error_png.exists()
 
 
 @pytest.mark.slow
@@ -189,3 +216,11 @@ def test_matching_rule_and_colmap_options():
     assert o["spatial"].max_num_neighbors == cfg.reconstruct.spatial_neighbors
     assert o["sequential"].overlap == cfg.reconstruct.sequential_overlap
     assert o["incremental"].use_prior_position == cfg.reconstruct.use_pose_priors
+    from skyplan.recon.sparse import feature_count
+
+    # sized to the photo at the sparse scale (one feature per 300 px, 1024..4096)
+    assert feature_count(cfg, 594, 396) == 1024
+    assert feature_count(cfg, 1188, 792) == round(1188 * 792 / 300)
+    assert feature_count(cfg, 9504, 6336) == 4096
+    cfg.reconstruct.max_num_features = 2048
+    assert feature_count(cfg, 9504, 6336) == 2048

@@ -27,8 +27,8 @@ class DenseConfig(Section):
     min_texture: float = Field(
         2.0, ge=0, description="least grey-level std in the block (8-bit levels)")
     depth_margin: float = Field(
-        1.3, ge=1, description="sparse depth range widened by this factor on both sides")
-    max_disparities: int = Field(256, ge=16, description="largest SGBM disparity range")
+        1.15, ge=1, description="sparse depth range widened by this factor on both sides")
+    max_disparities: int = Field(384, ge=16, description="largest SGBM disparity range")
     consistency_rel: float = Field(
         0.01, gt=0, description="relative depth agreement of a consistent partner")
     min_consistent: int = Field(1, ge=0, description="least consistent partners per pixel")
@@ -68,9 +68,14 @@ class ReconstructConfig(Section):
     merge_models: bool = Field(
         True, description="merge geo-registered sub-models into one (they share the frame)")
     sequential_overlap: int = Field(10, ge=1, description="sequential matching: images ahead")
-    max_num_features: int = Field(8192, ge=256, description="SIFT features per image")
+    max_num_features: int = Field(
+        0, ge=0, description="SIFT features per image; 0 = sized to the photos: one per "
+                             "features_px pixels (of the SfM-scale photo), 1024 to 4096")
+    features_px: float = Field(
+        300.0, gt=0, description="auto feature count: photo pixels per SIFT feature")
     max_image_size: int = Field(
-        -1, description="downscale images larger than this for features (-1 = no limit)")
+        1600, description="downscale photos larger than this for the sparse stage (-1 = no "
+                          "limit): poses need far fewer pixels than the dense stage")
     camera_model: Literal["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"] = (
         Field("SIMPLE_RADIAL", description="COLMAP camera model"))
     refine_intrinsics: bool = Field(True, description="let bundle adjustment refine intrinsics")

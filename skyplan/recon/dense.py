@@ -187,7 +187,7 @@ def pair_depth(ref: View, src: View, g_ref: np.ndarray, g_src: np.ndarray,
     Kr, Ks = _cv_K(ref.K), _cv_K(src.K)
     R1, R2, P1, P2, _, _, _ = cv2.stereoRectify(Kr, zero, Ks, zero, (w, h), R,
                                                  t.reshape(3, 1),
-                                                 flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+                                                 flags=cv2.CALIB_ZERO_DISPARITY, alpha=1)
     vertical = abs(P2[1, 3]) > abs(P2[0, 3])
     axis = 1 if vertical else 0
     f = P1[axis, axis]
@@ -203,18 +203,17 @@ def pair_depth(ref: View, src: View, g_ref: np.ndarray, g_src: np.ndarray,
     d_max = f * B * prm.depth_margin / max(zrange[0], 1e-6)
     lo = int(np.floor(d_min))
     num = int(np.ceil((d_max - lo) / 16.0)) * 16
-    if num > prm.max_disparities:
-        return np.zeros((h, w), np.float32)
     num = max(num, 16)
+    if num > prm.max_disparities:
+        return np.zeros((h, w), np.float32)                # depth range too wide to search
     bs = prm.block_size
     sgbm = cv2.StereoSGBM_create(minDisparity=lo, numDisparities=num, blockSize=bs,
                                  P1=8 * bs * bs, P2=32 * bs * bs, disp12MaxDiff=-1,
                                  uniquenessRatio=prm.uniqueness_ratio, speckleWindowSize=50,
                                  speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
     left, right = (a, b) if ref_left else (b, a)
-    dL = sgbm.compute(left, right).astype(np.float32) / 16.0
-    dR = np.fliplr(sgbm.compute(np.fliplr(right).copy(), np.fliplr(left).copy())
-                   ).astype(np.float32) / 16.0
+    dL = _sgbm(sgbm, left, right, lo + num)
+    dR = np.fliplr(_sgbm(sgbm, np.fliplr(right), np.fliplr(left), lo + num))
     invalid = lo - 0.5
     H2, W2 = dL.shape
     xs = np.arange(W2, dtype=np.float32)[None, :]
@@ -241,6 +240,16 @@ def pair_depth(ref: View, src: View, g_ref: np.ndarray, g_src: np.ndarray,
     return _zbuffer(X, ref.K, w, h, zrange, prm.depth_margin)
 
 
+def _sgbm(sgbm: Any, left: np.ndarray, right: np.ndarray, pad: int) -> np.ndarray:
+    """Disparity (px, float) of ``left``; both images padded on the left by ``pad`` columns
+    first, since SGBM leaves the first minDisparity + numDisparities columns unmatched."""
+    import cv2
+
+    lp = cv2.copyMakeBorder(np.ascontiguousarray(left), 0, 0, pad, 0, cv2.BORDER_CONSTANT, 0)
+    rp = cv2.copyMakeBorder(np.ascontiguousarray(right), 0, 0, pad, 0, cv2.BORDER_CONSTANT, 0)
+    return sgbm.compute(lp, rp)[:, pad:].astype(np.float32) / 16.0
+
+
 def _cv_K(K: np.ndarray) -> np.ndarray:
     """COLMAP intrinsics (pixel centres at +0.5) -> OpenCV's (pixel centres at integers)."""
     Kc = np.asarray(K, float).copy()
@@ -261,6 +270,18 @@ def _zbuffer(X: np.ndarray, K: np.ndarray, w: int, h: int, zrange: tuple[float, 
     np.minimum.at(flat, v[inside] * w + u[inside], z[inside].astype(np.float32))
     flat[~np.isfinite(flat)] = 0.0
     return flat.reshape(h, w)
+
+
+def combine_depths(st: np.ndarray) -> np.ndarray:
+    """Median over the pair depth maps (K, H, W) of the valid (> 0) values; 0 = none."""
+    if len(st) == 1:
+        return st[0]
+    srt = np.sort(np.where(st > 0, st, np.inf), axis=0)
+    n = (st > 0).sum(axis=0)
+    lo = np.take_along_axis(srt, np.maximum((n - 1) // 2, 0)[None], axis=0)[0]
+    hi = np.take_along_axis(srt, np.maximum(n // 2, 0)[None], axis=0)[0]
+    out = np.where(n > 0, 0.5 * (lo + hi), 0.0)
+    return out.astype(np.float32)
 
 
 def _backproject(depth: np.ndarray, v: View) -> tuple[np.ndarray, np.ndarray]:
@@ -303,9 +324,11 @@ def voxel_average(points: np.ndarray, colors: np.ndarray, voxel: float
     """Mean point and colour per voxel, voxels in sorted key order (deterministic)."""
     if len(points) == 0:
         return points, colors
-    keys = np.floor(points / voxel).astype(np.int64)
-    _, inv, cnt = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
+    ijk = np.floor(points / voxel).astype(np.int64)
+    ijk -= ijk.min(axis=0)
+    dims = ijk.max(axis=0) + 1
+    keys = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    _, inv, cnt = np.unique(keys, return_inverse=True, return_counts=True)
     n = len(cnt)
     p = np.stack([np.bincount(inv, points[:, c], n) for c in range(3)], 1) / cnt[:, None]
     col = np.stack([np.bincount(inv, colors[:, c], n) for c in range(3)], 1) / cnt[:, None]
@@ -345,11 +368,7 @@ def run_dense(rec: Any, links: dict[tuple[int, int], int], image_dir: Path,
         if not maps:
             depths.append(np.zeros((h, w), np.float32))
             continue
-        st = np.stack(maps)
-        st = np.where(st > 0, st, np.nan)
-        with np.errstate(all="ignore"):
-            med = np.nanmedian(st, axis=0) if len(maps) > 1 else st[0]
-        depths.append(np.nan_to_num(med, nan=0.0).astype(np.float32))
+        depths.append(combine_depths(np.stack(maps)))
     timings["stereo_s"] = time.time() - t
     t = time.time()
     counts = consistency(depths, views, partners, prm.consistency_rel)

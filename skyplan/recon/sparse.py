@@ -23,8 +23,20 @@ from scipy.sparse.csgraph import connected_components
 from skyplan.config import SkyplanConfig
 
 
-def colmap_options(cfg: SkyplanConfig, n_images: int) -> dict[str, Any]:
-    """Every pycolmap option object of the step, from ``cfg.reconstruct`` and ``cfg.seed``."""
+def feature_count(cfg: SkyplanConfig, width: int, height: int) -> int:
+    """SIFT features per photo: ``max_num_features``, or when 0 one per ``features_px``
+    pixels of the photo at the sparse scale (``max_image_size``), clamped to 1024..4096."""
+    rc = cfg.reconstruct
+    if rc.max_num_features:
+        return int(rc.max_num_features)
+    s = 1.0 if rc.max_image_size <= 0 else min(1.0, rc.max_image_size / max(width, height))
+    return int(np.clip(round(width * height * s * s / rc.features_px), 1024, 4096))
+
+
+def colmap_options(cfg: SkyplanConfig, n_images: int, size: tuple[int, int] = (1600, 1067)
+                   ) -> dict[str, Any]:
+    """Every pycolmap option object of the step, from ``cfg.reconstruct`` and ``cfg.seed``
+    (``size``: the largest photo, for the feature count)."""
     import pycolmap
 
     rc = cfg.reconstruct
@@ -34,7 +46,7 @@ def colmap_options(cfg: SkyplanConfig, n_images: int) -> dict[str, Any]:
     ext.num_threads = threads
     ext.use_gpu = False
     ext.max_image_size = rc.max_image_size
-    ext.sift.max_num_features = rc.max_num_features
+    ext.sift.max_num_features = feature_count(cfg, *size)
     match = pycolmap.FeatureMatchingOptions()
     match.num_threads = threads
     match.use_gpu = False

@@ -162,7 +162,8 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
     positions, pos_source, origin = known_positions(ws, cfg, entries, own)
     plan_poses = _plan_poses(ws, entries) if own else []
     matching = choose_matching(cfg, n, bool(positions), bool(plan_poses))
-    opts = sparse.colmap_options(cfg, n)
+    opts = sparse.colmap_options(cfg, n, max(((e.width, e.height) for e in entries),
+                                             key=lambda wh: wh[0] * wh[1]))
     opts["incremental"].use_prior_position = cfg.reconstruct.use_pose_priors and bool(positions)
     pycolmap.set_random_seed(int(cfg.seed))
     info(f"reconstruct: {n} images from {folder}; positions: {pos_source}; "
@@ -257,7 +258,8 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
     with pycolmap.Database.open(db_path) as db:
         n_kp = [db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()]
         sparse.write_pose_priors(db, positions, rc.prior_position_std_m)
-    info(f"  features: {np.mean(n_kp):.0f} per image ({timings['extraction_s']:.1f} s)")
+    info(f"  features: {np.mean(n_kp):.0f} per image (at most "
+         f"{opts['extraction'].sift.max_num_features}; {timings['extraction_s']:.1f} s)")
     t = time.time()
     pair_plan = None
     if matching == "viewgraph":
