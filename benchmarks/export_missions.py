@@ -8,7 +8,6 @@ Prints and writes benchmarks/results/export_missions.json.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import platform
 import resource
@@ -29,6 +28,7 @@ from skyplan.missions import EXTENSIONS, geojson, kml  # noqa: E402
 from skyplan.missions.geodesy import GeoFrame  # noqa: E402
 from skyplan.missions.plan import build_plans  # noqa: E402
 from skyplan.steps import export_missions  # noqa: E402
+from skyplan.steps.validate import write_validation  # noqa: E402
 from skyplan.workspace import Workspace  # noqa: E402
 
 
@@ -64,8 +64,7 @@ def main() -> None:
         ws.root.mkdir()
         ws.save_config(cfg)
         write_routes(ws.routes, routes)
-        sha = hashlib.sha256(ws.routes.read_bytes()).hexdigest()
-        ws.validation.write_text(json.dumps({"ok": True, "routes_sha256": sha}))
+        write_validation(ws, cfg, routes, [])
         frame = GeoFrame(cfg.geo)
         writers = {**export_missions.WRITERS,
                    "kml": lambda plan, _cfg, path: kml.write([plan], path, plan.title),

@@ -13,7 +13,7 @@ T = TypeVar("T")
 
 console = Console(highlight=False)
 err_console = Console(stderr=True, highlight=False)
-_state = {"quiet": False}
+_state = {"quiet": False, "debug": False}
 
 
 def set_quiet(quiet: bool) -> None:
@@ -22,6 +22,15 @@ def set_quiet(quiet: bool) -> None:
 
 def is_quiet() -> bool:
     return _state["quiet"]
+
+
+def set_debug(debug: bool) -> None:
+    """--debug: tracebacks and library diagnostics are shown instead of routed away."""
+    _state["debug"] = debug
+
+
+def is_debug() -> bool:
+    return _state["debug"]
 
 
 def info(msg: str) -> None:

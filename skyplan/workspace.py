@@ -24,10 +24,14 @@ an interrupted or failed step leaves the previous output untouched.
 from __future__ import annotations
 
 import contextlib
+import errno
+import glob
 import hashlib
 import json
 import os
+import re
 import shutil
+import signal
 import tempfile
 import time
 from collections.abc import Iterator
@@ -48,18 +52,116 @@ def _umask() -> int:
     return mask
 
 
+# Temporary names: ".NAME.PID.XXXXXXXX[SUFFIX].tmp" (file or folder being written by process
+# PID) and ".NAME.old" (the previous folder during a swap). Older releases wrote
+# ".NAME.XXXXXXXX[SUFFIX].tmp" and ".NAME.old.PID"; both are recognised too.
+_TMP_RE = re.compile(r"^\.(?P<name>.+?)\.(?:(?P<pid>\d+)\.)?[a-z0-9_]{8}(?:\.[^.]*)?\.tmp$")
+_OLD_RE = re.compile(r"^\.(?P<name>.+)\.old(?:\.\d+)?$")
+_fault_hits: dict[str, int] = {}
+
+
+def _fault(point: str, path: Path) -> None:
+    """Fault injection for the fault campaign (tests only): ``SKYPLAN_FAULT=POINT[#N]:ACTION``
+    makes the N-th (default first) pass through ``point`` raise an OSError ``ACTION`` (ENOSPC,
+    EROFS, EACCES, EIO) or kill the process (``kill``: SIGKILL, ``term``: SIGTERM)."""
+    spec = os.environ.get("SKYPLAN_FAULT")
+    if not spec:
+        return
+    want, _, action = spec.partition(":")
+    name, _, nth = want.partition("#")
+    if name != point:
+        return
+    _fault_hits[point] = _fault_hits.get(point, 0) + 1
+    if _fault_hits[point] != int(nth or 1):
+        return
+    if action in ("kill", "term"):
+        os.kill(os.getpid(), signal.SIGKILL if action == "kill" else signal.SIGTERM)
+        time.sleep(5)  # the signal arrives before this returns
+        return
+    code = getattr(errno, action)
+    raise OSError(code, os.strerror(code), str(path))
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove(p: Path) -> None:
+    if p.is_dir() and not p.is_symlink():
+        shutil.rmtree(p, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+
+
+def recover_dir(path: str | Path) -> None:
+    """The recovery rule of the folder swap, applied before any new write of ``path``.
+
+    A ``.NAME.old`` beside ``path`` means a swap was interrupted: when ``path`` is missing
+    (killed between the two renames) the old folder — the last good output — is put back;
+    when ``path`` exists the swap had completed and the old folder is deleted.
+    """
+    path = Path(path)
+    if not path.parent.is_dir():
+        return
+    for old in sorted(path.parent.glob(f".{glob.escape(path.name)}.old*")):
+        m = _OLD_RE.match(old.name)
+        if m is None or m["name"] != path.name:
+            continue
+        if not path.exists():
+            os.replace(old, path)
+        else:
+            _remove(old)
+
+
+def remove_stale(folder: str | Path, recursive: bool = True) -> list[Path]:
+    """Delete the temporary files and folders of dead processes under ``folder`` and finish
+    interrupted folder swaps (:func:`recover_dir`); returns what was removed or restored."""
+    folder = Path(folder)
+    done: list[Path] = []
+    if not folder.is_dir():
+        return done
+    for top, dirs, files in os.walk(folder):
+        here = Path(top)
+        for name in sorted(dirs + files):
+            m = _TMP_RE.match(name)
+            if m is not None and (m["pid"] is None or not _pid_alive(int(m["pid"]))):
+                _remove(here / name)
+                done.append(here / name)
+            o = _OLD_RE.match(name)
+            if o is not None:
+                recover_dir(here / o["name"])
+                done.append(here / o["name"])
+        dirs[:] = [d for d in dirs if not (_TMP_RE.match(d) or _OLD_RE.match(d))
+                   and (here / d).exists()] if recursive else []
+    return done
+
+
+def _tmp_prefix(path: Path) -> str:
+    return f".{path.name}.{os.getpid()}."
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary file path beside ``path``; rename it onto ``path`` on success."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix + ".tmp",
+    fd, tmp = tempfile.mkstemp(prefix=_tmp_prefix(path), suffix=path.suffix + ".tmp",
                                dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
         os.chmod(tmp_path, 0o644 & ~_umask())
+        _fault("write", path)
         os.replace(tmp_path, path)
     finally:
         if tmp_path.exists():
@@ -68,19 +170,29 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 @contextlib.contextmanager
 def atomic_dir(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary folder beside ``path``; swap it in for ``path`` on success."""
+    """Yield a temporary folder beside ``path``; swap it in for ``path`` on success.
+
+    The swap is two renames (``path`` -> ``.NAME.old``, temporary -> ``path``) and a delete;
+    a process killed at any point leaves either the old or the new folder in place, or the old
+    one under ``.NAME.old``, which :func:`recover_dir` (run first here and by every step at
+    start, via :meth:`Workspace.recover`) puts back.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    recover_dir(path)
+    tmp = Path(tempfile.mkdtemp(prefix=_tmp_prefix(path), suffix=".tmp", dir=path.parent))
     try:
         yield tmp
         os.chmod(tmp, 0o755 & ~_umask())
-        old = None
-        if path.exists():
-            old = path.with_name(f".{path.name}.old.{os.getpid()}")
+        _fault("swap-begin", path)
+        old = path.with_name(f".{path.name}.old")
+        had_old = path.exists()
+        if had_old:
             os.replace(path, old)
+            _fault("swap-moved", path)
         os.replace(tmp, path)
-        if old is not None:
+        _fault("swap-placed", path)
+        if had_old:
             shutil.rmtree(old, ignore_errors=True)
     finally:
         if tmp.exists():
@@ -98,16 +210,28 @@ def write_json(path: str | Path, data: Any) -> None:
     write_text(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
 
 
-def read_json(path: str | Path, what: str = "file") -> Any:
-    """Read JSON, turning a missing or broken file into one clear error."""
+def read_json(path: str | Path, what: str = "file", kind: type = dict) -> Any:
+    """Read JSON whose top level is a ``kind`` (object or list), turning a missing, broken or
+    wrongly shaped file into one clear error."""
     path = Path(path)
     if not path.exists():
         raise InputError(f"missing {what}", str(path), "run the step that writes it first")
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as err:
+        data = json.loads(path.read_bytes())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise InputError(f"unreadable {what} ({err})", str(path),
                          "rerun the step that writes it") from err
+    if not isinstance(data, kind):
+        names = {dict: "an object", list: "a list"}
+        raise InputError(f"damaged {what}: the JSON holds {_json_kind(data)} where "
+                         f"{names.get(kind, kind.__name__)} belongs", str(path),
+                         "rerun the step that writes it")
+    return data
+
+
+def _json_kind(data: Any) -> str:
+    return {dict: "an object", list: "a list", str: "a string", bool: "a boolean",
+            type(None): "null"}.get(type(data), "a number")
 
 
 def file_digest(path: str | Path) -> str:
@@ -139,10 +263,20 @@ class Workspace:
         return self.root / CONFIG_NAME
 
     def load_config(self) -> SkyplanConfig:
+        """The workspace config; first finishes interrupted writes (see :meth:`recover`)."""
         if not self.config_path.exists():
             raise InputError("not a skyplan workspace (no skyplan.yaml)", str(self.root),
                              "create one with `skyplan init`")
-        return load_config(self.config_path)
+        self.recover()
+        return load_config(self.config_path, allow_empty=False)
+
+    def recover(self) -> list[Path]:
+        """Remove temporary files left by killed steps and put back the last good folder of an
+        interrupted swap (every step loads the config first, so this runs at each start)."""
+        try:
+            return remove_stale(self.root)
+        except OSError:
+            return []  # a read-only workspace: reads still work, writes report the error
 
     def save_config(self, cfg: SkyplanConfig) -> None:
         write_text(self.config_path, save_config(cfg))
@@ -328,19 +462,27 @@ class Workspace:
         if not path.exists():
             return None
         try:
-            return json.loads(path.read_text())
-        except json.JSONDecodeError:
-            return None
+            man = json.loads(path.read_bytes())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            return None  # a damaged manifest makes its step stale (it reruns)
+        return man if isinstance(man, dict) else None
 
     def is_fresh(self, step: str, cfg: SkyplanConfig) -> bool:
         """True when the step's outputs exist and its inputs and config are unchanged."""
         man = self.read_manifest(step)
         if man is None or man.get("version") != __version__:
             return False
-        if man.get("config_digest") != cfg.digest(*man.get("config_sections", [])):
+        sections = man.get("config_sections", [])
+        known = set(type(cfg).model_fields)
+        if not isinstance(sections, list) or not set(map(str, sections)) <= known:
+            return False
+        if man.get("config_digest") != cfg.digest(*sections):
             return False
         for group in ("inputs", "outputs"):
-            for rel, digest in man.get(group, {}).items():
+            files = man.get(group, {})
+            if not isinstance(files, dict):
+                return False
+            for rel, digest in files.items():
                 p = self.root / rel
                 if not p.exists() or file_digest(p) != digest:
                     return False

@@ -24,6 +24,7 @@ from skyplan.formats.routes import DroneRoute, Routes, Sortie, Waypoint, write_r
 from skyplan.missions import read_mission
 from skyplan.missions.geodesy import GeoFrame
 from skyplan.steps import export_missions
+from skyplan.steps.validate import write_validation
 from skyplan.workspace import Workspace
 from tests.mission_checks import check_plan, check_wpl_text, check_wpml
 from tests.util import run_cli
@@ -78,11 +79,9 @@ def make_ws(root: Path, routes: Routes | None = None, export: dict | None = None
     ws.save_config(config_from_dict(data))
     write_routes(ws.routes, routes or make_routes())
     if validate is not None:
-        sha = hashlib.sha256(ws.routes.read_bytes()).hexdigest()
-        ws.validation.write_text(json.dumps({"ok": validate, "routes_sha256": sha,
-                                             "checked": {}, "violations": [] if validate else
-                                             [{"kind": "clearance", "drone": "A", "sortie": 0,
-                                               "segment": 3, "detail": "0.4 m < 1.5 m"}]}))
+        write_validation(ws, ws.load_config(), routes or make_routes(), [] if validate else
+                         [{"kind": "clearance", "drone": "A", "sortie": 0, "segment": 3,
+                           "detail": "0.4 m < 1.5 m"}])
     return ws
 
 

@@ -1,22 +1,25 @@
 """Command-line interface: thin typer adapters that parse options and call a step.
 
 Each ``skyplan/cli/<group>.py`` module defines ``register(app)`` (found automatically);
-errors of the :class:`~skyplan.errors.SkyplanError` family become one line on stderr
-and a non-zero exit
-(a traceback only with ``--debug``).
+:func:`main` is the one error boundary: errors of the :class:`~skyplan.errors.SkyplanError`
+family, OS errors (disk full, read-only, permission), SIGINT/SIGTERM and, as a last resort,
+any other exception become one line on stderr and the documented exit code (see
+:mod:`skyplan.errors`); a traceback and the libraries' warnings only with ``--debug``.
 """
 
 from __future__ import annotations
 
 import importlib
 import pkgutil
+import signal
 import sys
+import warnings
 
 import typer
 
 from skyplan import __version__
-from skyplan.errors import SkyplanError
-from skyplan.ui import err_console, set_quiet
+from skyplan.errors import Interrupted, SkyplanError, from_os_error
+from skyplan.ui import err_console, is_debug, set_debug, set_quiet
 
 # Every module in this package that defines ``register(app)`` adds its commands; their
 # ``ORDER`` (default 100) sets where they appear in ``--help``.
@@ -32,8 +35,6 @@ def _command_modules() -> list:
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Plan multi-drone 3D-scanning flights and measure the reconstructed model.")
-_debug = {"on": False}
-
 
 def _version(value: bool) -> None:
     if value:
@@ -49,22 +50,56 @@ def _root(
                                  help="print the version and exit"),
 ) -> None:
     set_quiet(quiet)
-    _debug["on"] = debug
+    set_debug(debug)
+    if debug:
+        warnings.resetwarnings()
 
 
 for _mod in _command_modules():
     _mod.register(app)
 
 
+def _on_signal(signum, frame) -> None:
+    raise Interrupted(signum)
+
+
+def _fail(line: str, code: int) -> None:
+    err_console.print(f"error: {line}", markup=False, soft_wrap=True)
+    sys.exit(code)
+
+
 def main() -> None:
-    """Console-script entry point (usage errors are click's; our errors are one line)."""
+    """Console-script entry point and the one error boundary (usage errors are click's)."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _on_signal)
+    warnings.simplefilter("ignore")  # library warnings are noise beside our one line
     try:
+        import numpy as np
+
+        np.seterr(all="ignore")
         app()
     except SkyplanError as err:
-        if _debug["on"]:
+        if is_debug():
             raise
-        err_console.print(f"error: {err.line()}", markup=False, soft_wrap=True)
-        sys.exit(err.exit_code)
-    except KeyboardInterrupt:
-        err_console.print("interrupted: outputs of the running step were left as they were")
-        sys.exit(130)
+        _fail(err.line(), err.exit_code)
+    except Interrupted as sig:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not leave a mess
+        name = signal.Signals(sig.signum).name
+        err_console.print(f"interrupted ({name}): the running step stopped and removed its "
+                          "temporary files; earlier outputs are unchanged", markup=False)
+        sys.exit(sig.exit_code)
+    except OSError as err:
+        if is_debug():
+            raise
+        fault = from_os_error(err)
+        _fail(fault.line(), fault.exit_code)
+    except MemoryError:
+        if is_debug():
+            raise
+        _fail("out of memory — use coarser settings (planning.voxel_size_m, "
+              "planning.occupancy_voxel_m) or split the site with `skyplan blocks`", 5)
+    except Exception as err:  # noqa: BLE001 - the last resort of the boundary
+        if is_debug():
+            raise
+        _fail(f"internal error ({type(err).__name__}: {err}) — this is a bug; rerun with "
+              "--debug for the traceback and report it", 1)

@@ -152,12 +152,19 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>") -> SkyplanC
         raise ConfigError(what, source, fix) from err
 
 
-def load_config(path: str | Path | None = None) -> SkyplanConfig:
-    """Load a YAML config (defaults when ``path`` is None)."""
+def load_config(path: str | Path | None = None, allow_empty: bool = True) -> SkyplanConfig:
+    """Load a YAML config (defaults when ``path`` is None). An empty file means all defaults
+    unless ``allow_empty`` is False (a workspace's ``skyplan.yaml`` always holds every key,
+    so an empty one is damaged and refused)."""
     if path is None:
         return SkyplanConfig()
     path = Path(path)
-    return config_from_dict(_resolve(path), str(path))
+    data = _resolve(path)
+    if not data and not allow_empty:
+        raise ConfigError("workspace config is empty (it always lists every setting)",
+                          str(path), "restore it, or re-create it with `skyplan init WS "
+                          "--config FILE --force`")
+    return config_from_dict(data, str(path))
 
 
 def save_config(cfg: SkyplanConfig) -> str:

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import piexif
 
-from skyplan.errors import InputError
+from skyplan.formats.fields import parsing
 from skyplan.workspace import read_json, write_json, write_text
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff")
@@ -62,16 +62,13 @@ def write_poses(path: str | Path, poses: list[PoseRecord]) -> None:
 
 
 def read_poses(path: str | Path) -> list[PoseRecord]:
-    data = read_json(path, "pose list")
-    try:
+    data = read_json(path, "pose list", kind=list)
+    with parsing("pose list", str(path), "rerun `skyplan capture`"):
         return [PoseRecord(image=str(d["image"]), viewpoint_id=d["viewpoint_id"],
                            drone=str(d["drone"]), sortie=int(d["sortie"]),
                            world_T_cam=np.asarray(d["world_T_cam"], dtype=float).reshape(4, 4),
                            K=np.asarray(d["K"], dtype=float).reshape(3, 3),
                            width=int(d["width"]), height=int(d["height"])) for d in data]
-    except (KeyError, TypeError, ValueError) as err:
-        raise InputError(f"malformed pose list ({err})", str(path),
-                         "rerun `skyplan capture`") from err
 
 
 # --- COLMAP text model -------------------------------------------------------------------------

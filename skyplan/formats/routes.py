@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from skyplan.errors import InputError
+from skyplan.formats.fields import parsing, vec
 from skyplan.workspace import read_json, write_json
 
 
@@ -108,17 +108,15 @@ def write_assignment(path: str | Path, a: Assignment) -> None:
 
 def read_assignment(path: str | Path) -> Assignment:
     data = read_json(path, "assignment file")
-    try:
+    with parsing("assignment", str(path), "rerun `skyplan assign`"):
         drones = [DroneAssignment(id=str(d["id"]), viewpoint_ids=[int(i) for i in
                                                                    d["viewpoint_ids"]],
                                   mass_s=[float(m) for m in d["mass_s"]],
                                   expected_time_s=float(d["expected_time_s"]),
                                   cost={k: float(v) for k, v in d.get("cost", {}).items()})
                   for d in data["drones"]]
-        return Assignment(drones=drones, method=str(data["method"]), meta=data.get("meta", {}))
-    except (KeyError, TypeError, ValueError) as err:
-        raise InputError(f"malformed assignment ({err})", str(path),
-                         "rerun `skyplan assign`") from err
+        return Assignment(drones=drones, method=str(data["method"]),
+                          meta=dict(data.get("meta", {})))
 
 
 def routes_to_dict(r: Routes) -> dict[str, Any]:
@@ -144,26 +142,23 @@ def routes_to_dict(r: Routes) -> dict[str, Any]:
 
 
 def routes_from_dict(data: dict[str, Any], where: str = "routes.json") -> Routes:
-    try:
+    with parsing("routes file", where, "rerun `skyplan route`"):
         drones = []
         for d in data["drones"]:
             sorties = []
             for s in d["sorties"]:
-                wps = [Waypoint(position=tuple(map(float, w["position"])),
+                wps = [Waypoint(position=vec(w["position"], 3, "waypoint position"),
                                 viewpoint_id=None if w["viewpoint_id"] is None
                                 else int(w["viewpoint_id"]),
                                 yaw_deg=float(w["yaw_deg"]), pitch_deg=float(w["pitch_deg"]))
                        for w in s["waypoints"]]
                 sorties.append(Sortie(waypoints=wps, length_m=float(s["length_m"]),
                                       duration_s=float(s["duration_s"])))
-            drones.append(DroneRoute(id=str(d["id"]), airport=tuple(map(float, d["airport"])),
+            drones.append(DroneRoute(id=str(d["id"]), airport=vec(d["airport"], 3, "airport"),
                                      sorties=sorties,
                                      battery_swap_s=float(d.get("battery_swap_s", 0.0)),
                                      initial_swap=bool(d.get("initial_swap", False))))
         return Routes(drones=drones, meta=dict(data.get("meta", {})))
-    except (KeyError, TypeError, ValueError) as err:
-        raise InputError(f"malformed routes file ({err})", where,
-                         "rerun `skyplan route`") from err
 
 
 def write_routes(path: str | Path, r: Routes) -> None:

@@ -23,6 +23,7 @@ import numpy as np
 from PIL import Image
 
 from skyplan.errors import InputError
+from skyplan.formats.fields import describe, parsing
 from skyplan.workspace import read_json, write_json
 
 FORMAT = "skyplan-scan"
@@ -131,27 +132,35 @@ def read_scan(root: str | Path) -> ScanSet:
         raise InputError("not a skyplan scan index", str(index),
                          "run `skyplan scan` or `skyplan import-depth`")
     frames = []
-    for i, fr in enumerate(data.get("frames", [])):
-        where = f"{index}: frame {fr.get('index', i)}"
-        try:
-            K = np.asarray(fr["K"], dtype=float)
-            w, h = int(fr["width"]), int(fr["height"])
-            depth = str(fr["depth"])
-        except (KeyError, TypeError, ValueError) as err:
-            raise InputError(f"malformed frame entry ({err})", where,
-                             "fix frames.json") from err
-        if (K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0
-                or w <= 0 or h <= 0 or not (0 < K[0, 2] < w and 0 < K[1, 2] < h)):
-            raise InputError(f"intrinsics do not match the {w}x{h} image", where,
-                             "fix K, width and height")
-        T = check_pose(fr["world_T_cam"], where)
-        frames.append(DepthFrame(index=int(fr.get("index", i)), depth_file=depth, width=w,
-                                 height=h, K=K, world_T_cam=T, rig_pose=fr.get("rig_pose")))
+    with parsing("scan index", str(index), "rerun `skyplan scan` or `skyplan import-depth`"):
+        for i, fr in enumerate(data.get("frames", [])):
+            frames.append(_read_frame(fr, i, f"{index}: frame {i}"))
     if not frames:
         raise InputError("scan has no frames", str(index), "rerun `skyplan scan`")
     nr = data.get("no_return_value")
     rig = data.get("rig_poses")
-    return ScanSet(root=root, frames=frames, depth_scale=float(data.get("depth_scale", 1000.0)),
-                   max_depth_m=float(data.get("max_depth_m", 15.0)),
-                   no_return_value=None if nr is None else int(nr),
-                   rig_poses=None if rig is None else np.asarray(rig, float).reshape(-1, 3))
+    with parsing("scan index", str(index), "rerun `skyplan scan` or `skyplan import-depth`"):
+        return ScanSet(root=root, frames=frames,
+                       depth_scale=float(data.get("depth_scale", 1000.0)),
+                       max_depth_m=float(data.get("max_depth_m", 15.0)),
+                       no_return_value=None if nr is None else int(nr),
+                       rig_poses=None if rig is None else np.asarray(rig, float).reshape(-1, 3))
+
+
+def _read_frame(fr: dict, i: int, where: str) -> DepthFrame:
+    """One entry of ``frames``, with its intrinsics and pose checked."""
+    where = f"{where.rsplit(': frame', 1)[0]}: frame {fr.get('index', i)}"
+    try:
+        K = np.asarray(fr["K"], dtype=float)
+        w, h = int(fr["width"]), int(fr["height"])
+        depth = str(fr["depth"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise InputError(f"malformed frame entry ({describe(err)})", where,
+                         "fix frames.json") from err
+    if (K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0
+            or w <= 0 or h <= 0 or not (0 < K[0, 2] < w and 0 < K[1, 2] < h)):
+        raise InputError(f"intrinsics do not match the {w}x{h} image", where,
+                         "fix K, width and height")
+    T = check_pose(fr["world_T_cam"], where)
+    return DepthFrame(index=int(fr.get("index", i)), depth_file=depth, width=w, height=h, K=K,
+                      world_T_cam=T, rig_pose=fr.get("rig_pose"))

@@ -21,6 +21,7 @@ import numpy as np
 
 from skyplan.config import CameraConfig
 from skyplan.errors import InputError
+from skyplan.formats.fields import parsing, vec
 from skyplan.workspace import read_json, write_json, write_text
 
 FORMAT = "skyplan-viewpoints"
@@ -87,24 +88,21 @@ def viewpoints_from_dict(data: dict[str, Any], where: str = "viewpoints.json") -
     if not isinstance(data, dict) or "viewpoints" not in data or "camera" not in data:
         raise InputError("not a viewpoints file (needs 'camera' and 'viewpoints')", where,
                          "rerun `skyplan viewpoints`")
-    try:
+    with parsing("viewpoints file", where, "rerun `skyplan viewpoints`"):
         cam = CameraConfig(**data["camera"])
         vps = []
         for i, v in enumerate(data["viewpoints"]):
-            vp = Viewpoint(id=int(v["id"]), position=tuple(map(float, v["position"])),
+            vp = Viewpoint(id=int(v["id"]), position=vec(v["position"], 3, "viewpoint position"),
                            yaw_deg=float(v["yaw_deg"]), pitch_deg=float(v["pitch_deg"]),
-                           target=tuple(map(float, v["target"])),
+                           target=vec(v["target"], 3, "viewpoint target"),
                            distance_m=float(v["distance_m"]), gsd_m=float(v["gsd_m"]),
                            normal=None if v.get("normal") is None
-                           else tuple(map(float, v["normal"])))
+                           else vec(v["normal"], 3, "viewpoint normal"))
             nums = [*vp.position, vp.yaw_deg, vp.pitch_deg, *vp.target, vp.distance_m]
             if not all(math.isfinite(x) for x in nums):
                 raise InputError(f"viewpoint {vp.id} (entry {i}) has a non-finite value", where,
                                  "rerun `skyplan viewpoints`")
             vps.append(vp)
-    except (KeyError, TypeError, ValueError) as err:
-        raise InputError(f"malformed viewpoint entry ({err})", where,
-                         "rerun `skyplan viewpoints`") from err
     ids = [v.id for v in vps]
     if len(set(ids)) != len(ids):
         raise InputError("duplicate viewpoint ids", where, "ids must be unique")

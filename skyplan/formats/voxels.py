@@ -11,6 +11,8 @@ Arrays (C order, index ``[i, j, k]`` along x, y, z):
 
 from __future__ import annotations
 
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +20,7 @@ import numpy as np
 from scipy import ndimage
 
 from skyplan.errors import InputError
+from skyplan.formats.fields import describe
 
 UNKNOWN, FREE, OCCUPIED = 0, 1, 2
 
@@ -133,14 +136,20 @@ def read_voxel_map(path: str | Path) -> VoxelMap:
     path = Path(path)
     if not path.exists():
         raise InputError("missing occupancy grid", str(path), "run `skyplan fuse` first")
+    fix = "rerun `skyplan fuse`"
     try:
-        with np.load(path) as z:
-            vm = VoxelMap(state=z["state"], esdf=z["esdf"], origin=z["origin"],
+        with np.load(path, allow_pickle=False) as z:
+            vm = VoxelMap(state=z["state"], esdf=z["esdf"], origin=np.asarray(z["origin"], float),
                           voxel_size=float(z["voxel_size"]))
-    except (OSError, KeyError, ValueError) as err:
-        raise InputError(f"unreadable occupancy grid ({err})", str(path),
-                         "rerun `skyplan fuse`") from err
-    if vm.state.ndim != 3 or vm.state.shape != vm.esdf.shape:
-        raise InputError("occupancy grid arrays disagree in shape", str(path),
-                         "rerun `skyplan fuse`")
+    except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile,
+            zlib.error) as err:
+        raise InputError(f"damaged occupancy grid ({describe(err)})", str(path), fix) from err
+    if vm.state.ndim != 3 or vm.state.shape != vm.esdf.shape or vm.state.dtype != np.uint8:
+        raise InputError("occupancy grid arrays disagree in shape or type", str(path), fix)
+    if vm.origin.shape != (3,) or not np.all(np.isfinite(vm.origin)) or \
+            not (np.isfinite(vm.voxel_size) and vm.voxel_size > 0):
+        raise InputError("occupancy grid has a bad origin or voxel size", str(path), fix)
+    if vm.state.size and (int(vm.state.max()) > OCCUPIED or not np.all(np.isfinite(vm.esdf))):
+        raise InputError("occupancy grid holds unknown states or non-finite distances",
+                         str(path), fix)
     return vm

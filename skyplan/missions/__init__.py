@@ -11,6 +11,7 @@ import zipfile
 from pathlib import Path
 
 from skyplan.errors import InputError
+from skyplan.formats.fields import parsing
 from skyplan.missions import dji_wpml, geojson, kml, litchi_csv, mavlink_wpl, qgc_plan
 from skyplan.missions.model import Mission
 
@@ -51,7 +52,8 @@ def read_mission(path: str | Path) -> list[Mission]:
     path = Path(path)
     if not path.is_file():
         raise InputError("no such mission file", str(path), "check the path")
-    return READERS[sniff_format(path)](path)
+    with parsing("mission file", str(path), "re-export the mission"):
+        return READERS[sniff_format(path)](path)
 
 
 __all__ = ["EXTENSIONS", "READERS", "read_mission", "sniff_format", "Mission"]

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from skyplan.errors import InputError
+from skyplan.formats.meshes import native_quiet, read_mesh
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
 SCENE_FORMAT = "skyplan-scene"
@@ -112,12 +113,8 @@ def import_mesh(path: str | Path, seed: int = 0) -> Scene:
     if path.is_dir() or path.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"not a mesh file (expected one of {', '.join(MESH_SUFFIXES)})",
                          str(path), "pass a PLY, OBJ, glTF/GLB, STL or OFF mesh")
-    level = o3d.utility.get_verbosity_level()
-    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
-    try:
+    with native_quiet():
         mesh = o3d.io.read_triangle_mesh(str(path))
-    finally:
-        o3d.utility.set_verbosity_level(level)
     v = np.asarray(mesh.vertices, dtype=float)
     t = np.asarray(mesh.triangles, dtype=np.int64)
     if path.suffix.lower() in (".gltf", ".glb") and len(v):
@@ -183,25 +180,42 @@ def install_scene(ws: Workspace, scene: Scene, seed: int | None = None) -> Path:
     return ws.scene_dir
 
 
+def read_gt_labels(ws: Workspace, n_triangles: int) -> np.ndarray:
+    """Per-triangle region labels (int32), checked against the mesh's triangle count."""
+    try:
+        labels = np.load(ws.gt_labels, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as err:
+        raise InputError(f"unreadable region labels ({err})", str(ws.gt_labels),
+                         "re-create the workspace scene (skyplan init --scene ...)") from err
+    if labels.ndim != 1 or not np.issubdtype(labels.dtype, np.integer):
+        raise InputError(f"region labels have shape {labels.shape} and type {labels.dtype}, "
+                         "expected one integer per triangle", str(ws.gt_labels),
+                         "re-create the workspace scene (skyplan init --scene ...)")
+    if len(labels) != n_triangles:
+        raise InputError(f"{len(labels)} region labels for {n_triangles} mesh triangles",
+                         str(ws.gt_labels), "re-create the workspace scene (skyplan init "
+                         "--scene ...)")
+    return labels.astype(np.int32)
+
+
 def load_scene(ws: Workspace) -> Scene:
     """The ground-truth scene installed in a workspace."""
-    import open3d as o3d
-
     if not ws.gt_mesh.exists():
         raise InputError("workspace has no ground-truth scene", str(ws.gt_mesh),
                          "create the workspace with `skyplan init WS --scene NAME|PATH`")
+    fix = "re-create the workspace scene (skyplan init --scene ...)"
     info = read_json(ws.scene_info, "scene description")
-    mesh = o3d.io.read_triangle_mesh(str(ws.gt_mesh))
-    v = np.asarray(mesh.vertices, dtype=float)
-    t = np.asarray(mesh.triangles, dtype=np.int32)
+    v, t = read_mesh(ws.gt_mesh, "ground-truth mesh", fix)
+    n = info.get("n_triangles")
+    if isinstance(n, int) and n != len(t):
+        raise InputError(f"ground-truth mesh has {len(t)} triangles, scene.json says {n} "
+                         "(truncated or replaced)", str(ws.gt_mesh), fix)
+    labels = read_gt_labels(ws, len(t))
     try:
-        labels = np.load(ws.gt_labels).astype(np.int32)
-    except (OSError, ValueError) as err:
-        raise InputError(f"unreadable region labels ({err})", str(ws.gt_labels),
-                         "re-create the workspace scene") from err
-    if len(t) == 0 or labels.shape != (len(t),):
-        raise InputError(f"labels ({labels.shape}) do not match the mesh ({len(t)} triangles)",
-                         str(ws.gt_labels), "re-create the workspace scene")
-    return Scene(name=info["name"], vertices=v, triangles=t, labels=labels,
-                 label_names=list(info["label_names"]), texture_seed=int(info["texture_seed"]),
-                 source=info.get("source", "builtin"))
+        names = [str(x) for x in info["label_names"]]
+        return Scene(name=str(info["name"]), vertices=v, triangles=t.astype(np.int32),
+                     labels=labels, label_names=names, texture_seed=int(info["texture_seed"]),
+                     source=str(info.get("source", "builtin")))
+    except (KeyError, TypeError, ValueError) as err:
+        raise InputError(f"malformed scene description ({err!r})", str(ws.scene_info),
+                         fix) from err

@@ -23,6 +23,7 @@ import numpy as np
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InfeasibleError, InputError
+from skyplan.formats.meshes import read_mesh as read_checked_mesh
 from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, write_viewpoints
 from skyplan.geometry import patterns as pat
 from skyplan.geometry.angles import direction_from_angles
@@ -82,15 +83,7 @@ def mesh_cast_fn(scene) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
 
 def read_mesh(path: Path, what: str) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and triangles of a PLY mesh, checked."""
-    import open3d as o3d
-
-    if not path.exists():
-        raise InputError(f"missing {what}", str(path), "run the step that writes it first")
-    mesh = o3d.io.read_triangle_mesh(str(path))
-    v, t = np.asarray(mesh.vertices, float), np.asarray(mesh.triangles, np.int64)
-    if len(v) == 0 or len(t) == 0 or not np.all(np.isfinite(v)):
-        raise InputError(f"{what} is empty or unreadable", str(path), "rewrite the mesh")
-    return v, t
+    return read_checked_mesh(path, what, "rewrite the mesh")
 
 
 def _structure_box(points: np.ndarray, thr: float, where: str) -> tuple[np.ndarray, ...]:

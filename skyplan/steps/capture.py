@@ -15,7 +15,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 import pymap3d
 from PIL import Image
 
@@ -28,6 +27,7 @@ from skyplan.formats.images import (
     write_colmap_text_model,
     write_poses,
 )
+from skyplan.formats.meshes import read_mesh
 from skyplan.formats.routes import read_routes
 from skyplan.geometry.angles import world_T_cam
 from skyplan.geometry.pinhole import Pinhole
@@ -74,13 +74,10 @@ def load_ground_truth(ws: Workspace) -> tuple[np.ndarray, np.ndarray, int]:
     if not ws.gt_mesh.exists():
         raise InputError("no ground-truth scene", str(ws.gt_mesh),
                          "install one first (skyplan init --scene NAME)")
-    mesh = o3d.io.read_triangle_mesh(str(ws.gt_mesh))
-    if len(mesh.triangles) == 0:
-        raise InputError("ground-truth mesh has no triangles", str(ws.gt_mesh),
-                         "reinstall the scene")
+    V, F = read_mesh(ws.gt_mesh, "ground-truth mesh", "reinstall the scene")
     info = read_json(ws.scene_info, "scene info") if ws.scene_info.exists() else {}
     seed = int(info.get("texture_seed", 0))
-    return np.asarray(mesh.vertices), np.asarray(mesh.triangles), seed
+    return V, F, seed
 
 
 def make_renderer(ws: Workspace, cfg: SkyplanConfig) -> Renderer:

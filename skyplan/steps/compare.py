@@ -221,6 +221,9 @@ class CompareResult:
         from skyplan.steps.compare_plots import plot_coverage, plot_errors
 
         folder = Path(folder)
+        if folder.exists() and not folder.is_dir():
+            raise InputError("--plots names an existing file; it takes a folder", str(folder),
+                             "pass a new or existing folder for the plots")
         folder.mkdir(parents=True, exist_ok=True)
         out = []
         p = plot_errors(self.valid, folder / "error_distribution.png")

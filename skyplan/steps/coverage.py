@@ -24,9 +24,11 @@ import numpy as np
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
+from skyplan.formats.meshes import read_mesh
 from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints
 from skyplan.geometry.sampling import sample_mesh_area
 from skyplan.geometry.visibility import observations, raycasting_scene
+from skyplan.scenes import read_gt_labels
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
 SECTIONS = ("planning", "viewpoints", "seed")
@@ -167,13 +169,7 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
 
 
 def _read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
-    import open3d as o3d
-
-    m = o3d.io.read_triangle_mesh(str(path))
-    v, t = np.asarray(m.vertices, float), np.asarray(m.triangles, np.int64)
-    if len(t) == 0:
-        raise InputError("mesh has no triangles", str(path), "rerun the step that wrote it")
-    return v, t
+    return read_mesh(path, "mesh", "rerun the step that wrote it")
 
 
 def heatmap(path, samples: dict[str, np.ndarray], title: str, k: int) -> None:
@@ -221,10 +217,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> CoverageResult:
         gv, gt = _read_mesh(ws.gt_mesh)
         labels = names = None
         if ws.gt_labels.exists():
-            labels = np.load(ws.gt_labels)
-            if len(labels) != len(gt):
-                raise InputError(f"{len(labels)} labels for {len(gt)} triangles",
-                                 str(ws.gt_labels), "reinstall the scene")
+            labels = read_gt_labels(ws, len(gt))
             inputs.append(ws.gt_labels)
         if ws.scene_info.exists():
             names = read_json(ws.scene_info, "scene info").get("label_names")

@@ -26,6 +26,8 @@ from scipy.spatial import cKDTree
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
+from skyplan.formats.meshes import read_mesh, read_points
+from skyplan.scenes import read_gt_labels
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
 SECTIONS = ("evaluate", "seed")
@@ -229,20 +231,14 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
     if not ws.sfm_points.exists():
         raise InputError("no reconstructed points", str(ws.sfm_points),
                          "run `skyplan reconstruct` first")
-    mesh = o3d.io.read_triangle_mesh(str(ws.gt_mesh))
-    V, F = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
-    if len(F) == 0:
-        raise InputError("ground-truth mesh has no triangles", str(ws.gt_mesh),
-                         "reinstall the scene")
+    V, F = read_mesh(ws.gt_mesh, "ground-truth mesh", "reinstall the scene")
     labels, names = None, []
     if ws.gt_labels.exists():
-        labels = np.load(ws.gt_labels)
-        if labels.shape != (len(F),):
-            raise InputError(f"{labels.shape[0]} labels for {len(F)} triangles",
-                             str(ws.gt_labels), "reinstall the scene")
+        labels = read_gt_labels(ws, len(F))
         info = read_json(ws.scene_info, "scene info") if ws.scene_info.exists() else {}
         names = list(info.get("label_names", []))
-    rec_pcd = o3d.io.read_point_cloud(str(ws.sfm_points))
+    rec_pcd = read_points(ws.sfm_points, "reconstructed point cloud",
+                          "rerun `skyplan reconstruct`")
     recon_raw = np.asarray(rec_pcd.points)
     if len(recon_raw) < 10:
         raise InputError(f"only {len(recon_raw)} reconstructed points", str(ws.sfm_points),

@@ -1,9 +1,10 @@
 """`skyplan export-missions`: routes.json -> flight files for real drones, per drone and sortie.
 
-Refuses (SafetyError, nothing written) unless ``validation.json`` says ok for the current
-routes.json bytes, and refuses any waypoint above ``drone.max_altitude_m``. The whole output
-folder is written to a temporary folder and swapped in at the end, so a failed export leaves
-the previous one untouched.
+Refuses (SafetyError, nothing written) unless ``validation.json`` says ok and nothing it
+depended on (routes, occupancy map, scan, scene, safety config sections) has changed since
+(:func:`skyplan.steps.validate.require_validated`), and refuses any waypoint above
+``drone.max_altitude_m``. The whole output folder is written to a temporary folder and
+swapped in at the end, so a failed export leaves the previous one untouched.
 """
 
 from __future__ import annotations
@@ -15,11 +16,12 @@ from pathlib import Path
 
 from skyplan.config import SkyplanConfig
 from skyplan.config.export import ALL_FORMATS
-from skyplan.errors import InputError, SafetyError
+from skyplan.errors import InputError
 from skyplan.formats.routes import Routes, routes_from_dict
 from skyplan.missions import EXTENSIONS, dji_wpml, geojson, kml, litchi_csv, mavlink_wpl, qgc_plan
 from skyplan.missions.geodesy import GeoFrame
 from skyplan.missions.plan import build_plans, check_altitudes
+from skyplan.steps.validate import require_validated
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
 STEP = "export-missions"
@@ -50,32 +52,6 @@ def parse_formats(text: str | None, default: list[str]) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-def check_validation(ws: Workspace, routes_bytes: bytes) -> None:
-    """Refuse unless validation.json is ok and was made from these exact routes.json bytes."""
-    fix = "run `skyplan validate WS` (after `skyplan route`) first"
-    if not ws.validation.exists():
-        raise SafetyError("routes have not been validated (no validation.json)",
-                          str(ws.validation), fix)
-    try:
-        val = read_json(ws.validation, "validation file")
-        ok, digest = val["ok"], val["routes_sha256"]
-    except (InputError, KeyError, TypeError) as err:
-        raise SafetyError(f"unreadable validation ({err})", str(ws.validation), fix) from err
-    if ok is not True:
-        viol = val.get("violations") or []
-        first = ""
-        if viol and isinstance(viol[0], dict):
-            v = viol[0]
-            first = (f" (first: {v.get('kind')} drone {v.get('drone')} sortie {v.get('sortie')}"
-                     f": {v.get('detail')})")
-        raise SafetyError(f"routes failed validation with {len(viol)} violation(s){first}",
-                          str(ws.validation), "fix the plan, rerun `skyplan route` and "
-                          "`skyplan validate`")
-    if digest != hashlib.sha256(routes_bytes).hexdigest():
-        raise SafetyError("validation is stale: routes.json changed after it was validated",
-                          str(ws.validation), "rerun `skyplan validate WS`")
-
-
 def _load_routes(ws: Workspace) -> tuple[Routes, bytes]:
     if not ws.routes.exists():
         raise InputError("missing routes file", str(ws.routes), "run `skyplan route` first")
@@ -96,7 +72,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
     started = time.time()
     formats = list(formats) if formats is not None else list(cfg.export.formats)
     routes, raw = _load_routes(ws)
-    check_validation(ws, raw)
+    require_validated(ws, cfg)  # the gate: verdict ok, and nothing it depended on changed
     check_altitudes(routes, cfg)
     if not routes.drones or not any(d.sorties for d in routes.drones):
         raise InputError("routes.json has no sortie", str(ws.routes), "rerun `skyplan route`")

@@ -43,8 +43,8 @@ from skyplan.geometry.flight import (
 )
 from skyplan.geometry.paths import FreeSpace, polyline_length
 from skyplan.geometry.tsp import split_sorties, tour_coords, tour_matrix
-from skyplan.steps.validate import check_routes, column_ok, validation_report
-from skyplan.workspace import Workspace, write_json
+from skyplan.steps.validate import check_routes, column_ok, write_validation
+from skyplan.workspace import Workspace
 
 PLAN_MARGIN_M = 0.0  # planning clearance margin over the safety distance (validate has 1 mm)
 
@@ -314,7 +314,7 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> RouteResult:
                           f"{v['kind']} drone {v['drone']} sortie {v['sortie']}: {v['detail']})",
                           "route", "nothing was written; report this as a bug")
     write_routes(ws.routes, routes)
-    write_json(ws.validation, validation_report(ws.routes.read_bytes(), routes, []))
+    write_validation(ws, cfg, routes, [])
     ws.write_manifest("route", cfg, ("drone", "fleet", "routing"),
                       [ws.assignment, ws.viewpoints, ws.occupancy], [ws.routes, ws.validation],
                       started)

@@ -14,11 +14,18 @@ Checks, each a violation ``kind``:
 - ``battery``: each sortie's flight time, recomputed from its waypoints, fits the battery
   minus reserve and matches the declared duration;
 - ``coverage``: every viewpoint of the assignment visited exactly once, no unknown ids.
+
+``validation.json`` also records the *basis* of the verdict: the SHA-256 of every file it
+depended on (routes, assignment, occupancy map, the scan it was fused from, the scene) and the
+config sections that shape the check or the map. :func:`require_validated` — the export gate,
+used by every step that consumes a safety result — re-checks all of them and refuses with one
+line naming the first thing that changed.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -27,10 +34,11 @@ from pathlib import Path
 import numpy as np
 
 from skyplan.config import SkyplanConfig
+from skyplan.errors import InputError, SafetyError
 from skyplan.formats.routes import Routes, read_assignment, routes_from_dict
 from skyplan.formats.voxels import FREE, VoxelMap, read_voxel_map
 from skyplan.geometry.flight import ground_zone_m, resolve_fleet, sortie_time
-from skyplan.workspace import Workspace, read_json, write_json
+from skyplan.workspace import Workspace, file_digest, read_json, write_json
 
 POS_TOL = 2e-3  # m: positions are stored to 0.1 mm
 CLEAR_TOL = 1e-3  # m: clearance tolerance for that rounding (planned clearance ≥ safety exactly)
@@ -175,10 +183,95 @@ def checked_counts(routes: Routes) -> dict:
             "waypoints": n_wp, "segments": n_seg, "viewpoints": n_vp}
 
 
-def validation_report(routes_bytes: bytes, routes: Routes, violations: list[dict]) -> dict:
-    return {"format": "skyplan-validation", "version": 1, "ok": not violations,
-            "routes_sha256": hashlib.sha256(routes_bytes).hexdigest(),
-            "checked": checked_counts(routes), "violations": violations}
+# config sections that shape the check (drone, fleet, routing) or the map it checks against
+BASIS_SECTIONS = ("drone", "fleet", "fuse", "planning", "routing", "scanner")
+
+
+def _basis_files(ws: Workspace) -> list[Path]:
+    """Every file or folder a safety verdict depends on (absent ones are recorded as null)."""
+    return [ws.routes, ws.assignment, ws.occupancy, ws.scan_dir, ws.gt_mesh, ws.scene_info]
+
+
+def safety_basis(ws: Workspace, cfg: SkyplanConfig) -> dict:
+    """Digests of the inputs and config sections a validation of ``ws`` depends on."""
+    dump = cfg.model_dump(mode="json")
+    return {"files": {ws.rel(p): file_digest(p) if p.exists() else None
+                      for p in _basis_files(ws)},
+            "config": {k: dump[k] for k in BASIS_SECTIONS}}
+
+
+def validation_report(routes_bytes: bytes, routes: Routes, violations: list[dict],
+                      basis: dict | None = None) -> dict:
+    rep = {"format": "skyplan-validation", "version": 1, "ok": not violations,
+           "routes_sha256": hashlib.sha256(routes_bytes).hexdigest(),
+           "checked": checked_counts(routes), "violations": violations}
+    if basis is not None:
+        rep["basis"] = basis
+    return rep
+
+
+def write_validation(ws: Workspace, cfg: SkyplanConfig, routes: Routes,
+                     violations: list[dict]) -> dict:
+    """Write ``validation.json`` for the current ``routes.json`` with its basis."""
+    rep = validation_report(ws.routes.read_bytes(), routes, violations, safety_basis(ws, cfg))
+    write_json(ws.validation, rep)
+    return rep
+
+
+def _first_change(old, new, key: str) -> str | None:
+    """Dotted name of the first differing config key (None when equal)."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        for k in sorted(set(old) | set(new)):
+            diff = _first_change(old.get(k), new.get(k), f"{key}.{k}")
+            if diff:
+                return diff
+        return None
+    if old != new:
+        return f"{key} ({json.dumps(old)} -> {json.dumps(new)})"
+    return None
+
+
+def require_validated(ws: Workspace, cfg: SkyplanConfig) -> None:
+    """The export gate: refuse (SafetyError, one line) unless ``validation.json`` is ok and
+    every file and config section it depended on is unchanged."""
+    fix = "run `skyplan validate WS` (after `skyplan route`) first"
+    where = str(ws.validation)
+    if not ws.validation.exists():
+        raise SafetyError("routes have not been validated (no validation.json)", where, fix)
+    try:
+        val = read_json(ws.validation, "validation file")
+        ok = val["ok"]
+        files, sections = val["basis"]["files"], val["basis"]["config"]
+        if not (isinstance(files, dict) and isinstance(sections, dict)):
+            raise TypeError("basis is not a mapping")
+    except (InputError, KeyError, TypeError) as err:
+        raise SafetyError(f"unreadable or incomplete validation ({err})", where, fix) from err
+    if ok is not True:
+        viol = val.get("violations") or []
+        first = ""
+        if viol and isinstance(viol[0], dict):
+            v = viol[0]
+            first = (f" (first: {v.get('kind')} drone {v.get('drone')} sortie {v.get('sortie')}"
+                     f": {v.get('detail')})")
+        raise SafetyError(f"routes failed validation with {len(viol)} violation(s){first}",
+                          where, "fix the plan, rerun `skyplan route` and `skyplan validate`")
+    now = safety_basis(ws, cfg)
+    rerun = "rerun `skyplan run WS` (or the changed steps, then `skyplan validate WS`)"
+    missing = [k for k in now["files"] if k not in files] + \
+        [k for k in BASIS_SECTIONS if k not in sections]
+    if missing:
+        raise SafetyError(f"validation does not record {missing[0]}", where, rerun)
+    for rel, digest in now["files"].items():
+        if files[rel] != digest:
+            what = "was removed" if digest is None else (
+                "appeared" if files[rel] is None else "changed")
+            raise SafetyError(f"validation is stale: {rel} {what} after it was validated",
+                              where, rerun)
+    for sec in BASIS_SECTIONS:
+        diff = _first_change(sections[sec], now["config"][sec], sec)
+        if diff:
+            raise SafetyError(f"validation is stale: config {diff} changed after it was "
+                              "validated", where, rerun)
 
 
 @dataclass
@@ -195,8 +288,6 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> ValidateResult:
     vm = read_voxel_map(ws.occupancy)
     read_json(ws.routes, "routes file")  # clear error when missing or not JSON
     raw = ws.routes.read_bytes()
-    import json
-
     routes = routes_from_dict(json.loads(raw), str(ws.routes))
     ids = None
     inputs = [ws.routes, ws.occupancy]
@@ -205,9 +296,8 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> ValidateResult:
         ids = [i for d in asg.drones for i in d.viewpoint_ids]
         inputs.append(ws.assignment)
     viol = check_routes(routes, vm, cfg, ids)
-    rep = validation_report(raw, routes, viol)
-    write_json(ws.validation, rep)
-    ws.write_manifest("validate", cfg, ("drone", "fleet", "routing"), inputs,
+    rep = write_validation(ws, cfg, routes, viol)
+    ws.write_manifest("validate", cfg, BASIS_SECTIONS, inputs,
                       [ws.validation], started, extra={"ok": rep["ok"]})
     return ValidateResult(ok=rep["ok"], violations=viol, checked=rep["checked"],
                           path=ws.validation)

@@ -29,6 +29,7 @@ import numpy as np
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InfeasibleError, InputError
+from skyplan.formats.meshes import native_quiet
 from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, write_viewpoints
 from skyplan.formats.voxels import FREE, VoxelMap, read_voxel_map
 from skyplan.geometry.angles import angles_from_direction, direction_from_angles
@@ -82,7 +83,10 @@ def read_surface(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     """Points and unit normals of ``surface.ply``."""
     import open3d as o3d
 
-    pcd = o3d.io.read_point_cloud(str(ws.surface))
+    if not ws.surface.is_file():
+        raise InputError("missing fused surface", str(ws.surface), "run `skyplan fuse` first")
+    with native_quiet():
+        pcd = o3d.io.read_point_cloud(str(ws.surface))
     pts = np.asarray(pcd.points, dtype=float)
     if len(pts) == 0:
         raise InputError("empty fused surface (no points)", str(ws.surface),
@@ -101,7 +105,8 @@ def read_surface(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
 def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     import open3d as o3d
 
-    m = o3d.io.read_triangle_mesh(str(path))
+    with native_quiet():
+        m = o3d.io.read_triangle_mesh(str(path))
     return np.asarray(m.vertices, float), np.asarray(m.triangles, np.int64)
 
 
