@@ -93,3 +93,7 @@ def from_os_error(err: OSError) -> SystemFault:
         where = f"{err.filename} -> {err.filename2}"
     return SystemFault(f"{what} (the step was stopped; earlier outputs are unchanged)",
                        None if where is None else str(where), fix)
+
+
+class ResourceError(InfeasibleError):
+    """A step would need more frames, voxels or memory than allowed; refused before it starts."""

@@ -38,6 +38,7 @@ from skyplan.geometry.tsdf import (
     observation_weights,
     shared_pool,
 )
+from skyplan.resources import check_disk, check_grid, grid_voxels
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 
@@ -251,6 +252,10 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
             raise InputError(f"depth file of frame {f.index} is missing", str(scan.depth_path(f)),
                              "restore the file or remove the frame from frames.json")
     dmax = depth_limit(cfg, scan)
+    origins = np.array([f.world_T_cam[:3, 3] for f in scan.frames])
+    check_grid(grid_voxels(origins.min(axis=0), origins.max(axis=0), pl.occupancy_voxel_m,
+                           fu.border_voxels), cfg, f"fusing {len(scan.frames)} frames",
+               str(ws.scan_frames))
     timings = {}
     t = time.perf_counter()
     tsdf, carve, stats = integrate_frames(cfg, scan, progress=progress)
@@ -283,6 +288,9 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
 
     t = time.perf_counter()
     names = [ws.tsdf, ws.surface, ws.voxel_mesh, ws.occupancy]
+    need = (tsdf.n_blocks * cfg.fuse.block_resolution ** 3 * 8 + len(pts) * 24
+            + len(mesh.vertices) * 24 + len(mesh.triangles) * 13 + state.size * 5)
+    check_disk(ws.root, 1.2 * need, "writing voxels/")  # Open3D aborts on a full disk
     with atomic_dir(ws.voxels_dir) as tmp:
         tsdf.save(tmp / ws.tsdf.name)
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))

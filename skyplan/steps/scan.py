@@ -20,6 +20,7 @@ from skyplan.formats.scan import NO_RETURN, DepthFrame, ScanSet, write_depth_png
 from skyplan.geometry import stereo
 from skyplan.geometry.explore import ExplorationPath, plan_path
 from skyplan.geometry.raycast import CUBE_FACES, DepthRenderer, cube_face_K, cube_face_poses
+from skyplan.resources import check_scan
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 
@@ -72,6 +73,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ScanResult:
     scene = load_scene(ws)
     renderer = DepthRenderer(scene.vertices, scene.triangles)
     lo, hi = scene.object_bounds()
+    check_scan(cfg, lo, hi, estimate_poses(lo, hi, cfg, 1.0), str(ws.gt_mesh))
     path = exploration_path(renderer, lo, hi, cfg)
     res = cfg.scanner.face_resolution_px
     K = cube_face_K(res)
