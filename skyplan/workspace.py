@@ -236,6 +236,11 @@ class Workspace:
         return Path(folder) / f"fleet{ext}"
 
     @staticmethod
+    def flight_card(folder: Path, ext: str) -> Path:
+        """The pilot's flight card of an export folder: FOLDER/flight-card.EXT (.md, .html)."""
+        return Path(folder) / f"flight-card{ext}"
+
+    @staticmethod
     def missions_index(folder: Path) -> Path:
         """What an export folder holds (index.json)."""
         return Path(folder) / "index.json"

@@ -18,7 +18,7 @@ def test_default_camera_is_papers_sony():
 
 
 def test_default_yaml_matches_defaults():
-    assert load_config(ROOT / "configs" / "default.yaml") == SkyplanConfig()
+    assert load_config(ROOT / "skyplan" / "presets" / "default.yaml") == SkyplanConfig()
 
 
 @pytest.mark.parametrize("text, key", [

@@ -180,7 +180,7 @@ def test_wpml_structure(exported):
             wl = etree.fromstring(zf.read("wpmz/waylines.wpml"))
         assert wl.nsmap["wpml"] == "http://www.dji.com/wpmz/1.0.6"
         assert wl.findtext(".//{*}droneEnumValue") == "89"
-        assert wl.findtext(".//{*}payloadEnumValue") == "50"
+        assert wl.findtext(".//{*}payloadEnumValue") == "65534"  # generic rig: third-party
         # return home above the plan's highest waypoint (30 m above the origin)
         air_z = AIR_A[2] if f.name.startswith("A_") else AIR_B[2]
         assert float(wl.findtext(".//{*}globalRTHHeight")) == pytest.approx(30.0 - air_z)
@@ -320,46 +320,6 @@ def test_third_party_positions_match(exported):
     _check_positions(np.stack([e, n, u], axis=1), want, "geojson (ellipsoidal)")
 
 
-def test_split_over_limits_loses_nothing(tmp_path):
-    routes = Routes([DroneRoute("A", AIR_A, [_sortie(AIR_A, 25, 6.0, 4)])])
-    # two waypoints 0.2 m apart: below DJI's 0.5 m minimum spacing, fine for MAVLink
-    s = routes.drones[0].sorties[0]
-    p = s.waypoints[5].position
-    s.waypoints.insert(6, Waypoint((p[0] + 0.2, p[1], p[2]), 777, 12.0, -30.0))
-    ws = make_ws(tmp_path / "ws", routes, export={"dji_max_waypoints": 10,
-                                                  "litchi_max_waypoints": 10,
-                                                  "mavlink_max_waypoints": 12})
-    export_missions.run(ws, ws.load_config())
-    cfg = ws.load_config()
-    frame = GeoFrame(cfg.geo)
-    want = np.array([w.position for w in fly_waypoints(s, AIR_A)])
-    n_fly = len(want)
-    assert n_fly == 27
-    # DJI / Litchi: 5 | spacing break | 10 + 10 + 2; MAVLink: 12 + 12 + 3
-    expect_parts = {"dji-wpml": 4, "litchi-csv": 4, "qgc-plan": 3, "mavlink-wpl": 3}
-    for fmt, nparts in expect_parts.items():
-        files = _files(ws, fmt)
-        assert len(files) == nparts, (fmt, [f.name for f in files])
-        assert files[0].stem == f"A_sortie01of01_part1of{nparts}"
-        missions = [read_mission(f)[0] for f in files]
-        limit = {"dji-wpml": 10, "litchi-csv": 10}.get(fmt, 12)
-        assert all(len(m.waypoints) <= limit for m in missions)
-        got = np.concatenate([m.waypoint_enu(frame, np.asarray(AIR_A)) for m in missions])
-        _check_positions(got, want, fmt)
-        assert sum(m.n_photos for m in missions) == sum(w.viewpoint_id is not None
-                                                        for w in s.waypoints)
-        if fmt in ("qgc-plan", "mavlink-wpl"):
-            kinds = [[i.kind for i in m.items] for m in missions]
-            assert kinds[0][0] == "takeoff" and "takeoff" not in kinds[1] + kinds[2]
-            assert kinds[-1][-1] == "rth" and kinds[0][-1] == "waypoint"
-    # the 0.2 m pair sits in different DJI files, never in one
-    for f in _files(ws, "dji-wpml"):
-        enu = read_mission(f)[0].waypoint_enu(frame, np.asarray(AIR_A))
-        if len(enu) > 1:
-            assert np.linalg.norm(np.diff(enu, axis=0), axis=1).min() >= 0.5
-    assert check_wpml(_files(ws, "dji-wpml")[1]) == []
-
-
 def _snapshot(folder: Path) -> dict:
     return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
 
@@ -469,6 +429,7 @@ def test_cli_format_option_and_inspect(tmp_path):
                  check=True)
     assert "mission files" in ok.stdout
     assert sorted(p.name for p in out.iterdir()) == ["dji-wpml", "fleet.geojson", "fleet.kml",
+                                                     "flight-card.html", "flight-card.md",
                                                      "index.json", "qgc-plan"]
     proc = run_cli("inspect", out / "dji-wpml" / "A_sortie01of02.kmz", "--json", check=True)
     (row,) = json.loads(proc.stdout)["missions"]

@@ -19,7 +19,7 @@ def register(app: typer.Typer) -> None:
         baselines: str = typer.Option("lawnmower,oblique", "--baselines",
                                       help="comma-separated baseline patterns ('' for none)"),
         config: Path = typer.Option(None, "--config", "-c",
-                                    help="YAML config (default: configs/demo.yaml)"),
+                                    help="YAML config (default: skyplan/presets/demo.yaml)"),
         max_photos: int = typer.Option(300, "--max-photos",
                                        help="photograph and reconstruct plans up to this size"),
     ) -> None:

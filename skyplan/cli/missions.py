@@ -28,9 +28,11 @@ def register(app: typer.Typer) -> None:
         ws = Workspace(workspace)
         cfg = ws.load_config()
         res = step.run(ws, cfg, step.parse_formats(formats, cfg.export.formats), out)
-        split = {k: v for k, v in res.split_sorties.items() if v}
+        merged = {k: v for k, v in res.merged_photos.items() if v}
         info(f"{len(res.files)} mission files in {res.out_dir}: {res.n_waypoints} waypoints, "
-             f"{res.n_photos} photos" + (f"; sorties split for limits: {split}" if split else ""))
+             f"{res.n_photos} photos, one file per sortie"
+             + (f"; photos merged onto co-located waypoints: {merged}" if merged else ""))
+        info(f"flight card: {res.out_dir / 'flight-card.html'}")
         info(f"return-home height: {res.rth_height_m:.1f} m above take-off (DJI files carry it; "
              "set the autopilot's RTL altitude to at least this for MAVLink missions)")
 

@@ -2,8 +2,11 @@
 
 The root :class:`SkyplanConfig` composes one section per concern. Unknown keys and
 out-of-range values are rejected with a :class:`~skyplan.errors.ConfigError` naming the
-key and the file. Presets live in the repository's ``configs/`` folder; a config file may start from
-a preset with ``preset: NAME`` (or a path) and override any key.
+key and the file. Presets are package data in ``skyplan/presets/`` (so an installed wheel has
+them); a config file may start from a preset with ``preset: NAME`` (or a path) and override any
+key. ``rig: NAME`` applies a drone + camera preset (``skyplan/presets/rigs/NAME.yaml``: the
+camera, the drone type and the DJI enums that belong together) above the preset and below the
+file's own keys.
 """
 
 from __future__ import annotations
@@ -52,12 +55,15 @@ __all__ = [
     "preset_path",
 ]
 
-PRESET_DIR = Path(__file__).resolve().parents[2] / "configs"
+PRESET_DIR = Path(__file__).resolve().parents[1] / "presets"
+RIG_DIR = PRESET_DIR / "rigs"
 
 
 class SkyplanConfig(Section):
     """Every setting of a workspace."""
 
+    rig: str | None = Field(None, description="drone + camera preset applied (see "
+                                              "skyplan/presets/rigs/); its keys are filled in")
     seed: int = Field(0, ge=0, description="seed of every random choice")
     camera: CameraConfig = Field(default_factory=CameraConfig)
     scanner: ScannerConfig = Field(default_factory=ScannerConfig)
@@ -89,6 +95,20 @@ def preset_path(name: str) -> Path:
     return PRESET_DIR / f"{name}.yaml"
 
 
+def rig_names() -> list[str]:
+    """Names of the packaged drone + camera presets."""
+    return sorted(p.stem for p in RIG_DIR.glob("*.yaml"))
+
+
+def _rig(name: object, where: str) -> dict[str, Any]:
+    path = RIG_DIR / f"{name}.yaml"
+    if not isinstance(name, str) or not path.exists():
+        raise ConfigError(f"unknown rig '{name}'", f"{where}: rig", f"use one of {rig_names()}")
+    data = _read_yaml(path)
+    data.pop("rig", None)
+    return data
+
+
 def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     out = dict(base)
     for key, val in over.items():
@@ -116,13 +136,16 @@ def _read_yaml(path: Path) -> dict[str, Any]:
         return {}
     if not isinstance(data, dict):
         raise ConfigError("top level must be a mapping of sections", str(path),
-                          "see configs/default.yaml")
+                          "see skyplan/presets/default.yaml")
     return data
 
 
 def _resolve(path: Path, depth: int = 0) -> dict[str, Any]:
     data = _read_yaml(path)
     preset = data.pop("preset", None)
+    rig = data.get("rig")
+    if rig is not None:
+        data = _deep_merge(_rig(rig, str(path)), data)
     if preset is None:
         return data
     if depth > 4:
@@ -137,7 +160,10 @@ def _resolve(path: Path, depth: int = 0) -> dict[str, Any]:
 
 
 def config_from_dict(data: dict[str, Any], source: str = "<config>") -> SkyplanConfig:
-    """Validate a plain mapping into a config, turning the first problem into one clear line."""
+    """Validate a plain mapping into a config, turning the first problem into one clear line.
+    A ``rig`` fills in the keys the mapping does not set."""
+    if data.get("rig") is not None:
+        data = _deep_merge(_rig(data["rig"], source), data)
     try:
         return SkyplanConfig.model_validate(data)
     except ValidationError as err:
@@ -145,10 +171,10 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>") -> SkyplanC
         key = ".".join(str(p) for p in first["loc"]) or "<root>"
         if first["type"] == "extra_forbidden":
             what = f"unknown key '{key}'"
-            fix = "remove it or check the spelling (see configs/default.yaml)"
+            fix = "remove it or check the spelling (see skyplan/presets/default.yaml)"
         else:
             what = f"invalid value for '{key}': {first['msg']}"
-            fix = "fix the value (see configs/default.yaml for the allowed ranges)"
+            fix = "fix the value (see skyplan/presets/default.yaml for the allowed ranges)"
         raise ConfigError(what, source, fix) from err
 
 

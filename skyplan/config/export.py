@@ -46,19 +46,25 @@ class ExportConfig(Section):
     dji_drone_enum: int = Field(89, ge=0, description="DJI droneEnumValue (89 M350 RTK, 60 M300 "
                                                       "RTK, 67 M30, 77 M3E/M3T/M3M, 91 M3D)")
     dji_drone_sub_enum: int = Field(0, ge=0, description="DJI droneSubEnumValue (M30/M3x series)")
-    dji_payload_enum: int = Field(50, ge=0, description="DJI payloadEnumValue (50 Zenmuse P1, 42 "
-                                                        "H20, 43 H20T, 66 M3E camera)")
+    dji_payload_enum: int = Field(
+        65534, ge=0, description="DJI payloadEnumValue (50 Zenmuse P1, 53 M30T, 66 M3E, 88 M4E "
+                                 "camera; 65534 third-party PSDK payload); export checks the "
+                                 "camera section is this payload's camera")
     dji_payload_position: int = Field(0, ge=0, le=2, description="DJI payloadPositionIndex")
-    dji_max_waypoints: int = Field(99, ge=2, le=65535,
-                                   description="waypoints per DJI KMZ; longer sorties are split")
-    litchi_max_waypoints: int = Field(99, ge=2, le=99,
-                                      description="waypoints per Litchi CSV (Litchi's limit: 99)")
+    dji_max_waypoints: int = Field(
+        65535, ge=2, le=65535, description="waypoints per DJI KMZ (WPML / Waypoint V2: 65535; "
+                                           "set 99 for older apps); a longer sortie is refused")
+    litchi_max_waypoints: int = Field(
+        99, ge=2, le=10000, description="waypoints per Litchi CSV (DJI SDK missions: 99; Litchi "
+                                        ">= 4.24 chains 99-point blocks up to 10000)")
     mavlink_max_waypoints: int = Field(
         1000, ge=2, le=100000, description="waypoints per .plan / WPL file (autopilot storage)")
     dji_min_spacing_m: float = Field(
-        0.5, ge=0, description="closest allowed distance between consecutive DJI waypoints")
+        0.5, ge=0, description="closest allowed distance between consecutive DJI waypoints "
+                               "(DJI SDK: 0.5 m); closer ones are merged into one waypoint")
     litchi_min_spacing_m: float = Field(
-        0.5, ge=0, description="closest allowed distance between consecutive Litchi waypoints")
+        0.6, ge=0, description="closest allowed distance between consecutive Litchi waypoints "
+                               "(Litchi: 0.6 m); closer ones are merged into one waypoint")
     mavlink_min_spacing_m: float = Field(
         0.0, ge=0, description="closest allowed distance between consecutive MAVLink waypoints")
     mavlink_firmware: Literal["px4", "ardupilot"] = Field(

@@ -3,9 +3,10 @@
 Follows the DJI Cloud API "DJI WPML" element tables. One waypoint template (templateId 0) and
 one executable wayline (waylineId 0) per file; waypoints fly straight and stop at each point
 (toPointAndStopWithDiscontinuityCurvature); the aircraft heading transitions smoothly between
-waypoints (smoothTransition). At a viewpoint one action group (reachPoint) runs rotateYaw to
-the exact heading, gimbalRotate to the absolute pitch and yaw (north based), then takePhoto;
-transit waypoints carry no action group.
+waypoints (smoothTransition). A waypoint with photos has one action group (reachPoint) that
+runs, per photo, rotateYaw to the exact heading, gimbalRotate to the absolute pitch and yaw
+(north based), then takePhoto (fileSuffix vpID) - several photos where co-located viewpoints
+were merged into one waypoint; transit waypoints carry no action group.
 """
 
 from __future__ import annotations
@@ -121,8 +122,7 @@ def _turn_param(b: _Builder, parent: etree._Element) -> None:
 
 
 def _action_group(b: _Builder, parent: etree._Element, group_id: int, index: int,
-                  heading: float, prev_heading: float, pitch: float, vp: int,
-                  cfg: ExportConfig) -> None:
+                  pt, prev_heading: float, cfg: ExportConfig) -> None:
     ag = b.w(parent, "actionGroup")
     b.w(ag, "actionGroupId", str(group_id))
     b.w(ag, "actionGroupStartIndex", str(index))
@@ -131,38 +131,41 @@ def _action_group(b: _Builder, parent: etree._Element, group_id: int, index: int
     trig = b.w(ag, "actionTrigger")
     b.w(trig, "actionTriggerType", "reachPoint")
     pos = str(cfg.dji_payload_position)
+    aid = 0
 
-    a = b.w(ag, "action")
-    b.w(a, "actionId", "0")
-    b.w(a, "actionActuatorFunc", "rotateYaw")
-    p = b.w(a, "actionActuatorFuncParam")
-    b.w(p, "aircraftHeading", _num(_signed(heading), 3))
-    turn = float(angle_diff_deg(heading, prev_heading))
-    b.w(p, "aircraftPathMode", "clockwise" if turn >= 0 else "counterClockwise")
+    def action(func: str) -> etree._Element:
+        nonlocal aid
+        a = b.w(ag, "action")
+        b.w(a, "actionId", str(aid))
+        b.w(a, "actionActuatorFunc", func)
+        aid += 1
+        return b.w(a, "actionActuatorFuncParam")
 
-    a = b.w(ag, "action")
-    b.w(a, "actionId", "1")
-    b.w(a, "actionActuatorFunc", "gimbalRotate")
-    p = b.w(a, "actionActuatorFuncParam")
-    b.w(p, "gimbalHeadingYawBase", "north")
-    b.w(p, "gimbalRotateMode", "absoluteAngle")
-    b.w(p, "gimbalPitchRotateEnable", "1")
-    b.w(p, "gimbalPitchRotateAngle", _num(pitch, 3))
-    b.w(p, "gimbalRollRotateEnable", "0")
-    b.w(p, "gimbalRollRotateAngle", "0")
-    b.w(p, "gimbalYawRotateEnable", "1")
-    b.w(p, "gimbalYawRotateAngle", _num(_signed(heading), 3))
-    b.w(p, "gimbalRotateTimeEnable", "0")
-    b.w(p, "gimbalRotateTime", "0")
-    b.w(p, "payloadPositionIndex", pos)
+    for shot in pt.shots:
+        heading = shot.heading_deg
+        p = action("rotateYaw")
+        b.w(p, "aircraftHeading", _num(_signed(heading), 3))
+        turn = float(angle_diff_deg(heading, prev_heading))
+        b.w(p, "aircraftPathMode", "clockwise" if turn >= 0 else "counterClockwise")
+        prev_heading = heading
 
-    a = b.w(ag, "action")
-    b.w(a, "actionId", "2")
-    b.w(a, "actionActuatorFunc", "takePhoto")
-    p = b.w(a, "actionActuatorFuncParam")
-    b.w(p, "payloadPositionIndex", pos)
-    b.w(p, "fileSuffix", f"vp{vp}")
-    b.w(p, "useGlobalPayloadLensIndex", "0")
+        p = action("gimbalRotate")
+        b.w(p, "gimbalHeadingYawBase", "north")
+        b.w(p, "gimbalRotateMode", "absoluteAngle")
+        b.w(p, "gimbalPitchRotateEnable", "1")
+        b.w(p, "gimbalPitchRotateAngle", _num(shot.pitch_deg, 3))
+        b.w(p, "gimbalRollRotateEnable", "0")
+        b.w(p, "gimbalRollRotateAngle", "0")
+        b.w(p, "gimbalYawRotateEnable", "1")
+        b.w(p, "gimbalYawRotateAngle", _num(_signed(heading), 3))
+        b.w(p, "gimbalRotateTimeEnable", "0")
+        b.w(p, "gimbalRotateTime", "0")
+        b.w(p, "payloadPositionIndex", pos)
+
+        p = action("takePhoto")
+        b.w(p, "payloadPositionIndex", pos)
+        b.w(p, "fileSuffix", f"vp{shot.viewpoint_id}")
+        b.w(p, "useGlobalPayloadLensIndex", "0")
 
 
 def _placemarks(b: _Builder, folder: etree._Element, plan: MissionPlan, hts: dict,
@@ -191,10 +194,9 @@ def _placemarks(b: _Builder, folder: etree._Element, plan: MissionPlan, hts: dic
             _heading_param(b, pm, pt.heading_deg, "waypointHeadingParam")
             _turn_param(b, pm)
         if pt.photo:
-            _action_group(b, pm, group_id, i, pt.heading_deg, prev_heading, pt.pitch_deg,
-                          int(pt.viewpoint_id), cfg)
+            _action_group(b, pm, group_id, i, pt, prev_heading, cfg)
             group_id += 1
-        prev_heading = pt.heading_deg
+        prev_heading = pt.shots[-1].heading_deg if pt.shots else pt.heading_deg
 
 
 def build_documents(plan: MissionPlan, cfg: ExportConfig) -> tuple[bytes, bytes]:
@@ -318,14 +320,18 @@ def read(path: Path) -> list[Mission]:
                     if par.findtext("w:gimbalPitchRotateEnable", namespaces=ns) == "1":
                         item.gimbal_pitch_deg = _f(par.find("w:gimbalPitchRotateAngle",
                                                             namespaces=ns))
-                    if par.findtext("w:gimbalYawRotateEnable", namespaces=ns) == "1":
+                    if (par.findtext("w:gimbalYawRotateEnable", namespaces=ns) == "1"
+                            and not item.shots):  # the waypoint's gimbal yaw: first photo's
                         item.gimbal_yaw_deg = _f(par.find("w:gimbalYawRotateAngle",
                                                           namespaces=ns))
                 elif func == "takePhoto":
-                    item.photo = True
                     suffix = par.findtext("w:fileSuffix", namespaces=ns) or ""
-                    if re.fullmatch(r"vp\d+", suffix):
-                        item.viewpoint_id = int(suffix[2:])
+                    shot = item.add_shot(int(suffix[2:]) if re.fullmatch(r"vp\d+", suffix)
+                                         else None)
+                    shot.heading_deg = float(np.mod(shot.heading_deg, 360.0))
+            if item.shots:  # the waypoint's own heading and gimbal: its first photo's
+                item.heading_deg = item.shots[0].heading_deg
+                item.gimbal_pitch_deg = item.shots[0].pitch_deg
             if item.heading_deg is not None:
                 item.heading_deg = float(np.mod(item.heading_deg, 360.0))
             if item.gimbal_yaw_deg is not None:
@@ -338,7 +344,6 @@ def read(path: Path) -> list[Mission]:
     names = parse_name(path.stem)
     drone_enum = wl.findtext(".//w:droneInfo/w:droneEnumValue", namespaces=ns)
     return [Mission(format="dji-wpml", drone=names.get("drone"), sortie=names.get("sortie"),
-                    n_sorties=names.get("n_sorties"), part=names.get("part", 1),
-                    n_parts=names.get("n_parts", 1), height_ref=ref, home=home, items=items,
+                    n_sorties=names.get("n_sorties"), height_ref=ref, home=home, items=items,
                     finish=finish, meta={"drone_enum": drone_enum,
                                          "wpml_namespace": ns["w"]})]

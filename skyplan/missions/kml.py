@@ -1,8 +1,9 @@
 """KML 2.2 preview (one per sortie file, and the fleet overview) writer and reader.
 
-A Document with one Folder per mission (drone, sortie, part in ExtendedData), each holding the
+A Document with one Folder per mission (drone, sortie in ExtendedData), each holding the
 flight path (LineString) and one Point Placemark per take-off, waypoint and landing, with the
-heading, gimbal pitch, speed and viewpoint id in ExtendedData. Coordinates are "lon,lat,alt".
+heading, gimbal pitch, speed, viewpoint id and shots ("id:heading:pitch" per photo, ";"
+separated) in ExtendedData. Coordinates are "lon,lat,alt".
 Altitudes: ``absolute`` (above sea level, as KML defines it) when AMSL heights are known (origin
 height given as AMSL, or a geoid undulation set); otherwise ``relativeToGround`` with the height
 above the workspace origin (the site's ground level). Elements follow the OGC schema's order.
@@ -16,7 +17,7 @@ from lxml import etree
 
 from skyplan.errors import InputError
 from skyplan.missions.geodesy import AMSL, ORIGIN
-from skyplan.missions.model import Mission, MissionItem, MissionPlan
+from skyplan.missions.model import Mission, MissionItem, MissionPlan, Shot
 
 NS = "http://www.opengis.net/kml/2.2"
 K = f"{{{NS}}}"
@@ -79,9 +80,9 @@ def build(plans: list[MissionPlan], title: str) -> bytes:
         folder = _sub(doc, "Folder")
         _sub(folder, "name", plan.name)
         _sub(folder, "description", f"{plan.title}: {len(plan.points)} waypoints, "
-                                    f"{sum(p.photo for p in plan.points)} photos")
+                                    f"{plan.n_photos} photos")
         _data(folder, {"drone": plan.drone, "sortie": plan.sortie, "n_sorties": plan.n_sorties,
-                       "part": plan.part, "n_parts": plan.n_parts, "height_ref": ref,
+                       "height_ref": ref,
                        "finish": plan.finish})
         path = _sub(folder, "Placemark")
         _sub(path, "name", f"{plan.name} path")
@@ -89,17 +90,18 @@ def build(plans: list[MissionPlan], title: str) -> bytes:
         ls = _sub(path, "LineString")
         _sub(ls, "altitudeMode", mode)
         coords = [_coord(p.lon, p.lat, a) for p, a in zip(plan.points, alts, strict=True)]
-        if plan.takeoff:
-            coords.insert(0, _coord(plan.airport_lon, plan.airport_lat, a_alt))
+        coords.insert(0, _coord(plan.airport_lon, plan.airport_lat, a_alt))
         if plan.finish == "land":
             coords.append(_coord(plan.airport_lon, plan.airport_lat, a_alt))
         _sub(ls, "coordinates", " ".join(coords))
         airport = _coord(plan.airport_lon, plan.airport_lat, a_alt)
-        if plan.takeoff:
-            _point(folder, "take-off", "airport", {"kind": "takeoff"}, mode, airport)
+        _point(folder, "take-off", "airport", {"kind": "takeoff"}, mode, airport)
         for i, (p, a) in enumerate(zip(plan.points, alts, strict=True)):
             fields = {"kind": "waypoint", "index": i, "viewpoint_id": p.viewpoint_id,
-                      "photo": int(p.photo), "heading_deg": round(p.heading_deg, 3),
+                      "photo": int(p.photo),
+                      "shots": ";".join(f"{s.viewpoint_id}:{s.heading_deg:.3f}:{s.pitch_deg:.3f}"
+                                        for s in p.shots),
+                      "heading_deg": round(p.heading_deg, 3),
                       "gimbal_pitch_deg": round(p.pitch_deg, 3),
                       "speed_mps": round(p.speed_mps, 3)}
             name = f"{i} vp {p.viewpoint_id}" if p.photo else f"{i} transit"
@@ -123,6 +125,14 @@ def _fields(el: etree._Element) -> dict:
 
 def _opt(v: str) -> float | None:
     return float(v) if v not in ("", "None") else None
+
+
+def _shots(text: str) -> list[Shot]:
+    out = []
+    for part in filter(None, text.split(";")):
+        vp, h, p = part.split(":")
+        out.append(Shot(None if vp in ("", "None") else int(vp), float(h), float(p)))
+    return out
 
 
 def read(path: Path) -> list[Mission]:
@@ -150,14 +160,13 @@ def read(path: Path) -> list[Mission]:
                 items.append(MissionItem(
                     f["kind"], lat, lon, alt, heading_deg=_opt(f.get("heading_deg", "")),
                     gimbal_pitch_deg=_opt(f.get("gimbal_pitch_deg", "")),
-                    speed_mps=_opt(f.get("speed_mps", "")), photo=f.get("photo") == "1",
+                    speed_mps=_opt(f.get("speed_mps", "")), shots=_shots(f.get("shots", "")),
                     viewpoint_id=(int(f["viewpoint_id"]) if f.get("viewpoint_id")
                                   not in (None, "", "None") else None)))
             missions.append(Mission(
                 format="kml", drone=meta.get("drone"),
                 sortie=int(meta["sortie"]) if meta.get("sortie") else None,
                 n_sorties=int(meta["n_sorties"]) if meta.get("n_sorties") else None,
-                part=int(meta.get("part") or 1), n_parts=int(meta.get("n_parts") or 1),
                 height_ref=ref, items=items, finish=meta.get("finish")))
     except (ValueError, KeyError) as err:
         raise InputError(f"malformed KML ({err})", str(path), "re-export the mission") from err

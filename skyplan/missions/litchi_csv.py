@@ -5,9 +5,10 @@ gimbalpitchangle, 15 x (actiontype, actionparam), altitudemode, speed(m/s), poi_
 poi_longitude, poi_altitude(m), poi_altitudemode, photo_timeinterval, photo_distinterval.
 Altitudes are relative to the take-off point (altitudemode 0; Litchi has no absolute mode, so
 this format is always take-off relative). gimbalmode 2 (interpolate) with the waypoint's pitch;
-curvesize 0 (straight segments, stop at each point). At a viewpoint the actions are rotate
-aircraft (4) to the heading, tilt camera (5) to the pitch, take photo (1); transit waypoints
-have no action (-1). Numbers are plain decimals (Litchi rejects scientific notation).
+curvesize 0 (straight segments, stop at each point). Per photo at a waypoint the actions are
+rotate aircraft (4) to the heading, tilt camera (5) to the pitch, take photo (1) - up to five
+photos (15 actions) where co-located viewpoints were merged; transit waypoints have no action
+(-1). Numbers are plain decimals (Litchi rejects scientific notation).
 Litchi limits: altitude >= 0, gimbal pitch -90..30, rotate 0..359, 99 waypoints per mission.
 """
 
@@ -38,6 +39,12 @@ def _plain(x: float, nd: int) -> str:
     return s[1:] if s.startswith("-") and float(s) == 0 else s
 
 
+def _rotate_param(heading: float) -> float:
+    """Heading -> Litchi's rotate-aircraft parameter (0..359; 359.5..360 wraps to 0)."""
+    h = round(float(np.mod(heading, 360.0)), 2)
+    return 0.0 if h >= 359.5 else min(h, 359.0)
+
+
 def build(plan: MissionPlan, cfg: ExportConfig) -> str:
     alts = plan.heights(TAKEOFF)
     rows = [HEADER]
@@ -52,8 +59,16 @@ def build(plan: MissionPlan, cfg: ExportConfig) -> str:
                                   "Litchi gimbal pitch is -90..30 deg; drop litchi-csv")
         heading = float(np.mod(pt.heading_deg, 360.0))
         actions: list[tuple[int, float]] = []
-        if pt.photo:
-            actions = [(ROTATE, min(round(heading, 2), 359.0)), (TILT, pt.pitch_deg), (PHOTO, 0)]
+        for shot in pt.shots:
+            if not PITCH_MIN <= shot.pitch_deg <= PITCH_MAX:
+                raise InfeasibleError(f"{where} has gimbal pitch {shot.pitch_deg:.1f} deg",
+                                      "litchi-csv", "Litchi gimbal pitch is -90..30 deg; drop "
+                                      "litchi-csv")
+            actions += [(ROTATE, _rotate_param(shot.heading_deg)), (TILT, shot.pitch_deg),
+                        (PHOTO, 0)]
+        if len(actions) > 15:
+            raise InfeasibleError(f"{where} needs {len(actions)} actions", "litchi-csv",
+                                  "Litchi allows 15 actions per waypoint; drop litchi-csv")
         actions += [(NO_ACTION, 0)] * (15 - len(actions))
         cols = [_plain(pt.lat, 8), _plain(pt.lon, 8), _plain(alt, 3), _plain(heading, 2),
                 "0", "0", "2", _plain(pt.pitch_deg, 2)]
@@ -91,13 +106,20 @@ def read(path: Path) -> list[Mission]:
         item = MissionItem("waypoint", v[0], v[1], v[2], heading_deg=v[3],
                            gimbal_pitch_deg=v[7] if int(v[6]) == 2 else None,
                            speed_mps=v[39] if v[39] > 0 else None)
+        heading, pitch = item.heading_deg, item.gimbal_pitch_deg
         for t, p in acts:
-            if t == PHOTO:
-                item.photo = True
+            if t == ROTATE:
+                item.heading_deg = p
             elif t == TILT:
                 item.gimbal_pitch_deg = p
+            elif t == PHOTO:
+                item.add_shot()
+        if item.shots:  # the waypoint's heading column is its first photo's (exact there)
+            item.shots[0].heading_deg = heading
+            item.heading_deg, item.gimbal_pitch_deg = heading, item.shots[0].pitch_deg
+        else:
+            item.heading_deg, item.gimbal_pitch_deg = heading, pitch
         items.append(item)
     names = parse_name(path.stem)
     return [Mission(format="litchi-csv", drone=names.get("drone"), sortie=names.get("sortie"),
-                    n_sorties=names.get("n_sorties"), part=names.get("part", 1),
-                    n_parts=names.get("n_parts", 1), height_ref=TAKEOFF, items=items)]
+                    n_sorties=names.get("n_sorties"), height_ref=TAKEOFF, items=items)]

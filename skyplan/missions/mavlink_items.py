@@ -1,13 +1,14 @@
 """MAVLink mission items shared by the QGroundControl .plan and the "QGC WPL 110" writers.
 
-Item sequence of one file: NAV_TAKEOFF at the airport (first part only), DO_CHANGE_SPEED, then
-per waypoint NAV_WAYPOINT (param4 yaw = heading, param1 hold = capture time at viewpoints). A
-viewpoint's waypoint is preceded by DO_GIMBAL_MANAGER_PITCHYAW (pitch, yaw 0 relative to the
-vehicle, flags 12 = roll and pitch lock) - and for ArduPilot, which ignores NAV_WAYPOINT's yaw,
-CONDITION_YAW (absolute heading) - so the camera is aimed on the way in and settles during the
-hold, and followed by IMAGE_START_CAPTURE (one image, sequence number from 1). At the end:
-NAV_LAND at the airport (when the last waypoint is right above it), NAV_RETURN_TO_LAUNCH, or
-nothing (a part that more parts follow).
+Item sequence of one file: NAV_TAKEOFF at the airport, DO_CHANGE_SPEED, then per waypoint
+NAV_WAYPOINT (param4 yaw = heading, param1 hold = capture time at viewpoints); a waypoint with
+several photos (co-located viewpoints merged) repeats NAV_WAYPOINT at the same position once
+per further photo, with that photo's yaw. A photo's waypoint is preceded by
+DO_GIMBAL_MANAGER_PITCHYAW (pitch, yaw 0 relative to the vehicle, flags 12 = roll and pitch
+lock) - and for ArduPilot, which ignores NAV_WAYPOINT's yaw, CONDITION_YAW (absolute
+heading) - so the camera is aimed on the way in and settles during the hold, and followed by
+IMAGE_START_CAPTURE (one image, sequence number from 1). At the end: NAV_LAND at the airport
+(when the last waypoint is right above it) or NAV_RETURN_TO_LAUNCH.
 Navigation items use frame 3 (global, relative altitude) or 0 (global, AMSL) in absolute mode;
 DO_ and CONDITION_ items use frame 2 (mission). Unset params are None (null in .plan).
 """
@@ -68,27 +69,27 @@ def build_items(plan: MissionPlan, cfg: ExportConfig) -> list[Item]:
         frame = FRAME_GLOBAL
         alts = plan.heights(AMSL, "MAVLink absolute altitudes")
         base = plan.airport_height(AMSL, "MAVLink absolute altitudes")
-    items: list[Item] = []
-    if plan.takeoff:
-        items.append(Item(NAV_TAKEOFF, frame, [0.0, None, None, None, plan.airport_lat,
-                                               plan.airport_lon,
-                                               base + plan.takeoff_alt_rel()]))
+    items: list[Item] = [Item(NAV_TAKEOFF, frame, [0.0, None, None, None, plan.airport_lat,
+                                                   plan.airport_lon,
+                                                   base + plan.takeoff_alt_rel()])]
     items.append(Item(DO_CHANGE_SPEED, FRAME_MISSION, [1.0, plan.speed_mps, -1.0, 0.0, 0.0,
                                                        0.0, 0.0]))
     shot = 0
     for pt, alt in zip(plan.points, alts, strict=True):
-        if pt.photo:  # aim on the way in, so the hold at the waypoint lets the gimbal settle
+        if not pt.shots:
+            items.append(Item(NAV_WAYPOINT, frame, [0.0, 0.0, 0.0, round(pt.heading_deg, 4),
+                                                    pt.lat, pt.lon, float(alt)]))
+        for s in pt.shots:  # aim on the way in, so the hold at the waypoint lets it settle
             if cfg.mavlink_firmware == "ardupilot":
                 items.append(Item(CONDITION_YAW, FRAME_MISSION,
-                                  [round(pt.heading_deg, 4), plan.yaw_rate_dps, 0.0, 0.0, 0.0,
+                                  [round(s.heading_deg, 4), plan.yaw_rate_dps, 0.0, 0.0, 0.0,
                                    0.0, 0.0]))
             items.append(Item(DO_GIMBAL_MANAGER_PITCHYAW, FRAME_MISSION,
-                              [round(pt.pitch_deg, 4), 0.0, None, None, float(GIMBAL_FLAGS),
+                              [round(s.pitch_deg, 4), 0.0, None, None, float(GIMBAL_FLAGS),
                                0.0, 0.0]))
-        hold = plan.capture_s if pt.photo else 0.0
-        items.append(Item(NAV_WAYPOINT, frame, [hold, 0.0, 0.0, round(pt.heading_deg, 4),
-                                                pt.lat, pt.lon, float(alt)]))
-        if pt.photo:
+            items.append(Item(NAV_WAYPOINT, frame, [plan.capture_s, 0.0, 0.0,
+                                                    round(s.heading_deg, 4), pt.lat, pt.lon,
+                                                    float(alt)]))
             shot += 1
             items.append(Item(IMAGE_START_CAPTURE, FRAME_MISSION,
                               [0.0, 0.0, 1.0, float(shot), 0.0, 0.0, 0.0]))
@@ -160,12 +161,11 @@ def items_to_mission(items: list[Item], fmt: str, where: str, home: tuple | None
                 aim(last)
         elif last is not None and (it.command == IMAGE_START_CAPTURE or (
                 it.command == DO_DIGICAM_CONTROL and (p[4] or 0) == 1)):
-            last.photo = True
             aim(last)
+            last.add_shot()
     for m in out:
         if m.heading_deg is not None:
             m.heading_deg = float(np.mod(m.heading_deg, 360.0))
     return Mission(format=fmt, drone=names.get("drone"), sortie=names.get("sortie"),
-                   n_sorties=names.get("n_sorties"), part=names.get("part", 1),
-                   n_parts=names.get("n_parts", 1), height_ref=ref, home=home, items=out,
+                   n_sorties=names.get("n_sorties"), height_ref=ref, home=home, items=out,
                    finish=finish)

@@ -1,8 +1,10 @@
 """What the mission writers take (MissionPlan) and what the readers give back (Mission).
 
-A *plan* is one file's worth of a sortie: the waypoints in ENU and WGS84, the airport, whether
-the file starts with a take-off and how it ends. A *mission* is what a reader parsed back from
-a file, in the file's own terms (lat, lon, altitude in the file's height reference).
+A *plan* is one file: one battery sortie, its waypoints in ENU and WGS84, the airport, the
+take-off and how it ends. A waypoint carries the *shots* taken there (one per viewpoint: the
+heading and gimbal pitch of each photo; several when co-located viewpoints were merged into one
+waypoint for an app's minimum spacing). A *mission* is what a reader parsed back from a file,
+in the file's own terms (lat, lon, altitude in the file's height reference).
 """
 
 from __future__ import annotations
@@ -16,14 +18,23 @@ import numpy as np
 from skyplan.errors import InputError
 from skyplan.missions.geodesy import ORIGIN, TAKEOFF, GeoFrame
 
-# file names: A_sortie01of03.kmz, A_sortie01of03_part2of3.kmz
-NAME_RE = re.compile(r"^(?P<drone>.+)_sortie(?P<s>\d+)of(?P<ns>\d+)"
-                     r"(?:_part(?P<p>\d+)of(?P<np>\d+))?$")
+# file names: A_sortie01of03.kmz (one file per battery sortie)
+NAME_RE = re.compile(r"^(?P<drone>.+)_sortie(?P<s>\d+)of(?P<ns>\d+)$")
 
 
 def safe_id(drone: str) -> str:
     """Drone id made safe for file names."""
     return re.sub(r"[^A-Za-z0-9_-]", "_", drone)
+
+
+@dataclass
+class Shot:
+    """One photo at a waypoint: the aircraft heading and gimbal pitch it is taken with."""
+
+    viewpoint_id: int | None
+    heading_deg: float  # [0, 360), 0 = north, clockwise
+    pitch_deg: float    # gimbal, 0 = horizon, -90 = nadir
+    offset_m: float = 0.0  # distance from the planned viewpoint to the waypoint flown
 
 
 @dataclass
@@ -34,33 +45,35 @@ class PlanPoint:
     lat: float
     lon: float
     h: float
-    viewpoint_id: int | None
-    heading_deg: float  # [0, 360), 0 = north, clockwise
-    pitch_deg: float    # gimbal, 0 = horizon, -90 = nadir
+    heading_deg: float  # heading on arrival [0, 360): the first shot's
+    pitch_deg: float    # gimbal pitch on arrival: the first shot's
     speed_mps: float
-    route_index: int    # index in the routes.json sortie's waypoint list
+    route_index: int    # index in the routes.json sortie's waypoint list (first merged one)
+    shots: list[Shot] = field(default_factory=list)
+    route_last: int = -1  # last routes.json index merged into this waypoint (-1: route_index)
 
     @property
     def photo(self) -> bool:
-        return self.viewpoint_id is not None
+        return bool(self.shots)
+
+    @property
+    def viewpoint_id(self) -> int | None:
+        return self.shots[0].viewpoint_id if self.shots else None
 
 
 @dataclass
 class MissionPlan:
-    """One mission file: a sortie, or one part of a sortie split for a format's limits."""
+    """One mission file: one battery sortie of one drone."""
 
     drone: str
     sortie: int          # 1-based
     n_sorties: int
-    part: int            # 1-based
-    n_parts: int
     airport_enu: np.ndarray
     airport_lat: float
     airport_lon: float
     airport_h: float     # origin reference
     points: list[PlanPoint]
-    takeoff: bool        # this file starts on the ground at the airport
-    finish: str          # "land" (in place, above the airport), "rth", "hover" (more parts follow)
+    finish: str          # "land" (in place, above the airport) or "rth"
     frame: GeoFrame
     speed_mps: float
     capture_s: float
@@ -71,17 +84,15 @@ class MissionPlan:
 
     @property
     def name(self) -> str:
-        base = f"{safe_id(self.drone)}_sortie{self.sortie:02d}of{self.n_sorties:02d}"
-        if self.n_parts > 1:
-            base += f"_part{self.part}of{self.n_parts}"
-        return base
+        return f"{safe_id(self.drone)}_sortie{self.sortie:02d}of{self.n_sorties:02d}"
 
     @property
     def title(self) -> str:
-        t = f"drone {self.drone}, sortie {self.sortie} of {self.n_sorties}"
-        if self.n_parts > 1:
-            t += f", part {self.part} of {self.n_parts}"
-        return t
+        return f"drone {self.drone}, sortie {self.sortie} of {self.n_sorties}"
+
+    @property
+    def n_photos(self) -> int:
+        return sum(len(p.shots) for p in self.points)
 
     @property
     def lat(self) -> np.ndarray:
@@ -122,20 +133,30 @@ class MissionItem:
     gimbal_pitch_deg: float | None = None
     gimbal_yaw_deg: float | None = None  # absolute, from north
     speed_mps: float | None = None
-    photo: bool = False
-    viewpoint_id: int | None = None
+    viewpoint_id: int | None = None  # the first shot's, where the file records it
+    shots: list[Shot] = field(default_factory=list)
+
+    @property
+    def photo(self) -> bool:
+        return bool(self.shots)
+
+    def add_shot(self, viewpoint_id: int | None = None) -> Shot:
+        """Record a photo taken with the item's current heading and gimbal pitch."""
+        s = Shot(viewpoint_id, float(self.heading_deg or 0.0), float(self.gimbal_pitch_deg or 0.0))
+        self.shots.append(s)
+        if len(self.shots) == 1 and viewpoint_id is not None:
+            self.viewpoint_id = viewpoint_id
+        return s
 
 
 @dataclass
 class Mission:
-    """A mission read back from a file (one per sortie/part; fleet overviews hold many)."""
+    """A mission read back from a file (one per sortie; fleet overviews hold many)."""
 
     format: str
     drone: str | None
     sortie: int | None
     n_sorties: int | None
-    part: int = 1
-    n_parts: int = 1
     height_ref: str = TAKEOFF
     home: tuple[float, float, float] | None = None  # lat, lon, alt (alt in height_ref or nan)
     items: list[MissionItem] = field(default_factory=list)
@@ -148,7 +169,7 @@ class Mission:
 
     @property
     def n_photos(self) -> int:
-        return sum(1 for i in self.items if i.photo)
+        return sum(len(i.shots) for i in self.items)
 
     def waypoint_enu(self, frame: GeoFrame, airport_enu: np.ndarray | None = None) -> np.ndarray:
         """Waypoint positions in the workspace's ENU frame (take-off = the airport)."""
@@ -164,17 +185,14 @@ class Mission:
 
 
 def parse_name(stem: str) -> dict:
-    """drone / sortie / part fields from a mission file's stem (empty when it does not match)."""
+    """drone / sortie fields from a mission file's stem (empty when it does not match)."""
     m = NAME_RE.match(stem)
     if not m:
         return {}
-    out = {"drone": m["drone"], "sortie": int(m["s"]), "n_sorties": int(m["ns"])}
-    if m["p"]:
-        out.update(part=int(m["p"]), n_parts=int(m["np"]))
-    return out
+    return {"drone": m["drone"], "sortie": int(m["s"]), "n_sorties": int(m["ns"])}
 
 
-__all__ = ["PlanPoint", "MissionPlan", "MissionItem", "Mission", "parse_name", "safe_id",
+__all__ = ["Shot", "PlanPoint", "MissionPlan", "MissionItem", "Mission", "parse_name", "safe_id",
            "ORIGIN", "TAKEOFF"]
 
 

@@ -1,13 +1,16 @@
-"""routes.json sorties -> mission plans, split for each format's waypoint limit and spacing.
+"""routes.json sorties -> mission plans: one file per battery sortie, within each app's limits.
 
 Per sortie: a leading / trailing transit waypoint on the ground at the airport (within
 ``export.airport_tolerance_m`` horizontally, lower than ``drone.min_altitude_m`` above it) is the
 take-off / landing point itself: the file's take-off and landing carry it. Every other waypoint
-becomes a mission waypoint, in order. A sortie with more waypoints than a format allows, or with
-two consecutive waypoints closer than the format's minimum spacing, is split into parts flown
-one after the other on the same battery: part 1 takes off, the last part lands or returns,
-the parts between end hovering at their last waypoint (the next part starts there and flies the
-planned straight segment to its first waypoint). No waypoint is ever dropped or moved.
+becomes a mission waypoint, in order, except that consecutive waypoints closer than the app's
+minimum spacing are *merged* into one: the merged waypoint sits at the first viewpoint of the
+group (else its first point) and carries every photo of the group, each with its own heading and
+gimbal pitch (several yaw/gimbal/photo actions at one waypoint). Merging repeats until every
+pair of consecutive waypoints is at least the spacing apart. No photo is dropped; a photo moves
+by its recorded ``Shot.offset_m`` (< the spacing), and the chords that replace merged stretches
+are re-checked for clearance at export (``merged_segments``). A sortie that still breaks the
+app's limits (waypoint count, actions per waypoint, speed) is refused, never split or cut.
 The return-home height is the highest waypoint of the whole plan above the take-off point
 (every structure viewed from above lies below it).
 """
@@ -19,28 +22,37 @@ from dataclasses import dataclass
 import numpy as np
 
 from skyplan.config import SkyplanConfig
-from skyplan.errors import InputError, SafetyError
+from skyplan.errors import InfeasibleError, InputError, SafetyError
 from skyplan.formats.routes import DroneRoute, Routes, Sortie
 from skyplan.missions.geodesy import GeoFrame
-from skyplan.missions.model import MissionPlan, PlanPoint
+from skyplan.missions.model import MissionPlan, PlanPoint, Shot
 
 
-@dataclass
+@dataclass(frozen=True)
 class Limits:
-    max_waypoints: int
-    min_spacing_m: float
+    """What one app accepts in one mission file (sources in docs/formats.md)."""
+
+    app: str
+    min_waypoints: int = 1
+    max_waypoints: int = 10**9
+    min_spacing_m: float = 0.0
+    max_actions: int | None = None   # actions per waypoint
+    actions_per_shot: int = 3        # rotate, tilt / gimbal, photo
+    max_speed_mps: float | None = None
 
 
 def format_limits(cfg: SkyplanConfig, fmt: str) -> Limits:
-    """Waypoint limit and minimum spacing of a format (previews have none)."""
+    """The app limits a format's files are held to (previews have none)."""
     e = cfg.export
     if fmt == "dji-wpml":
-        return Limits(e.dji_max_waypoints, e.dji_min_spacing_m)
+        return Limits("DJI Pilot 2 / FlightHub 2", 2, e.dji_max_waypoints, e.dji_min_spacing_m,
+                      None, 3, 15.0)
     if fmt == "litchi-csv":
-        return Limits(e.litchi_max_waypoints, e.litchi_min_spacing_m)
+        return Limits("Litchi", 2, e.litchi_max_waypoints, e.litchi_min_spacing_m, 15, 3, 15.0)
     if fmt in ("qgc-plan", "mavlink-wpl"):
-        return Limits(e.mavlink_max_waypoints, e.mavlink_min_spacing_m)
-    return Limits(10**9, 0.0)
+        return Limits("QGroundControl / MAVLink autopilot", 1, e.mavlink_max_waypoints,
+                      e.mavlink_min_spacing_m, None, 2, None)
+    return Limits(f"{fmt} preview")
 
 
 def check_altitudes(routes: Routes, cfg: SkyplanConfig) -> None:
@@ -90,16 +102,83 @@ def _fly_range(s: Sortie, airport: np.ndarray, cfg: SkyplanConfig) -> tuple[int,
     return lo, hi
 
 
-def _split(points: list[PlanPoint], lim: Limits) -> list[list[PlanPoint]]:
-    parts: list[list[PlanPoint]] = [[]]
-    for p in points:
-        cur = parts[-1]
-        if cur and (len(cur) >= lim.max_waypoints
-                    or np.linalg.norm(p.enu - cur[-1].enu) < lim.min_spacing_m):
-            parts.append([])
-            cur = parts[-1]
-        cur.append(p)
-    return parts
+def merge_close(points: list[PlanPoint], spacing: float) -> list[PlanPoint]:
+    """Merge consecutive waypoints closer than ``spacing`` (see the module docstring)."""
+    if spacing <= 0 or len(points) < 2:
+        return points
+    while True:
+        groups: list[list[PlanPoint]] = [[points[0]]]
+        for p in points[1:]:
+            g = groups[-1]
+            anchor = next((q for q in g if q.photo), g[0])
+            if np.linalg.norm(p.enu - anchor.enu) < spacing:
+                g.append(p)
+            else:
+                groups.append([p])
+        if len(groups) == len(points):
+            return points
+        points = [_merged(g) for g in groups]
+
+
+def _merged(group: list[PlanPoint]) -> PlanPoint:
+    if len(group) == 1:
+        return group[0]
+    base = next((q for q in group if q.photo), group[0])
+    shots = [Shot(s.viewpoint_id, s.heading_deg, s.pitch_deg,
+                  round(float(s.offset_m + np.linalg.norm(q.enu - base.enu)), 4))
+             for q in group for s in q.shots]
+    return PlanPoint(enu=base.enu, lat=base.lat, lon=base.lon, h=base.h,
+                     heading_deg=base.heading_deg, pitch_deg=base.pitch_deg,
+                     speed_mps=base.speed_mps, route_index=group[0].route_index, shots=shots,
+                     route_last=max(q.route_last if q.route_last >= 0 else q.route_index
+                                    for q in group))
+
+
+def merged_segments(plan: MissionPlan, sortie: Sortie) -> tuple[np.ndarray, np.ndarray]:
+    """Segments (a, b) of the plan that are not segments of the validated route: the chords
+    flown where waypoints were merged (empty when nothing was merged)."""
+    pos = np.array([w.position for w in sortie.waypoints], float)
+    a, b = [], []
+    for p, q in zip(plan.points[:-1], plan.points[1:], strict=True):
+        last = p.route_last if p.route_last >= 0 else p.route_index
+        same = (q.route_index == last + 1 and np.allclose(p.enu, pos[last])
+                and np.allclose(q.enu, pos[q.route_index]))
+        if not same:
+            a.append(p.enu)
+            b.append(q.enu)
+    return np.array(a, float).reshape(-1, 3), np.array(b, float).reshape(-1, 3)
+
+
+def check_limits(plan: MissionPlan, lim: Limits, fmt: str) -> None:
+    """Refuse (InfeasibleError) a file its app would reject."""
+    where = f"{fmt} {plan.name}"
+    n = len(plan.points)
+    fix = (f"set export.{fmt.split('-')[0]}_max_waypoints if your {lim.app} version allows "
+           "more, shorten the sorties (routing) or drop this format from export.formats")
+    if n < lim.min_waypoints:
+        raise InfeasibleError(f"{plan.title} has {n} waypoint(s) after merging; {lim.app} "
+                              f"needs at least {lim.min_waypoints}", where,
+                              f"drop {fmt} from export.formats for this plan")
+    if n > lim.max_waypoints:
+        raise InfeasibleError(f"{plan.title} has {n} waypoints; {lim.app} allows at most "
+                              f"{lim.max_waypoints} per mission", where, fix)
+    if n > 1 and lim.min_spacing_m > 0:
+        gaps = np.linalg.norm(np.diff([p.enu for p in plan.points], axis=0), axis=1)
+        if gaps.min() < lim.min_spacing_m - 1e-9:
+            raise InfeasibleError(f"{plan.title}: waypoints {int(gaps.argmin())} and "
+                                  f"{int(gaps.argmin()) + 1} are {gaps.min():.3f} m apart, "
+                                  f"{lim.app} needs {lim.min_spacing_m} m", where,
+                                  "report this: merging should have prevented it")
+    if lim.max_actions is not None:
+        worst = max(len(p.shots) * lim.actions_per_shot for p in plan.points)
+        if worst > lim.max_actions:
+            raise InfeasibleError(f"{plan.title}: a merged waypoint needs {worst} actions; "
+                                  f"{lim.app} allows {lim.max_actions}", where,
+                                  f"viewpoints closer than {lim.min_spacing_m} m are too many "
+                                  "there; lower planning.overlap or drop this format")
+    if lim.max_speed_mps is not None and plan.speed_mps > lim.max_speed_mps:
+        raise InfeasibleError(f"{plan.title}: speed {plan.speed_mps:g} m/s above {lim.app}'s "
+                              f"{lim.max_speed_mps:g} m/s", where, "lower export.speed_mps")
 
 
 def sortie_points(d: DroneRoute, k: int, cfg: SkyplanConfig, frame: GeoFrame
@@ -115,16 +194,21 @@ def sortie_points(d: DroneRoute, k: int, cfg: SkyplanConfig, frame: GeoFrame
     enu = np.array([w.position for w in wps], float)
     lat, lon, h = frame.to_geodetic(enu)
     speed = _drone_speed(cfg, d.id)
-    pts = [PlanPoint(enu=enu[i], lat=float(lat[i]), lon=float(lon[i]), h=float(h[i]),
-                     viewpoint_id=w.viewpoint_id, heading_deg=float(np.mod(w.yaw_deg, 360.0)),
-                     pitch_deg=float(w.pitch_deg), speed_mps=speed, route_index=lo + i)
-           for i, w in enumerate(wps)]
+    pts = []
+    for i, w in enumerate(wps):
+        heading = float(np.mod(w.yaw_deg, 360.0))
+        shots = ([Shot(int(w.viewpoint_id), heading, float(w.pitch_deg))]
+                 if w.viewpoint_id is not None else [])
+        pts.append(PlanPoint(enu=enu[i], lat=float(lat[i]), lon=float(lon[i]), h=float(h[i]),
+                             heading_deg=heading, pitch_deg=float(w.pitch_deg), speed_mps=speed,
+                             route_index=lo + i, shots=shots))
     return pts, airport
 
 
 def build_plans(routes: Routes, cfg: SkyplanConfig, fmt: str, frame: GeoFrame
                 ) -> list[MissionPlan]:
-    """Every mission file of one format: per drone, per sortie, per part."""
+    """Every mission file of one format: one per drone and sortie, checked against the app's
+    limits (InfeasibleError before anything is written)."""
     lim = format_limits(cfg, fmt)
     plans: list[MissionPlan] = []
     top = max(float(w.position[2]) for d in routes.drones for s in d.sorties
@@ -136,16 +220,14 @@ def build_plans(routes: Routes, cfg: SkyplanConfig, fmt: str, frame: GeoFrame
             last = pts[-1]
             above = np.hypot(*(last.enu[:2] - airport[:2])) <= cfg.export.airport_tolerance_m
             finish = "land" if (cfg.export.finish == "auto" and above) else "rth"
-            chunks = _split(pts, lim)
-            for j, chunk in enumerate(chunks, 1):
-                plans.append(MissionPlan(
-                    drone=d.id, sortie=k + 1, n_sorties=len(d.sorties), part=j,
-                    n_parts=len(chunks), airport_enu=airport, airport_lat=float(alat[0]),
-                    airport_lon=float(alon[0]), airport_h=float(ah[0]), points=chunk,
-                    takeoff=(j == 1), finish=finish if j == len(chunks) else "hover",
-                    frame=frame, speed_mps=pts[0].speed_mps, capture_s=cfg.drone.capture_s,
-                    yaw_rate_dps=cfg.drone.yaw_rate_dps,
-                    takeoff_climb_m=cfg.export.takeoff_climb_m,
-                    airport_tolerance_m=cfg.export.airport_tolerance_m,
-                    rth_height_rel=max(top - float(airport[2]), 2.0)))
+            plan = MissionPlan(
+                drone=d.id, sortie=k + 1, n_sorties=len(d.sorties), airport_enu=airport,
+                airport_lat=float(alat[0]), airport_lon=float(alon[0]), airport_h=float(ah[0]),
+                points=merge_close(pts, lim.min_spacing_m), finish=finish, frame=frame,
+                speed_mps=pts[0].speed_mps, capture_s=cfg.drone.capture_s,
+                yaw_rate_dps=cfg.drone.yaw_rate_dps, takeoff_climb_m=cfg.export.takeoff_climb_m,
+                airport_tolerance_m=cfg.export.airport_tolerance_m,
+                rth_height_rel=max(top - float(airport[2]), 2.0))
+            check_limits(plan, lim, fmt)
+            plans.append(plan)
     return plans

@@ -16,7 +16,7 @@ def _path(m: Mission) -> list[MissionItem]:
     if m.home is not None:
         alt = 0.0 if m.height_ref == TAKEOFF else m.home[2]
         start = MissionItem("takeoff", m.home[0], m.home[1], alt)
-    if (not items or items[0].kind != "takeoff") and start is not None and m.part == 1:
+    if (not items or items[0].kind != "takeoff") and start is not None:
         items.insert(0, start)
     if m.finish == "rth" and items:
         home = start or (items[0] if items[0].kind == "takeoff" else None)
@@ -43,9 +43,6 @@ def summarize(m: Mission, default_speed_mps: float = 5.0, capture_s: float = 2.0
     label = short = ""
     if m.sortie is not None:
         label, short = f"sortie {m.sortie} of {m.n_sorties}", f"{m.sortie}/{m.n_sorties}"
-    if m.n_parts > 1:
-        label += f", part {m.part} of {m.n_parts}"
-        short += f" p{m.part}/{m.n_parts}"
     return {
         "format": m.format, "drone": m.drone, "sortie": label, "sortie_short": short,
         "waypoints": len(wps),

@@ -20,7 +20,7 @@ from skyplan.steps import baseline, init
 from skyplan.ui import console, info, is_quiet
 from skyplan.workspace import Workspace, write_text
 
-DEMO_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "demo.yaml"
+DEMO_CONFIG = Path(__file__).resolve().parents[1] / "presets" / "demo.yaml"
 SHARED_STEPS = ("scan", "fuse")
 
 

@@ -1,9 +1,12 @@
-"""`skyplan export-missions`: routes.json -> flight files for real drones, per drone and sortie.
+"""`skyplan export-missions`: routes.json -> flight files for real drones, one per battery sortie.
 
 Refuses (SafetyError, nothing written) unless ``validation.json`` says ok for the current
-routes.json bytes, and refuses any waypoint above ``drone.max_altitude_m``. The whole output
-folder is written to a temporary folder and swapped in at the end, so a failed export leaves
-the previous one untouched.
+routes.json bytes, and refuses any waypoint above ``drone.max_altitude_m``. Where co-located
+waypoints were merged for an app's minimum spacing, the chords flown instead are re-checked for
+clearance against ``WS/voxels/occupancy.npz``; a file its app would reject is refused
+(InfeasibleError). Writes the pilot's flight card (``flight-card.md`` / ``.html``) beside the
+files. The whole output folder is written to a temporary folder and swapped in at the end, so a
+failed export leaves the previous one untouched.
 """
 
 from __future__ import annotations
@@ -13,17 +16,31 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from skyplan.config import SkyplanConfig
 from skyplan.config.export import ALL_FORMATS
 from skyplan.errors import InputError, SafetyError
 from skyplan.formats.routes import Routes, routes_from_dict
-from skyplan.missions import EXTENSIONS, dji_wpml, geojson, kml, litchi_csv, mavlink_wpl, qgc_plan
+from skyplan.missions import (
+    EXTENSIONS,
+    dji_wpml,
+    flight_card,
+    geojson,
+    kml,
+    litchi_csv,
+    mavlink_wpl,
+    qgc_plan,
+)
 from skyplan.missions.geodesy import GeoFrame
-from skyplan.missions.plan import build_plans, check_altitudes
-from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
+from skyplan.missions.model import MissionPlan
+from skyplan.missions.payloads import check_payload
+from skyplan.missions.plan import build_plans, check_altitudes, merged_segments
+from skyplan.workspace import Workspace, atomic_dir, read_json, write_json, write_text
 
 STEP = "export-missions"
-SECTIONS = ("drone", "fleet", "geo", "export")
+SECTIONS = ("drone", "fleet", "geo", "export", "camera")
+FLYABLE = ("dji-wpml", "litchi-csv", "qgc-plan", "mavlink-wpl")
 WRITERS = {"dji-wpml": dji_wpml.write, "qgc-plan": qgc_plan.write,
            "mavlink-wpl": mavlink_wpl.write, "litchi-csv": litchi_csv.write}
 
@@ -34,7 +51,7 @@ class ExportResult:
     files: list[dict] = field(default_factory=list)
     n_waypoints: int = 0
     n_photos: int = 0
-    split_sorties: dict[str, int] = field(default_factory=dict)
+    merged_photos: dict[str, int] = field(default_factory=dict)
     rth_height_m: float = 0.0
 
 
@@ -90,6 +107,48 @@ def _guard_out(out: Path) -> None:
                          str(out), "choose an empty or new folder for --out")
 
 
+def check_merged_clearance(ws: Workspace, cfg: SkyplanConfig, routes: Routes,
+                           plans: dict[str, list[MissionPlan]]) -> None:
+    """Refuse (SafetyError) when a chord flown instead of merged waypoints comes closer to
+    occupied or unknown space than the safety distance (or cannot be checked)."""
+    by_key = {(d.id, k + 1): s for d in routes.drones for k, s in enumerate(d.sorties)}
+    a, b, where = [], [], []
+    for fmt, ps in plans.items():
+        for p in ps:
+            sa, sb = merged_segments(p, by_key[(p.drone, p.sortie)])
+            a.append(sa)
+            b.append(sb)
+            where += [f"{fmt} {p.name}"] * len(sa)
+    if not where:
+        return
+    if not ws.occupancy.exists():
+        raise SafetyError(f"merged waypoints change {len(where)} segment(s) of the validated "
+                          "routes and there is no occupancy map to re-check them",
+                          str(ws.occupancy), "run `skyplan fuse` (or export only formats "
+                          "without a minimum spacing)")
+    from skyplan.formats.voxels import read_voxel_map
+
+    vm = read_voxel_map(ws.occupancy)
+    step = cfg.routing.check_step_m or 0.25 * vm.voxel_size
+    cl = vm.segment_clearance(np.concatenate(a), np.concatenate(b), step)
+    safety = cfg.drone.safety_distance_m
+    if cl.size and cl.min() < safety - 1e-3:
+        i = int(cl.argmin())
+        raise SafetyError(f"{where[i]}: the segment flown instead of merged waypoints keeps "
+                          f"{cl[i]:.3f} m from obstacles, below the safety distance {safety} m",
+                          str(ws.routes), "lower the format's minimum spacing if the app "
+                          "allows it, or drop the format")
+
+
+def _write_card(out: Path, plans: dict[str, list[MissionPlan]], routes: Routes,
+                cfg: SkyplanConfig, files: list[dict], title: str) -> None:
+    fly = {f: ps for f, ps in plans.items() if f in FLYABLE} or plans
+    names = {(r["format"], Path(r["path"]).stem): r["path"] for r in files if r["drone"]}
+    blocks = flight_card.card_blocks(fly, routes, cfg, names, title)
+    write_text(Workspace.flight_card(out, ".md"), flight_card.to_markdown(blocks))
+    write_text(Workspace.flight_card(out, ".html"), flight_card.to_html(blocks))
+
+
 def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
         out: str | Path | None = None) -> ExportResult:
     """Export every sortie of every drone in each format; returns what was written."""
@@ -105,7 +164,9 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
     _guard_out(out_dir)
 
     # build everything in memory first: any refusal happens before a byte is written
+    check_payload(cfg)
     plans = {fmt: build_plans(routes, cfg, fmt, frame) for fmt in formats}
+    check_merged_clearance(ws, cfg, routes, plans)
     res = ExportResult(out_dir=out_dir)
     with atomic_dir(out_dir) as tmp:
         for fmt in formats:
@@ -119,14 +180,19 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
                     geojson.write([plan], path)
                 else:
                     WRITERS[fmt](plan, cfg.export, path)
+                last = plan.points[-1]
                 res.files.append({
                     "path": str(path.relative_to(tmp)), "format": fmt, "drone": plan.drone,
-                    "sortie": plan.sortie, "n_sorties": plan.n_sorties, "part": plan.part,
-                    "n_parts": plan.n_parts, "waypoints": len(plan.points),
-                    "photos": sum(p.photo for p in plan.points),
+                    "sortie": plan.sortie, "n_sorties": plan.n_sorties,
+                    "waypoints": len(plan.points), "photos": plan.n_photos,
+                    "merged_photos": sum(len(p.shots) - 1 for p in plan.points if p.shots),
+                    "max_photo_shift_m": round(max((s.offset_m for p in plan.points
+                                                    for s in p.shots), default=0.0), 4),
                     "route_waypoints": [plan.points[0].route_index,
-                                        plan.points[-1].route_index]})
-            res.split_sorties[fmt] = sum(1 for p in plans[fmt] if p.part == 2)
+                                        last.route_last if last.route_last >= 0
+                                        else last.route_index]})
+            res.merged_photos[fmt] = sum(len(p.shots) - 1 for pl in plans[fmt]
+                                         for p in pl.points if p.shots)
         # the fleet overview (every drone and sortie, unsplit) is always written
         overview = plans.get("kml") or build_plans(routes, cfg, "kml", frame)
         kml.write(overview, Workspace.fleet_file(tmp, ".kml"), "skyplan fleet overview")
@@ -136,7 +202,10 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
         res.rth_height_m = max(p.rth_height_rel for p in overview)
         first = plans[formats[0]] if formats else []
         res.n_waypoints = sum(len(p.points) for p in first)
-        res.n_photos = sum(sum(q.photo for q in p.points) for p in first)
+        res.n_photos = sum(p.n_photos for p in first)
+        _write_card(tmp, plans, routes, cfg, res.files, ws.root.resolve().name)
+        res.files += [{"path": Workspace.flight_card(Path("."), ext).name, "format": "card",
+                       "drone": None} for ext in (".md", ".html")]
         write_json(Workspace.missions_index(tmp), {
             "format": "skyplan-missions", "version": 1,
             "routes_sha256": hashlib.sha256(raw).hexdigest(),

@@ -1,4 +1,5 @@
-# skyplan default settings: every key with its default value.
+# skyplan default settings: every key with its default value (the generic full-frame rig).
+rig: null
 seed: 0
 camera:
   name: sony-a7r-iv-35mm
@@ -170,13 +171,13 @@ export:
   wpml_version: 1.0.6
   dji_drone_enum: 89
   dji_drone_sub_enum: 0
-  dji_payload_enum: 50
+  dji_payload_enum: 65534
   dji_payload_position: 0
-  dji_max_waypoints: 99
+  dji_max_waypoints: 65535
   litchi_max_waypoints: 99
   mavlink_max_waypoints: 1000
   dji_min_spacing_m: 0.5
-  litchi_min_spacing_m: 0.5
+  litchi_min_spacing_m: 0.6
   mavlink_min_spacing_m: 0.0
   mavlink_firmware: px4
 capture:

@@ -1,0 +1,22 @@
+# DJI Matrice 4E, its 20 MP 4/3 wide camera (24 mm equivalent).
+# Camera: DJI M4E specifications (5280x3956 px, 17.3x13.0 mm, 12.29 mm). DJI enums:
+# droneEnumValue 99 sub 0 (DJI Cloud API product-support table), payloadEnumValue 88 (M4E
+# camera). Endurance: 49 min max flight time (DJI).
+camera:
+  name: matrice4e-wide
+  width_px: 5280
+  height_px: 3956
+  focal_mm: 12.29
+  sensor_width_mm: 17.3
+  sensor_height_mm: 13.0
+drone:
+  model: dji-matrice-4e
+  endurance_s: 2940.0
+  speed_mps: 5.0
+  gimbal_pitch_min_deg: -90.0
+  gimbal_pitch_max_deg: 30.0
+export:
+  dji_drone_enum: 99
+  dji_drone_sub_enum: 0
+  dji_payload_enum: 88
+  dji_payload_position: 0
