@@ -206,9 +206,11 @@ def test_plane_wall_yaw_is_minus_normal(pavilion, method):
 @pytest.mark.parametrize("method", ["tangent", "normal"])
 def test_flat_roof_pitch_is_nadir(pavilion, method):
     vs = pavilion[("raw", method)]
-    # away from the roof edge by more than the section radius (the tangent circle rounds edges)
+    # farther than the section radius (1 m) from every other face: the roof edge (the tangent
+    # circle rounds edges) and the eave underside 0.4 m below the roof outside the walls
+    # (|x|, |y| > 3), so more than sqrt(1 - 0.4²) = 0.92 m inside the wall lines
     roof = _select(vs, lambda t, n: (n[:, 2] > 0.9) & (t[:, 2] > 4.3)
-                   & np.all(np.abs(t[:, :2]) < 3.3, axis=1))
+                   & np.all(np.abs(t[:, :2]) < 2.05, axis=1))
     assert len(roof) >= 3
     pitch = np.array([v.pitch_deg for v in roof])
     assert np.median(pitch) < -89.5 and pitch.max() < -85.0
@@ -265,8 +267,10 @@ def test_json_csv_twin_and_meta(pavilion):
         assert float(r["x"]) == pytest.approx(v.position[0], abs=1e-3)
         assert float(r["yaw_deg"]) == pytest.approx(v.yaw_deg, abs=1e-2)
     for key in ("distance_m", "gsd_m", "spacing_m", "samples", "no_feasible_pose",
-                "uncovered_points", "timings_s", "pool", "selected"):
+                "uncovered_points", "pool", "selected"):
         assert key in vs.meta
+    assert "timings_s" not in vs.meta  # wall times live in the manifest only
+    assert "timings_s" in ws.read_manifest("viewpoints")
     # heading/pitch agree with position -> target
     v = vs.viewpoints[0]
     h, p = angles_from_direction(np.subtract(v.target, v.position))

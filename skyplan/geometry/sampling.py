@@ -22,6 +22,18 @@ NEAR_PICKS = 8      # picks within rr looked at for a same-side conflict
 SAME_SIDE = -0.5    # n_i·n_j above this: same side (opposite faces of a slab are ~ -1)
 
 
+def canonical_order(points: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
+    """Permutation sorting ``points`` (N, 3) by x, then y, then z (ties by ``extra`` columns).
+
+    Open3D's extraction kernels emit points in hash-map and thread order, which changes from
+    call to call; the exact float values do not, so sorting them gives one canonical order.
+    """
+    keys = [np.asarray(points)[:, c] for c in range(3)]
+    if extra is not None:
+        keys += [np.asarray(extra)[:, c] for c in range(np.asarray(extra).shape[1])]
+    return np.lexsort(keys[::-1])
+
+
 def disk_radius_for_spacing(spacing: float) -> float:
     """Poisson-disk radius whose pick density on a plane is one per ``spacing**2``."""
     return float(spacing) / np.sqrt(DENSITY_K)
@@ -35,6 +47,8 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
     same side (n_i·n_j > −0.5, within 120°), so the two faces of a thin wall or slab do not
     suppress each other while a rounded edge, and the odd noisy normal of a fused surface,
     is still sampled once; a cell then takes one pick per round until no candidate is left.
+    The result depends on the point set, not on its order: the points are put in
+    :func:`canonical_order` before the seeded draws.
     """
     pts = np.asarray(points, dtype=float)
     if len(pts) == 0:
@@ -42,6 +56,9 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
     rr = disk_radius_for_spacing(spacing)
     cell = rr / np.sqrt(3.0)
     nrm = None if normals is None else np.asarray(normals, float)
+    canon = canonical_order(pts, nrm)
+    pts = pts[canon]
+    nrm = None if nrm is None else nrm[canon]
     rng = np.random.default_rng(seed)
     ijk = np.floor((pts - pts.min(axis=0)) / cell).astype(np.int64)
     dims = ijk.max(axis=0) + 1
@@ -82,7 +99,7 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
                 pick_n = nrm[allp]
         if not alive.any():
             break
-    return np.sort(np.concatenate(picked)) if picked else np.zeros(0, dtype=np.int64)
+    return np.sort(canon[np.concatenate(picked)]) if picked else np.zeros(0, dtype=np.int64)
 
 
 def sample_mesh_area(vertices: np.ndarray, triangles: np.ndarray, n: int, seed: int = 0

@@ -21,6 +21,8 @@ import numpy as np
 import open3d as o3d
 import open3d.core as o3c
 
+from skyplan.geometry.sampling import canonical_order
+
 
 def _box_sum(a: np.ndarray, k: int) -> np.ndarray:
     """Sum over the k x k window centred on each pixel (zero outside), separably."""
@@ -153,6 +155,22 @@ def shared_pool(n: int) -> ThreadPoolExecutor:
     if n not in _POOLS:
         _POOLS[n] = ThreadPoolExecutor(n, thread_name_prefix="skyplan-tsdf")
     return _POOLS[n]
+
+
+def canonical_mesh(m: o3d.geometry.TriangleMesh) -> o3d.geometry.TriangleMesh:
+    """The same triangle mesh with vertices in :func:`canonical_order` and triangles sorted
+    (each rotated to start at its smallest vertex index, winding kept), colours and normals
+    dropped: identical meshes extracted in any order come out identical."""
+    v = np.asarray(m.vertices)
+    t = np.asarray(m.triangles, np.int64)
+    order = canonical_order(v)
+    rank = np.empty(len(v), np.int64)
+    rank[order] = np.arange(len(v))
+    t = rank[t]
+    t = np.take_along_axis(t, (np.argmin(t, axis=1)[:, None] + np.arange(3)) % 3, axis=1)
+    t = t[np.lexsort(t.T[::-1])]
+    return o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v[order]),
+                                     o3d.utility.Vector3iVector(t.astype(np.int32)))
 
 
 class WeightedTSDF:
@@ -318,8 +336,11 @@ class WeightedTSDF:
         pc = self.vbg.extract_point_cloud(float(weight_threshold))
         if "positions" not in pc.point or pc.point.positions.shape[0] == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
-        pts = pc.point.positions.numpy().astype(np.float64)
-        nrm = pc.point.normals.numpy().astype(np.float64)
+        pts32 = pc.point.positions.numpy()
+        nrm32 = pc.point.normals.numpy()
+        order = canonical_order(pts32, nrm32)
+        pts = pts32[order].astype(np.float64)
+        nrm = nrm32[order].astype(np.float64)
         nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
         return pts, nrm
 
@@ -327,7 +348,7 @@ class WeightedTSDF:
         """Marching-cubes mesh of the zero level set, triangles wound outward."""
         if self.n_blocks == 0:
             return o3d.geometry.TriangleMesh()
-        m = self.vbg.extract_triangle_mesh(float(weight_threshold)).to_legacy()
+        m = canonical_mesh(self.vbg.extract_triangle_mesh(float(weight_threshold)).to_legacy())
         m.compute_vertex_normals()
         return m
 

@@ -255,13 +255,14 @@ def run(ws: Workspace, cfg: SkyplanConfig, drones: int | None = None) -> AssignR
                                    cost={"distance_m": dist, "endurance_term": endu,
                                          "total": dist + endu}))
     total_work = float(inp.mass_s.sum())
-    meta = dict(alloc.meta)
+    meta = {k: v for k, v in alloc.meta.items() if k != "ot_wall_s"}  # wall time: manifest
     meta.update({"drones_requested": len(specs), "fleet": [s.as_dict() for s in specs],
                  "viewpoints": len(ids), "total_work_s": round(total_work, 2),
                  "makespan_estimate_s": round(float(alloc.times_s.max()), 2)})
     write_assignment(ws.assignment, Assignment(drones=out, method=alloc.method, meta=meta))
     ws.write_manifest("assign", cfg, ("drone", "fleet", "routing", "planning"),
-                      [ws.viewpoints], [ws.assignment], started)
+                      [ws.viewpoints], [ws.assignment], started,
+                      extra={"ot_wall_s": alloc.meta.get("ot_wall_s")})
     return AssignResult(n_drones=len(specs), n_viewpoints=len(ids), method=alloc.method,
                         makespan_s=float(alloc.times_s.max()),
                         counts={d.id: len(d.viewpoint_ids) for d in out})

@@ -1,6 +1,7 @@
 """`skyplan viewpoints`: best-coverage viewpoints from the fused voxel map (paper §3.2).
 
-Stages (timed separately in ``meta.timings_s``):
+Stages (timed separately; the wall times go to the step's manifest, never into
+``viewpoints.json``, so identical plans are byte-identical files):
 
 1. **sampling** — stand-off d from the target GSD (clamped to [safety, max range]), sample
    spacing from the footprint at d and the overlaps, an even Poisson-disk subset of the
@@ -485,7 +486,8 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         "lower_bound_views_k_cover": round(k * area / fp, 1),
         "timings_s": {k_: round(v, 4) for k_, v in timings.items()},
     }
-    vs = ViewpointSet(camera=cfg.camera, viewpoints=vps, source="skyplan", meta=stats)
+    meta = {k_: v for k_, v in stats.items() if k_ != "timings_s"}
+    vs = ViewpointSet(camera=cfg.camera, viewpoints=vps, source="skyplan", meta=meta)
     return ViewpointsResult(viewpoints=vs, stats=stats)
 
 
@@ -534,7 +536,8 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ViewpointsResult:
                               "check the safety distance, altitude and gimbal limits")
     write_viewpoints(ws.viewpoints, res.viewpoints, ws.viewpoints_csv)
     ws.write_manifest("viewpoints", cfg, SECTIONS, [ws.surface, ws.voxel_mesh, ws.occupancy],
-                      [ws.viewpoints, ws.viewpoints_csv], started)
+                      [ws.viewpoints, ws.viewpoints_csv], started,
+                      extra={"timings_s": res.stats["timings_s"]})
     s = res.stats
     info(f"{s['selected']} viewpoints (pool {s['pool']}, {s['samples']} samples, "
          f"{s['no_feasible_pose']} without a feasible pose, "
