@@ -232,3 +232,14 @@ baseline:
   orbit_heights_m: []
   orbit_angle_step_deg: 10.0
   orbit_target_height_m: null
+blocks:
+  raster_m: 1.0
+  building_min_height_m: 2.0
+  overlap_m: 15.0
+  min_block_m: 30.0
+  capture_drones: null
+schedule:
+  recon_s_per_photo: 2.0
+  explorers: 1
+  n_max: 8
+  min_gain: 0.05

@@ -17,6 +17,12 @@ A workspace is a plain folder::
     WS/eval/                   report.json, plots, error cloud
     WS/manifests/STEP.json     what each step consumed and produced
 
+A site adds (see docs/pipeline.md, "Sites and blocks")::
+
+    WS/blocks.json             the partition into blocks (footprints, estimates)
+    WS/blocks/<id>/            one ordinary workspace per block
+    WS/schedule.json           three-stage pipeline timeline; schedule_gantt.png, schedule_n.png
+
 Every write goes to a temporary name in the same folder and is renamed into place, so
 an interrupted or failed step leaves the previous output untouched.
 """
@@ -292,6 +298,31 @@ class Workspace:
     @property
     def eval_error_cloud(self) -> Path:
         return self.eval_dir / "error_cloud.ply"
+
+    # site --------------------------------------------------------------------------
+    @property
+    def blocks_index(self) -> Path:
+        return self.root / "blocks.json"
+
+    @property
+    def blocks_dir(self) -> Path:
+        return self.root / "blocks"
+
+    def block(self, block_id: str) -> Workspace:
+        """The workspace of one block of this site."""
+        return Workspace(self.blocks_dir / block_id)
+
+    @property
+    def schedule(self) -> Path:
+        return self.root / "schedule.json"
+
+    @property
+    def schedule_gantt(self) -> Path:
+        return self.root / "schedule_gantt.png"
+
+    @property
+    def schedule_curve(self) -> Path:
+        return self.root / "schedule_n.png"
 
     # manifests -----------------------------------------------------------------------
     @property

@@ -34,6 +34,7 @@ from skyplan.config.fuse import FuseConfig
 from skyplan.config.reconstruct import ReconstructConfig
 from skyplan.config.routing import RoutingConfig
 from skyplan.config.scan import ScanConfig
+from skyplan.config.site import BlocksConfig, ScheduleConfig
 from skyplan.config.viewpoints import ViewpointsConfig
 from skyplan.errors import ConfigError
 
@@ -74,6 +75,8 @@ class SkyplanConfig(Section):
     reconstruct: ReconstructConfig = Field(default_factory=ReconstructConfig)
     evaluate: EvaluateConfig = Field(default_factory=EvaluateConfig)
     baseline: BaselineConfig = Field(default_factory=BaselineConfig)
+    blocks: BlocksConfig = Field(default_factory=BlocksConfig)
+    schedule: ScheduleConfig = Field(default_factory=ScheduleConfig)
 
     def digest(self, *sections: str) -> str:
         """SHA-256 of the given sections (all when none), to tell stale step outputs."""

@@ -2,7 +2,8 @@
 
 A :class:`Scene` is a triangle mesh in local ENU metres (z up, ground at z = 0) with one
 region label per triangle. ``get_scene`` takes a built-in name (``pavilion``, ``complex``,
-``sculpture``) or the path of any mesh file Open3D reads (PLY, OBJ, glTF/GLB, STL, OFF).
+``sculpture``, ``district``) or the path of any mesh file Open3D reads (PLY, OBJ, glTF/GLB,
+STL, OFF).
 """
 
 from __future__ import annotations
@@ -63,6 +64,16 @@ class Scene:
     def triangle_areas(self) -> np.ndarray:
         p = self.vertices[self.triangles]
         return 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+
+    def crop(self, lo: np.ndarray, hi: np.ndarray, name: str) -> Scene:
+        """The triangles whose centroid lies in the xy rectangle [lo, hi) (a block's scene)."""
+        c = self.vertices[self.triangles].mean(axis=1)[:, :2]
+        keep = np.all((c >= np.asarray(lo)) & (c < np.asarray(hi)), axis=1)
+        used, tri = np.unique(self.triangles[keep], return_inverse=True)
+        return Scene(name=name, vertices=self.vertices[used],
+                     triangles=tri.reshape(-1, 3).astype(np.int32), labels=self.labels[keep],
+                     label_names=list(self.label_names), texture_seed=self.texture_seed,
+                     source=self.source)
 
     def object_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of everything but the ground and base regions (all when it has none)."""

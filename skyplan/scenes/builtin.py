@@ -151,4 +151,12 @@ def sculpture() -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
     return v, t, lab, names
 
 
-BUILTIN = {"pavilion": pavilion, "complex": complex_, "sculpture": sculpture}
+def district() -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """The generated city district (see :mod:`skyplan.scenes.district`)."""
+    from skyplan.scenes.district import district as make
+
+    return make()
+
+
+BUILTIN = {"pavilion": pavilion, "complex": complex_, "sculpture": sculpture,
+           "district": district}

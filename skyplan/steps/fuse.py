@@ -38,6 +38,7 @@ from skyplan.geometry.tsdf import (
     observation_weights,
     shared_pool,
 )
+from skyplan.sites import check_one_workspace
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 
@@ -251,6 +252,10 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
             raise InputError(f"depth file of frame {f.index} is missing", str(scan.depth_path(f)),
                              "restore the file or remove the frame from frames.json")
     dmax = depth_limit(cfg, scan)
+    cams = np.array([f.world_T_cam[:3, 3] for f in scan.frames]).reshape(-1, 3)
+    if len(cams):
+        check_one_workspace(cams.min(axis=0), cams.max(axis=0), cfg, str(ws.scan_frames),
+                            scanned=True)
     timings = {}
     t = time.perf_counter()
     tsdf, carve, stats = integrate_frames(cfg, scan, progress=progress)

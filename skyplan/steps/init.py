@@ -44,6 +44,7 @@ class InitResult:
     config: SkyplanConfig
     scene: str | None = None
     n_triangles: int = 0
+    site: bool = False  # too big for one workspace: to be cut with `skyplan blocks`
 
 
 def run(root: str | Path, config_file: str | Path | None = None, force: bool = False,
@@ -87,5 +88,8 @@ def run(root: str | Path, config_file: str | Path | None = None, force: bool = F
 
             shutil.rmtree(ws.root, ignore_errors=True)
         raise
+    from skyplan.sites import too_big
+
     return InitResult(workspace=ws.root, config=cfg, scene=sc.name if sc else None,
-                      n_triangles=len(sc.triangles) if sc else 0)
+                      n_triangles=len(sc.triangles) if sc else 0,
+                      site=sc is not None and too_big(*sc.object_bounds(), cfg))

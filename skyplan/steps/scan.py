@@ -20,6 +20,7 @@ from skyplan.formats.scan import NO_RETURN, DepthFrame, ScanSet, write_depth_png
 from skyplan.geometry import stereo
 from skyplan.geometry.explore import ExplorationPath, plan_path
 from skyplan.geometry.raycast import CUBE_FACES, DepthRenderer, cube_face_K, cube_face_poses
+from skyplan.sites import check_one_workspace
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 
@@ -70,8 +71,9 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ScanResult:
     started = time.time()
     cfg = cfg or ws.load_config()
     scene = load_scene(ws)
-    renderer = DepthRenderer(scene.vertices, scene.triangles)
     lo, hi = scene.object_bounds()
+    check_one_workspace(lo, hi, cfg, str(ws.gt_mesh))
+    renderer = DepthRenderer(scene.vertices, scene.triangles)
     path = exploration_path(renderer, lo, hi, cfg)
     res = cfg.scanner.face_resolution_px
     K = cube_face_K(res)
@@ -107,5 +109,6 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ScanResult:
     ws.write_manifest("scan", cfg, SECTIONS, [ws.gt_mesh], [ws.scan_dir], started,
                       extra={"poses": result.poses, "frames": result.frames,
                              "valid_fraction": round(result.valid_fraction, 4),
-                             "min_clearance_m": round(result.min_clearance_m, 3)})
+                             "min_clearance_m": round(result.min_clearance_m, 3),
+                             "path_length_m": round(float(result.path_length_m), 2)})
     return result

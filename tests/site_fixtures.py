@@ -1,0 +1,55 @@
+"""Small generated sites for the block, schedule and Dask tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from skyplan.scenes import Scene, install_scene
+from skyplan.scenes.boxes import Box
+from skyplan.scenes.district import NAMES, P_BUILDING, Building, Tile, layout, mesh_tiles
+from skyplan.steps import init
+from skyplan.workspace import Workspace
+
+
+def district_scene(nx: int = 4, ny: int = 2) -> Scene:
+    v, t, lab, names = mesh_tiles(layout(nx, ny))
+    return Scene(name=f"district{nx}x{ny}", vertices=v, triangles=t, labels=lab,
+                 label_names=names)
+
+
+def tiny_site_scene(n: int = 2) -> Scene:
+    """``n`` 24 m x 20 m city blocks in a row, each with one 6 m x 5 m x 4 m house."""
+    tiles = []
+    for i in range(n):
+        x0 = -12.0 * n + 24.0 * i
+        box = Box((x0 + 9, -2.5, 0.0), (x0 + 15, 2.5, 4.0), P_BUILDING)
+        tiles.append(Tile((x0, -10.0), (x0 + 24.0, 10.0),
+                          [Building("slab", [box], (x0 + 9, -2.5), (x0 + 15, 2.5))], []))
+    v, t, lab, names = mesh_tiles(tiles)
+    assert names == NAMES
+    return Scene(name=f"tiny{n}", vertices=v, triangles=t, labels=lab, label_names=names)
+
+
+TINY_CONFIG = {
+    "planning": {"gsd_m": 0.004, "voxel_size_m": 0.25, "occupancy_voxel_m": 0.5},
+    "scanner": {"face_resolution_px": 32},
+    "scan": {"spacing_m": 6.0, "ring_step_m": 4.0, "outer_rings": 0, "descend": False,
+             "max_poses": 60},
+    "viewpoints": {"max_distance_m": 8.0, "coverage_samples": 2000},
+    "drone": {"endurance_s": 700.0},
+    "blocks": {"overlap_m": 4.0, "min_block_m": 10.0},
+    "export": {"formats": ["qgc-plan", "kml"]},
+}
+
+
+def make_site(root: Path, scene: Scene, config: dict | None = None) -> Workspace:
+    """A site workspace holding ``scene`` (config: a mapping merged over the defaults)."""
+    root.mkdir(parents=True, exist_ok=True)
+    cfg_file = root.parent / f"{root.name}.yaml"
+    cfg_file.write_text(yaml.safe_dump(config or {}))
+    init.run(root, cfg_file)
+    ws = Workspace(root)
+    install_scene(ws, scene)
+    return ws
