@@ -27,3 +27,20 @@ def register(app: typer.Typer) -> None:
              f"{max(max(b.stage1_s, b.stage2_s) for b in bl) / 60:.1f} min of "
              f"{res.blocks.usable_endurance_s / 60:.1f}"
              + (f"; over endurance: {', '.join(tight)}" if tight else ""))
+
+    @app.command()
+    def schedule(
+        workspace: Path = typer.Argument(..., help="site workspace folder (after `blocks`)"),
+        drones: int = typer.Option(None, "--drones", "-n",
+                                   help="force N capture drones (default: chosen automatically)"),
+    ) -> None:
+        """Three-stage pipeline timeline (eq. 11), auto-chosen N, Gantt and T_total(N) plots."""
+        from skyplan.steps import schedule as step
+        from skyplan.workspace import Workspace
+
+        ws = Workspace(workspace)
+        res = step.run(ws, ws.load_config(), n=drones)
+        t1 = res.curve[0][1]
+        info(f"N = {res.n} capture drones: T_total {res.t_total_s / 60:.1f} min "
+             f"({res.t_total_s / t1:.0%} of N = 1; eq. 11: {res.t_eq11_s / 60:.1f} min); "
+             f"wrote {ws.schedule.name}, {ws.schedule_gantt.name}, {ws.schedule_curve.name}")
