@@ -37,8 +37,10 @@ TINY_CONFIG = {
     "scanner": {"face_resolution_px": 32},
     "scan": {"spacing_m": 6.0, "ring_step_m": 4.0, "outer_rings": 0, "descend": False,
              "max_poses": 60},
-    "viewpoints": {"max_distance_m": 8.0, "coverage_samples": 2000},
-    "drone": {"endurance_s": 700.0},
+    "viewpoints": {"max_distance_m": 8.0, "coverage_samples": 1000, "repair_azimuths": 4,
+                   "repair_cone_deg": [20.0], "repair_distance_factors": [1.0],
+                   "pool_cone_views": 1, "pool_normal_views": 1},
+    "drone": {"endurance_s": 450.0},
     "blocks": {"overlap_m": 4.0, "min_block_m": 10.0},
     "export": {"formats": ["qgc-plan", "kml"]},
 }

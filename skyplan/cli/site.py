@@ -44,3 +44,14 @@ def register(app: typer.Typer) -> None:
         info(f"N = {res.n} capture drones: T_total {res.t_total_s / 60:.1f} min "
              f"({res.t_total_s / t1:.0%} of N = 1; eq. 11: {res.t_eq11_s / 60:.1f} min); "
              f"wrote {ws.schedule.name}, {ws.schedule_gantt.name}, {ws.schedule_curve.name}")
+
+    @app.command()
+    def gather(workspace: Path = typer.Argument(..., help="site workspace folder")) -> None:
+        """Site result from the planned blocks: viewpoints, routes and missions, overlaps once."""
+        from skyplan.steps import gather as step
+        from skyplan.workspace import Workspace
+
+        ws = Workspace(workspace)
+        res = step.run(ws, ws.load_config())
+        info(f"{res.blocks} blocks: {res.viewpoints} viewpoints ({res.planned - res.viewpoints} "
+             f"overlap duplicates left out), {res.photos} photos in {ws.missions_dir}")

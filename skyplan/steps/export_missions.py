@@ -100,10 +100,21 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
     check_altitudes(routes, cfg)
     if not routes.drones or not any(d.sorties for d in routes.drones):
         raise InputError("routes.json has no sortie", str(ws.routes), "rerun `skyplan route`")
-    frame = GeoFrame(cfg.geo, cfg.export.geoid_undulation_m)
     out_dir = Path(out) if out is not None else ws.missions_dir
     _guard_out(out_dir)
+    res = write_missions(routes, raw, cfg, formats, out_dir)
+    inside = out_dir.resolve().is_relative_to(ws.root.resolve())
+    outputs = [ws.root / out_dir.resolve().relative_to(ws.root.resolve())] if inside else []
+    ws.write_manifest(STEP, cfg, SECTIONS, [ws.routes, ws.validation], outputs, started,
+                      extra=None if inside else {"out_dir": str(out_dir)})
+    return res
 
+
+def write_missions(routes: Routes, raw: bytes, cfg: SkyplanConfig, formats: list[str],
+                   out_dir: Path) -> ExportResult:
+    """Write every sortie of ``routes`` (validated, from the bytes ``raw``) into ``out_dir``
+    in one atomic swap, with its ``index.json``."""
+    frame = GeoFrame(cfg.geo, cfg.export.geoid_undulation_m)
     # build everything in memory first: any refusal happens before a byte is written
     plans = {fmt: build_plans(routes, cfg, fmt, frame) for fmt in formats}
     res = ExportResult(out_dir=out_dir)
@@ -143,8 +154,4 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
             "height_mode": cfg.export.height_mode, "formats": formats,
             "rth_height_m": round(res.rth_height_m, 2),
             "waypoints": res.n_waypoints, "photos": res.n_photos, "files": res.files})
-    inside = out_dir.resolve().is_relative_to(ws.root.resolve())
-    outputs = [ws.root / out_dir.resolve().relative_to(ws.root.resolve())] if inside else []
-    ws.write_manifest(STEP, cfg, SECTIONS, [ws.routes, ws.validation], outputs, started,
-                      extra=None if inside else {"out_dir": str(out_dir)})
     return res
