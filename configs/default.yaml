@@ -79,6 +79,21 @@ scan:
   clearance_margin_m: 0.3
   check_step_m: 0.1
   max_poses: 3000
+explore:
+  voxel_m: 0.5
+  region_min_m: null
+  region_max_m: null
+  margin_m: 6.0
+  ceiling_margin_m: 5.0
+  sense_spacing_m: 3.0
+  task_cell_m: 3.0
+  min_task_voxels: 3
+  surface_weight: 0.5
+  view_distance_m: 3.0
+  clearance_margin_m: 0.3
+  max_visits: 2
+  max_legs: 2000
+
 fuse:
   block_resolution: 8
   block_count: 20000

@@ -25,8 +25,9 @@ class Step:
     """One stage of the chain: the module whose ``run(ws, cfg)`` performs it.
 
     ``alternatives`` name other steps that write the same outputs (``baseline`` for
-    ``viewpoints``, ``import-depth`` for ``scan``); whichever of them ran last owns the stage,
-    so `run` never replaces a baseline plan by skyplan's or imported depth by a simulated scan.
+    ``viewpoints``, ``import-depth`` and ``explore`` for ``scan``); whichever of them ran last
+    owns the stage, so `run` never replaces a baseline plan by skyplan's or imported depth or an
+    exploration by a simulated scan (a stale exploration is explored again).
     """
 
     name: str
@@ -53,6 +54,10 @@ class Step:
             from skyplan.steps import baseline
 
             return baseline.run(ws, cfg, man["pattern"])
+        if name == "explore":  # simulated like scan: rerun when stale
+            from skyplan.steps import explore
+
+            return explore.run(ws, cfg)
         if name != self.name:
             raise InputError(f"the outputs of '{self.name}' came from `skyplan {name}` and are "
                              "stale", str(ws.root), f"rerun `skyplan {name}` first")
@@ -61,7 +66,7 @@ class Step:
 
 # The chain, in order. Only steps that exist are listed.
 STEPS: list[Step] = [
-    Step("scan", "skyplan.steps.scan", needs_gt=True, alternatives=("import-depth",)),
+    Step("scan", "skyplan.steps.scan", needs_gt=True, alternatives=("import-depth", "explore")),
     Step("fuse", "skyplan.steps.fuse"),
     Step("viewpoints", "skyplan.steps.viewpoints", alternatives=("baseline",)),
     Step("coverage", "skyplan.steps.coverage"),

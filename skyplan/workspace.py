@@ -4,7 +4,8 @@ A workspace is a plain folder::
 
     WS/skyplan.yaml            resolved configuration (every key)
     WS/scene/                  ground truth: gt_mesh.ply, gt_labels.npy, scene.json
-    WS/scan/                   depth frames: frames.json + depth/NNNNNN.png
+    WS/scan/                   depth frames: frames.json + depth/NNNNNN.png (explore: plus
+                               exploration.json, exploration.png)
     WS/voxels/                 tsdf.npz, surface.ply, mesh.ply, occupancy.npz
     WS/viewpoints.json/.csv    best-coverage viewpoints
     WS/coverage/               coverage report, heat-map
@@ -174,6 +175,16 @@ class Workspace:
     @property
     def scan_frames(self) -> Path:
         return self.scan_dir / "frames.json"
+
+    @property
+    def exploration(self) -> Path:
+        """Flown paths, coverage over time and stop reasons of `skyplan explore` (JSON)."""
+        return self.scan_dir / "exploration.json"
+
+    @property
+    def exploration_plot(self) -> Path:
+        """Coverage-over-time curve and top view of the exploration flights (PNG)."""
+        return self.scan_dir / "exploration.png"
 
     # voxels --------------------------------------------------------------------------
     @property

@@ -29,6 +29,7 @@ from skyplan.config.core import (
     ScannerConfig,
 )
 from skyplan.config.evaluate import EvaluateConfig
+from skyplan.config.explore import ExploreConfig
 from skyplan.config.export import ExportConfig
 from skyplan.config.fuse import FuseConfig
 from skyplan.config.reconstruct import ReconstructConfig
@@ -66,6 +67,7 @@ class SkyplanConfig(Section):
     planning: PlanningConfig = Field(default_factory=PlanningConfig)
     geo: GeoConfig = Field(default_factory=GeoConfig)
     scan: ScanConfig = Field(default_factory=ScanConfig)
+    explore: ExploreConfig = Field(default_factory=ExploreConfig)
     fuse: FuseConfig = Field(default_factory=FuseConfig)
     viewpoints: ViewpointsConfig = Field(default_factory=ViewpointsConfig)
     routing: RoutingConfig = Field(default_factory=RoutingConfig)

@@ -174,6 +174,31 @@ class FreeSpace:
             todo = left
         return out
 
+    def distances(self, a: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Roadmap estimate of the collision-free path length from ``a`` to each target (one
+        Dijkstra): the lattice distance to the admissible node nearest the target plus that
+        node's straight distance to it; inf where not connected. For ranking and budgets, not
+        for flying (the ends are not segment-checked)."""
+        from scipy.spatial import cKDTree
+
+        a = np.asarray(a, float)
+        targets = np.atleast_2d(np.asarray(targets, float))
+        out = np.full(len(targets), np.inf)
+        if self._graph is None:
+            self._build()
+        sa, la = self._attach(a)
+        if len(sa) == 0 or len(self._pts) == 0 or len(targets) == 0:
+            return out
+        if getattr(self, "_tree", None) is None:
+            self._tree = cKDTree(self._pts)
+        dist, _, src = dijkstra(self._graph, directed=True, indices=sa,
+                                return_predecessors=True, min_only=True)
+        src_off = np.full(len(self._pts), np.inf)
+        src_off[sa] = la
+        total = dist + np.where(src >= 0, src_off[np.maximum(src, 0)], np.inf)
+        d, j = self._tree.query(targets)
+        return total[j] + d
+
     def smooth(self, poly: np.ndarray) -> np.ndarray:
         """Greedy shortcutting: from each kept vertex jump to the farthest vertex it sees along a
         safe straight segment."""
