@@ -137,7 +137,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
         raise InputError("routes.json has no sortie", str(ws.routes), "rerun `skyplan route`")
     out_dir = Path(out) if out is not None else ws.missions_dir
     _guard_out(out_dir)
-    res = write_missions(routes, raw, cfg, formats, out_dir)
+    res = write_missions(ws, routes, raw, cfg, formats, out_dir)
     inside = out_dir.resolve().is_relative_to(ws.root.resolve())
     outputs = [ws.root / out_dir.resolve().relative_to(ws.root.resolve())] if inside else []
     ws.write_manifest(STEP, cfg, SECTIONS, [ws.routes, ws.validation], outputs, started,
@@ -145,10 +145,10 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
     return res
 
 
-def write_missions(routes: Routes, raw: bytes, cfg: SkyplanConfig, formats: list[str],
-                   out_dir: Path) -> ExportResult:
-    """Write every sortie of ``routes`` (validated, from the bytes ``raw``) into ``out_dir``
-    in one atomic swap, with its ``index.json``."""
+def write_missions(ws: Workspace, routes: Routes, raw: bytes, cfg: SkyplanConfig,
+                   formats: list[str], out_dir: Path) -> ExportResult:
+    """Write every sortie of ``routes`` (validated, from the bytes ``raw``, planned in ``ws``)
+    into ``out_dir`` in one atomic swap, with its ``index.json``."""
     frame = GeoFrame(cfg.geo, cfg.export.geoid_undulation_m)
     # build everything in memory first: any refusal happens before a byte is written
     check_payload(cfg)

@@ -38,8 +38,8 @@ from skyplan.geometry.tsdf import (
     observation_weights,
     shared_pool,
 )
-from skyplan.sites import check_one_workspace
 from skyplan.resources import check_disk, check_grid, grid_voxels
+from skyplan.sites import check_one_workspace
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 

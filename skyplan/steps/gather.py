@@ -33,7 +33,8 @@ from skyplan.formats.blocks import read_blocks
 from skyplan.formats.routes import DroneRoute, Routes, Sortie, routes_from_dict, write_routes
 from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints, write_viewpoints
 from skyplan.missions.plan import check_altitudes
-from skyplan.steps.export_missions import check_validation, write_missions
+from skyplan.steps.export_missions import write_missions
+from skyplan.steps.validate import require_validated
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
 STEP = "gather"
@@ -63,8 +64,8 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> GatherResult:
             raise InputError(f"block {b.id} is not planned yet", str(bws.routes),
                              "run `skyplan run WS --blocks --to export-missions` first")
         raw = bws.routes.read_bytes()
-        check_validation(bws, raw)
         bcfg = bws.load_config()
+        require_validated(bws, bcfg)
         routes = routes_from_dict(read_json(bws.routes, "routes file"), str(bws.routes))
         check_altitudes(routes, bcfg)
         vs = read_viewpoints(bws.viewpoints)
@@ -88,7 +89,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> GatherResult:
                                      initial_swap=d.initial_swap))
             entries.append(replace(drones[-1], id=f"{b.id}-{d.id}"))
             per_drone.setdefault(d.id, []).append(b.id)
-        exports.append((b.id, Routes(drones=drones, meta=routes.meta), raw, bcfg))
+        exports.append((b.id, bws, Routes(drones=drones, meta=routes.meta), raw, bcfg))
         inputs += [bws.routes, bws.validation, bws.viewpoints]
     cam = cfg.camera
     vs_site = ViewpointSet(camera=cam, viewpoints=site_vps, source="skyplan-site",
@@ -101,8 +102,8 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> GatherResult:
     photos = 0
     index = {"format": "skyplan-site-missions", "version": 1, "blocks": {}, "per_drone": {}}
     with atomic_dir(ws.missions_dir) as tmp:
-        for bid, routes, raw, bcfg in exports:
-            res = write_missions(routes, raw, bcfg, list(bcfg.export.formats), tmp / bid)
+        for bid, bws, routes, raw, bcfg in exports:
+            res = write_missions(bws, routes, raw, bcfg, list(bcfg.export.formats), tmp / bid)
             photos += res.n_photos
             index["blocks"][bid] = {"photos": res.n_photos, "waypoints": res.n_waypoints,
                                     "routes_sha256": hashlib.sha256(raw).hexdigest()}

@@ -20,8 +20,8 @@ from skyplan.formats.scan import NO_RETURN, DepthFrame, ScanSet, write_depth_png
 from skyplan.geometry import stereo
 from skyplan.geometry.explore import ExplorationPath, plan_path
 from skyplan.geometry.raycast import CUBE_FACES, DepthRenderer, cube_face_K, cube_face_poses
-from skyplan.sites import check_one_workspace
 from skyplan.resources import check_scan
+from skyplan.sites import check_one_workspace
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 
