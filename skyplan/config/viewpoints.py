@@ -80,8 +80,24 @@ class ViewpointsConfig(Section):
         2, ge=1, le=4, description="the selection covers points this many times denser than "
         "the view targets (spacing / this)"
     )
-    selection: Literal["multicover", "none"] = Field(
-        "multicover", description="multicover: minimal set with >= k views; none: keep all"
+    selection: Literal["reconstruct", "multicover", "none"] = Field(
+        "reconstruct", description="reconstruct: greedy on k-cover + reconstructability h(s) "
+        "(Smith et al. 2018) then a removal pass; multicover: minimal set with >= k views and "
+        "a parallax fix; none: keep all"
+    )
+    h_target: float = Field(
+        3.5, gt=0, description="reconstruct: h(s) wanted per sample (gains above it count 0)"
+    )
+    h_min_gain: float = Field(
+        3.0, ge=0, description="reconstruct: stop adding views when the best one adds less "
+        "than this to the sum over samples of min(h_target, h) + coverage_weight x min(c, k)"
+    )
+    coverage_weight: float = Field(
+        10.0, ge=0, description="reconstruct: gain of one missing view of a k-cover (λ)"
+    )
+    pool_distance_factors: list[float] = Field(
+        [0.7], description="extra candidate per sample on its base ray at these multiples of "
+        "the base range (closer views raise h's distance term; kept >= safety distance)"
     )
     min_parallax_deg: float = Field(
         5.0, ge=0, lt=90, description="a sample's views must span at least this ray angle"

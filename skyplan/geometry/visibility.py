@@ -7,12 +7,10 @@ batched Open3D ray cast.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
-from scipy.spatial import cKDTree
 
 from skyplan.config import CameraConfig
 from skyplan.geometry.angles import direction_from_angles
@@ -63,61 +61,65 @@ class Pairs:
 
     view: np.ndarray
     sample: np.ndarray
-    range_m: np.ndarray
-    cos_inc: np.ndarray      # cosine of the incidence angle (ray vs. surface normal)
-    ray: np.ndarray          # unit vectors sample -> camera (N, 3)
+    range_m: np.ndarray | None   # (None where built without geometry)
+    cos_inc: np.ndarray | None   # cosine of the incidence angle (ray vs. surface normal)
+    ray: np.ndarray | None       # unit vectors sample -> camera (N, 3)
 
 
 def observations(cam_pos: np.ndarray, heading_deg: np.ndarray, pitch_deg: np.ndarray,
                  camera: CameraConfig, points: np.ndarray, normals: np.ndarray,
                  max_range: float, max_incidence_deg: float,
                  scene: o3d.t.geometry.RaycastingScene | None, occlusion_tol: float,
-                 tree: cKDTree | None = None, chunk_views: int = 4096) -> Pairs:
-    """All (view, sample) pairs in frame, within range, below the incidence limit, unoccluded."""
+                 geometry: bool = True, chunk_pairs: int = 1 << 22) -> Pairs:
+    """All (view, sample) pairs in frame, within range, below the incidence limit, unoccluded.
+
+    Candidate pairs come from the compiled grid kernel
+    (:func:`skyplan.geometry.selection.frustum_pairs`), a chunk of views at a time, and are
+    ray cast in the same chunk, so memory stays at the kept pairs (int32 view and sample
+    index; with ``geometry`` also range, incidence cosine and ray, float32).
+    """
+    from skyplan.geometry.selection import PointGrid, frustum_pairs
+
     cam_pos = np.asarray(cam_pos, float).reshape(-1, 3)
     pts = np.asarray(points, float)
-    tree = tree or cKDTree(pts)
+    nrm = np.asarray(normals, float)
     R = camera_rotations(np.asarray(heading_deg, float), np.asarray(pitch_deg, float))
-    fx, fy = camera.fx_px, camera.fy_px
-    cx, cy = 0.5 * camera.width_px, 0.5 * camera.height_px
     cos_max = np.cos(np.radians(max_incidence_deg)) - 1e-9
-    X, Y, Z = (np.ascontiguousarray(R[:, :, i]) for i in range(3))
-    # cheap cone pre-test: inside the cone through the image corners
-    cos_diag = 1.0 / np.sqrt(1.0 + (cx / fx) ** 2 + (cy / fy) ** 2) - 1e-9
+    V = len(cam_pos)
+    if V == 0 or len(pts) == 0:
+        z = np.zeros(0)
+        return Pairs(z.astype(np.int32), z.astype(np.int32), z, z, np.zeros((0, 3)))
+    grid = PointGrid(pts, max(max_range / 2.0, 1e-3))
     parts = []
-    for s in range(0, len(cam_pos), chunk_views):
-        cp = cam_pos[s:s + chunk_views]
-        # the smallest ball around the frustum cone (tip at the camera, slant length range)
-        a = max_range / (2.0 * cos_diag)
-        if a < max_range:
-            lists = tree.query_ball_point(cp + a * Z[s:s + chunk_views], a * (1 + 1e-9),
-                                          workers=-1)
-        else:
-            lists = tree.query_ball_point(cp, max_range, workers=-1)
-        lens = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
-        total = int(lens.sum())
-        if total == 0:
+    step = max(1, V // 64)
+    s = 0
+    while s < V:
+        e = min(V, s + step)
+        off, smp = frustum_pairs(grid, nrm, cam_pos[s:e], R[s:e], camera.fx_px, camera.fy_px,
+                                 camera.width_px, camera.height_px, max_range, cos_max)
+        # adapt the chunk so a chunk holds about chunk_pairs candidate pairs
+        step = int(max(1, min(V, (e - s) * chunk_pairs / max(len(smp), 1))))
+        view = np.repeat(np.arange(s, e, dtype=np.int32), np.diff(off))
+        s = e
+        if len(smp) == 0:
             continue
-        view = np.repeat(np.arange(s, s + len(cp)), lens)
-        smp = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=total)
         v = pts[smp] - cam_pos[view]
         rng = np.sqrt(np.einsum("nc,nc->n", v, v))
-        zc = np.einsum("nc,nc->n", v, Z[view])
-        ci = -np.einsum("nc,nc->n", v, normals[smp]) / np.maximum(rng, 1e-12)
-        ok = (zc >= cos_diag * rng) & (zc > 1e-6) & (ci >= cos_max) & (rng <= max_range)
-        view, smp, v, rng, zc, ci = view[ok], smp[ok], v[ok], rng[ok], zc[ok], ci[ok]
-        u = fx * np.einsum("nc,nc->n", v, X[view]) / zc + cx
-        w = fy * np.einsum("nc,nc->n", v, Y[view]) / zc + cy
-        ok = (u >= 0) & (u < camera.width_px) & (w >= 0) & (w < camera.height_px)
-        view, smp, v, rng, ci = view[ok], smp[ok], v[ok], rng[ok], ci[ok]
-        ray = -v / np.maximum(rng, 1e-12)[:, None]
-        if scene is not None and len(view):
-            hit = first_hit(scene, cam_pos[view], -ray)
-            vis = hit >= rng - occlusion_tol
-            view, smp, rng, ci, ray = view[vis], smp[vis], rng[vis], ci[vis], ray[vis]
-        parts.append((view, smp, rng, ci, ray))
+        ray = -v / rng[:, None]
+        if scene is not None:
+            vis = first_hit(scene, cam_pos[view], -ray) >= rng - occlusion_tol
+            view, smp, v, rng, ray = view[vis], smp[vis], v[vis], rng[vis], ray[vis]
+        if geometry:
+            ci = np.einsum("nc,nc->n", ray, nrm[smp])
+            parts.append((view, smp, rng.astype(np.float32), ci.astype(np.float32),
+                          ray.astype(np.float32)))
+        else:
+            parts.append((view, smp))
     if not parts:
         z = np.zeros(0)
-        return Pairs(z.astype(np.int64), z.astype(np.int64), z, z, np.zeros((0, 3)))
+        return Pairs(z.astype(np.int32), z.astype(np.int32), z, z, np.zeros((0, 3)))
     cat = [np.concatenate(p) for p in zip(*parts, strict=True)]
-    return Pairs(cat[0], cat[1], cat[2], cat[3], cat[4])
+    if not geometry:
+        return Pairs(cat[0], cat[1], None, None, None)
+    return Pairs(cat[0], cat[1], cat[2].astype(float), cat[3].astype(float),
+                 cat[4].astype(float))

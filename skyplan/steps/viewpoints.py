@@ -34,6 +34,7 @@ from skyplan.formats.voxels import FREE, VoxelMap, read_voxel_map
 from skyplan.geometry.angles import angles_from_direction, direction_from_angles
 from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_subsample
+from skyplan.geometry.selection import reconstruct_greedy
 from skyplan.geometry.tangent import CASES, tangent_directions
 from skyplan.geometry.visibility import (
     camera_rotations,
@@ -423,6 +424,18 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
             pool_c.append(c[good])
             pool_d.append(ax[good])
             pool_s.append(base[good])
+    # the base ray at closer ranges: h(s)'s distance term w2 = 1 - d/d_max grows closer in
+    if len(base) and vc.selection == "reconstruct":
+        dist = np.linalg.norm(P[base] - cams[base], axis=1)
+        for f in vc.pool_distance_factors:
+            r = np.maximum(f * dist, cfg.drone.safety_distance_m)
+            c, ax = aim(rays[base], P[base], r, cfg, vm)
+            ray = rays[base] if vc.offaxis_aim else ax
+            good = feasible(c, P[base], ax, vm, scene, cfg, tol, Pn[base], None, ray)
+            good &= r < dist - 1e-6
+            pool_c.append(c[good])
+            pool_d.append(ax[good])
+            pool_s.append(base[good])
     pool_c, pool_d, pool_s = (np.concatenate(x) for x in (pool_c, pool_d, pool_s))
     timings["feasibility"] = time.perf_counter() - t0
 
@@ -437,14 +450,24 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     cidx = np.union1d(cidx, idx2)                # densified targets are cover points too
     Q, Qn = dense[cidx], dense_n[cidx]
     obs = observations(pool_c, heading, pitch, cfg.camera, Q, Qn, geo["range_limit_m"],
-                       pl.incidence_max_deg, scene, tol)
+                       pl.incidence_max_deg, scene, tol,
+                       geometry=vc.selection == "multicover")
     cap = np.bincount(obs.sample, minlength=len(Q))
+    demand = np.minimum(cap, pl.min_views)
+    d_max = h_dmax(cfg, geo)
+    n_par = 0
+    h_pred = None
     if vc.selection == "multicover":
-        demand = np.minimum(cap, pl.min_views)
         sel = greedy_multicover(obs.view, obs.sample, len(pool_c), len(Q), demand)
         sel, n_par = _parallax_fix(obs, sel, len(pool_c), len(Q), vc.min_parallax_deg)
+    elif vc.selection == "reconstruct":
+        voff = np.searchsorted(obs.view, np.arange(len(pool_c) + 1))
+        sel, _, h_pred = reconstruct_greedy(voff, obs.sample, pool_c, Q, Qn, d_max, demand,
+                                            np.ones(len(Q)), vc.coverage_weight, vc.h_target,
+                                            vc.h_min_gain)
+        sel = np.sort(sel)
     else:
-        sel, n_par = np.arange(len(pool_c)), 0
+        sel = np.arange(len(pool_c))
     timings["selection"] = time.perf_counter() - t0
 
     # report
@@ -473,6 +496,12 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         **dstats, **fstats,
         "pool": int(len(pool_c)), "selected": int(len(sel)), "parallax_added": int(n_par),
         "cover_points": int(len(Q)),
+        "selection": vc.selection,
+        **({} if h_pred is None else {
+            "predicted_h_mean": round(float(h_pred.mean()), 4),
+            "predicted_h_ge_3_frac": round(float((h_pred >= 3.0).mean()), 4),
+            "predicted_h_ge_target_frac": round(float((h_pred >= vc.h_target).mean()), 4)}),
+        "views_over_k_cover_bound": round(len(sel) / max(k * area / fp, 1e-9), 3),
         "coverable_points": int((cap > 0).sum()),
         "uncovered_points": int((cap == 0).sum()),
         "below_k_capacity": int(((cap > 0) & (cap < k)).sum()),
@@ -487,6 +516,12 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     }
     vs = ViewpointSet(camera=cfg.camera, viewpoints=vps, source="skyplan", meta=stats)
     return ViewpointsResult(viewpoints=vs, stats=stats)
+
+
+def h_dmax(cfg: SkyplanConfig, geo: dict[str, float]) -> float:
+    """d_max of h(s): reconstructability_dmax_factor x stand-off, default the GSD range."""
+    f = cfg.viewpoints.reconstructability_dmax_factor
+    return f * geo["d_gsd_m"] if f > 0 else geo["range_limit_m"]
 
 
 def _parallax_fix(obs, sel: np.ndarray, n_views: int, n_samples: int, min_deg: float
