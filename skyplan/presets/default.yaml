@@ -1,4 +1,5 @@
-# skyplan default settings: every key with its default value.
+# skyplan default settings: every key with its default value (the generic full-frame rig).
+rig: null
 seed: 0
 camera:
   name: sony-a7r-iv-35mm
@@ -79,6 +80,21 @@ scan:
   clearance_margin_m: 0.3
   check_step_m: 0.1
   max_poses: 3000
+explore:
+  voxel_m: 0.5
+  region_min_m: null
+  region_max_m: null
+  margin_m: 6.0
+  ceiling_margin_m: 5.0
+  sense_spacing_m: 3.0
+  task_cell_m: 3.0
+  min_task_voxels: 3
+  surface_weight: 0.5
+  view_distance_m: 3.0
+  clearance_margin_m: 0.3
+  max_visits: 2
+  max_legs: 2000
+
 fuse:
   block_resolution: 8
   block_count: 20000
@@ -170,13 +186,13 @@ export:
   wpml_version: 1.0.6
   dji_drone_enum: 89
   dji_drone_sub_enum: 0
-  dji_payload_enum: 50
+  dji_payload_enum: 65534
   dji_payload_position: 0
-  dji_max_waypoints: 99
+  dji_max_waypoints: 65535
   litchi_max_waypoints: 99
   mavlink_max_waypoints: 1000
   dji_min_spacing_m: 0.5
-  litchi_min_spacing_m: 0.5
+  litchi_min_spacing_m: 0.6
   mavlink_min_spacing_m: 0.0
   mavlink_firmware: px4
 capture:
@@ -261,3 +277,14 @@ baseline:
   orbit_heights_m: []
   orbit_angle_step_deg: 10.0
   orbit_target_height_m: null
+blocks:
+  raster_m: 1.0
+  building_min_height_m: 2.0
+  overlap_m: 15.0
+  min_block_m: 30.0
+  capture_drones: null
+schedule:
+  recon_s_per_photo: 2.0
+  explorers: 1
+  n_max: 8
+  min_gain: 0.05
