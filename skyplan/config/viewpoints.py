@@ -96,3 +96,23 @@ class ViewpointsConfig(Section):
     reconstructability_dmax_factor: float = Field(
         0.0, ge=0, description="d_max of h(s) as a multiple of the stand-off; 0 = GSD limit range"
     )
+    # view graph (skyplan.geometry.viewgraph): when SfM can match two photos
+    graph_min_shared: int = Field(
+        8, ge=1, description="a view-graph link needs at least this many co-visible samples"
+    )
+    graph_min_overlap: float = Field(
+        0.2, ge=0, le=1, description="... and this fraction of the samples the smaller view sees"
+    )
+    graph_max_axis_deg: float = Field(
+        45.0, gt=0, le=180, description="... and optical axes at most this far apart"
+    )
+    graph_max_baseline_ratio: float = Field(
+        1.0, gt=0, description="... and a baseline at most this x the mean range to the surface"
+    )
+    graph_min_baseline_ratio: float = Field(
+        0.02, ge=0, description="... and at least this x the mean range (0 = any)"
+    )
+    bridge_views: int = Field(
+        200, ge=0, description="at most this many views added to join the view graph into one "
+        "component (0 = off)"
+    )

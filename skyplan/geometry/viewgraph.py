@@ -1,0 +1,178 @@
+"""The view graph: which planned photos structure from motion can match to each other.
+
+Two views are *linked* when (the rule, numbers in ``cfg.viewpoints.graph_*``, see
+docs/algorithms.md "View graph"):
+
+1. they see enough common surface: at least ``graph_min_shared`` co-visible surface samples
+   (in frame, in range, below the incidence limit, unoccluded: :func:`observations`), and at
+   least ``graph_min_overlap`` of the samples the *smaller* of the two sees;
+2. their optical axes differ by at most ``graph_max_axis_deg`` (SIFT matches survive a
+   limited change of viewpoint);
+3. their baseline is usable: at most ``graph_max_baseline_ratio`` x the mean range to the
+   shared samples (beyond that the perspective change breaks matching) and at least
+   ``graph_min_baseline_ratio`` x it (a pure rotation triangulates nothing).
+
+Edge weight: shared samples x cos(axis angle) — a proxy for the number of verified matches.
+The graph's connected components predict how many models SfM returns; the weakest links are
+the lightest edges of its maximum spanning tree (the bottlenecks of the connectivity).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.sparse import coo_matrix, csr_matrix
+from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
+
+from skyplan.geometry.angles import direction_from_angles
+
+
+@dataclass(frozen=True)
+class LinkRule:
+    """Thresholds of the link rule (see the module docstring)."""
+
+    min_shared: int = 8
+    min_overlap: float = 0.2
+    max_axis_deg: float = 45.0
+    max_baseline_ratio: float = 1.0
+    min_baseline_ratio: float = 0.02
+
+    @classmethod
+    def from_config(cls, cfg) -> LinkRule:
+        vc = cfg.viewpoints
+        return cls(vc.graph_min_shared, vc.graph_min_overlap, vc.graph_max_axis_deg,
+                   vc.graph_max_baseline_ratio, vc.graph_min_baseline_ratio)
+
+
+@dataclass
+class ViewGraph:
+    """Undirected links ``i[e] < j[e]`` between views ``0 .. n_views-1``."""
+
+    n_views: int
+    i: np.ndarray
+    j: np.ndarray
+    shared: np.ndarray       # co-visible samples
+    axis_deg: np.ndarray     # angle between the optical axes
+    baseline_m: np.ndarray
+    weight: np.ndarray
+
+    def edges(self, ids: list[int] | np.ndarray | None = None) -> list[tuple[int, int, float]]:
+        """``(id_a, id_b, weight)`` per link, heaviest first; ``ids`` maps view index -> id."""
+        o = np.lexsort((self.j, self.i, -self.weight))
+        m = np.arange(self.n_views) if ids is None else np.asarray(ids)
+        return [(int(m[self.i[e]]), int(m[self.j[e]]), float(self.weight[e])) for e in o]
+
+    def adjacency(self) -> csr_matrix:
+        n = self.n_views
+        return coo_matrix((np.r_[self.weight, self.weight], (np.r_[self.i, self.j],
+                                                             np.r_[self.j, self.i])),
+                          shape=(n, n)).tocsr()
+
+    def components(self) -> tuple[np.ndarray, np.ndarray]:
+        """Component label per view (0 = the largest) and the component sizes, largest first."""
+        if self.n_views == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        _, lab = connected_components(self.adjacency(), directed=False)
+        sizes = np.bincount(lab)
+        # canonical: by size, ties by the smallest member view
+        first = np.full(len(sizes), self.n_views)
+        np.minimum.at(first, lab, np.arange(self.n_views))
+        order = np.lexsort((first, -sizes))
+        rank = np.empty(len(sizes), np.int64)
+        rank[order] = np.arange(len(sizes))
+        return rank[lab], sizes[order]
+
+    def weakest_links(self, k: int = 5) -> np.ndarray:
+        """Edge indices of the ``k`` lightest edges of the maximum spanning forest."""
+        if len(self.i) == 0:
+            return np.zeros(0, np.int64)
+        n = self.n_views
+        # maximum spanning tree = minimum spanning tree of (max + 1 - w) > 0
+        cost = self.weight.max() + 1.0 - self.weight
+        mst = minimum_spanning_tree(coo_matrix((cost, (self.i, self.j)), shape=(n, n))).tocoo()
+        a, b = np.minimum(mst.row, mst.col), np.maximum(mst.row, mst.col)
+        key = {(int(x), int(y)): e for e, (x, y) in enumerate(zip(self.i, self.j, strict=True))}
+        idx = np.array([key[(int(x), int(y))] for x, y in zip(a, b, strict=True)], np.int64)
+        return idx[np.lexsort((idx, self.weight[idx]))][:k]
+
+    def summary(self, ids: list[int] | np.ndarray | None = None, k: int = 5) -> dict[str, Any]:
+        """Components, their sizes and the weakest links, for reports."""
+        lab, sizes = self.components()
+        m = np.arange(self.n_views) if ids is None else np.asarray(ids)
+        weak = self.weakest_links(k)
+        return {
+            "views": int(self.n_views), "links": int(len(self.i)),
+            "components": int(len(sizes)), "component_sizes": sizes.tolist(),
+            "largest_fraction": float(sizes[0] / self.n_views) if self.n_views else 1.0,
+            "isolated_views": int((sizes == 1).sum()),
+            "small_component_views": [int(m[v]) for v in np.flatnonzero(lab > 0)][:50],
+            "mean_degree": float(2 * len(self.i) / max(1, self.n_views)),
+            "weakest_links": [{"a": int(m[self.i[e]]), "b": int(m[self.j[e]]),
+                               "shared": int(self.shared[e]),
+                               "axis_deg": round(float(self.axis_deg[e]), 2),
+                               "baseline_m": round(float(self.baseline_m[e]), 3),
+                               "weight": round(float(self.weight[e]), 3)} for e in weak],
+        }
+
+
+def covisibility(view: np.ndarray, sample: np.ndarray, n_views: int, n_samples: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs ``i < j`` of views that share samples, their shared counts, and per-view counts."""
+    A = coo_matrix((np.ones(len(view), np.float64), (view, sample)),
+                   shape=(n_views, n_samples)).tocsr()
+    A.data[:] = 1.0  # duplicate observations count once
+    C = (A @ A.T).tocoo()
+    up = C.row < C.col
+    per_view = np.asarray(A.sum(axis=1)).ravel().astype(np.int64)
+    return (C.row[up].astype(np.int64), C.col[up].astype(np.int64),
+            np.rint(C.data[up]).astype(np.int64), per_view)
+
+
+def build(cam_pos: np.ndarray, axes: np.ndarray, view: np.ndarray, sample: np.ndarray,
+          range_m: np.ndarray, n_samples: int, rule: LinkRule) -> ViewGraph:
+    """View graph from observations (``view[k]`` sees ``sample[k]`` at ``range_m[k]``)."""
+    cam_pos = np.asarray(cam_pos, float).reshape(-1, 3)
+    n = len(cam_pos)
+    i, j, shared, per = covisibility(view, sample, n, n_samples)
+    small = np.minimum(per[i], per[j])
+    keep = (shared >= rule.min_shared) & (shared >= rule.min_overlap * small)
+    i, j, shared = i[keep], j[keep], shared[keep]
+    cosang = np.clip(np.einsum("nc,nc->n", axes[i], axes[j]), -1.0, 1.0)
+    axis_deg = np.degrees(np.arccos(cosang))
+    base = np.linalg.norm(cam_pos[i] - cam_pos[j], axis=1)
+    mean_range = np.bincount(view, weights=range_m, minlength=n) / np.maximum(
+        np.bincount(view, minlength=n), 1)
+    depth = 0.5 * (mean_range[i] + mean_range[j])
+    keep = ((axis_deg <= rule.max_axis_deg) & (base <= rule.max_baseline_ratio * depth)
+            & (base >= rule.min_baseline_ratio * depth))
+    i, j, shared, axis_deg, base = i[keep], j[keep], shared[keep], axis_deg[keep], base[keep]
+    w = shared * np.cos(np.radians(axis_deg))
+    return ViewGraph(n, i, j, shared, axis_deg, base, w)
+
+
+def view_graph(viewpoints, points: np.ndarray, normals: np.ndarray, cfg, scene=None,
+               occlusion_tol: float | None = None) -> ViewGraph:
+    """The view graph of a :class:`~skyplan.formats.viewpoints.ViewpointSet` over surface
+    samples ``points`` / ``normals`` (unit, outward), occluded by ``scene`` (a ray-casting
+    scene of the surface mesh, or None). Range limit: the GSD limit; incidence limit:
+    ``planning.incidence_max_deg``. ``.edges(viewpoints.ids)`` lists ``(id_a, id_b, weight)``.
+    """
+    from skyplan.geometry.visibility import observations
+
+    pl = cfg.planning
+    vps = viewpoints.viewpoints
+    if not vps:
+        z = np.zeros(0, np.int64)
+        return ViewGraph(0, z, z, z, z.astype(float), z.astype(float), z.astype(float))
+    cam = viewpoints.camera
+    pos = viewpoints.positions
+    yaw = np.array([v.yaw_deg for v in vps])
+    pitch = np.array([v.pitch_deg for v in vps])
+    r_lim = pl.gsd_max_factor * pl.gsd_m * cam.focal_mm * 1e-3 / cam.pixel_pitch_m
+    tol = occlusion_tol if occlusion_tol is not None else 0.5 * pl.voxel_size_m
+    obs = observations(pos, yaw, pitch, cam, points, normals, r_lim, pl.incidence_max_deg,
+                       scene, tol)
+    return build(pos, direction_from_angles(yaw, pitch), obs.view, obs.sample, obs.range_m,
+                 len(points), LinkRule.from_config(cfg))
