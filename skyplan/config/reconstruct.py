@@ -52,13 +52,10 @@ class ReconstructConfig(Section):
     exhaustive_max_images: int = Field(60, ge=2, description="largest set matched exhaustively")
     spatial_neighbors: int = Field(30, ge=2, description="spatial matching: neighbours per image")
     pair_neighbors: int = Field(
-        20, ge=1, description="viewgraph matching: best co-visible partners per photo")
+        20, ge=1, description="viewgraph matching: heaviest view-graph links per photo "
+                             "(link rule: viewpoints.graph_*)")
     pair_bridge_neighbors: int = Field(
         8, ge=0, description="viewgraph matching: best partners in other view groups per photo")
-    pair_min_overlap: float = Field(
-        0.2, ge=0, le=1, description="viewgraph matching: least shared-surface fraction")
-    pair_max_axis_angle_deg: float = Field(
-        60.0, gt=0, le=90, description="viewgraph matching: largest angle between the axes")
     pair_samples: int = Field(
         20000, ge=100, description="viewgraph matching: surface samples of the co-visibility")
     use_pose_priors: bool = Field(

@@ -94,7 +94,6 @@ explore:
   clearance_margin_m: 0.3
   max_visits: 2
   max_legs: 2000
-
 fuse:
   block_resolution: 8
   block_count: 20000
@@ -145,7 +144,12 @@ viewpoints:
   pool_cone_views: 4
   pool_normal_views: 2
   cover_density: 2
-  selection: multicover
+  selection: reconstruct
+  h_target: 3.5
+  h_min_gain: 3.0
+  coverage_weight: 10.0
+  pool_distance_factors:
+  - 0.7
   min_parallax_deg: 5.0
   occlusion_tol_m: 0.0
   coverage_samples: 20000
@@ -221,8 +225,6 @@ reconstruct:
   spatial_neighbors: 30
   pair_neighbors: 20
   pair_bridge_neighbors: 8
-  pair_min_overlap: 0.2
-  pair_max_axis_angle_deg: 60.0
   pair_samples: 20000
   use_pose_priors: true
   prior_position_std_m: 1.0
@@ -250,8 +252,8 @@ reconstruct:
     uniqueness_ratio: 10
     lr_max_diff_px: 1.0
     min_texture: 2.0
-    depth_margin: 1.3
-    max_disparities: 256
+    depth_margin: 1.15
+    max_disparities: 384
     consistency_rel: 0.01
     min_consistent: 1
     voxel_m: 0.0

@@ -26,6 +26,7 @@ from PIL import Image, UnidentifiedImageError
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.images import IMAGE_SUFFIXES, PoseRecord, read_exif, read_poses
+from skyplan.geometry.viewgraph import LinkRule
 from skyplan.recon import dense, pairs, sparse
 from skyplan.ui import info
 from skyplan.workspace import Workspace, atomic_dir, file_digest, write_json
@@ -333,11 +334,11 @@ def _pair_plan(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord]) -> pa
         raise InputError("fused mesh has no triangles", str(ws.voxel_mesh), "rerun fuse")
     rc, pl = cfg.reconstruct, cfg.planning
     cam = cfg.camera
-    # farthest useful range: where the photo's GSD is 4x the plan's limit
-    r_max = 4.0 * pl.gsd_max_factor * pl.gsd_m * cam.focal_mm * 1e-3 / cam.pixel_pitch_m
-    return pairs.plan_pairs(poses, v, t, rc.pair_neighbors, rc.pair_bridge_neighbors,
-                            rc.pair_min_overlap, rc.pair_max_axis_angle_deg, rc.pair_samples,
-                            r_max, 80.0, int(cfg.seed))
+    # farthest useful range: twice the GSD limit's distance (baselines see from farther)
+    r_max = 2.0 * pl.gsd_max_factor * pl.gsd_m * cam.focal_mm * 1e-3 / cam.pixel_pitch_m
+    return pairs.plan_pairs(poses, v, t, LinkRule.from_config(cfg), rc.pair_neighbors,
+                            rc.pair_bridge_neighbors, rc.pair_samples, r_max,
+                            pl.incidence_max_deg, int(cfg.seed))
 
 
 class _ColmapLog:
@@ -459,8 +460,8 @@ def _dense_cpu(ws: Workspace, cfg: SkyplanConfig, rec: Any, folder: Path, tmp: P
     info(f"  dense (cpu): {st['points']} points, mesh {st['mesh_triangles']} triangles from "
          f"{st['views_with_depth']}/{st['views']} depth maps "
          f"({sum(st['timings_s'].values()):.1f} s, peak {st['peak_rss_mib']:.0f} MiB)")
-    return {"ok": True, "method": "cpu", "note": st["method"], "dense_ply": dense_ply.name,
-            "mesh_ply": mesh_ply.name, **st}
+    return {**st, "ok": True, "method": "cpu", "note": st["method"],
+            "dense_ply": dense_ply.name, "mesh_ply": mesh_ply.name}
 
 
 def _dense_cuda(pycolmap: Any, rec: Any, images: Path, work: Path, dense_ply: Path,

@@ -1,0 +1,45 @@
+"""View-graph image pairing (skyplan.recon.pairs) on an analytic scene: a ground square seen
+by a nadir grid. Ground truth: two nadir photos at height h with half-footprint a see common
+ground exactly when their centres are less than 2a apart in x and in y."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skyplan.formats.images import PoseRecord
+from skyplan.geometry.angles import world_T_cam
+from skyplan.geometry.viewgraph import LinkRule
+from skyplan.recon.pairs import plan_pairs
+
+
+def _poses(xy: np.ndarray, h: float, f: float, w: int) -> list[PoseRecord]:
+    K = np.array([[f, 0, w / 2], [0, f, w / 2], [0, 0, 1.0]])
+    return [PoseRecord(image=f"{k:03d}.jpg", viewpoint_id=k, drone="A", sortie=1,
+                       world_T_cam=world_T_cam(np.array([x, y, h]), 0.0, -90.0), K=K,
+                       width=w, height=w) for k, (x, y) in enumerate(xy)]
+
+
+def test_pairs_follow_shared_ground_and_join_groups():
+    v = np.array([[-20, -20, 0], [20, -20, 0], [20, 20, 0], [-20, 20, 0]], float)
+    t = np.array([[0, 1, 2], [0, 2, 3]])
+    h, f, w = 10.0, 200.0, 200            # half footprint a = h * (w/2) / f = 5 m
+    gx, gy = np.meshgrid(np.arange(-12.0, 13.0, 4.0), np.arange(-12.0, 13.0, 4.0))
+    xy = np.stack([gx.ravel(), gy.ravel()], 1)
+    poses = _poses(xy, h, f, w)
+    plan = plan_pairs(poses, v, t, LinkRule(), neighbors=4, bridge_neighbors=2,
+                      n_samples=20000, max_range_m=30.0, max_incidence_deg=80.0, seed=0)
+    a = 5.0
+    d = np.abs(xy[plan.pairs[:, 0]] - xy[plan.pairs[:, 1]])
+    assert len(plan.pairs) > 0
+    assert np.all((d[:, 0] < 2 * a) & (d[:, 1] < 2 * a))   # every pair shares ground
+    assert np.all(plan.pairs[:, 0] < plan.pairs[:, 1])
+    assert plan.stats["pair_graph_components"] == 1
+    deg = np.bincount(plan.pairs.ravel(), minlength=len(poses))
+    assert deg.min() >= 4                                   # every photo has its partners
+    # the heaviest links, the grid's 4-neighbours (60 % shared ground), are all matched
+    have = {tuple(p) for p in plan.pairs.tolist()}
+    dd = np.abs(xy[:, None] - xy[None]).sum(-1)
+    four = {(i, j) for i, j in zip(*np.nonzero(np.isclose(dd, 4.0)), strict=True) if i < j}
+    assert four <= have
+    again = plan_pairs(poses, v, t, LinkRule(), 4, 2, 20000, 30.0, 80.0, 0)
+    assert np.array_equal(again.pairs, plan.pairs)          # deterministic
