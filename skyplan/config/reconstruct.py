@@ -31,7 +31,7 @@ class DenseConfig(Section):
     max_disparities: int = Field(384, ge=16, description="largest SGBM disparity range")
     consistency_rel: float = Field(
         0.01, gt=0, description="relative depth agreement of a consistent partner")
-    min_consistent: int = Field(1, ge=0, description="least consistent partners per pixel")
+    min_consistent: int = Field(2, ge=0, description="least consistent partners per pixel")
     voxel_m: float = Field(
         0.0, ge=0, description="fusion and TSDF voxel (m); 0 = voxel_px pixel footprints")
     voxel_px: float = Field(

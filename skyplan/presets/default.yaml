@@ -255,7 +255,7 @@ reconstruct:
     depth_margin: 1.15
     max_disparities: 384
     consistency_rel: 0.01
-    min_consistent: 1
+    min_consistent: 2
     voxel_m: 0.0
     voxel_px: 2.0
     mesh_min_weight: 2.0
