@@ -1,14 +1,16 @@
-"""`skyplan reconstruct`: structure from motion with COLMAP (pycolmap), geo-registered.
+"""`skyplan reconstruct`: structure from motion (COLMAP via pycolmap), geo-registered, dense.
 
-Works on the captured photos (``WS/images``, camera positions from ``poses.json``) and on any
+Works on the captured photos (``WS/images``, planned poses from ``poses.json``) and on any
 folder of JPEGs (``--images DIR``: intrinsics from EXIF focal length and focal-plane
-resolution / 35 mm equivalent, positions from EXIF GPS). Steps: image checks -> SIFT
-extraction (one COLMAP camera per distinct size and focal length) -> pose priors -> matching
-(rule in :func:`choose_matching`) -> incremental (default) or global mapping -> Sim3
-geo-registration of the largest model to the known camera positions (LO-RANSAC) -> dense
-patch-match stereo + fusion only when pycolmap has CUDA, else the sparse points (said so) ->
-``WS/sfm/``: ``database.db``, ``model/`` (binary COLMAP model), ``points.ply``,
-``report.json``. Everything is written atomically; a failure leaves no partial output.
+resolution / 35 mm equivalent, positions from EXIF GPS). Steps: image checks -> SIFT sized to
+the photos -> position priors -> matching (rule in :func:`choose_matching`; the plan's view
+graph for our photos, :mod:`skyplan.recon.pairs`) -> incremental (default) or global mapping
+with the priors -> Sim3 geo-registration of every model and the merge of the geo-registered
+ones (:mod:`skyplan.recon.sparse`) -> dense model (COLMAP patch-match on CUDA builds, else
+CPU stereo, :mod:`skyplan.recon.dense`) -> ``WS/sfm/``: ``database.db``, ``model/``,
+``points.ply`` (sparse), ``dense.ply``, ``mesh.ply``, ``report.json``. Written atomically;
+a failed run leaves ``WS/sfm`` untouched and its database and COLMAP log in
+``WS/sfm.failed/``.
 """
 
 from __future__ import annotations
