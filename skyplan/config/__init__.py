@@ -76,10 +76,12 @@ class SkyplanConfig(Section):
     baseline: BaselineConfig = Field(default_factory=BaselineConfig)
 
     def digest(self, *sections: str) -> str:
-        """SHA-256 of the given sections (all when none), to tell stale step outputs."""
+        """SHA-256 of the given sections (all when none), to tell stale step outputs; a
+        dotted name (``routing.path_stride_voxels``) stands for one setting of a section."""
         data = self.model_dump(mode="json")
         if sections:
-            data = {k: data[k] for k in sorted(sections)}
+            data = {k: data[k.split(".")[0]][k.split(".")[1]] if "." in k else data[k]
+                    for k in sorted(sections)}
         blob = json.dumps(data, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from skyplan.formats.voxels import VoxelMap
 
@@ -33,6 +33,7 @@ class FreeSpace:
         self.max_nodes = int(max_nodes)
         self.step = float(step_m) or 0.25 * vm.voxel_size
         self._graph = None
+        self._labels = None
         self.n_queries = 0
 
     # straight segments ------------------------------------------------------------------
@@ -104,21 +105,70 @@ class FreeSpace:
                                                             np.concatenate([c, r]))),
                                  shape=(n, n)).tocsr()
 
+    def _attach_many(self, pts: np.ndarray, chunk: int = 4096
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Lattice nodes near each of ``pts`` reachable in a straight safe segment: flat
+        (point index, node id, length) triples, in candidate order per point."""
+        if self._graph is None:
+            self._build()
+        pts = np.atleast_2d(np.asarray(pts, float))
+        rad = 2
+        rng = np.arange(-rad, rad + 1)
+        offs = np.stack(np.meshgrid(rng, rng, rng, indexing="ij"), -1).reshape(-1, 3)
+        out_p, out_n = [], []
+        for s in range(0, len(pts), chunk):
+            p = pts[s:s + chunk]
+            base = np.rint((p - self.vm.origin) / self._h).astype(int)
+            cand = (base[:, None, :] + offs[None]).reshape(-1, 3)
+            pi = np.repeat(np.arange(s, s + len(p)), len(offs))
+            inside = np.all((cand >= 0) & (cand < self._lat_shape), axis=1)
+            cand, pi = cand[inside], pi[inside]
+            ids = self._node_id[cand[:, 0], cand[:, 1], cand[:, 2]]
+            pi, ids = pi[ids >= 0], ids[ids >= 0]
+            ok = self.segments_ok(pts[pi], self._pts[ids])
+            out_p.append(pi[ok])
+            out_n.append(ids[ok])
+        pi = np.concatenate(out_p) if out_p else np.zeros(0, np.int64)
+        ids = np.concatenate(out_n) if out_n else np.zeros(0, np.int64)
+        return pi, ids, np.linalg.norm(self._pts[ids] - pts[pi], axis=1)
+
     def _attach(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lattice nodes near ``p`` reachable from it in a straight safe segment, and lengths."""
-        rad = 2
-        base = np.rint((p - self.vm.origin) / self._h).astype(int)
-        rng = np.arange(-rad, rad + 1)
-        cand = base + np.stack(np.meshgrid(rng, rng, rng, indexing="ij"), -1).reshape(-1, 3)
-        inside = np.all((cand >= 0) & (cand < self._lat_shape), axis=1)
-        cand = cand[inside]
-        ids = self._node_id[cand[:, 0], cand[:, 1], cand[:, 2]]
-        ids = ids[ids >= 0]
-        if len(ids) == 0:
-            return ids, np.zeros(0)
-        ok = self.segments_ok(np.repeat(p[None], len(ids), 0), self._pts[ids])
-        ids = ids[ok]
-        return ids, np.linalg.norm(self._pts[ids] - p, axis=1)
+        _, ids, length = self._attach_many(np.asarray(p, float)[None])
+        return ids, length
+
+    def node_components(self) -> np.ndarray:
+        """Connected-component label of every lattice node (cached)."""
+        if self._labels is None:
+            if self._graph is None:
+                self._build()
+            self._labels = connected_components(self._graph, directed=False)[1]
+        return self._labels
+
+    def reachable(self, sources: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """True where a point is connected through safe space to *every* source (each point
+        and source attached to the roadmap by a safe straight segment, or joined to a source
+        by one). Sources that reach nothing make every point unreachable."""
+        src = np.atleast_2d(np.asarray(sources, float))
+        pts = np.atleast_2d(np.asarray(points, float))
+        if len(pts) == 0:
+            return np.zeros(0, bool)
+        lab = self.node_components()
+        spi, sids, _ = self._attach_many(src)
+        ok = np.ones(len(pts), bool)
+        pi, ids, _ = self._attach_many(pts)
+        attached = np.zeros(len(pts), bool)
+        attached[pi] = True
+        for k in range(len(src)):
+            comps = np.unique(lab[sids[spi == k]])
+            hit = np.zeros(len(pts), bool)
+            hit[pi[np.isin(lab[ids], comps)]] = True
+            # a point on no lattice node may still see this source directly
+            lone = np.flatnonzero(~attached)
+            if len(lone):
+                hit[lone] = self.segments_ok(pts[lone], np.repeat(src[k][None], len(lone), 0))
+            ok &= hit
+        return ok
 
     def shortest_path(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
         """Safe polyline a -> b (straight when the segment is safe, else around obstacles on

@@ -45,7 +45,10 @@ from skyplan.geometry.visibility import (
 from skyplan.ui import info, track
 from skyplan.workspace import Workspace, file_digest
 
-SECTIONS = ("camera", "drone", "planning", "viewpoints", "seed")
+# reachability reads the fleet's airports and route's roadmap settings
+SECTIONS = ("camera", "drone", "planning", "viewpoints", "seed", "fleet",
+            "routing.takeoff_height_m", "routing.path_stride_voxels", "routing.path_max_nodes",
+            "routing.check_step_m")
 EPS_DEG = 1e-6
 
 
@@ -366,6 +369,18 @@ def densify_targets(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, cam
     return np.setdiff1d(terr[sub], idx)
 
 
+# --- reachability --------------------------------------------------------------------------
+def airport_space(vm: VoxelMap, cfg: SkyplanConfig):
+    """Route's safe-space roadmap and the take-off column tops of the fleet's airports (an
+    airport inside an obstacle or unknown space raises, as in `route`)."""
+    from skyplan.geometry.flight import resolve_fleet
+    from skyplan.steps.route import check_airport, make_freespace
+
+    fs = make_freespace(vm, cfg)
+    tops = [s.airport + [0.0, 0.0, check_airport(s, vm, cfg, fs)] for s in resolve_fleet(cfg)]
+    return fs, np.unique(np.array(tops, float), axis=0)
+
+
 # --- the step ------------------------------------------------------------------------------
 def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
          mesh: tuple[np.ndarray, np.ndarray], cfg: SkyplanConfig) -> ViewpointsResult:
@@ -426,6 +441,18 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
             pool_s.append(base[good])
     pool_c, pool_d, pool_s = (np.concatenate(x) for x in (pool_c, pool_d, pool_s))
     timings["feasibility"] = time.perf_counter() - t0
+
+    # reachability: only candidates connected to every airport through safe space
+    t0 = time.perf_counter()
+    fs, sources = airport_space(vm, cfg)
+    reach = fs.reachable(sources, pool_c)
+    n_base_pool = len(base)
+    fstats["unreachable_candidates"] = int((~reach).sum())
+    lost = np.unique(pool_s[:n_base_pool][~reach[:n_base_pool]])
+    fstats["unreachable_base_poses"] = int(len(lost))
+    fstats["unreachable_replaced"] = int(np.isin(lost, pool_s[reach]).sum())
+    pool_c, pool_d, pool_s = pool_c[reach], pool_d[reach], pool_s[reach]
+    timings["reachability"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     heading, pitch = angles_from_direction(pool_d)
