@@ -2,8 +2,11 @@
 
 The root :class:`SkyplanConfig` composes one section per concern. Unknown keys and
 out-of-range values are rejected with a :class:`~skyplan.errors.ConfigError` naming the
-key and the file. Presets live in the repository's ``configs/`` folder; a config file may start from
-a preset with ``preset: NAME`` (or a path) and override any key.
+key and the file. Presets are package data in ``skyplan/presets/`` (so an installed wheel has
+them); a config file may start from a preset with ``preset: NAME`` (or a path) and override any
+key. ``rig: NAME`` applies a drone + camera preset (``skyplan/presets/rigs/NAME.yaml``: the
+camera, the drone type and the DJI enums that belong together) above the preset and below the
+file's own keys.
 """
 
 from __future__ import annotations
@@ -29,11 +32,13 @@ from skyplan.config.core import (
     ScannerConfig,
 )
 from skyplan.config.evaluate import EvaluateConfig
+from skyplan.config.explore import ExploreConfig
 from skyplan.config.export import ExportConfig
 from skyplan.config.fuse import FuseConfig
 from skyplan.config.reconstruct import ReconstructConfig
 from skyplan.config.routing import RoutingConfig
 from skyplan.config.scan import ScanConfig
+from skyplan.config.site import BlocksConfig, ScheduleConfig
 from skyplan.config.viewpoints import ViewpointsConfig
 from skyplan.errors import ConfigError
 
@@ -52,12 +57,15 @@ __all__ = [
     "preset_path",
 ]
 
-PRESET_DIR = Path(__file__).resolve().parents[2] / "configs"
+PRESET_DIR = Path(__file__).resolve().parents[1] / "presets"
+RIG_DIR = PRESET_DIR / "rigs"
 
 
 class SkyplanConfig(Section):
     """Every setting of a workspace."""
 
+    rig: str | None = Field(None, description="drone + camera preset applied (see "
+                                              "skyplan/presets/rigs/); its keys are filled in")
     seed: int = Field(0, ge=0, description="seed of every random choice")
     camera: CameraConfig = Field(default_factory=CameraConfig)
     scanner: ScannerConfig = Field(default_factory=ScannerConfig)
@@ -66,6 +74,7 @@ class SkyplanConfig(Section):
     planning: PlanningConfig = Field(default_factory=PlanningConfig)
     geo: GeoConfig = Field(default_factory=GeoConfig)
     scan: ScanConfig = Field(default_factory=ScanConfig)
+    explore: ExploreConfig = Field(default_factory=ExploreConfig)
     fuse: FuseConfig = Field(default_factory=FuseConfig)
     viewpoints: ViewpointsConfig = Field(default_factory=ViewpointsConfig)
     routing: RoutingConfig = Field(default_factory=RoutingConfig)
@@ -74,6 +83,8 @@ class SkyplanConfig(Section):
     reconstruct: ReconstructConfig = Field(default_factory=ReconstructConfig)
     evaluate: EvaluateConfig = Field(default_factory=EvaluateConfig)
     baseline: BaselineConfig = Field(default_factory=BaselineConfig)
+    blocks: BlocksConfig = Field(default_factory=BlocksConfig)
+    schedule: ScheduleConfig = Field(default_factory=ScheduleConfig)
 
     def digest(self, *sections: str) -> str:
         """SHA-256 of the given sections (all when none), to tell stale step outputs; a
@@ -89,6 +100,20 @@ class SkyplanConfig(Section):
 def preset_path(name: str) -> Path:
     """Path of a packaged preset by name (``default``, ...)."""
     return PRESET_DIR / f"{name}.yaml"
+
+
+def rig_names() -> list[str]:
+    """Names of the packaged drone + camera presets."""
+    return sorted(p.stem for p in RIG_DIR.glob("*.yaml"))
+
+
+def _rig(name: object, where: str) -> dict[str, Any]:
+    path = RIG_DIR / f"{name}.yaml"
+    if not isinstance(name, str) or not path.exists():
+        raise ConfigError(f"unknown rig '{name}'", f"{where}: rig", f"use one of {rig_names()}")
+    data = _read_yaml(path)
+    data.pop("rig", None)
+    return data
 
 
 def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -118,13 +143,16 @@ def _read_yaml(path: Path) -> dict[str, Any]:
         return {}
     if not isinstance(data, dict):
         raise ConfigError("top level must be a mapping of sections", str(path),
-                          "see configs/default.yaml")
+                          "see skyplan/presets/default.yaml")
     return data
 
 
 def _resolve(path: Path, depth: int = 0) -> dict[str, Any]:
     data = _read_yaml(path)
     preset = data.pop("preset", None)
+    rig = data.get("rig")
+    if rig is not None:
+        data = _deep_merge(_rig(rig, str(path)), data)
     if preset is None:
         return data
     if depth > 4:
@@ -139,7 +167,10 @@ def _resolve(path: Path, depth: int = 0) -> dict[str, Any]:
 
 
 def config_from_dict(data: dict[str, Any], source: str = "<config>") -> SkyplanConfig:
-    """Validate a plain mapping into a config, turning the first problem into one clear line."""
+    """Validate a plain mapping into a config, turning the first problem into one clear line.
+    A ``rig`` fills in the keys the mapping does not set."""
+    if data.get("rig") is not None:
+        data = _deep_merge(_rig(data["rig"], source), data)
     try:
         return SkyplanConfig.model_validate(data)
     except ValidationError as err:
@@ -147,19 +178,26 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>") -> SkyplanC
         key = ".".join(str(p) for p in first["loc"]) or "<root>"
         if first["type"] == "extra_forbidden":
             what = f"unknown key '{key}'"
-            fix = "remove it or check the spelling (see configs/default.yaml)"
+            fix = "remove it or check the spelling (see skyplan/presets/default.yaml)"
         else:
             what = f"invalid value for '{key}': {first['msg']}"
-            fix = "fix the value (see configs/default.yaml for the allowed ranges)"
+            fix = "fix the value (see skyplan/presets/default.yaml for the allowed ranges)"
         raise ConfigError(what, source, fix) from err
 
 
-def load_config(path: str | Path | None = None) -> SkyplanConfig:
-    """Load a YAML config (defaults when ``path`` is None)."""
+def load_config(path: str | Path | None = None, allow_empty: bool = True) -> SkyplanConfig:
+    """Load a YAML config (defaults when ``path`` is None). An empty file means all defaults
+    unless ``allow_empty`` is False (a workspace's ``skyplan.yaml`` always holds every key,
+    so an empty one is damaged and refused)."""
     if path is None:
         return SkyplanConfig()
     path = Path(path)
-    return config_from_dict(_resolve(path), str(path))
+    data = _resolve(path)
+    if not data and not allow_empty:
+        raise ConfigError("workspace config is empty (it always lists every setting)",
+                          str(path), "restore it, or re-create it with `skyplan init WS "
+                          "--config FILE --force`")
+    return config_from_dict(data, str(path))
 
 
 def save_config(cfg: SkyplanConfig) -> str:

@@ -1,9 +1,13 @@
-"""`skyplan export-missions`: routes.json -> flight files for real drones, per drone and sortie.
+"""`skyplan export-missions`: routes.json -> flight files for real drones, one per battery sortie.
 
-Refuses (SafetyError, nothing written) unless ``validation.json`` says ok for the current
-routes.json bytes, and refuses any waypoint above ``drone.max_altitude_m``. The whole output
-folder is written to a temporary folder and swapped in at the end, so a failed export leaves
-the previous one untouched.
+Refuses (SafetyError, nothing written) unless ``validation.json`` says ok and nothing it
+depended on (routes, occupancy map, scan, scene, safety config sections) has changed since
+(:func:`skyplan.steps.validate.require_validated`), and refuses any waypoint above
+``drone.max_altitude_m``. Where co-located waypoints were merged for an app's minimum spacing,
+the chords flown instead are re-checked for clearance against ``WS/voxels/occupancy.npz``; a
+file its app would reject is refused (InfeasibleError). Writes the pilot's flight card
+(``flight-card.md`` / ``.html``) beside the files. The whole output folder is written to a
+temporary folder and swapped in at the end, so a failed export leaves the previous one untouched.
 """
 
 from __future__ import annotations
@@ -13,17 +17,32 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from skyplan.config import SkyplanConfig
 from skyplan.config.export import ALL_FORMATS
 from skyplan.errors import InputError, SafetyError
 from skyplan.formats.routes import Routes, routes_from_dict
-from skyplan.missions import EXTENSIONS, dji_wpml, geojson, kml, litchi_csv, mavlink_wpl, qgc_plan
+from skyplan.missions import (
+    EXTENSIONS,
+    dji_wpml,
+    flight_card,
+    geojson,
+    kml,
+    litchi_csv,
+    mavlink_wpl,
+    qgc_plan,
+)
 from skyplan.missions.geodesy import GeoFrame
-from skyplan.missions.plan import build_plans, check_altitudes
-from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
+from skyplan.missions.model import MissionPlan
+from skyplan.missions.payloads import check_payload
+from skyplan.missions.plan import build_plans, check_altitudes, merged_segments
+from skyplan.steps.validate import require_validated
+from skyplan.workspace import Workspace, atomic_dir, read_json, write_json, write_text
 
 STEP = "export-missions"
-SECTIONS = ("drone", "fleet", "geo", "export")
+SECTIONS = ("drone", "fleet", "geo", "export", "camera")
+FLYABLE = ("dji-wpml", "litchi-csv", "qgc-plan", "mavlink-wpl")
 WRITERS = {"dji-wpml": dji_wpml.write, "qgc-plan": qgc_plan.write,
            "mavlink-wpl": mavlink_wpl.write, "litchi-csv": litchi_csv.write}
 
@@ -34,7 +53,7 @@ class ExportResult:
     files: list[dict] = field(default_factory=list)
     n_waypoints: int = 0
     n_photos: int = 0
-    split_sorties: dict[str, int] = field(default_factory=dict)
+    merged_photos: dict[str, int] = field(default_factory=dict)
     rth_height_m: float = 0.0
 
 
@@ -48,32 +67,6 @@ def parse_formats(text: str | None, default: list[str]) -> list[str]:
         raise InputError(f"unknown mission format(s) {bad or '(none)'}", "--format",
                          f"use a comma-separated list of {', '.join(ALL_FORMATS)}")
     return list(dict.fromkeys(names))
-
-
-def check_validation(ws: Workspace, routes_bytes: bytes) -> None:
-    """Refuse unless validation.json is ok and was made from these exact routes.json bytes."""
-    fix = "run `skyplan validate WS` (after `skyplan route`) first"
-    if not ws.validation.exists():
-        raise SafetyError("routes have not been validated (no validation.json)",
-                          str(ws.validation), fix)
-    try:
-        val = read_json(ws.validation, "validation file")
-        ok, digest = val["ok"], val["routes_sha256"]
-    except (InputError, KeyError, TypeError) as err:
-        raise SafetyError(f"unreadable validation ({err})", str(ws.validation), fix) from err
-    if ok is not True:
-        viol = val.get("violations") or []
-        first = ""
-        if viol and isinstance(viol[0], dict):
-            v = viol[0]
-            first = (f" (first: {v.get('kind')} drone {v.get('drone')} sortie {v.get('sortie')}"
-                     f": {v.get('detail')})")
-        raise SafetyError(f"routes failed validation with {len(viol)} violation(s){first}",
-                          str(ws.validation), "fix the plan, rerun `skyplan route` and "
-                          "`skyplan validate`")
-    if digest != hashlib.sha256(routes_bytes).hexdigest():
-        raise SafetyError("validation is stale: routes.json changed after it was validated",
-                          str(ws.validation), "rerun `skyplan validate WS`")
 
 
 def _load_routes(ws: Workspace) -> tuple[Routes, bytes]:
@@ -90,22 +83,77 @@ def _guard_out(out: Path) -> None:
                          str(out), "choose an empty or new folder for --out")
 
 
+def check_merged_clearance(ws: Workspace, cfg: SkyplanConfig, routes: Routes,
+                           plans: dict[str, list[MissionPlan]]) -> None:
+    """Refuse (SafetyError) when a chord flown instead of merged waypoints comes closer to
+    occupied or unknown space than the safety distance (or cannot be checked)."""
+    by_key = {(d.id, k + 1): s for d in routes.drones for k, s in enumerate(d.sorties)}
+    a, b, where = [], [], []
+    for fmt, ps in plans.items():
+        for p in ps:
+            sa, sb = merged_segments(p, by_key[(p.drone, p.sortie)])
+            a.append(sa)
+            b.append(sb)
+            where += [f"{fmt} {p.name}"] * len(sa)
+    if not where:
+        return
+    if not ws.occupancy.exists():
+        raise SafetyError(f"merged waypoints change {len(where)} segment(s) of the validated "
+                          "routes and there is no occupancy map to re-check them",
+                          str(ws.occupancy), "run `skyplan fuse` (or export only formats "
+                          "without a minimum spacing)")
+    from skyplan.formats.voxels import read_voxel_map
+
+    vm = read_voxel_map(ws.occupancy)
+    step = cfg.routing.check_step_m or 0.25 * vm.voxel_size
+    cl = vm.segment_clearance(np.concatenate(a), np.concatenate(b), step)
+    safety = cfg.drone.safety_distance_m
+    if cl.size and cl.min() < safety - 1e-3:
+        i = int(cl.argmin())
+        raise SafetyError(f"{where[i]}: the segment flown instead of merged waypoints keeps "
+                          f"{cl[i]:.3f} m from obstacles, below the safety distance {safety} m",
+                          str(ws.routes), "lower the format's minimum spacing if the app "
+                          "allows it, or drop the format")
+
+
+def _write_card(out: Path, plans: dict[str, list[MissionPlan]], routes: Routes,
+                cfg: SkyplanConfig, files: list[dict], title: str) -> None:
+    fly = {f: ps for f, ps in plans.items() if f in FLYABLE} or plans
+    names = {(r["format"], Path(r["path"]).stem): r["path"] for r in files if r["drone"]}
+    blocks = flight_card.card_blocks(fly, routes, cfg, names, title)
+    write_text(Workspace.flight_card(out, ".md"), flight_card.to_markdown(blocks))
+    write_text(Workspace.flight_card(out, ".html"), flight_card.to_html(blocks))
+
+
 def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
         out: str | Path | None = None) -> ExportResult:
     """Export every sortie of every drone in each format; returns what was written."""
     started = time.time()
     formats = list(formats) if formats is not None else list(cfg.export.formats)
     routes, raw = _load_routes(ws)
-    check_validation(ws, raw)
+    require_validated(ws, cfg)  # the gate: verdict ok, and nothing it depended on changed
     check_altitudes(routes, cfg)
     if not routes.drones or not any(d.sorties for d in routes.drones):
         raise InputError("routes.json has no sortie", str(ws.routes), "rerun `skyplan route`")
-    frame = GeoFrame(cfg.geo, cfg.export.geoid_undulation_m)
     out_dir = Path(out) if out is not None else ws.missions_dir
     _guard_out(out_dir)
+    res = write_missions(ws, routes, raw, cfg, formats, out_dir)
+    inside = out_dir.resolve().is_relative_to(ws.root.resolve())
+    outputs = [ws.root / out_dir.resolve().relative_to(ws.root.resolve())] if inside else []
+    ws.write_manifest(STEP, cfg, SECTIONS, [ws.routes, ws.validation], outputs, started,
+                      extra=None if inside else {"out_dir": str(out_dir)})
+    return res
 
+
+def write_missions(ws: Workspace, routes: Routes, raw: bytes, cfg: SkyplanConfig,
+                   formats: list[str], out_dir: Path) -> ExportResult:
+    """Write every sortie of ``routes`` (validated, from the bytes ``raw``, planned in ``ws``)
+    into ``out_dir`` in one atomic swap, with its ``index.json``."""
+    frame = GeoFrame(cfg.geo, cfg.export.geoid_undulation_m)
     # build everything in memory first: any refusal happens before a byte is written
+    check_payload(cfg)
     plans = {fmt: build_plans(routes, cfg, fmt, frame) for fmt in formats}
+    check_merged_clearance(ws, cfg, routes, plans)
     res = ExportResult(out_dir=out_dir)
     with atomic_dir(out_dir) as tmp:
         for fmt in formats:
@@ -119,14 +167,19 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
                     geojson.write([plan], path)
                 else:
                     WRITERS[fmt](plan, cfg.export, path)
+                last = plan.points[-1]
                 res.files.append({
                     "path": str(path.relative_to(tmp)), "format": fmt, "drone": plan.drone,
-                    "sortie": plan.sortie, "n_sorties": plan.n_sorties, "part": plan.part,
-                    "n_parts": plan.n_parts, "waypoints": len(plan.points),
-                    "photos": sum(p.photo for p in plan.points),
+                    "sortie": plan.sortie, "n_sorties": plan.n_sorties,
+                    "waypoints": len(plan.points), "photos": plan.n_photos,
+                    "merged_photos": sum(len(p.shots) - 1 for p in plan.points if p.shots),
+                    "max_photo_shift_m": round(max((s.offset_m for p in plan.points
+                                                    for s in p.shots), default=0.0), 4),
                     "route_waypoints": [plan.points[0].route_index,
-                                        plan.points[-1].route_index]})
-            res.split_sorties[fmt] = sum(1 for p in plans[fmt] if p.part == 2)
+                                        last.route_last if last.route_last >= 0
+                                        else last.route_index]})
+            res.merged_photos[fmt] = sum(len(p.shots) - 1 for pl in plans[fmt]
+                                         for p in pl.points if p.shots)
         # the fleet overview (every drone and sortie, unsplit) is always written
         overview = plans.get("kml") or build_plans(routes, cfg, "kml", frame)
         kml.write(overview, Workspace.fleet_file(tmp, ".kml"), "skyplan fleet overview")
@@ -136,15 +189,14 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
         res.rth_height_m = max(p.rth_height_rel for p in overview)
         first = plans[formats[0]] if formats else []
         res.n_waypoints = sum(len(p.points) for p in first)
-        res.n_photos = sum(sum(q.photo for q in p.points) for p in first)
+        res.n_photos = sum(p.n_photos for p in first)
+        _write_card(tmp, plans, routes, cfg, res.files, ws.root.resolve().name)
+        res.files += [{"path": Workspace.flight_card(Path("."), ext).name, "format": "card",
+                       "drone": None} for ext in (".md", ".html")]
         write_json(Workspace.missions_index(tmp), {
             "format": "skyplan-missions", "version": 1,
             "routes_sha256": hashlib.sha256(raw).hexdigest(),
             "height_mode": cfg.export.height_mode, "formats": formats,
             "rth_height_m": round(res.rth_height_m, 2),
             "waypoints": res.n_waypoints, "photos": res.n_photos, "files": res.files})
-    inside = out_dir.resolve().is_relative_to(ws.root.resolve())
-    outputs = [ws.root / out_dir.resolve().relative_to(ws.root.resolve())] if inside else []
-    ws.write_manifest(STEP, cfg, SECTIONS, [ws.routes, ws.validation], outputs, started,
-                      extra=None if inside else {"out_dir": str(out_dir)})
     return res
