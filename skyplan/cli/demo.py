@@ -29,4 +29,9 @@ def register(app: typer.Typer) -> None:
         patterns = tuple(p.strip() for p in baselines.split(",") if p.strip())
         res = step.run(folder, scene, patterns, config, max_photos)
         took = ", ".join(f"{k} {v:.0f} s" for k, v in res.seconds.items())
+        if res.failed:
+            first = res.errors[0]
+            what = "; ".join(f"{k} at {v}" for k, v in res.failed.items())
+            raise type(first)(f"{len(res.failed)} of {len(res.seconds)} plans failed ({what})",
+                              "demo", f"table in {folder / 'comparison.md'}")
         info(f"demo done ({took}); table in {folder / 'comparison.md'}")

@@ -101,6 +101,7 @@ class CompareResult:
 
     workspaces: list[WorkspaceSummary]
     created_at: str = field(default_factory=lambda: time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+    status: dict[str, str] | None = None  # workspace name -> "ok" or where it failed (demo)
 
     @property
     def valid(self) -> list[WorkspaceSummary]:
@@ -128,7 +129,9 @@ class CompareResult:
 
         cov = lambda key: lambda w: (w.coverage or {}).get(key)  # noqa: E731
         ev = lambda key: lambda w: (w.evaluation or {}).get(key)  # noqa: E731
-        out = [
+        out = [("status", [self.status.get(w.name, "ok") if self.status else "ok"
+                           for w in ws])] if self.status else []
+        out += [
             ("plan", [w.source or DASH for w in ws]),
             row("images (viewpoints)", lambda w: w.n_images, "int"),
             row("photos captured", lambda w: w.n_captured, "int"),

@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from skyplan.errors import InputError
+from skyplan.errors import InputError, SkyplanError
 from skyplan.formats.viewpoints import read_viewpoints
 from skyplan.pipeline import run_chain
 from skyplan.steps import baseline, init
@@ -30,6 +30,8 @@ class DemoResult:
     not_flown: list[str] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
     table: str = ""
+    failed: dict[str, str] = field(default_factory=dict)   # plan -> "step: error line"
+    errors: list[SkyplanError] = field(default_factory=list)
 
 
 def _share_exploration(src: Workspace, dst: Workspace) -> None:
@@ -44,12 +46,37 @@ def _share_exploration(src: Workspace, dst: Workspace) -> None:
         shutil.copy2(src.manifest_path(step), dst.manifest_path(step))
 
 
+def _run_plan(ws: Workspace, name: str, main_ws: Workspace, config: Path, scene: str,
+              max_photos: int, result: DemoResult, say) -> None:
+    """init, plan, fly and evaluate one plan (skyplan's or a baseline pattern's)."""
+    init.run(ws.root, config, force=True, scene=scene)
+    if name == "skyplan":
+        run_chain(ws, stop="export-missions", on_step=say)
+    else:
+        if "skyplan" in result.failed and not main_ws.voxels_dir.exists():
+            raise InputError("no exploration to share: skyplan's scan/fuse failed",
+                             str(main_ws.root), "see skyplan's error above")
+        _share_exploration(main_ws, ws)
+        say("baseline")
+        baseline.run(ws, ws.load_config(), name)
+        run_chain(ws, start="coverage", stop="export-missions", on_step=say)
+    n_views = len(read_viewpoints(ws.viewpoints).viewpoints)
+    if n_views <= max_photos:
+        run_chain(ws, start="capture", on_step=say)
+    else:
+        result.not_flown.append(name)
+        info(f"  {name}: {n_views} photos > --max-photos {max_photos}: planned and "
+             "exported, not photographed or reconstructed")
+
+
 def run(root: str | Path, scene: str = "pavilion", patterns: tuple[str, ...] = ("lawnmower",
         "oblique"), config: str | Path | None = None, max_photos: int = 300) -> DemoResult:
     """Plan, fly (simulated), reconstruct and evaluate skyplan and each baseline pattern.
 
     Plans with more than ``max_photos`` viewpoints are planned, routed and exported but not
-    photographed and reconstructed (to keep the demo to minutes); the table says so.
+    photographed and reconstructed (to keep the demo to minutes); the table says so. A plan
+    that fails does not stop the others: its row of the table says where it failed
+    (``failed``), and the CLI exits non-zero.
     """
     root = Path(root)
     if root.exists() and any(root.iterdir()) and not (root / "skyplan").exists():
@@ -62,26 +89,25 @@ def run(root: str | Path, scene: str = "pavilion", patterns: tuple[str, ...] = (
         ws = Workspace(root / name)
         t0 = time.time()
         info(f"[bold]== {name}[/bold] ({ws.root})")
-        init.run(ws.root, config, force=True, scene=scene)
-        say = lambda s: info(f"  ▶ {s}")  # noqa: E731
-        if name == "skyplan":
-            run_chain(ws, stop="export-missions", on_step=say)
-        else:
-            _share_exploration(main_ws, ws)
-            baseline.run(ws, ws.load_config(), name)
-            run_chain(ws, start="coverage", stop="export-missions", on_step=say)
-        n_views = len(read_viewpoints(ws.viewpoints).viewpoints)
-        if n_views <= max_photos:
-            run_chain(ws, start="capture", on_step=say)
-        else:
-            result.not_flown.append(name)
-            info(f"  {name}: {n_views} photos > --max-photos {max_photos}: planned and "
-                 "exported, not photographed or reconstructed")
+        step = ["init"]
+
+        def say(s: str, step=step) -> None:
+            step[0] = s
+            info(f"  ▶ {s}")
+
+        try:
+            _run_plan(ws, name, main_ws, config, scene, max_photos, result, say)
+        except SkyplanError as err:   # this plan failed: record it, run the others
+            result.failed[name] = f"{step[0]}: {err.line()}"
+            result.errors.append(err)
+            info(f"  [red]{name} failed at {step[0]}[/red]: {err.line()}")
         result.seconds[name] = round(time.time() - t0, 1)
         result.workspaces.append(ws.root)
     from skyplan.steps.compare import compare
 
     cmp = compare(result.workspaces)
+    cmp.status = {Workspace(p).root.name: result.failed.get(Workspace(p).root.name, "ok")
+                  for p in result.workspaces}
     result.table = cmp.render("markdown")
     write_text(root / "comparison.md", result.table)
     write_text(root / "comparison.json", cmp.render("json"))
