@@ -102,6 +102,11 @@ def test_coverage_cli_writes_report_and_heatmaps(tmp_path):
         assert (ws.coverage_dir / f"heatmap_{name}.png").stat().st_size > 1000
     assert set(rep["surfaces"]["gt"]["per_region"]) == {"ground", "building"}
     assert rep["surfaces"]["gt"]["frac_ge3"] > 0.8
+    # a single box seen all round: one view-graph component holding every view
+    g = rep["surfaces"]["gt"]["view_graph"]
+    assert g["views"] == rep["viewpoints"] and sum(g["component_sizes"]) == g["views"]
+    assert g["components"] == 1 and g["links"] >= g["views"] - 1
+    assert "view graph: 1 component(s)" in p.stdout + p.stderr
 
 
 # --- bad input -----------------------------------------------------------------------------

@@ -60,7 +60,8 @@ def test_viewpoints_inside_a_sealed_pocket_are_removed(hall):
     assert not _inside(vs.positions).any()
     # every kept pose is reachable from both airports (independent check: Dijkstra paths)
     vm = read_voxel_map(ws.occupancy)
-    fs, tops = vp.airport_space(vm, cfg)
+    fs, tops, bad = vp.airport_space(vm, cfg)
+    assert len(tops) == 2 and not bad
     for top in tops:
         paths = fs.shortest_paths(top, vs.positions)
         assert all(p is not None for p in paths)

@@ -38,7 +38,7 @@ def test_links_follow_overlap_axis_angle_and_baseline():
             (0.0, d, 60.0),             # 4: at 0, turned 60 deg: axes too far apart for 0
             (0.5 * fw, d, 8.0)]         # 5: at 1, turned 8 deg: no baseline to 1
     vs = _set(cfg, cams)
-    g = view_graph(vs, pts, nrm, cfg)
+    g = view_graph(vs, pts, nrm, cfg, STEP * STEP)
     links = {(int(a), int(b)): e for e, (a, b) in enumerate(zip(g.i, g.j, strict=True))}
     assert (0, 1) in links and (1, 2) in links
     assert (0, 2) not in links and (0, 4) not in links and (1, 5) not in links
@@ -74,3 +74,22 @@ def test_covisibility_counts_against_brute_force():
         assert per[a] == len(sets[a])
         for b in range(a + 1, 6):
             assert got.get((a, b), 0) == len(sets[a] & sets[b])
+
+
+def test_bridge_adds_the_cheapest_chain_between_components():
+    from skyplan.geometry.viewgraph import ViewGraph, bridge
+
+    # views 0-1-2 and 5-6 selected; 2-3-4-5 is a chain of candidates, 0-7-8-9-6 a longer one
+    e = [(0, 1), (1, 2), (5, 6), (2, 3), (3, 4), (4, 5), (0, 7), (7, 8), (8, 9), (9, 6),
+         (10, 11)]
+    i, j = np.array(e).T
+    ones = np.ones(len(e))
+    g = ViewGraph(12, i, j, ones.astype(int), 0 * ones, ones, ones)
+    sel, left = bridge(g, np.array([0, 1, 2, 5, 6]), budget=10)
+    assert sel.tolist() == [0, 1, 2, 3, 4, 5, 6] and left == 1
+    # not enough budget for the two views of the chain: nothing added, two components left
+    sel, left = bridge(g, np.array([0, 1, 2, 5, 6]), budget=1)
+    assert sel.tolist() == [0, 1, 2, 5, 6] and left == 2
+    # an island no chain reaches stays apart
+    sel, left = bridge(g, np.array([0, 1, 2, 10]), budget=10)
+    assert sel.tolist() == [0, 1, 2, 10] and left == 2

@@ -48,4 +48,10 @@ def register(app: typer.Typer) -> None:
         for name, s in res.report["surfaces"].items():
             info(f"{name}: {s['area_m2']:.1f} m², ≥1 view {s['frac_ge1']:.1%}, "
                  f"≥{s['k']} views {s['frac_ge3']:.1%}, h ≥ 3 {s['frac_h_ge3']:.1%}")
+            g = s.get("view_graph")
+            if g:
+                weak = g["weakest_links"][0] if g["weakest_links"] else None
+                info(f"  view graph: {g['components']} component(s) {g['component_sizes'][:6]}, "
+                     f"{g['links']} links" + (f", weakest {weak['a']}–{weak['b']} "
+                                               f"({weak['shared']} shared)" if weak else ""))
         info(f"wrote {ws.coverage_dir}/report.json")

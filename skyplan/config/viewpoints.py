@@ -113,8 +113,8 @@ class ViewpointsConfig(Section):
         0.0, ge=0, description="d_max of h(s) as a multiple of the stand-off; 0 = GSD limit range"
     )
     # view graph (skyplan.geometry.viewgraph): when SfM can match two photos
-    graph_min_shared: int = Field(
-        8, ge=1, description="a view-graph link needs at least this many co-visible samples"
+    graph_min_shared_m2: float = Field(
+        2.0, ge=0, description="a view-graph link needs at least this much co-visible surface"
     )
     graph_min_overlap: float = Field(
         0.2, ge=0, le=1, description="... and this fraction of the samples the smaller view sees"

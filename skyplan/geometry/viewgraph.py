@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 from scipy.sparse import coo_matrix, csr_matrix
-from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
+from scipy.sparse.csgraph import connected_components, dijkstra, minimum_spanning_tree
 
 from skyplan.geometry.angles import direction_from_angles
 
@@ -33,7 +33,7 @@ from skyplan.geometry.angles import direction_from_angles
 class LinkRule:
     """Thresholds of the link rule (see the module docstring)."""
 
-    min_shared: int = 8
+    min_shared_m2: float = 2.0
     min_overlap: float = 0.2
     max_axis_deg: float = 45.0
     max_baseline_ratio: float = 1.0
@@ -42,7 +42,7 @@ class LinkRule:
     @classmethod
     def from_config(cls, cfg) -> LinkRule:
         vc = cfg.viewpoints
-        return cls(vc.graph_min_shared, vc.graph_min_overlap, vc.graph_max_axis_deg,
+        return cls(vc.graph_min_shared_m2, vc.graph_min_overlap, vc.graph_max_axis_deg,
                    vc.graph_max_baseline_ratio, vc.graph_min_baseline_ratio)
 
 
@@ -131,13 +131,16 @@ def covisibility(view: np.ndarray, sample: np.ndarray, n_views: int, n_samples: 
 
 
 def build(cam_pos: np.ndarray, axes: np.ndarray, view: np.ndarray, sample: np.ndarray,
-          range_m: np.ndarray, n_samples: int, rule: LinkRule) -> ViewGraph:
-    """View graph from observations (``view[k]`` sees ``sample[k]`` at ``range_m[k]``)."""
+          range_m: np.ndarray, n_samples: int, rule: LinkRule, sample_area_m2: float
+          ) -> ViewGraph:
+    """View graph from observations (``view[k]`` sees ``sample[k]`` at ``range_m[k]``), each
+    sample standing for ``sample_area_m2`` of surface."""
     cam_pos = np.asarray(cam_pos, float).reshape(-1, 3)
     n = len(cam_pos)
     i, j, shared, per = covisibility(view, sample, n, n_samples)
     small = np.minimum(per[i], per[j])
-    keep = (shared >= rule.min_shared) & (shared >= rule.min_overlap * small)
+    keep = ((shared * sample_area_m2 >= rule.min_shared_m2 - 1e-12)
+            & (shared >= rule.min_overlap * small))
     i, j, shared = i[keep], j[keep], shared[keep]
     cosang = np.clip(np.einsum("nc,nc->n", axes[i], axes[j]), -1.0, 1.0)
     axis_deg = np.degrees(np.arccos(cosang))
@@ -152,10 +155,11 @@ def build(cam_pos: np.ndarray, axes: np.ndarray, view: np.ndarray, sample: np.nd
     return ViewGraph(n, i, j, shared, axis_deg, base, w)
 
 
-def view_graph(viewpoints, points: np.ndarray, normals: np.ndarray, cfg, scene=None,
-               occlusion_tol: float | None = None) -> ViewGraph:
+def view_graph(viewpoints, points: np.ndarray, normals: np.ndarray, cfg, sample_area_m2: float,
+               scene=None, occlusion_tol: float | None = None) -> ViewGraph:
     """The view graph of a :class:`~skyplan.formats.viewpoints.ViewpointSet` over surface
-    samples ``points`` / ``normals`` (unit, outward), occluded by ``scene`` (a ray-casting
+    samples ``points`` / ``normals`` (unit, outward; each ``sample_area_m2`` of surface, e.g.
+    from :func:`~skyplan.geometry.sampling.sample_mesh_area`), occluded by ``scene`` (a ray-casting
     scene of the surface mesh, or None). Range limit: the GSD limit; incidence limit:
     ``planning.incidence_max_deg``. ``.edges(viewpoints.ids)`` lists ``(id_a, id_b, weight)``.
     """
@@ -175,4 +179,61 @@ def view_graph(viewpoints, points: np.ndarray, normals: np.ndarray, cfg, scene=N
     obs = observations(pos, yaw, pitch, cam, points, normals, r_lim, pl.incidence_max_deg,
                        scene, tol)
     return build(pos, direction_from_angles(yaw, pitch), obs.view, obs.sample, obs.range_m,
-                 len(points), LinkRule.from_config(cfg))
+                 len(points), LinkRule.from_config(cfg), sample_area_m2)
+
+
+def bridge(graph: ViewGraph, selected: np.ndarray, budget: int
+           ) -> tuple[np.ndarray, int]:
+    """Join the selected views into one component with few extra views of the same graph.
+
+    ``graph`` links all candidate views; ``selected`` is the chosen subset. Repeatedly, the
+    cheapest chain of unselected candidates from the largest selected component to another
+    is added (a node-weighted shortest path: entering an unselected view costs 1, a selected
+    one almost nothing; ties go to heavier links), until one component remains, no chain
+    exists, or ``budget`` views were added. Returns the new selection (sorted) and the
+    number of components left.
+    """
+    n = graph.n_views
+    chosen = np.zeros(n, bool)
+    chosen[np.asarray(selected, np.int64)] = True
+    added = 0
+    while True:
+        sub = induced(graph, chosen)
+        lab, sizes = sub.components()
+        sel_idx = np.flatnonzero(chosen)
+        if len(sizes) <= 1 or added >= budget:
+            return sel_idx, int(len(sizes))
+        main = sel_idx[lab == 0]
+        in_main = np.zeros(n, bool)
+        in_main[main] = True
+        # entering view v costs 1 if unselected, else ~0; heavier links are slightly cheaper
+        rel = graph.weight / max(float(graph.weight.max()), 1e-12)
+        eps = np.r_[1e-3 * (2.0 - rel), 1e-3 * (2.0 - rel)]
+        a, b = np.r_[graph.i, graph.j], np.r_[graph.j, graph.i]
+        G = coo_matrix((np.where(chosen[b], 0.0, 1.0) + eps, (a, b)), shape=(n, n)).tocsr()
+        dist, pred, _ = dijkstra(G, directed=True, indices=main, return_predecessors=True,
+                                 min_only=True)
+        others = sel_idx[lab > 0]
+        reach = others[np.isfinite(dist[others])]
+        if len(reach) == 0:
+            return sel_idx, int(len(sizes))
+        t = int(reach[np.lexsort((reach, dist[reach]))[0]])
+        path = []
+        while t >= 0 and not in_main[t]:
+            path.append(t)
+            t = int(pred[t])
+        new = [v for v in path if not chosen[v]]
+        if added + len(new) > budget:
+            return sel_idx, int(len(sizes))
+        chosen[new] = True
+        added += len(new)
+
+
+def induced(graph: ViewGraph, keep: np.ndarray) -> ViewGraph:
+    """The subgraph on the views where ``keep`` (re-indexed 0..)."""
+    idx = np.flatnonzero(keep)
+    remap = np.full(graph.n_views, -1, np.int64)
+    remap[idx] = np.arange(len(idx))
+    e = keep[graph.i] & keep[graph.j]
+    return ViewGraph(len(idx), remap[graph.i[e]], remap[graph.j[e]], graph.shared[e],
+                     graph.axis_deg[e], graph.baseline_m[e], graph.weight[e])

@@ -150,7 +150,7 @@ viewpoints:
   occlusion_tol_m: 0.0
   coverage_samples: 20000
   reconstructability_dmax_factor: 0.0
-  graph_min_shared: 8
+  graph_min_shared_m2: 2.0
   graph_min_overlap: 0.2
   graph_max_axis_deg: 45.0
   graph_max_baseline_ratio: 1.0

@@ -26,7 +26,10 @@ from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.meshes import read_mesh
 from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints
+from skyplan.geometry.angles import direction_from_angles
 from skyplan.geometry.sampling import sample_mesh_area
+from skyplan.geometry.viewgraph import LinkRule
+from skyplan.geometry.viewgraph import build as build_view_graph
 from skyplan.geometry.visibility import observations, raycasting_scene
 from skyplan.scenes import read_gt_labels
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
@@ -112,6 +115,7 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
     h = np.zeros(len(pts))
     best_gsd = np.full(len(pts), np.inf)
     inc_counts = np.zeros(len(INC_EDGES) - 1, np.int64)
+    graph = None
     if vps and len(pts):
         pos = viewpoints.positions
         yaw = np.array([v.yaw_deg for v in vps])
@@ -131,6 +135,10 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
         sm = obs.range_m < d_max
         h = reconstructability(obs.sample[sm], obs.ray[sm], obs.range_m[sm], obs.cos_inc[sm],
                                d_max, len(pts))
+        # the view graph over the valid observations (the same visibility rule as the planner)
+        graph = build_view_graph(pos, direction_from_angles(yaw, pitch), obs.view[valid],
+                                 obs.sample[valid], obs.range_m[valid], len(pts),
+                                 LinkRule.from_config(cfg), w_area).summary(viewpoints.ids)
     g_edges = [0.0] + [pl.gsd_m * f for f in (0.5, 0.75, 1.0, 1.25)] + [gsd_lim, 2 * gsd_lim]
     g_edges = sorted(set(g_edges)) + [math.inf]
     seen = np.isfinite(best_gsd)
@@ -147,6 +155,7 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
                      "what": "finest GSD per sample over views in frame, unoccluded, θ<85°"},
         "incidence_hist": {"bin_edges_deg": INC_EDGES, "counts": inc_counts.tolist(),
                            "what": "incidence of valid observations"},
+        "view_graph": graph,
     }
     if labels is not None and label_names:
         lab = np.asarray(labels)[tri]

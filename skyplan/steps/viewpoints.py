@@ -38,6 +38,9 @@ from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_subsample
 from skyplan.geometry.selection import reconstruct_greedy
 from skyplan.geometry.tangent import CASES, tangent_directions
+from skyplan.geometry.viewgraph import LinkRule, induced
+from skyplan.geometry.viewgraph import bridge as bridge_views
+from skyplan.geometry.viewgraph import build as build_view_graph
 from skyplan.geometry.visibility import (
     camera_rotations,
     line_of_sight,
@@ -377,14 +380,20 @@ def densify_targets(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, cam
 
 # --- reachability --------------------------------------------------------------------------
 def airport_space(vm: VoxelMap, cfg: SkyplanConfig):
-    """Route's safe-space roadmap and the take-off column tops of the fleet's airports (an
-    airport inside an obstacle or unknown space raises, as in `route`)."""
+    """Route's safe-space roadmap, the take-off column tops of the fleet's usable airports,
+    and the refusal lines of the others (`route` refuses those airports itself)."""
     from skyplan.geometry.flight import resolve_fleet
     from skyplan.steps.route import check_airport, make_freespace
 
     fs = make_freespace(vm, cfg)
-    tops = [s.airport + [0.0, 0.0, check_airport(s, vm, cfg, fs)] for s in resolve_fleet(cfg)]
-    return fs, np.unique(np.array(tops, float), axis=0)
+    tops, bad = [], []
+    for s in resolve_fleet(cfg):
+        try:
+            tops.append(s.airport + [0.0, 0.0, check_airport(s, vm, cfg, fs)])
+        except InputError as err:
+            bad.append(err.what)
+    tops = np.unique(np.array(tops, float).reshape(-1, 3), axis=0)
+    return fs, tops, sorted(set(bad))
 
 
 # --- the step ------------------------------------------------------------------------------
@@ -462,8 +471,11 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
 
     # reachability: only candidates connected to every airport through safe space
     t0 = time.perf_counter()
-    fs, sources = airport_space(vm, cfg)
-    reach = fs.reachable(sources, pool_c)
+    fs, sources, bad_airports = airport_space(vm, cfg)
+    if bad_airports:
+        fstats["unusable_airports"] = bad_airports
+    # no usable airport: nothing to connect to (route refuses such a fleet anyway)
+    reach = fs.reachable(sources, pool_c) if len(sources) else np.ones(len(pool_c), bool)
     n_base_pool = len(base)
     fstats["unreachable_candidates"] = int((~reach).sum())
     lost = np.unique(pool_s[:n_base_pool][~reach[:n_base_pool]])
@@ -503,17 +515,37 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         sel = np.arange(len(pool_c))
     timings["selection"] = time.perf_counter() - t0
 
+    # view graph: bridge views from the pool until the selection is one component
+    t0 = time.perf_counter()
+    if len(mesh[1]):                               # fused mesh area, else samples x s²
+        v, t = mesh
+        cover_area = 0.5 * float(np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]],
+                                                         v[t[:, 2]] - v[t[:, 0]]), axis=1).sum())
+    else:
+        cover_area = float(len(P)) * geo["spacing_m"] ** 2
+    gstats = {}
+    if vc.selection != "none" and len(sel):
+        rng_m = np.linalg.norm(Q[obs.sample] - pool_c[obs.view], axis=1)
+        pool_graph = build_view_graph(pool_c, pool_d, obs.view, obs.sample, rng_m, len(Q),
+                                      LinkRule.from_config(cfg), cover_area / len(Q))
+        n0 = len(sel)
+        comps0 = len(induced(pool_graph, np.isin(np.arange(len(pool_c)), sel))
+                     .components()[1])
+        sel = np.sort(sel)                 # viewpoint ids follow the pool order
+        if vc.bridge_views > 0:
+            sel, _ = bridge_views(pool_graph, sel, vc.bridge_views)
+        chosen_g = induced(pool_graph, np.isin(np.arange(len(pool_c)), sel))
+        gstats = {"view_graph_components_before_bridging": comps0,
+                  "bridge_views_added": int(len(sel) - n0),
+                  "view_graph": chosen_g.summary()}
+    timings["view_graph"] = time.perf_counter() - t0
+
     # report
     chosen = np.zeros(len(pool_c), bool)
     chosen[sel] = True
     m = chosen[obs.view]
     got = np.bincount(obs.sample[m], minlength=len(Q))
-    if len(mesh[1]):                               # fused mesh area, else samples x s²
-        v, t = mesh
-        area = 0.5 * float(np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]],
-                                                   v[t[:, 2]] - v[t[:, 0]]), axis=1).sum())
-    else:
-        area = float(len(P)) * geo["spacing_m"] ** 2
+    area = cover_area
     fp = geo["footprint_w_m"] * geo["footprint_h_m"]
     k = pl.min_views
     vps = []
@@ -527,6 +559,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         **{k_: round(v, 6) for k_, v in geo.items()},
         "dense_points": int(len(dense)), "samples": int(n_base),
         **dstats, **fstats,
+        **gstats,
         "pool": int(len(pool_c)), "selected": int(len(sel)), "parallax_added": int(n_par),
         "cover_points": int(len(Q)),
         "selection": vc.selection,
