@@ -53,6 +53,7 @@ def _run_plan(ws: Workspace, name: str, main_ws: Workspace, config: Path, scene:
     if name == "skyplan":
         run_chain(ws, stop="export-missions", on_step=say)
     else:
+        say("share exploration")
         if "skyplan" in result.failed and not main_ws.voxels_dir.exists():
             raise InputError("no exploration to share: skyplan's scan/fuse failed",
                              str(main_ws.root), "see skyplan's error above")
