@@ -42,9 +42,10 @@ class PairPlan:
 
 def observe(poses: list[PoseRecord], vertices: np.ndarray, triangles: np.ndarray,
             n_samples: int, max_range_m: float, max_incidence_deg: float, seed: int
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """(photo, sample, range) of every observation of the mesh samples, and the sample count."""
-    pts, _, nrm, _ = sample_mesh_area(vertices, triangles, n_samples, seed=seed)
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float]:
+    """(photo, sample, range) of every observation of the mesh samples, the sample count and
+    the surface area each sample stands for."""
+    pts, _, nrm, area = sample_mesh_area(vertices, triangles, n_samples, seed=seed)
     scene = raycasting_scene(vertices, triangles)
     groups: dict[tuple, list[int]] = {}
     for i, p in enumerate(poses):
@@ -61,7 +62,7 @@ def observe(poses: list[PoseRecord], vertices: np.ndarray, triangles: np.ndarray
         sample.append(obs.sample)
         rng.append(obs.range_m)
     cat = [np.concatenate(x) if x else np.zeros(0) for x in (view, sample, rng)]
-    return cat[0].astype(np.int64), cat[1].astype(np.int64), cat[2], len(pts)
+    return cat[0].astype(np.int64), cat[1].astype(np.int64), cat[2], len(pts), float(area)
 
 
 def plan_pairs(poses: list[PoseRecord], vertices: np.ndarray, triangles: np.ndarray,
@@ -71,11 +72,11 @@ def plan_pairs(poses: list[PoseRecord], vertices: np.ndarray, triangles: np.ndar
     """The pairing rule of the module docstring."""
     names = [p.image for p in poses]
     V = len(poses)
-    view, sample, rng, S = observe(poses, vertices, triangles, n_samples, max_range_m,
+    view, sample, rng, S, area = observe(poses, vertices, triangles, n_samples, max_range_m,
                                    max_incidence_deg, seed)
     centres = np.stack([p.world_T_cam[:3, 3] for p in poses])
     axes = np.stack([p.world_T_cam[:3, 2] for p in poses])
-    graph = viewgraph.build(centres, axes, view, sample, rng, S, rule)
+    graph = viewgraph.build(centres, axes, view, sample, rng, S, rule, area)
     chosen = _top_k(graph.i, graph.j, graph.weight, V, neighbors)
     g_all = csr_matrix((np.ones(len(chosen)), (chosen[:, 0], chosen[:, 1])), shape=(V, V))
     n_groups, label = connected_components(g_all, directed=False)
