@@ -14,9 +14,11 @@ class RoutingConfig(Section):
 
     # allocation ---------------------------------------------------------------------
     endurance_scale: float = Field(2.4, ge=0, description="'scale' of the paper's eq. 10")
-    allocation: Literal["ot", "compact"] = Field(
-        "compact", description="'ot': eq. 10 transport only; 'compact': then capacity-"
-        "constrained clustering iterated with transport, so territories are contiguous")
+    allocation: Literal["eq10", "ot", "compact"] = Field(
+        "compact", description="'eq10': eq. 10 as the paper writes it (each viewpoint to its "
+        "cheapest drone, no capacities); 'ot': eq. 10 transport with endurance capacities; "
+        "'compact': then capacity-constrained clustering iterated with transport, so "
+        "territories are contiguous")
     capacity_slack: float = Field(
         0.1, ge=0, le=10, description="eq. 10 capacities: share of work proportional to remaining "
         "endurance times (1 + this); the slack lets the distance/endurance cost decide")

@@ -6,6 +6,9 @@
    ``|airport_u − v| + (E_u − e_u)·scale``; capacities proportional to the remaining endurance
    e_u with ``capacity_slack`` head-room; pairs a full battery cannot serve out and back are no
    arcs. Solved by min-cost flow (:mod:`skyplan.geometry.transport`).
+   ``allocation: eq10`` stops before this: eq. 10 exactly as the paper writes it, with no
+   capacities, i.e. each viewpoint goes to the drone of least ``|airport_u − v| + (E_u −
+   e_u)·scale`` (no balancing, no steps 3–4; for comparison with the default).
 3. ``allocation: compact``: keep each drone's amount of work, make its share contiguous by
    capacity-constrained clustering iterated with transport.
 4. Makespan re-balancing: estimate every drone's time from a real tour (LKH, Euclidean, with
@@ -157,6 +160,12 @@ def allocate(inp: AllocationInput, cfg: SkyplanConfig, voxel: float = 0.25, ids=
     A = np.stack([s.airport for s in specs])
     D = np.linalg.norm(inp.points[None, :, :] - A[:, None, :], axis=2)
     cost = D + ((E - e) * rc.endurance_scale)[:, None]
+    if method == "eq10":  # as the paper writes it: each viewpoint to its cheapest drone
+        labels = np.where(allowed, cost, np.inf).argmin(axis=0)
+        return Allocation(labels=labels, method="eq10-as-written",
+                          times_s=estimate_times(inp, labels, cfg, voxel),
+                          meta={"objective": float((cost[labels, np.arange(len(labels))]
+                                                    * m).sum() * MASS_UNIT_S)})
     t0 = time.perf_counter()
     cap = capacities(m, e, rc.capacity_slack)
     allowed_arg = None if allowed.all() else allowed
