@@ -17,6 +17,8 @@ HPC or Kubernetes cluster) and be able to import skyplan.
 
 from __future__ import annotations
 
+import os
+import resource
 import shutil
 import time
 import uuid
@@ -67,7 +69,9 @@ def block_task(root: str, first: str, last: str, force: bool = False, _after=Non
     ws = Workspace(root)
     _clean_temps(ws.root)
     rep = run_chain(ws, first, last, force=force)
-    return {"root": root, "ran": rep.ran, "skipped": rep.skipped}
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+    return {"root": root, "ran": rep.ran, "skipped": rep.skipped, "pid": os.getpid(),
+            "peak_rss_mib": round(peak, 1)}
 
 
 @dataclass
@@ -78,6 +82,7 @@ class SiteRunReport:
     ran: dict[str, list[str]] = field(default_factory=dict)
     gathered: bool = False
     seconds: float = 0.0
+    peak_rss_mib: dict[int, float] = field(default_factory=dict)  # per worker process
 
 
 def _client(workers: int | None, scheduler: str | None):
@@ -96,23 +101,25 @@ def _client(workers: int | None, scheduler: str | None):
 
 def run_site(ws: Workspace, start: str | None = None, stop: str | None = None,
              workers: int | None = None, scheduler: str | None = None,
-             force: bool = False) -> SiteRunReport:
-    """Run the selected steps on every block of the site ``ws`` through Dask."""
+             force: bool = False, only: list[str] | None = None) -> SiteRunReport:
+    """Run the selected steps on every block of the site ``ws`` (or the blocks ``only``)
+    through Dask."""
     t0 = time.time()
     cfg = ws.load_config()
     if not ws.blocks_index.exists():
         raise InputError("this workspace has no blocks", str(ws.blocks_index),
                          "run `skyplan blocks WS` first")
     sb = read_blocks(ws.blocks_index)
+    todo = sb.blocks if only is None else [sb.get(b) for b in only]
     plan = stages(start, stop)
     client, cluster = _client(workers, scheduler)
-    rep = SiteRunReport(blocks=len(sb.blocks))
+    rep = SiteRunReport(blocks=len(todo))
     try:
         last_of: dict[str, object] = {}
         stage_of: dict[object, tuple[str, str]] = {}
-        n = len(sb.blocks)
+        n = len(todo)
         token = uuid.uuid4().hex[:8]  # task names only; never part of any output
-        for k, b in enumerate(sb.blocks):
+        for k, b in enumerate(todo):
             root = str(ws.block(b.id).root.resolve())
             prev = None
             for j, (stage, first, last) in enumerate(plan):
@@ -134,7 +141,8 @@ def run_site(ws: Workspace, start: str | None = None, stop: str | None = None,
                            "fix the block and rerun `skyplan run WS --blocks` (done blocks "
                            "are skipped)")
     names = step_names()
-    if names.index(select(start, stop)[-1].name) >= names.index("export-missions"):
+    if only is None and names.index(select(start, stop)[-1].name) >= names.index(
+            "export-missions"):
         from skyplan.steps import gather
 
         gather.run(ws, cfg)
@@ -163,7 +171,10 @@ def _watch(client, stage_of: dict, last_of: dict, rep: SiteRunReport) -> None:
                        else f"{type(err).__name__}: {err}")
                 rep.failed.setdefault(bid, f"{stage}: {msg}")
             elif fut.status == "finished":
-                rep.ran.setdefault(bid, []).extend(fut.result()["ran"])
+                out = fut.result()
+                rep.ran.setdefault(bid, []).extend(out["ran"])
+                rep.peak_rss_mib[out["pid"]] = max(rep.peak_rss_mib.get(out["pid"], 0.0),
+                                                   out["peak_rss_mib"])
                 if last_of[bid] is fut:
                     rep.done.append(bid)
         processing = {k for keys in client.processing().values() for k in keys}

@@ -20,13 +20,13 @@ def district_scene(nx: int = 4, ny: int = 2) -> Scene:
 
 
 def tiny_site_scene(n: int = 2) -> Scene:
-    """``n`` 24 m x 20 m city blocks in a row, each with one 6 m x 5 m x 4 m house."""
+    """``n`` 20 m x 16 m city blocks in a row, each with one 5 m x 4 m x 3 m house."""
     tiles = []
     for i in range(n):
-        x0 = -12.0 * n + 24.0 * i
-        box = Box((x0 + 9, -2.5, 0.0), (x0 + 15, 2.5, 4.0), P_BUILDING)
-        tiles.append(Tile((x0, -10.0), (x0 + 24.0, 10.0),
-                          [Building("slab", [box], (x0 + 9, -2.5), (x0 + 15, 2.5))], []))
+        x0 = -10.0 * n + 20.0 * i
+        box = Box((x0 + 7.5, -2.0, 0.0), (x0 + 12.5, 2.0, 3.0), P_BUILDING)
+        tiles.append(Tile((x0, -8.0), (x0 + 20.0, 8.0),
+                          [Building("slab", [box], (x0 + 7.5, -2.0), (x0 + 12.5, 2.0))], []))
     v, t, lab, names = mesh_tiles(tiles)
     assert names == NAMES
     return Scene(name=f"tiny{n}", vertices=v, triangles=t, labels=lab, label_names=names)
@@ -40,7 +40,7 @@ TINY_CONFIG = {
     "viewpoints": {"max_distance_m": 8.0, "coverage_samples": 1000, "repair_azimuths": 4,
                    "repair_cone_deg": [20.0], "repair_distance_factors": [1.0],
                    "pool_cone_views": 1, "pool_normal_views": 1},
-    "drone": {"endurance_s": 450.0},
+    "drone": {"endurance_s": 400.0},
     "blocks": {"overlap_m": 4.0, "min_block_m": 10.0},
     "export": {"formats": ["qgc-plan", "kml"]},
 }

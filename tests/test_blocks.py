@@ -123,3 +123,20 @@ def test_too_big_site_refused_early(tmp_path):
     assert "too big for one workspace" in r.stderr and "skyplan blocks" in r.stderr
     assert not ws.scan_dir.exists()
     assert TILE_M[0] * 2 <= 200
+
+
+def test_every_point_has_exactly_one_owner(tmp_path):
+    ws = make_site(tmp_path / "site", district_scene(2, 1),
+                   {"planning": {"gsd_m": 0.015}, "drone": {"endurance_s": 1500.0}})
+    blocks_step.run(ws)
+    sb = read_blocks(ws.blocks_index)
+    lo, hi = np.array(sb.site["bounds_min"]), np.array(sb.site["bounds_max"])
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(lo - 20, hi + 20, (5000, 2))
+    # points on every footprint edge and corner too
+    edges = np.array([c for b in sb.blocks for c in b.footprint])
+    pts = np.concatenate([pts, edges])
+    owner = sb.owner(pts)
+    hits = np.array([b.owns(np.clip(pts, lo, np.nextafter(hi, -np.inf))) for b in sb.blocks])
+    assert np.all(hits.sum(axis=0) == 1)
+    assert np.array_equal(owner, hits.argmax(axis=0))

@@ -27,6 +27,9 @@ def register(app: typer.Typer) -> None:
         scheduler: str = typer.Option(None, "--scheduler",
                                       help="with --blocks: address of a running Dask "
                                       "scheduler, tcp://HOST:PORT"),
+        only: str = typer.Option(None, "--only",
+                                 help="with --blocks: only these blocks (comma-separated ids); "
+                                 "the site result is not gathered"),
     ) -> None:
         """Run the chain's steps in order, skipping those that are fresh."""
         from skyplan.pipeline import run_chain
@@ -35,14 +38,15 @@ def register(app: typer.Typer) -> None:
         if blocks:
             from skyplan.site_run import run_site
 
-            rep = run_site(Workspace(workspace), start, stop, workers, scheduler, force)
+            ids = [b.strip() for b in only.split(",") if b.strip()] if only else None
+            rep = run_site(Workspace(workspace), start, stop, workers, scheduler, force, ids)
             info(f"{len(rep.done)} of {rep.blocks} blocks done in {rep.seconds:.1f} s"
                  + ("; site result gathered" if rep.gathered else ""))
             return
-        if workers is not None or scheduler is not None:
+        if workers is not None or scheduler is not None or only is not None:
             from skyplan.errors import InputError
 
-            raise InputError("--workers and --scheduler need --blocks", "skyplan run",
+            raise InputError("--workers, --scheduler and --only need --blocks", "skyplan run",
                              "add --blocks (a site cut with `skyplan blocks`)")
 
         rep = run_chain(Workspace(workspace), start, stop, force,
