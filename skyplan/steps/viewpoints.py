@@ -1,6 +1,7 @@
 """`skyplan viewpoints`: best-coverage viewpoints from the fused voxel map (paper §3.2).
 
-Stages (timed separately in ``meta.timings_s``):
+Stages (timed separately; the wall times go to the step's manifest, never into
+``viewpoints.json``, so identical plans are byte-identical files):
 
 1. **sampling** — stand-off d from the target GSD (clamped to [safety, max range]), sample
    spacing from the footprint at d and the overlaps, an even Poisson-disk subset of the
@@ -29,11 +30,13 @@ import numpy as np
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InfeasibleError, InputError
+from skyplan.formats.meshes import native_quiet
 from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, write_viewpoints
 from skyplan.formats.voxels import FREE, VoxelMap, read_voxel_map
 from skyplan.geometry.angles import angles_from_direction, direction_from_angles
 from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_subsample
+from skyplan.geometry.selection import reconstruct_greedy
 from skyplan.geometry.tangent import CASES, tangent_directions
 from skyplan.geometry.visibility import (
     camera_rotations,
@@ -82,7 +85,10 @@ def read_surface(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     """Points and unit normals of ``surface.ply``."""
     import open3d as o3d
 
-    pcd = o3d.io.read_point_cloud(str(ws.surface))
+    if not ws.surface.is_file():
+        raise InputError("missing fused surface", str(ws.surface), "run `skyplan fuse` first")
+    with native_quiet():
+        pcd = o3d.io.read_point_cloud(str(ws.surface))
     pts = np.asarray(pcd.points, dtype=float)
     if len(pts) == 0:
         raise InputError("empty fused surface (no points)", str(ws.surface),
@@ -101,7 +107,8 @@ def read_surface(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
 def read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     import open3d as o3d
 
-    m = o3d.io.read_triangle_mesh(str(path))
+    with native_quiet():
+        m = o3d.io.read_triangle_mesh(str(path))
     return np.asarray(m.vertices, float), np.asarray(m.triangles, np.int64)
 
 
@@ -423,6 +430,18 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
             pool_c.append(c[good])
             pool_d.append(ax[good])
             pool_s.append(base[good])
+    # the base ray at closer ranges: h(s)'s distance term w2 = 1 - d/d_max grows closer in
+    if len(base) and vc.selection == "reconstruct":
+        dist = np.linalg.norm(P[base] - cams[base], axis=1)
+        for f in vc.pool_distance_factors:
+            r = np.maximum(f * dist, cfg.drone.safety_distance_m)
+            c, ax = aim(rays[base], P[base], r, cfg, vm)
+            ray = rays[base] if vc.offaxis_aim else ax
+            good = feasible(c, P[base], ax, vm, scene, cfg, tol, Pn[base], None, ray)
+            good &= r < dist - 1e-6
+            pool_c.append(c[good])
+            pool_d.append(ax[good])
+            pool_s.append(base[good])
     pool_c, pool_d, pool_s = (np.concatenate(x) for x in (pool_c, pool_d, pool_s))
     timings["feasibility"] = time.perf_counter() - t0
 
@@ -437,14 +456,24 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     cidx = np.union1d(cidx, idx2)                # densified targets are cover points too
     Q, Qn = dense[cidx], dense_n[cidx]
     obs = observations(pool_c, heading, pitch, cfg.camera, Q, Qn, geo["range_limit_m"],
-                       pl.incidence_max_deg, scene, tol)
+                       pl.incidence_max_deg, scene, tol,
+                       geometry=vc.selection == "multicover")
     cap = np.bincount(obs.sample, minlength=len(Q))
+    demand = np.minimum(cap, pl.min_views)
+    d_max = h_dmax(cfg, geo)
+    n_par = 0
+    h_pred = None
     if vc.selection == "multicover":
-        demand = np.minimum(cap, pl.min_views)
         sel = greedy_multicover(obs.view, obs.sample, len(pool_c), len(Q), demand)
         sel, n_par = _parallax_fix(obs, sel, len(pool_c), len(Q), vc.min_parallax_deg)
+    elif vc.selection == "reconstruct":
+        voff = np.searchsorted(obs.view, np.arange(len(pool_c) + 1))
+        sel, _, h_pred = reconstruct_greedy(voff, obs.sample, pool_c, Q, Qn, d_max, demand,
+                                            np.ones(len(Q)), vc.coverage_weight, vc.h_target,
+                                            vc.h_min_gain)
+        sel = np.sort(sel)
     else:
-        sel, n_par = np.arange(len(pool_c)), 0
+        sel = np.arange(len(pool_c))
     timings["selection"] = time.perf_counter() - t0
 
     # report
@@ -473,6 +502,12 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         **dstats, **fstats,
         "pool": int(len(pool_c)), "selected": int(len(sel)), "parallax_added": int(n_par),
         "cover_points": int(len(Q)),
+        "selection": vc.selection,
+        **({} if h_pred is None else {
+            "predicted_h_mean": round(float(h_pred.mean()), 4),
+            "predicted_h_ge_3_frac": round(float((h_pred >= 3.0).mean()), 4),
+            "predicted_h_ge_target_frac": round(float((h_pred >= vc.h_target).mean()), 4)}),
+        "views_over_k_cover_bound": round(len(sel) / max(k * area / fp, 1e-9), 3),
         "coverable_points": int((cap > 0).sum()),
         "uncovered_points": int((cap == 0).sum()),
         "below_k_capacity": int(((cap > 0) & (cap < k)).sum()),
@@ -485,8 +520,15 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         "lower_bound_views_k_cover": round(k * area / fp, 1),
         "timings_s": {k_: round(v, 4) for k_, v in timings.items()},
     }
-    vs = ViewpointSet(camera=cfg.camera, viewpoints=vps, source="skyplan", meta=stats)
+    meta = {k_: v for k_, v in stats.items() if k_ != "timings_s"}
+    vs = ViewpointSet(camera=cfg.camera, viewpoints=vps, source="skyplan", meta=meta)
     return ViewpointsResult(viewpoints=vs, stats=stats)
+
+
+def h_dmax(cfg: SkyplanConfig, geo: dict[str, float]) -> float:
+    """d_max of h(s): reconstructability_dmax_factor x stand-off, default the GSD range."""
+    f = cfg.viewpoints.reconstructability_dmax_factor
+    return f * geo["d_gsd_m"] if f > 0 else geo["range_limit_m"]
 
 
 def _parallax_fix(obs, sel: np.ndarray, n_views: int, n_samples: int, min_deg: float
@@ -534,7 +576,8 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ViewpointsResult:
                               "check the safety distance, altitude and gimbal limits")
     write_viewpoints(ws.viewpoints, res.viewpoints, ws.viewpoints_csv)
     ws.write_manifest("viewpoints", cfg, SECTIONS, [ws.surface, ws.voxel_mesh, ws.occupancy],
-                      [ws.viewpoints, ws.viewpoints_csv], started)
+                      [ws.viewpoints, ws.viewpoints_csv], started,
+                      extra={"timings_s": res.stats["timings_s"]})
     s = res.stats
     info(f"{s['selected']} viewpoints (pool {s['pool']}, {s['samples']} samples, "
          f"{s['no_feasible_pose']} without a feasible pose, "
