@@ -18,6 +18,9 @@ scanner:
   max_range_m: 15.0
   disparity_sigma_px: 0.15
   dropout: 0.02
+  depth: model
+  stereo_match_px: null
+  stereo_block_px: 5
 drone:
   model: generic-quad
   endurance_s: 3000.0

@@ -77,7 +77,22 @@ class ScannerConfig(Section):
     disparity_sigma_px: float = Field(
         0.15, ge=0, description="stereo matching noise in pixels; sigma_z = z^2 / (f b) * this"
     )
-    dropout: float = Field(0.02, ge=0, lt=1, description="fraction of pixels with no depth")
+    dropout: float = Field(
+        0.02, ge=0, lt=1, description="depth: model — fraction of pixels with no depth"
+    )
+    depth: Literal["model", "stereo"] = Field(
+        "model", description="how depth is simulated: 'model' = true depth + the stereo noise "
+        "model; 'stereo' = each binocular pair rendered (textured) and matched with OpenCV "
+        "semi-global block matching, left-right checked",
+    )
+    stereo_match_px: int | None = Field(
+        None, ge=32, le=4096, description="depth: stereo — pixels across each 90-degree face "
+        "the pair is rendered and matched at (a multiple of face_resolution_px is used); "
+        "default: twice the stereo focal length, the physical cameras' resolution",
+    )
+    stereo_block_px: int = Field(
+        5, ge=3, le=15, description="depth: stereo — matching block size (odd)"
+    )
 
     @property
     def stereo_focal_px(self) -> float:

@@ -57,8 +57,9 @@ def block_of(cfg: SkyplanConfig, object_bounds: tuple[np.ndarray, np.ndarray]
 class SimulatedRig:
     """The simulated scanning ball: renders, adds stereo noise, writes every frame it takes."""
 
-    def __init__(self, renderer: DepthRenderer, cfg: SkyplanConfig, folder):
+    def __init__(self, renderer: DepthRenderer, cfg: SkyplanConfig, folder, measure=None):
         self.renderer, self.cfg, self.folder = renderer, cfg, folder
+        self.measure = measure or (lambda T, z, rng: stereo.simulate(z, cfg.scanner, rng))
         self.res = cfg.scanner.face_resolution_px
         self.K = cube_face_K(self.res)
         self.frames: list[DepthFrame] = []
@@ -69,8 +70,7 @@ class SimulatedRig:
         i = len(self.positions)
         T = cube_face_poses(position, heading)
         z, _ = self.renderer.render(self.K, T, self.res, self.res)
-        depth, no_ret = stereo.simulate(z, self.cfg.scanner,
-                                        np.random.default_rng([self.cfg.seed, i]))
+        depth, no_ret = self.measure(T, z, np.random.default_rng([self.cfg.seed, i]))
         self.valid += int((depth > 0).sum())
         for k in range(len(T)):
             idx = len(self.frames)
@@ -155,11 +155,12 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ExploreResult:
     cfg = cfg or ws.load_config()
     scene = load_scene(ws)
     renderer = DepthRenderer(scene.vertices, scene.triangles)
+    measure = stereo.depth_sensor(scene, cfg.scanner)
     bounds = scene.object_bounds()
     del scene  # the planner gets the sensor, not the scene
     with atomic_dir(ws.scan_dir) as tmp:
         (tmp / "depth").mkdir()
-        rig = SimulatedRig(renderer, cfg, tmp)
+        rig = SimulatedRig(renderer, cfg, tmp, measure)
         res = run_with(rig, cfg, bounds)
         if rig.valid == 0:
             raise InputError("the exploration saw no surface at all (zero valid pixels)",

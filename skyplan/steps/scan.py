@@ -2,7 +2,8 @@
 
 Flies the exploration path of :mod:`skyplan.geometry.explore` around the ground-truth scene
 and, at each pose, renders the rig's spherical depth as six 90-degree pinhole cube faces by
-CPU ray casting (z-depth), applies the stereo noise model, range limits and dropouts
+CPU ray casting (z-depth), applies the stereo noise model, range limits and dropouts — or,
+with ``scanner.depth: stereo``, renders and matches each binocular pair
 (:mod:`skyplan.geometry.stereo`), and writes the frames to ``WS/scan/`` in one atomic swap.
 """
 
@@ -71,6 +72,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ScanResult:
     cfg = cfg or ws.load_config()
     scene = load_scene(ws)
     renderer = DepthRenderer(scene.vertices, scene.triangles)
+    measure = stereo.depth_sensor(scene, cfg.scanner)
     lo, hi = scene.object_bounds()
     path = exploration_path(renderer, lo, hi, cfg)
     res = cfg.scanner.face_resolution_px
@@ -84,7 +86,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ScanResult:
             T = cube_face_poses(path.positions[i], path.headings[i])
             z, _ = renderer.render(K, T, res, res)
             rng = np.random.default_rng([cfg.seed, int(i)])
-            depth, no_ret = stereo.simulate(z, cfg.scanner, rng)
+            depth, no_ret = measure(T, z, rng)
             n_valid += int((depth > 0).sum())
             n_free += int(no_ret.sum())
             for k in range(len(CUBE_FACES)):
