@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Install the Debian libraries open3d needs, only when they are missing.
+# Install the Debian libraries open3d needs and PROJ's grids (proj-data: the EGM96 geoid for
+# AMSL heights), only when they are missing.
 set -euo pipefail
 need=()
-for pkg in libusb-1.0-0 libgl1 libegl1 libgomp1; do
+for pkg in libusb-1.0-0 libgl1 libegl1 libgomp1 proj-data; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need+=("$pkg")
 done
 if [ ${#need[@]} -eq 0 ]; then exit 0; fi

@@ -248,6 +248,21 @@ def check_plan(path) -> list[str]:
     home = m.get("plannedHomePosition", [])
     if len(home) != 3 or not all(isinstance(v, int | float) for v in home):
         errs.append("plannedHomePosition must be [lat, lon, alt]")
+    fence = data["geoFence"]
+    if fence.get("version") != 2 or not isinstance(fence.get("polygons"), list) or \
+            not isinstance(fence.get("circles"), list):
+        errs.append("geoFence needs version 2, polygons and circles lists")
+    for k, poly in enumerate(fence.get("polygons") or []):
+        pts = poly.get("polygon") if isinstance(poly, dict) else None
+        if not isinstance(poly.get("inclusion"), bool) or not isinstance(pts, list) or \
+                len(pts) < 3 or not all(isinstance(p, list) and len(p) == 2 and
+                                        -90 <= p[0] <= 90 and -180 <= p[1] <= 180 for p in pts):
+            errs.append(f"geoFence polygon {k}: needs inclusion (bool) and >= 3 [lat, lon]")
+    rally = data["rallyPoints"]
+    if rally.get("version") != 2 or not all(
+            isinstance(p, list) and len(p) == 3 and all(isinstance(x, int | float) for x in p)
+            for p in rally.get("points", [])):
+        errs.append("rallyPoints needs version 2 and points of [lat, lon, alt]")
     for n, it in enumerate(m.get("items", [])):
         where = f"item {n}"
         if it.get("type") != "SimpleItem":

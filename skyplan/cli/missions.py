@@ -38,24 +38,29 @@ def register(app: typer.Typer) -> None:
 
     @app.command()
     def inspect(
-        file: Path = typer.Argument(..., help="mission file (.kmz .plan .waypoints .csv .kml "
-                                              ".geojson)"),
+        files: list[Path] = typer.Argument(..., help="mission file(s) (.kmz .plan .waypoints "
+                                                     ".csv .kml .geojson)"),
         as_json: bool = typer.Option(False, "--json", help="print JSON instead of a table"),
         speed: float = typer.Option(5.0, "--speed", min=0.1,
                                     help="speed (m/s) where the file gives none"),
         capture_s: float = typer.Option(2.0, "--capture-s", min=0.0,
                                         help="time per photo for the duration estimate"),
     ) -> None:
-        """Summarise a mission file: drone, waypoints, photos, length, altitudes, duration."""
-        from rich.table import Table
-
+        """Summarise mission files: drone, waypoints, photos, length, altitudes, duration."""
         from skyplan.missions import read_mission
         from skyplan.missions.summary import summarize
 
-        rows = [summarize(m, speed, capture_s) for m in read_mission(file)]
+        per_file = [(f, [summarize(m, speed, capture_s) for m in read_mission(f)]) for f in files]
         if as_json:
-            typer.echo(json.dumps({"file": str(file), "missions": rows}, indent=1))
+            out = [{"file": str(f), "missions": rows} for f, rows in per_file]
+            typer.echo(json.dumps(out[0] if len(out) == 1 else out, indent=1))
             return
+        for file, rows in per_file:
+            _table(file, rows)
+
+    def _table(file: Path, rows: list[dict]) -> None:
+        from rich.table import Table
+
         table = Table(title=str(file))
         for title in ("drone", "sortie", "wps", "photos", "length m", "alt m", "ref", "end",
                       "time"):

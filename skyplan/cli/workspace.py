@@ -15,15 +15,29 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def init(
         workspace: Path = typer.Argument(..., help="workspace folder to create"),
-        config: Path = typer.Option(None, "--config", "-c", help="YAML config (default: built-in)"),
+        config: Path = typer.Option(None, "--config", "-c",
+                                    help="YAML config file or preset name (demo, default)"),
         force: bool = typer.Option(False, "--force", help="overwrite an existing configuration"),
         scene: str = typer.Option(None, "--scene", "-s",
-                                  help="ground truth: pavilion, complex, sculpture or a mesh file"),
+                                  help="ground truth: pavilion, complex, sculpture, a mesh file "
+                                       "or a CityJSON model"),
+        crs: str = typer.Option(None, "--crs", help="the mesh's projected CRS (EPSG:XXXX): "
+                                                    "missions at its true position"),
+        origin: str = typer.Option(None, "--origin", help="LAT,LON,ALT of a local mesh's origin"),
+        heights: str = typer.Option("amsl", "--heights",
+                                    help="what the mesh's z (or ALT) is: amsl or ellipsoid"),
     ) -> None:
         """Create a workspace with its resolved configuration (and a ground-truth scene)."""
         from skyplan.steps import init as step
 
-        res = step.run(workspace, config, force=force, scene=scene)
+        res = step.run(workspace, config, force=force, scene=scene, crs=crs, origin=origin,
+                       heights=heights)
         if res.scene:
             info(f"scene '{res.scene}' installed ({res.n_triangles} triangles)")
+        g = res.config.geo
+        if crs or origin or (res.georef or {}).get("kind") == "projected":
+            n = res.config.export.geoid_undulation_m
+            info(f"site origin {g.lat_deg:.7f}, {g.lon_deg:.7f}, {g.height_m:.3f} m "
+                 f"({g.height_ref}); geoid undulation "
+                 + (f"{n:.3f} m (EGM96)" if n is not None else "unknown (no offline EGM96 grid)"))
         info(f"workspace ready: {res.workspace}")

@@ -179,10 +179,13 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>") -> SkyplanC
 
 
 def load_config(path: str | Path | None = None) -> SkyplanConfig:
-    """Load a YAML config (defaults when ``path`` is None)."""
+    """Load a YAML config (defaults when ``path`` is None); a bare name that is no file is a
+    packaged preset (``demo``, ``default``)."""
     if path is None:
         return SkyplanConfig()
     path = Path(path)
+    if not path.exists() and path.name == str(path) and preset_path(str(path)).exists():
+        path = preset_path(str(path))
     return config_from_dict(_resolve(path), str(path))
 
 

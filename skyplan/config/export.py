@@ -67,5 +67,8 @@ class ExportConfig(Section):
                                "(Litchi: 0.6 m); closer ones are merged into one waypoint")
     mavlink_min_spacing_m: float = Field(
         0.0, ge=0, description="closest allowed distance between consecutive MAVLink waypoints")
+    geofence_margin_m: float = Field(
+        10.0, ge=0, le=1000, description="QGC geofence: the site's bounding box (every waypoint "
+                                         "and airport) grown by this margin")
     mavlink_firmware: Literal["px4", "ardupilot"] = Field(
         "px4", description="firmwareType written into the QGroundControl .plan")

@@ -81,6 +81,8 @@ class MissionPlan:
     takeoff_climb_m: float = 3.0
     airport_tolerance_m: float = 1.0
     rth_height_rel: float = 20.0  # return-home height above take-off: the plan's highest point
+    fence: list[tuple[float, float]] = field(default_factory=list)  # site bounds (lat, lon)
+    rally: list[tuple[float, float]] = field(default_factory=list)  # every drone's airport
 
     @property
     def name(self) -> str:

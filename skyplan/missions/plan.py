@@ -205,6 +205,21 @@ def sortie_points(d: DroneRoute, k: int, cfg: SkyplanConfig, frame: GeoFrame
     return pts, airport
 
 
+def site_fence(routes: Routes, frame: GeoFrame, margin: float
+               ) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+    """The site bounds as a geofence polygon (the ENU box around every waypoint and airport,
+    ``margin`` beyond them; lat, lon corners counter-clockwise) and the airports (rally points)."""
+    pts = np.array([w.position for d in routes.drones for s in d.sorties for w in s.waypoints]
+                   + [d.airport for d in routes.drones], float)
+    lo, hi = pts[:, :2].min(axis=0) - margin, pts[:, :2].max(axis=0) + margin
+    corners = np.array([[lo[0], lo[1], 0.0], [hi[0], lo[1], 0.0], [hi[0], hi[1], 0.0],
+                        [lo[0], hi[1], 0.0]])
+    lat, lon, _ = frame.to_geodetic(corners)
+    alat, alon, _ = frame.to_geodetic(np.array([d.airport for d in routes.drones], float))
+    return ([(float(a), float(b)) for a, b in zip(lat, lon, strict=True)],
+            [(float(a), float(b)) for a, b in zip(alat, alon, strict=True)])
+
+
 def build_plans(routes: Routes, cfg: SkyplanConfig, fmt: str, frame: GeoFrame
                 ) -> list[MissionPlan]:
     """Every mission file of one format: one per drone and sortie, checked against the app's
@@ -213,6 +228,7 @@ def build_plans(routes: Routes, cfg: SkyplanConfig, fmt: str, frame: GeoFrame
     plans: list[MissionPlan] = []
     top = max(float(w.position[2]) for d in routes.drones for s in d.sorties
               for w in s.waypoints)
+    fence, rally = site_fence(routes, frame, cfg.export.geofence_margin_m)
     for d in routes.drones:
         for k in range(len(d.sorties)):
             pts, airport = sortie_points(d, k, cfg, frame)
@@ -227,7 +243,7 @@ def build_plans(routes: Routes, cfg: SkyplanConfig, fmt: str, frame: GeoFrame
                 speed_mps=pts[0].speed_mps, capture_s=cfg.drone.capture_s,
                 yaw_rate_dps=cfg.drone.yaw_rate_dps, takeoff_climb_m=cfg.export.takeoff_climb_m,
                 airport_tolerance_m=cfg.export.airport_tolerance_m,
-                rth_height_rel=max(top - float(airport[2]), 2.0))
+                rth_height_rel=max(top - float(airport[2]), 2.0), fence=fence, rally=rally)
             check_limits(plan, lim, fmt)
             plans.append(plan)
     return plans

@@ -2,8 +2,10 @@
 
 Top level: fileType "Plan", version 1, groundStation, mission {version 2, firmwareType (12 PX4,
 3 ArduPilot), vehicleType 2 (quadrotor), cruiseSpeed, hoverSpeed, globalPlanAltitudeMode (1
-relative, 2 absolute), plannedHomePosition [lat, lon, AMSL alt], items}, geoFence and
-rallyPoints (empty, version 2). Each item is a SimpleItem with exactly 7 params (null where
+relative, 2 absolute), plannedHomePosition [lat, lon, AMSL alt], items}, geoFence (one
+inclusion polygon: the site bounds, ``export.geofence_margin_m`` around every waypoint and
+airport; version 2) and rallyPoints (every drone's airport at the return-home height above
+take-off, version 2). Each item is a SimpleItem with exactly 7 params (null where
 unset: JSON has no NaN), a numeric frame and command, boolean autoContinue and doJumpId (its
 1-based sequence number, as QGroundControl writes it).
 """
@@ -46,8 +48,12 @@ def build(plan: MissionPlan, cfg: ExportConfig) -> dict:
                                     round(home_alt(plan), 3)],
             "items": items,
         },
-        "geoFence": {"circles": [], "polygons": [], "version": 2},
-        "rallyPoints": {"points": [], "version": 2},
+        "geoFence": {"circles": [], "polygons": [{
+            "inclusion": True, "version": 1,
+            "polygon": [[round(a, 9), round(b, 9)] for a, b in plan.fence]}]
+            if plan.fence else [], "version": 2},
+        "rallyPoints": {"points": [[round(a, 9), round(b, 9), round(plan.rth_height_rel, 2)]
+                                   for a, b in plan.rally], "version": 2},
     }
 
 
@@ -75,4 +81,7 @@ def read(path: Path) -> list[Mission]:
                          "re-export the mission") from err
     m = items_to_mission(items, "qgc-plan", str(path), home, parse_name(path.stem))
     m.meta["firmwareType"] = mission.get("firmwareType")
+    fence = data.get("geoFence", {}).get("polygons") or []
+    m.meta["fence"] = [[tuple(p) for p in f.get("polygon", [])] for f in fence]
+    m.meta["rally"] = [tuple(p) for p in data.get("rallyPoints", {}).get("points", [])]
     return [m]

@@ -179,6 +179,7 @@ export:
   dji_min_spacing_m: 0.5
   litchi_min_spacing_m: 0.6
   mavlink_min_spacing_m: 0.0
+  geofence_margin_m: 10.0
   mavlink_firmware: px4
 capture:
   scale: 0.125

@@ -2,7 +2,10 @@
 
 A :class:`Scene` is a triangle mesh in local ENU metres (z up, ground at z = 0) with one
 region label per triangle. ``get_scene`` takes a built-in name (``pavilion``, ``complex``,
-``sculpture``) or the path of any mesh file Open3D reads (PLY, OBJ, glTF/GLB, STL, OFF).
+``sculpture``), the path of any mesh file Open3D reads (PLY, OBJ, glTF/GLB, STL, OFF) or a
+CityJSON city model (``.json``; see ``skyplan/scenes/cityjson.py``). A mesh in a projected CRS
+(``crs``) or a local mesh with a WGS84 ``origin`` is georeferenced (``skyplan/scenes/georef.py``);
+the transform is kept as ``georef`` in ``scene.json``.
 """
 
 from __future__ import annotations
@@ -13,10 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from skyplan.errors import InputError
+from skyplan.scenes.georef import local_georef, projected_to_enu
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
 SCENE_FORMAT = "skyplan-scene"
-MESH_SUFFIXES = (".ply", ".obj", ".gltf", ".glb", ".stl", ".off")
+MESH_SUFFIXES = (".ply", ".obj", ".gltf", ".glb", ".stl", ".off", ".json")
 MIN_EXTENT_M = 0.5
 MAX_EXTENT_M = 5000.0
 # Regions that only close the solids (slab underside and rim); never observable.
@@ -32,6 +36,7 @@ class Scene:
     label_names: list[str]
     texture_seed: int = 0
     source: str = field(default="builtin")
+    georef: dict | None = None  # how the source coordinates map to ENU (georef.py)
 
     def to_legacy(self):
         """The scene as an ``open3d.geometry.TriangleMesh`` (with triangle normals)."""
@@ -82,36 +87,36 @@ def builtin_names() -> list[str]:
     return sorted(BUILTIN)
 
 
-def get_scene(name_or_path: str | Path, seed: int = 0) -> Scene:
-    """A built-in scene by name, or a mesh file imported, validated and re-centred."""
+def get_scene(name_or_path: str | Path, seed: int = 0, crs: str | None = None,
+              origin: tuple[float, float, float] | None = None, heights: str = "amsl") -> Scene:
+    """A built-in scene by name, or a mesh file imported, validated and placed in ENU."""
     from skyplan.scenes.builtin import BUILTIN
 
     key = str(name_or_path)
     if key in BUILTIN:
+        if crs is not None:
+            raise InputError("--crs applies to imported meshes, not to a built-in scene", key,
+                             "use --origin LAT,LON,ALT to place a built-in scene")
         v, t, lab, names = BUILTIN[key]()
+        georef = None if origin is None else local_georef(np.zeros(3), origin, heights)
         return Scene(name=key, vertices=np.asarray(v, float), triangles=np.asarray(t, np.int32),
                      labels=np.asarray(lab, np.int32), label_names=list(names),
-                     texture_seed=seed, source="builtin")
+                     texture_seed=seed, source="builtin", georef=georef)
     path = Path(key).expanduser()
     if not path.exists():
         raise InputError(f"unknown scene '{key}' (no such built-in scene or file)", key,
                          f"use one of {builtin_names()} or the path of a mesh file")
-    return import_mesh(path, seed)
+    return import_mesh(path, seed, crs, origin, heights)
 
 
-def import_mesh(path: str | Path, seed: int = 0) -> Scene:
-    """Read any mesh Open3D reads; check it is non-empty, finite and of a sensible size;
-    re-centre it (x, y centred on the origin, lowest point at z = 0); label it ``surface``.
+def _read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray, str | None]:
+    """Vertices, triangles and the file's own CRS (CityJSON only) of a mesh file."""
+    if path.suffix.lower() == ".json":
+        from skyplan.scenes.cityjson import read_cityjson
 
-    glTF/GLB files are +Y up by specification and are turned z-up (x, y, z) -> (x, -z, y);
-    every other format is taken as z-up already.
-    """
+        return read_cityjson(path)
     import open3d as o3d
 
-    path = Path(path)
-    if path.is_dir() or path.suffix.lower() not in MESH_SUFFIXES:
-        raise InputError(f"not a mesh file (expected one of {', '.join(MESH_SUFFIXES)})",
-                         str(path), "pass a PLY, OBJ, glTF/GLB, STL or OFF mesh")
     level = o3d.utility.get_verbosity_level()
     o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
     try:
@@ -122,6 +127,29 @@ def import_mesh(path: str | Path, seed: int = 0) -> Scene:
     t = np.asarray(mesh.triangles, dtype=np.int64)
     if path.suffix.lower() in (".gltf", ".glb") and len(v):
         v = np.column_stack([v[:, 0], -v[:, 2], v[:, 1]])
+    return v, t, None
+
+
+def import_mesh(path: str | Path, seed: int = 0, crs: str | None = None,
+                origin: tuple[float, float, float] | None = None,
+                heights: str = "amsl") -> Scene:
+    """Read a mesh (Open3D formats, CityJSON); check it is non-empty, finite and of a sensible
+    size; place it in ENU and label it ``surface``. With ``crs`` (or a CityJSON file's own CRS)
+    vertices are projected coordinates georeferenced exactly (georef.py); otherwise the mesh is
+    re-centred (x, y centred on the origin, lowest point at z = 0), at ``origin`` when given.
+
+    glTF/GLB files are +Y up by specification and are turned z-up (x, y, z) -> (x, -z, y);
+    every other format is taken as z-up already.
+    """
+    path = Path(path)
+    if path.is_dir() or path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputError(f"not a mesh file (expected one of {', '.join(MESH_SUFFIXES)})",
+                         str(path), "pass a PLY, OBJ, glTF/GLB, STL, OFF or CityJSON mesh")
+    v, t, file_crs = _read_mesh(path)
+    crs = crs or file_crs
+    if crs is not None and origin is not None:
+        raise InputError("give --crs or --origin, not both", str(path),
+                         "--crs for projected coordinates, --origin for a local mesh")
     if len(v) == 0 or len(t) == 0:
         raise InputError("mesh is empty or unreadable (no triangles)", str(path),
                          "export the model as a triangle mesh")
@@ -146,10 +174,14 @@ def import_mesh(path: str | Path, seed: int = 0) -> Scene:
     used, t = np.unique(t, return_inverse=True)
     t = t.reshape(-1, 3)
     v = v[used]
-    shift = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
-    return Scene(name=path.stem, vertices=v + shift, triangles=t.astype(np.int32),
+    if crs is not None:
+        enu, georef = projected_to_enu(v, crs, heights)
+    else:
+        shift = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
+        enu, georef = v + shift, local_georef(shift, origin, heights)
+    return Scene(name=path.stem, vertices=enu, triangles=t.astype(np.int32),
                  labels=np.zeros(len(t), np.int32), label_names=["surface"],
-                 texture_seed=seed, source=str(path.resolve()))
+                 texture_seed=seed, source=str(path.resolve()), georef=georef)
 
 
 def scene_info(scene: Scene) -> dict:
@@ -163,7 +195,8 @@ def scene_info(scene: Scene) -> dict:
             "area_m2": round(float(areas.sum()), 4),
             "visible_area_m2": round(float(areas[scene.visible_mask()].sum()), 4),
             "area_per_label_m2": {k: round(a, 4) for k, a in per.items()},
-            "n_vertices": int(len(scene.vertices)), "n_triangles": int(len(scene.triangles))}
+            "n_vertices": int(len(scene.vertices)), "n_triangles": int(len(scene.triangles)),
+            "georef": scene.georef}
 
 
 def install_scene(ws: Workspace, scene: Scene, seed: int | None = None) -> Path:
@@ -204,4 +237,4 @@ def load_scene(ws: Workspace) -> Scene:
                          str(ws.gt_labels), "re-create the workspace scene")
     return Scene(name=info["name"], vertices=v, triangles=t, labels=labels,
                  label_names=list(info["label_names"]), texture_seed=int(info["texture_seed"]),
-                 source=info.get("source", "builtin"))
+                 source=info.get("source", "builtin"), georef=info.get("georef"))

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from skyplan.config import FleetConfig, FleetDrone, SkyplanConfig, load_config
+from skyplan.config import FleetConfig, FleetDrone, GeoConfig, SkyplanConfig, load_config
 from skyplan.errors import InputError
 from skyplan.workspace import Workspace
 
@@ -44,15 +44,35 @@ class InitResult:
     config: SkyplanConfig
     scene: str | None = None
     n_triangles: int = 0
+    georef: dict | None = None
+
+
+def place_site(cfg: SkyplanConfig, georef: dict | None) -> None:
+    """Set ``geo`` to a georeferenced scene's origin; and, when unset, the geoid undulation at
+    the origin from PROJ's offline EGM96 grid (left unset without it), so AMSL heights (QGC
+    home, KML) are known."""
+    from skyplan.scenes.georef import undulation
+
+    if georef and "origin" in georef:
+        o = georef["origin"]
+        cfg.geo = GeoConfig(lat_deg=o["lat_deg"], lon_deg=o["lon_deg"],
+                            height_m=round(float(o["height_m"]), 4),
+                            height_ref="amsl" if georef.get("heights") == "amsl"
+                            else "ellipsoid")
+    if cfg.export.geoid_undulation_m is None:
+        n = undulation(cfg.geo.lat_deg, cfg.geo.lon_deg)
+        cfg.export.geoid_undulation_m = None if n is None else round(n, 3)
 
 
 def run(root: str | Path, config_file: str | Path | None = None, force: bool = False,
-        scene: str | Path | None = None) -> InitResult:
+        scene: str | Path | None = None, crs: str | None = None, origin: str | None = None,
+        heights: str = "amsl") -> InitResult:
     """Create ``root`` (or reuse an empty one) and save the resolved config into it.
 
-    With ``scene`` (a built-in name or a mesh path) the ground truth is installed into
-    ``WS/scene/``. Config and scene are both loaded and checked before anything is written,
-    so a bad one leaves no workspace behind.
+    With ``scene`` (a built-in name, a mesh path or a CityJSON model) the ground truth is
+    installed into ``WS/scene/``; ``crs`` (projected coordinates) or ``origin`` ("LAT,LON,ALT"
+    of a local mesh) place it on the Earth and set ``geo`` (scenes/georef.py). Config and scene
+    are both loaded and checked before anything is written, so a bad one leaves no workspace.
     """
     started = time.time()
     ws = Workspace(root)
@@ -62,13 +82,21 @@ def run(root: str | Path, config_file: str | Path | None = None, force: bool = F
     if ws.root.exists() and not ws.root.is_dir():
         raise InputError("exists and is not a folder", str(ws.root), "choose another path")
     cfg = load_config(config_file)
+    if heights not in ("amsl", "ellipsoid"):
+        raise InputError(f"unknown height reference '{heights}'", "--heights",
+                         "use amsl or ellipsoid")
     sc = None
+    if scene is None and (crs or origin):
+        raise InputError("--crs / --origin place a scene", "--scene", "give --scene MESH too")
     if scene is not None:
         from skyplan.scenes import get_scene
+        from skyplan.scenes.georef import parse_origin
 
-        sc = get_scene(scene, seed=cfg.seed)
+        at = parse_origin(origin) if origin is not None else None
+        sc = get_scene(scene, seed=cfg.seed, crs=crs, origin=at, heights=heights)
         if cfg.fleet == FleetConfig():
             cfg.fleet = stock_fleet_beside(sc)
+    place_site(cfg, sc.georef if sc is not None else None)
     created = not ws.root.exists()
     ws.root.mkdir(parents=True, exist_ok=True)
     try:
@@ -88,4 +116,5 @@ def run(root: str | Path, config_file: str | Path | None = None, force: bool = F
             shutil.rmtree(ws.root, ignore_errors=True)
         raise
     return InitResult(workspace=ws.root, config=cfg, scene=sc.name if sc else None,
-                      n_triangles=len(sc.triangles) if sc else 0)
+                      n_triangles=len(sc.triangles) if sc else 0,
+                      georef=sc.georef if sc else None)
