@@ -24,6 +24,7 @@ demo: $(STAMP)
 	$(BIN)/skyplan demo $(DEMO_DIR)
 
 test: $(STAMP)
+	@bash scripts/sysdeps.sh test
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 

@@ -3,7 +3,10 @@
 # AMSL heights), only when they are missing.
 set -euo pipefail
 need=()
-for pkg in libusb-1.0-0 libgl1 libegl1 libgomp1 proj-data; do
+pkgs=(libusb-1.0-0 libgl1 libegl1 libgomp1 proj-data)
+# `sysdeps.sh test`: also headless Chromium, for the report page test (tests/test_report.py)
+if [ "${1:-}" = "test" ]; then pkgs+=(chromium); fi
+for pkg in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need+=("$pkg")
 done
 if [ ${#need[@]} -eq 0 ]; then exit 0; fi
@@ -11,4 +14,4 @@ echo "installing system libraries: ${need[*]}"
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
 $SUDO apt-get update -qq
-DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}"
+DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${need[@]}"

@@ -10,11 +10,13 @@ A workspace is a plain folder::
     WS/coverage/               coverage report, heat-map
     WS/assignment.json         drone -> viewpoints
     WS/routes.json             per-drone sorties and waypoints
+    WS/planned/                the planned photos as a COLMAP text model (route)
     WS/validation.json         independent safety check of routes.json
     WS/missions/               flight files per drone and sortie
     WS/images/                 photos (JPEG + EXIF), poses.json, planned COLMAP model
     WS/sfm/                    COLMAP database and model, points.ply
     WS/eval/                   report.json, plots, error cloud
+    WS/report.html, plan.ply   3D plan report and frusta + routes for any viewer (report)
     WS/manifests/STEP.json     what each step consumed and produced
 
 Every write goes to a temporary name in the same folder and is renamed into place, so
@@ -216,6 +218,21 @@ class Workspace:
     @property
     def routes(self) -> Path:
         return self.root / "routes.json"
+
+    @property
+    def plan_model(self) -> Path:
+        """The planned photos as a COLMAP text model, written by `route` (folder)."""
+        return self.root / "planned"
+
+    @property
+    def plan_3d(self) -> Path:
+        """Camera frusta and routes as a coloured PLY for any 3D viewer (`report`)."""
+        return self.root / "plan.ply"
+
+    @property
+    def report(self) -> Path:
+        """The self-contained HTML plan report (`report`)."""
+        return self.root / "report.html"
 
     @property
     def validation(self) -> Path:

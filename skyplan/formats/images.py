@@ -11,7 +11,9 @@ of ``cfg.geo``) and GPSImgDirection (camera heading).
 (4x4 OpenCV camera-to-world, ENU metres), ``K`` (3x3), ``width``, ``height``}.
 
 ``planned/``: COLMAP text model (``cameras.txt``, ``images.txt``, empty ``points3D.txt``) of
-the planned poses, one PINHOLE camera, readable by COLMAP and pycolmap.
+the planned poses, one PINHOLE camera, readable by COLMAP and pycolmap. ``route`` writes the
+same model at full camera resolution as ``WS/planned/`` (:func:`planned_poses`), so a real
+site has it before any photo exists.
 """
 
 from __future__ import annotations
@@ -93,6 +95,20 @@ def _quat_wxyz(R: np.ndarray) -> np.ndarray:
     q = np.asarray(q)
     q /= np.linalg.norm(q)
     return -q if q[0] < 0 else q
+
+
+def planned_poses(routes, cam) -> list[PoseRecord]:
+    """The photos of ``routes`` in flight order (drones -> sorties -> waypoints) as poses of
+    the pinhole ``cam``, named as `capture` names them."""
+    from skyplan.geometry.angles import world_T_cam
+
+    shots = [(d.id, k, w) for d in routes.drones for k, s in enumerate(d.sorties)
+             for w in s.waypoints if w.viewpoint_id is not None]
+    return [PoseRecord(image=image_name(i, d, k), viewpoint_id=int(w.viewpoint_id), drone=d,
+                       sortie=k, world_T_cam=world_T_cam(np.asarray(w.position, float),
+                                                         w.yaw_deg, w.pitch_deg),
+                       K=cam.K, width=cam.width, height=cam.height)
+            for i, (d, k, w) in enumerate(shots)]
 
 
 def write_colmap_text_model(folder: str | Path, poses: list[PoseRecord]) -> None:

@@ -10,7 +10,8 @@ then split optimally into sorties (:func:`skyplan.geometry.tsp.split_sorties`), 
 direction is faster. Transit points (path corners, airport, take-off column top) have
 ``viewpoint_id`` null and keep the previous waypoint's heading and pitch (the airport takes the
 first viewpoint's), so the drone turns only on arriving at a viewpoint. The plan is checked by
-:func:`skyplan.steps.validate.check_routes` before anything is written.
+:func:`skyplan.steps.validate.check_routes` before anything is written; with the routes,
+``WS/planned/`` gets the planned photos as a COLMAP text model (flight order, full resolution).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InfeasibleError, InputError, SafetyError
+from skyplan.formats.images import planned_poses, write_colmap_text_model
 from skyplan.formats.routes import (
     DroneRoute,
     Routes,
@@ -42,9 +44,10 @@ from skyplan.geometry.flight import (
     turn_time,
 )
 from skyplan.geometry.paths import FreeSpace, polyline_length
+from skyplan.geometry.pinhole import Pinhole
 from skyplan.geometry.tsp import split_sorties, tour_coords, tour_matrix
 from skyplan.steps.validate import check_routes, column_ok, validation_report
-from skyplan.workspace import Workspace, write_json
+from skyplan.workspace import Workspace, atomic_dir, write_json
 
 PLAN_MARGIN_M = 0.0  # planning clearance margin over the safety distance (validate has 1 mm)
 
@@ -315,9 +318,11 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> RouteResult:
                           "route", "nothing was written; report this as a bug")
     write_routes(ws.routes, routes)
     write_json(ws.validation, validation_report(ws.routes.read_bytes(), routes, []))
-    ws.write_manifest("route", cfg, ("drone", "fleet", "routing"),
-                      [ws.assignment, ws.viewpoints, ws.occupancy], [ws.routes, ws.validation],
-                      started)
+    with atomic_dir(ws.plan_model) as tmp:  # the planned photos as a COLMAP model
+        write_colmap_text_model(tmp, planned_poses(routes, Pinhole.from_config(cfg.camera)))
+    ws.write_manifest("route", cfg, ("drone", "fleet", "routing", "camera"),
+                      [ws.assignment, ws.viewpoints, ws.occupancy],
+                      [ws.routes, ws.validation, ws.plan_model], started)
     n_wp = sum(len(s.waypoints) for d in routes.drones for s in d.sorties)
     n_tr = sum(1 for d in routes.drones for s in d.sorties for w in s.waypoints
                if w.viewpoint_id is None)
