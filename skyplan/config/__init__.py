@@ -184,12 +184,15 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>") -> SkyplanC
 
 
 def load_config(path: str | Path | None = None, allow_empty: bool = True) -> SkyplanConfig:
-    """Load a YAML config (defaults when ``path`` is None). An empty file means all defaults
-    unless ``allow_empty`` is False (a workspace's ``skyplan.yaml`` always holds every key,
-    so an empty one is damaged and refused)."""
+    """Load a YAML config (defaults when ``path`` is None); a bare name that is no file is a
+    packaged preset (``demo``, ``default``). An empty file means all defaults unless
+    ``allow_empty`` is False (a workspace's ``skyplan.yaml`` always holds every key, so an
+    empty one is damaged and refused)."""
     if path is None:
         return SkyplanConfig()
     path = Path(path)
+    if not path.exists() and path.name == str(path) and preset_path(str(path)).exists():
+        path = preset_path(str(path))
     data = _resolve(path)
     if not data and not allow_empty:
         raise ConfigError("workspace config is empty (it always lists every setting)",
