@@ -28,7 +28,7 @@ class SkyplanError(Exception):
         parts = [f"{self.where}: {self.what}" if self.where else self.what]
         if self.fix:
             parts.append(self.fix)
-        return " — ".join(parts)
+        return " ".join(" — ".join(parts).split())  # always one line
 
 
 class ConfigError(SkyplanError):

@@ -73,22 +73,19 @@ def check_memory(need: float, what: str, where: str) -> None:
 
 def check_scan(cfg: SkyplanConfig, lo: np.ndarray, hi: np.ndarray, est_poses: float,
                where: str) -> None:
-    """Before scanning: the frames the exploration will render, and the occupancy grid that
-    fusing them needs (at least the object plus the scan's stand-off on every side)."""
+    """Before scanning: the frames are capped by ``scan.max_poses`` (the spacing grows to fit,
+    as documented), so what is checked is the occupancy grid that fusing them needs — at least
+    the object plus the scan's stand-off on every side — and its memory."""
     sc = cfg.scan
-    frames = 6 * est_poses
-    if est_poses > 4 * sc.max_poses:  # spacing would have to grow by more than 2x
-        raise ResourceError(f"the scan would need about {frames:.0f} frames "
-                            f"({est_poses:.0f} poses) at scan.spacing_m {sc.spacing_m:g}, far "
-                            f"over scan.max_poses ({sc.max_poses})", where,
-                            f"use a larger scan.spacing_m / scan.ring_step_m {BLOCKS}")
     pad = np.array([sc.standoff_m, sc.standoff_m, 0.0])
     top = np.array([0.0, 0.0, sc.standoff_m])
     lo = np.minimum(np.asarray(lo, float) - pad, [np.inf, np.inf, 0.0])
-    n = grid_voxels(lo, np.asarray(hi, float) + pad + top, cfg.planning.occupancy_voxel_m,
-                    cfg.fuse.border_voxels)
-    check_grid(n, cfg, f"the {hi[0] - lo[0]:.0f} x {hi[1] - lo[1]:.0f} x {hi[2] - lo[2]:.0f} m "
-               "site", where)
+    hi = np.asarray(hi, float) + pad + top
+    n = grid_voxels(lo, hi, cfg.planning.occupancy_voxel_m, cfg.fuse.border_voxels)
+    frames = 6 * min(est_poses, sc.max_poses)
+    ext = hi - lo
+    check_grid(n, cfg, f"scanning the {ext[0]:.0f} x {ext[1]:.0f} x {ext[2]:.0f} m site "
+               f"(~{frames:.0f} frames)", where)
 
 
 def check_disk(folder, need: float, what: str) -> None:

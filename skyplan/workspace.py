@@ -74,9 +74,11 @@ def _fault(point: str, path: Path) -> None:
     _fault_hits[point] = _fault_hits.get(point, 0) + 1
     if _fault_hits[point] != int(nth or 1):
         return
-    if action in ("kill", "term"):
-        os.kill(os.getpid(), signal.SIGKILL if action == "kill" else signal.SIGTERM)
-        time.sleep(5)  # the signal arrives before this returns
+    if action == "kill":
+        os.kill(os.getpid(), signal.SIGKILL)
+        time.sleep(5)  # SIGKILL arrives before this returns
+    if action == "term":
+        os.kill(os.getpid(), signal.SIGTERM)  # handled at once, or when no longer held
         return
     code = getattr(errno, action)
     raise OSError(code, os.strerror(code), str(path))
@@ -145,6 +147,22 @@ def remove_stale(folder: str | Path, recursive: bool = True) -> list[Path]:
     return done
 
 
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Defer SIGINT and SIGTERM (main thread) until the block is over."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+
 def _tmp_prefix(path: Path) -> str:
     return f".{path.name}.{os.getpid()}."
 
@@ -187,11 +205,17 @@ def atomic_dir(path: str | Path) -> Iterator[Path]:
         _fault("swap-begin", path)
         old = path.with_name(f".{path.name}.old")
         had_old = path.exists()
-        if had_old:
-            os.replace(path, old)
-            _fault("swap-moved", path)
-        os.replace(tmp, path)
-        _fault("swap-placed", path)
+        with _signals_held():  # SIGINT/SIGTERM wait until both renames are done
+            if had_old:
+                os.replace(path, old)
+                _fault("swap-moved", path)
+            try:
+                os.replace(tmp, path)
+            except BaseException:
+                if had_old and not path.exists():
+                    os.replace(old, path)  # put the previous folder back
+                raise
+            _fault("swap-placed", path)
         if had_old:
             shutil.rmtree(old, ignore_errors=True)
     finally:
@@ -205,9 +229,14 @@ def write_text(path: str | Path, text: str) -> None:
         tmp.write_text(text)
 
 
+def json_text(data: Any) -> str:
+    """The JSON text skyplan writes (NaN is refused: JSON has none)."""
+    return json.dumps(data, indent=1, allow_nan=False) + "\n"
+
+
 def write_json(path: str | Path, data: Any) -> None:
-    """Atomically write JSON (NaN is refused: JSON has none)."""
-    write_text(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
+    """Atomically write JSON."""
+    write_text(path, json_text(data))
 
 
 def read_json(path: str | Path, what: str = "file", kind: type = dict) -> Any:

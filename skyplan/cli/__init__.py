@@ -10,6 +10,7 @@ any other exception become one line on stderr and the documented exit code (see
 from __future__ import annotations
 
 import importlib
+import os
 import pkgutil
 import signal
 import sys
@@ -59,8 +60,26 @@ for _mod in _command_modules():
     _mod.register(app)
 
 
+_signalled: list[int] = []
+
+
 def _on_signal(signum, frame) -> None:
+    _signalled.append(signum)
     raise Interrupted(signum)
+
+
+def _interrupted(signum: int) -> None:
+    """The interrupted line and exit 128 + signal. The writers' cleanup already ran while the
+    exception unwound to here; exiting at once keeps a late signal from changing the code."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)  # a second Ctrl-C must not leave a mess
+    name = signal.Signals(signum).name
+    err_console.print(f"interrupted ({name}): the running step stopped and removed its "
+                      "temporary files; earlier outputs are unchanged", markup=False,
+                      soft_wrap=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(128 + signum)
 
 
 def _fail(line: str, code: int) -> None:
@@ -70,6 +89,7 @@ def _fail(line: str, code: int) -> None:
 
 def main() -> None:
     """Console-script entry point and the one error boundary (usage errors are click's)."""
+    _signalled.clear()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _on_signal)
     warnings.simplefilter("ignore")  # library warnings are noise beside our one line
@@ -79,26 +99,30 @@ def main() -> None:
         np.seterr(all="ignore")
         app()
     except SkyplanError as err:
+        if _signalled:
+            _interrupted(_signalled[0])
         if is_debug():
             raise
         _fail(err.line(), err.exit_code)
     except Interrupted as sig:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not leave a mess
-        name = signal.Signals(sig.signum).name
-        err_console.print(f"interrupted ({name}): the running step stopped and removed its "
-                          "temporary files; earlier outputs are unchanged", markup=False)
-        sys.exit(sig.exit_code)
+        _interrupted(sig.signum)
     except OSError as err:
+        if _signalled:  # the signal surfaced as another error (e.g. inside an import)
+            _interrupted(_signalled[0])
         if is_debug():
             raise
         fault = from_os_error(err)
         _fail(fault.line(), fault.exit_code)
     except MemoryError:
+        if _signalled:
+            _interrupted(_signalled[0])
         if is_debug():
             raise
         _fail("out of memory — use coarser settings (planning.voxel_size_m, "
               "planning.occupancy_voxel_m) or split the site with `skyplan blocks`", 5)
     except Exception as err:  # noqa: BLE001 - the last resort of the boundary
+        if _signalled:  # the signal surfaced as another error (e.g. inside an import)
+            _interrupted(_signalled[0])
         if is_debug():
             raise
         _fail(f"internal error ({type(err).__name__}: {err}) — this is a bug; rerun with "

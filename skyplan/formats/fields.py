@@ -29,7 +29,12 @@ def describe(err: BaseException) -> str:
         return f"missing key {err.args[0]!r}" if err.args else "missing key"
     if isinstance(err, AttributeError):
         return "an entry has the wrong type (expected an object)"
-    return str(err) or type(err).__name__
+    errors = getattr(err, "errors", None)  # pydantic: the first problem, on one line
+    if callable(errors):
+        with contextlib.suppress(Exception):
+            first = errors()[0]
+            return f"{'.'.join(map(str, first['loc']))}: {first['msg']}"
+    return " ".join(str(err).split()) or type(err).__name__
 
 
 @contextlib.contextmanager

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from skyplan.errors import InputError
+from skyplan.formats.fields import describe
 from skyplan.formats.meshes import native_quiet, read_mesh
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
@@ -217,5 +218,5 @@ def load_scene(ws: Workspace) -> Scene:
                      labels=labels, label_names=names, texture_seed=int(info["texture_seed"]),
                      source=str(info.get("source", "builtin")))
     except (KeyError, TypeError, ValueError) as err:
-        raise InputError(f"malformed scene description ({err!r})", str(ws.scene_info),
-                         fix) from err
+        raise InputError(f"malformed scene description ({describe(err)})",
+                         str(ws.scene_info), fix) from err

@@ -19,7 +19,7 @@ import open3d as o3d
 from scipy import ndimage
 
 from skyplan.config import SkyplanConfig
-from skyplan.errors import InputError
+from skyplan.errors import InputError, ResourceError
 from skyplan.formats.scan import ScanSet, read_scan
 from skyplan.formats.voxels import (
     FREE,
@@ -210,11 +210,11 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
         hi = np.maximum(hi, surface_pts.max(axis=0))
     grid = OccupancyGrid(lo, hi, ovs, fu.border_voxels)
     if grid.size > fu.max_grid_voxels:
-        raise InputError(
+        raise ResourceError(
             f"occupancy grid of {grid.shape} voxels exceeds fuse.max_grid_voxels "
             f"({fu.max_grid_voxels})", "config planning.occupancy_voxel_m",
             "use a coarser planning.occupancy_voxel_m, a shorter fuse.no_return_carve_m, "
-            "or raise fuse.max_grid_voxels")
+            "raise fuse.max_grid_voxels, or split the site with `skyplan blocks`")
     tol = fu.occupied_margin_voxels * pl.voxel_size_m
     grid.mark_occupied(surface_pts, margin=tol)
     if weak_pts is not None and len(weak_pts):

@@ -29,7 +29,6 @@ from skyplan.formats.routes import (
     Sortie,
     Waypoint,
     read_assignment,
-    write_routes,
 )
 from skyplan.formats.viewpoints import read_viewpoints
 from skyplan.formats.voxels import VoxelMap, read_voxel_map
@@ -43,7 +42,7 @@ from skyplan.geometry.flight import (
 )
 from skyplan.geometry.paths import FreeSpace, polyline_length
 from skyplan.geometry.tsp import split_sorties, tour_coords, tour_matrix
-from skyplan.steps.validate import check_routes, column_ok, write_validation
+from skyplan.steps.validate import check_routes, column_ok, write_routes_validated
 from skyplan.workspace import Workspace
 
 PLAN_MARGIN_M = 0.0  # planning clearance margin over the safety distance (validate has 1 mm)
@@ -313,8 +312,7 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> RouteResult:
         raise SafetyError(f"planned routes fail validation ({len(viol)} violations; first: "
                           f"{v['kind']} drone {v['drone']} sortie {v['sortie']}: {v['detail']})",
                           "route", "nothing was written; report this as a bug")
-    write_routes(ws.routes, routes)
-    write_validation(ws, cfg, routes, [])
+    write_routes_validated(ws, cfg, routes)
     ws.write_manifest("route", cfg, ("drone", "fleet", "routing"),
                       [ws.assignment, ws.viewpoints, ws.occupancy], [ws.routes, ws.validation],
                       started)

@@ -35,10 +35,10 @@ import numpy as np
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError, SafetyError
-from skyplan.formats.routes import Routes, read_assignment, routes_from_dict
+from skyplan.formats.routes import Routes, read_assignment, routes_from_dict, routes_to_dict
 from skyplan.formats.voxels import FREE, VoxelMap, read_voxel_map
 from skyplan.geometry.flight import ground_zone_m, resolve_fleet, sortie_time
-from skyplan.workspace import Workspace, file_digest, read_json, write_json
+from skyplan.workspace import Workspace, atomic_path, file_digest, json_text, read_json, write_json
 
 POS_TOL = 2e-3  # m: positions are stored to 0.1 mm
 CLEAR_TOL = 1e-3  # m: clearance tolerance for that rounding (planned clearance ≥ safety exactly)
@@ -192,12 +192,14 @@ def _basis_files(ws: Workspace) -> list[Path]:
     return [ws.routes, ws.assignment, ws.occupancy, ws.scan_dir, ws.gt_mesh, ws.scene_info]
 
 
-def safety_basis(ws: Workspace, cfg: SkyplanConfig) -> dict:
-    """Digests of the inputs and config sections a validation of ``ws`` depends on."""
+def safety_basis(ws: Workspace, cfg: SkyplanConfig, routes_bytes: bytes | None = None) -> dict:
+    """Digests of the inputs and config sections a validation of ``ws`` depends on
+    (``routes_bytes``: the routes about to be written, instead of the file on disk)."""
     dump = cfg.model_dump(mode="json")
-    return {"files": {ws.rel(p): file_digest(p) if p.exists() else None
-                      for p in _basis_files(ws)},
-            "config": {k: dump[k] for k in BASIS_SECTIONS}}
+    files = {ws.rel(p): file_digest(p) if p.exists() else None for p in _basis_files(ws)}
+    if routes_bytes is not None:
+        files[ws.rel(ws.routes)] = hashlib.sha256(routes_bytes).hexdigest()
+    return {"files": files, "config": {k: dump[k] for k in BASIS_SECTIONS}}
 
 
 def validation_report(routes_bytes: bytes, routes: Routes, violations: list[dict],
@@ -216,6 +218,18 @@ def write_validation(ws: Workspace, cfg: SkyplanConfig, routes: Routes,
     rep = validation_report(ws.routes.read_bytes(), routes, violations, safety_basis(ws, cfg))
     write_json(ws.validation, rep)
     return rep
+
+
+def write_routes_validated(ws: Workspace, cfg: SkyplanConfig, routes: Routes) -> None:
+    """Write ``routes.json`` and its (clean) ``validation.json`` as a pair: both are complete
+    in temporary files before either is renamed into place, so a full disk or a crash never
+    leaves new routes beside an old verdict (a kill between the two renames leaves a verdict
+    whose routes digest does not match, which the export gate refuses)."""
+    text = json_text(routes_to_dict(routes)).encode()
+    rep = validation_report(text, routes, [], safety_basis(ws, cfg, routes_bytes=text))
+    with atomic_path(ws.routes) as t_routes, atomic_path(ws.validation) as t_val:
+        t_routes.write_bytes(text)
+        t_val.write_text(json_text(rep))
 
 
 def _first_change(old, new, key: str) -> str | None:
