@@ -4,7 +4,8 @@ A workspace is a plain folder::
 
     WS/skyplan.yaml            resolved configuration (every key)
     WS/scene/                  ground truth: gt_mesh.ply, gt_labels.npy, scene.json
-    WS/scan/                   depth frames: frames.json + depth/NNNNNN.png
+    WS/scan/                   depth frames: frames.json + depth/NNNNNN.png (explore: plus
+                               exploration.json, exploration.png)
     WS/voxels/                 tsdf.npz, surface.ply, mesh.ply, occupancy.npz
     WS/viewpoints.json/.csv    best-coverage viewpoints
     WS/coverage/               coverage report, heat-map
@@ -13,9 +14,16 @@ A workspace is a plain folder::
     WS/validation.json         independent safety check of routes.json
     WS/missions/               flight files per drone and sortie
     WS/images/                 photos (JPEG + EXIF), poses.json, planned COLMAP model
-    WS/sfm/                    COLMAP database and model, points.ply
+    WS/sfm/                    COLMAP database and model, points.ply, dense.ply, mesh.ply
+    WS/sfm.failed/             database and COLMAP log of a failed reconstruct
     WS/eval/                   report.json, plots, error cloud
     WS/manifests/STEP.json     what each step consumed and produced
+
+A site adds (see docs/pipeline.md, "Sites and blocks")::
+
+    WS/blocks.json             the partition into blocks (footprints, estimates)
+    WS/blocks/<id>/            one ordinary workspace per block
+    WS/schedule.json           three-stage pipeline timeline; schedule_gantt.png, schedule_n.png
 
 Every write goes to a temporary name in the same folder and is renamed into place, so
 an interrupted or failed step leaves the previous output untouched.
@@ -338,6 +346,16 @@ class Workspace:
     def scan_frames(self) -> Path:
         return self.scan_dir / "frames.json"
 
+    @property
+    def exploration(self) -> Path:
+        """Flown paths, coverage over time and stop reasons of `skyplan explore` (JSON)."""
+        return self.scan_dir / "exploration.json"
+
+    @property
+    def exploration_plot(self) -> Path:
+        """Coverage-over-time curve and top view of the exploration flights (PNG)."""
+        return self.scan_dir / "exploration.png"
+
     # voxels --------------------------------------------------------------------------
     @property
     def voxels_dir(self) -> Path:
@@ -399,6 +417,11 @@ class Workspace:
         return Path(folder) / f"fleet{ext}"
 
     @staticmethod
+    def flight_card(folder: Path, ext: str) -> Path:
+        """The pilot's flight card of an export folder: FOLDER/flight-card.EXT (.md, .html)."""
+        return Path(folder) / f"flight-card{ext}"
+
+    @staticmethod
     def missions_index(folder: Path) -> Path:
         """What an export folder holds (index.json)."""
         return Path(folder) / "index.json"
@@ -411,6 +434,11 @@ class Workspace:
     @property
     def sfm_dir(self) -> Path:
         return self.root / "sfm"
+
+    @property
+    def sfm_failed_dir(self) -> Path:
+        """What a failed reconstruct leaves to debug: database, pairs, COLMAP's log."""
+        return self.root / "sfm.failed"
 
     @property
     def poses(self) -> Path:
@@ -433,8 +461,18 @@ class Workspace:
 
     @property
     def sfm_points(self) -> Path:
-        """Reconstructed point cloud (dense when MVS ran, else the sparse points)."""
+        """The sparse SfM points (coloured)."""
         return self.sfm_dir / "points.ply"
+
+    @property
+    def sfm_dense(self) -> Path:
+        """Dense coloured point cloud (CPU stereo or CUDA patch-match)."""
+        return self.sfm_dir / "dense.ply"
+
+    @property
+    def sfm_mesh(self) -> Path:
+        """Mesh of the dense model."""
+        return self.sfm_dir / "mesh.ply"
 
     @property
     def sfm_report(self) -> Path:
@@ -455,6 +493,36 @@ class Workspace:
     @property
     def eval_error_cloud(self) -> Path:
         return self.eval_dir / "error_cloud.ply"
+
+    @property
+    def eval_error_png(self) -> Path:
+        """The error-coloured cloud rendered from above and two sides (paper Fig. 9c)."""
+        return self.eval_dir / "error_cloud.png"
+
+    # site --------------------------------------------------------------------------
+    @property
+    def blocks_index(self) -> Path:
+        return self.root / "blocks.json"
+
+    @property
+    def blocks_dir(self) -> Path:
+        return self.root / "blocks"
+
+    def block(self, block_id: str) -> Workspace:
+        """The workspace of one block of this site."""
+        return Workspace(self.blocks_dir / block_id)
+
+    @property
+    def schedule(self) -> Path:
+        return self.root / "schedule.json"
+
+    @property
+    def schedule_gantt(self) -> Path:
+        return self.root / "schedule_gantt.png"
+
+    @property
+    def schedule_curve(self) -> Path:
+        return self.root / "schedule_n.png"
 
     # manifests -----------------------------------------------------------------------
     @property
