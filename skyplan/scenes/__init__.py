@@ -3,8 +3,8 @@
 A :class:`Scene` is a triangle mesh in local ENU metres (z up, ground at z = 0) with one
 region label per triangle. ``get_scene`` takes a built-in name (``pavilion``, ``complex``,
 ``sculpture``, ``district``), the path of any mesh file Open3D reads (PLY, OBJ, glTF/GLB,
-STL, OFF) or a CityJSON city model (``.json``; see ``skyplan/scenes/cityjson.py``). A mesh in a projected CRS
-(``crs``) or a local mesh with a WGS84 ``origin`` is georeferenced (``skyplan/scenes/georef.py``);
+STL, OFF) or a CityJSON city model (``.json``; see ``skyplan/scenes/cityjson.py``). A mesh in
+a projected CRS (``crs``) or a local mesh with a WGS84 ``origin`` is georeferenced (``skyplan/scenes/georef.py``);
 the transform is kept as ``georef`` in ``scene.json``.
 """
 
@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from skyplan.errors import InputError
+from skyplan.formats.fields import describe
 from skyplan.formats.meshes import native_quiet, read_mesh
 from skyplan.scenes.georef import local_georef, projected_to_enu
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
@@ -264,5 +265,5 @@ def load_scene(ws: Workspace) -> Scene:
                      labels=labels, label_names=names, texture_seed=int(info["texture_seed"]),
                      source=str(info.get("source", "builtin")), georef=info.get("georef"))
     except (KeyError, TypeError, ValueError) as err:
-        raise InputError(f"malformed scene description ({err!r})", str(ws.scene_info),
-                         fix) from err
+        raise InputError(f"malformed scene description ({describe(err)})",
+                         str(ws.scene_info), fix) from err
