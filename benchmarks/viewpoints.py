@@ -86,9 +86,13 @@ def one(n: int, method: str) -> dict:
         "planning": {"gsd_m": 0.000537, "overlap_front": 0.7, "overlap_side": 0.7,
                      "voxel_size_m": 0.2, "occupancy_voxel_m": 1.0, "method": method},
         "viewpoints": {"pool_cone_views": 2}})
+    # compile the numba kernels first (cached on disk; a first run compiles them once)
+    plan(*box_city(200, spacing=1.0)[:4], cfg)
     t0 = time.perf_counter()
     dense, nrm, vm, mesh, area = box_city(n, spacing=1.0)
     t_scene = time.perf_counter() - t0
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    load0 = round(os.getloadavg()[0], 2)
     t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF)
     res = plan(dense, nrm, vm, mesh, cfg)
     wall = time.perf_counter() - t0
@@ -100,11 +104,16 @@ def one(n: int, method: str) -> dict:
             "wall_s": round(wall, 3), "scene_build_s": round(t_scene, 2),
             "samples_per_s": round(s["samples"] / wall, 1), "cpu_s": round(cpu, 2),
             "samples_per_cpu_s": round(s["samples"] / max(cpu, 1e-9), 1),
+            "load_avg_1min_before": load0,
             "load_avg_1min": round(os.getloadavg()[0], 2), "timings_s": s["timings_s"],
             "pool": s["pool"], "selected": s["selected"],
             "lower_bound_views_issue": s["lower_bound_views_issue"],
             "lower_bound_views_k_cover": s["lower_bound_views_k_cover"],
             "no_feasible_pose": s["no_feasible_pose"], "demand_met_frac": s["demand_met_frac"],
+            "views_over_k_cover_bound": s.get("views_over_k_cover_bound"),
+            "predicted_h_ge_3_frac": s.get("predicted_h_ge_3_frac"),
+            "selection": s.get("selection"),
+            "rss_before_plan_mb": round(rss0, 1),
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
 
 
@@ -180,6 +189,7 @@ def main() -> None:
     ap.add_argument("--skip-scenes", action="store_true")
     ap.add_argument("--one", type=int, default=None)
     ap.add_argument("--method", default="tangent")
+    ap.add_argument("--methods", default="tangent,normal")
     ap.add_argument("--timeout", type=float, default=900.0)
     ap.add_argument("--min-samples", type=int, default=0)
     ap.add_argument("--out", default="viewpoints.json")
@@ -188,12 +198,12 @@ def main() -> None:
         print(json.dumps(one(a.one, a.method)))
         return
     rows = []
-    for n in [10_000, 30_000, 100_000, 300_000, 1_000_000]:
+    for n in [10_000, 100_000, 1_000_000]:
         if n > a.max_samples:
             break
         if n < a.min_samples:
             continue
-        for method in ("tangent", "normal"):
+        for method in a.methods.split(","):
             try:
                 p = subprocess.run([sys.executable, __file__, "--one", str(n), "--method",
                                     method], capture_output=True, text=True, timeout=a.timeout,
@@ -210,7 +220,8 @@ def main() -> None:
             rows.append(r)
             print(f"{r['samples']:8d} samples {method:7s} {r['wall_s']:8.2f} s "
                   f"{r['samples_per_s']:9.0f}/s  cpu {r['cpu_s']:8.1f} s "
-                  f"(load {r['load_avg_1min']})  peak {r['peak_rss_mb']:7.0f} MB  "
+                  f"({r['samples_per_cpu_s']:.0f}/cpu-s, load {r['load_avg_1min']})  "
+                  f"peak {r['peak_rss_mb']:7.0f} MB  "
                   f"stages {r['timings_s']}  views {r['selected']} "
                   f"(bounds {r['lower_bound_views_k_cover']:.0f} k-cover, "
                   f"{r['lower_bound_views_issue']:.0f} issue formula)", flush=True)

@@ -48,4 +48,10 @@ def register(app: typer.Typer) -> None:
         for name, s in res.report["surfaces"].items():
             info(f"{name}: {s['area_m2']:.1f} m², ≥1 view {s['frac_ge1']:.1%}, "
                  f"≥{s['k']} views {s['frac_ge3']:.1%}, h ≥ 3 {s['frac_h_ge3']:.1%}")
+            for region, r in s.get("per_region", {}).items():
+                ceil = ("" if r.get("ceiling_ge3") is None else
+                        f", ceiling (≥{s['k']} valid poses) {r['ceiling_ge3']:.1%}, ≥{s['k']}"
+                        f" views {(r['frac_ge3_of_ceiling'] or 0):.1%} of it")
+                info(f"  {region}: {r['area_m2']:.1f} m², ≥{s['k']} views "
+                     f"{r['frac_ge3']:.1%}, h ≥ 3 {r['frac_h_ge3']:.1%}{ceil}")
         info(f"wrote {ws.coverage_dir}/report.json")

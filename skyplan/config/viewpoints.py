@@ -95,6 +95,10 @@ class ViewpointsConfig(Section):
     coverage_weight: float = Field(
         10.0, ge=0, description="reconstruct: gain of one missing view of a k-cover (λ)"
     )
+    probe_views: int = Field(
+        8, ge=0, le=64, description="cover points seen by fewer than k pool views get up to "
+        "this many candidates from a dense probe of valid poses (undersides; 0 = off)"
+    )
     pool_distance_factors: list[float] = Field(
         [0.7], description="extra candidate per sample on its base ray at these multiples of "
         "the base range (closer views raise h's distance term; kept >= safety distance)"

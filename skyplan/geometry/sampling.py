@@ -2,9 +2,10 @@
 
 :func:`even_subsample` picks a *maximal Poisson-disk* subset of a dense surface cloud:
 no two picks closer than a radius ``rr`` (no clumps) and every input point within ``rr`` of a
-pick (no gaps). It runs fully vectorised with the phase-grid scheme of Wei (2008), "Parallel
-Poisson disk sampling": cells of side ``rr/sqrt(3)`` (one pick per cell at most), processed in
-27 phases so that cells of one phase are more than ``rr`` apart and can be decided at once.
+pick (no gaps). Points are visited in the 27-phase order of Wei (2008), "Parallel Poisson
+disk sampling" (cells of side ``rr/sqrt(3)``; cells of one phase are more than ``rr`` apart),
+randomly inside a phase, and picked unless an earlier pick is within ``rr`` — a compiled
+sequential dart throw on a hash grid, one pass, linear in the points.
 The radius is chosen so that the pick *density* on a plane equals one per ``spacing**2``
 (the overlap grid's density): a saturated random disk packing in 2-D has a pick every
 ``DENSITY_K * rr**2`` of area (measured, see docs/algorithms.md).
@@ -12,13 +13,12 @@ The radius is chosen so that the pick *density* on a plane equals one per ``spac
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
-from scipy.spatial import cKDTree
 
-# Area per pick of the maximal phase-grid Poisson-disk set on a plane, in units of rr**2.
-# Measured on 40 m x 40 m planes at random orientations (tests/test_viewpoints.py checks it).
+# Area per pick of the maximal Poisson-disk set on a plane, in units of rr**2. Measured on
+# 40 m x 40 m planes (1.47-1.52 over seeds and spacings; tests/test_viewpoints.py checks it).
 DENSITY_K = 1.48
-NEAR_PICKS = 8      # picks within rr looked at for a same-side conflict
 SAME_SIDE = -0.5    # n_i·n_j above this: same side (opposite faces of a slab are ~ -1)
 
 
@@ -27,62 +27,84 @@ def disk_radius_for_spacing(spacing: float) -> float:
     return float(spacing) / np.sqrt(DENSITY_K)
 
 
+@nb.njit(cache=True)
+def _hash(i, j, k, mask):
+    return ((i * 73856093) ^ (j * 19349663) ^ (k * 83492791)) & mask
+
+
+@nb.njit(cache=True)
+def _dart_throw(pts, nrm, use_n, order, rr, lo):
+    """Sequential Poisson-disk picks in ``order``; picks hashed in cells of side rr."""
+    n = len(pts)
+    size = 1
+    while size < 2 * n:
+        size *= 2
+    mask = size - 1
+    head = np.full(size, -1, np.int64)
+    nxt = np.full(n, -1, np.int64)
+    picked = np.zeros(n, np.bool_)
+    rr2 = rr * rr
+    for q in range(n):
+        p = order[q]
+        ci = int((pts[p, 0] - lo[0]) / rr)
+        cj = int((pts[p, 1] - lo[1]) / rr)
+        ck = int((pts[p, 2] - lo[2]) / rr)
+        ok = True
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                for dk in range(-1, 2):
+                    h = _hash(ci + di, cj + dj, ck + dk, mask)
+                    t = head[h]
+                    while t >= 0:
+                        d2 = ((pts[t, 0] - pts[p, 0]) ** 2 + (pts[t, 1] - pts[p, 1]) ** 2
+                              + (pts[t, 2] - pts[p, 2]) ** 2)
+                        if d2 < rr2 and (not use_n or nrm[t, 0] * nrm[p, 0]
+                                         + nrm[t, 1] * nrm[p, 1]
+                                         + nrm[t, 2] * nrm[p, 2] > SAME_SIDE):
+                            ok = False
+                            break
+                        t = nxt[t]
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if not ok:
+                break
+        if ok:
+            picked[p] = True
+            h = _hash(ci, cj, ck, mask)
+            nxt[p] = head[h]
+            head[h] = p
+    return picked
+
+
 def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
-                   normals: np.ndarray | None = None, max_rounds: int = 8) -> np.ndarray:
+                   normals: np.ndarray | None = None) -> np.ndarray:
     """Indices of an even subset of ``points`` (N, 3): one pick per ``spacing**2`` of surface.
 
-    With ``normals``, two points conflict only when they are closer than rr *and* face the
-    same side (n_i·n_j > −0.5, within 120°), so the two faces of a thin wall or slab do not
+    Points are visited phase by phase (27 phases of cells of side rr/√3, so points of one
+    phase are far apart) and in a seeded random order inside a phase; a point is picked
+    unless an earlier pick lies within rr (compiled dart throwing on a hash grid). With
+    ``normals``, two points conflict only when they are closer than rr *and* face the same
+    side (n_i·n_j > −0.5, within 120°), so the two faces of a thin wall or slab do not
     suppress each other while a rounded edge, and the odd noisy normal of a fused surface,
-    is still sampled once; a cell then takes one pick per round until no candidate is left.
+    is still sampled once.
     """
-    pts = np.asarray(points, dtype=float)
+    pts = np.ascontiguousarray(points, dtype=float)
     if len(pts) == 0:
         return np.zeros(0, dtype=np.int64)
     rr = disk_radius_for_spacing(spacing)
     cell = rr / np.sqrt(3.0)
-    nrm = None if normals is None else np.asarray(normals, float)
     rng = np.random.default_rng(seed)
-    ijk = np.floor((pts - pts.min(axis=0)) / cell).astype(np.int64)
-    dims = ijk.max(axis=0) + 1
-    cell_id = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    lo = pts.min(axis=0)
+    ijk = np.floor((pts - lo) / cell).astype(np.int64)
     phase = (ijk[:, 0] % 3) * 9 + (ijk[:, 1] % 3) * 3 + (ijk[:, 2] % 3)
-    order = rng.permutation(len(pts))          # random choice inside each cell
-    alive = np.ones(len(pts), bool)            # neither picked nor within rr of a pick
-    picked: list[np.ndarray] = []
-    tree = None
-    pick_n = None
-    phases = rng.permutation(27)
-    for _ in range(max_rounds if normals is not None else 1):
-        for ph in phases:
-            cand = order[(phase[order] == ph) & alive[order]]
-            if len(cand) == 0:
-                continue
-            if tree is not None:
-                if nrm is None:
-                    d, _ = tree.query(pts[cand], k=1, distance_upper_bound=rr)
-                    near = np.isfinite(d)
-                else:
-                    d, j = tree.query(pts[cand], k=NEAR_PICKS, distance_upper_bound=rr)
-                    hit = np.isfinite(d)
-                    pn = pick_n[np.where(hit, j, 0)]
-                    near = np.any(hit & (np.einsum("nkc,nc->nk", pn, nrm[cand]) > SAME_SIDE),
-                                  axis=1)
-                alive[cand[near]] = False
-                cand = cand[~near]
-                if len(cand) == 0:
-                    continue
-            _, first = np.unique(cell_id[cand], return_index=True)
-            new = cand[first]
-            alive[new] = False
-            picked.append(new)
-            allp = np.concatenate(picked)
-            tree = cKDTree(pts[allp])
-            if nrm is not None:
-                pick_n = nrm[allp]
-        if not alive.any():
-            break
-    return np.sort(np.concatenate(picked)) if picked else np.zeros(0, dtype=np.int64)
+    rank = rng.permutation(27)[phase]
+    order = np.lexsort((rng.permutation(len(pts)), rank))
+    use_n = normals is not None
+    nrm = np.ascontiguousarray(normals, float) if use_n else np.zeros((1, 3))
+    picked = _dart_throw(pts, nrm, use_n, order.astype(np.int64), float(rr), lo)
+    return np.flatnonzero(picked).astype(np.int64)
 
 
 def sample_mesh_area(vertices: np.ndarray, triangles: np.ndarray, n: int, seed: int = 0

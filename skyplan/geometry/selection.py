@@ -32,6 +32,15 @@ SMITH_A1, SMITH_K1 = math.pi / 16.0, 32.0
 SMITH_A3, SMITH_K3 = math.pi / 4.0, 8.0
 
 
+@nb.njit(cache=True)
+def _pair_q(cos_alpha, d_far, cos_theta_min, d_max):
+    a = math.acos(min(1.0, max(-1.0, cos_alpha)))
+    w1 = 1.0 / (1.0 + math.exp(-SMITH_K1 * (a - SMITH_A1)))
+    w3 = 1.0 - 1.0 / (1.0 + math.exp(-SMITH_K3 * (a - SMITH_A3)))
+    w2 = 1.0 - d_far / d_max
+    return w1 * w2 * w3 * cos_theta_min
+
+
 @nb.vectorize(["float64(float64, float64, float64, float64)"], cache=True)
 def pair_quality(cos_alpha, d_far, cos_theta_min, d_max):
     """q = w1(α) w2(d) w3(α) cos θ of one view pair at a sample (vectorised ufunc).
@@ -39,11 +48,7 @@ def pair_quality(cos_alpha, d_far, cos_theta_min, d_max):
     ``cos_alpha``: cosine of the angle between the two rays, ``d_far``: the larger range,
     ``cos_theta_min``: the smaller cosine of incidence, ``d_max``: range where w2 reaches 0.
     """
-    a = math.acos(min(1.0, max(-1.0, cos_alpha)))
-    w1 = 1.0 / (1.0 + math.exp(-SMITH_K1 * (a - SMITH_A1)))
-    w3 = 1.0 - 1.0 / (1.0 + math.exp(-SMITH_K3 * (a - SMITH_A3)))
-    w2 = 1.0 - d_far / d_max
-    return w1 * w2 * w3 * cos_theta_min
+    return _pair_q(cos_alpha, d_far, cos_theta_min, d_max)
 
 
 # --- frustum pairs ---------------------------------------------------------------------------
@@ -284,14 +289,9 @@ def _q(o1, o2, cam, view, smp, pts, nrm, d_max):
     rb = math.sqrt(bx * bx + by * by + bz * bz)
     ca = (ax * nrm[s, 0] + ay * nrm[s, 1] + az * nrm[s, 2]) / ra
     cb = (bx * nrm[s, 0] + by * nrm[s, 1] + bz * nrm[s, 2]) / rb
-    calpha = (ax * bx + ay * by + az * bz) / (ra * rb)
-    al = math.acos(min(1.0, max(-1.0, calpha)))
-    w1 = 1.0 / (1.0 + math.exp(-SMITH_K1 * (al - SMITH_A1)))
-    w3 = 1.0 - 1.0 / (1.0 + math.exp(-SMITH_K3 * (al - SMITH_A3)))
-    w2 = 1.0 - max(ra, rb) / d_max
-    if w2 <= 0.0:
+    if max(ra, rb) >= d_max:
         return 0.0
-    return w1 * w2 * w3 * min(ca, cb)
+    return _pair_q((ax * bx + ay * by + az * bz) / (ra * rb), max(ra, rb), min(ca, cb), d_max)
 
 
 @nb.njit(cache=True)

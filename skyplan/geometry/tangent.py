@@ -20,6 +20,9 @@ cut horizontally), gives no direction.
 
 from __future__ import annotations
 
+import math
+
+import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -28,34 +31,163 @@ CASES = {INSCRIBED: "inscribed", CIRCUMSCRIBED: "circumscribed", STRAIGHT: "stra
          AMBIGUOUS: "straight, centroid on the line", FEW: "too few neighbours",
          AREA: "section is an area, not a curve"}
 AREA_EIG_RATIO = 0.25     # λmin/λmax of T above this: T is not a curve near P
-CHUNK = 4000
 SAGITTA_FRACTION = 0.5  # a circle's section must bow by this fraction of its sagitta
 CENTROID_POINTS = 40000  # dense points used for vertical-section centroids
 
 
-def _line_normals(T: np.ndarray, valid: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. 2–3: unit normal of every T_i (least-squares line through its k nearest in T)."""
-    m, n, _ = T.shape
-    k = min(k, n)
-    diff = T[:, :, None, :] - T[:, None, :, :]
-    d2 = np.einsum("mijc,mijc->mij", diff, diff)
-    d2 = np.where(valid[:, None, :], d2, np.inf)
-    nb = np.argpartition(d2, k - 1, axis=2)[:, :, :k]                     # (m, n, k)
-    nb_ok = np.take_along_axis(d2, nb, axis=2) < np.inf
-    pts = np.take_along_axis(T[:, None, :, :], nb[..., None], axis=2)    # (m, n, k, 2)
-    w = nb_ok.astype(float)
-    cnt = np.maximum(w.sum(axis=2), 1.0)
-    mu = (pts * w[..., None]).sum(axis=2) / cnt[..., None]
-    c = (pts - mu[:, :, None, :]) * w[..., None]
-    sxx = (c[..., 0] ** 2).sum(axis=2)
-    syy = (c[..., 1] ** 2).sum(axis=2)
-    sxy = (c[..., 0] * c[..., 1]).sum(axis=2)
-    phi = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)                          # line direction
-    normals = np.stack([-np.sin(phi), np.cos(phi)], axis=-1)
+@nb.njit(cache=True)
+def _line_normal(t, v, i, k, nb_idx, d2):
+    """Eq. 2–3 for T_i: unit normal of the least-squares line through its k nearest."""
+    n = t.shape[0]
+    for j in range(n):
+        if v[j]:
+            d2[j] = (t[i, 0] - t[j, 0]) ** 2 + (t[i, 1] - t[j, 1]) ** 2
+        else:
+            d2[j] = np.inf
+    kk = min(k, n)
+    # the kk nearest (insertion into a sorted list of kk; stable on ties like a sort)
+    cnt = 0
+    for j in range(n):
+        dj = d2[j]
+        if dj == np.inf or (cnt == kk and dj >= d2[nb_idx[cnt - 1]]):
+            continue
+        q = cnt if cnt < kk else kk - 1
+        while q > 0 and d2[nb_idx[q - 1]] > dj:
+            nb_idx[q] = nb_idx[q - 1]
+            q -= 1
+        nb_idx[q] = j
+        if cnt < kk:
+            cnt += 1
+    mx = 0.0
+    my = 0.0
+    for q in range(cnt):
+        mx += t[nb_idx[q], 0]
+        my += t[nb_idx[q], 1]
+    c = max(cnt, 1)
+    mx /= c
+    my /= c
+    sxx = 0.0
+    syy = 0.0
+    sxy = 0.0
+    for q in range(cnt):
+        j = nb_idx[q]
+        dx, dy = t[j, 0] - mx, t[j, 1] - my
+        sxx += dx * dx
+        syy += dy * dy
+        sxy += dx * dy
+    phi = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
     tr = sxx + syy
-    disc = np.sqrt(np.maximum((sxx - syy) ** 2 + 4 * sxy**2, 0.0))
-    ratio = np.where(tr > 0, (tr - disc) / np.maximum(tr + disc, 1e-300), 1.0)
-    return normals, ratio
+    disc = math.sqrt(max((sxx - syy) ** 2 + 4 * sxy * sxy, 0.0))
+    ratio = (tr - disc) / max(tr + disc, 1e-300) if tr > 0 else 1.0
+    return -math.sin(phi), math.cos(phi), ratio
+
+
+@nb.njit(parallel=True, cache=True)
+def _tangent_2d_kernel(P, T, valid, A, r, k_fit, min_points, sin_par, straight_factor):
+    M, K = valid.shape
+    out = np.zeros((M, 2))
+    case = np.full(M, FEW, np.int8)
+    centre = np.full((M, 2), np.nan)
+    for m in nb.prange(M):
+        t = T[m]
+        v = valid[m]
+        nrm = np.zeros((K, 2))
+        nb_idx = np.empty(K, np.int64)
+        d2 = np.empty(K)
+        ratio0 = 1.0
+        cnt = 0
+        for i in range(K):
+            if v[i]:
+                cnt += 1
+            a0, a1, rt = _line_normal(t, v, i, k_fit, nb_idx, d2)
+            nrm[i, 0], nrm[i, 1] = a0, a1
+            if i == 0:
+                ratio0 = rt
+        # eq. 4-5: mean of the pairwise intersections of the normal lines
+        ox = 0.0
+        oy = 0.0
+        npair = 0
+        for i in range(K):
+            if not v[i]:
+                continue
+            for j in range(i + 1, K):
+                if not v[j]:
+                    continue
+                cr = nrm[i, 0] * nrm[j, 1] - nrm[i, 1] * nrm[j, 0]
+                if abs(cr) < sin_par:
+                    continue
+                dx, dy = t[j, 0] - t[i, 0], t[j, 1] - t[i, 1]
+                lam = (dx * nrm[j, 1] - dy * nrm[j, 0]) / cr
+                ox += t[i, 0] + lam * nrm[i, 0]
+                oy += t[i, 1] + lam * nrm[i, 1]
+                npair += 1
+        c_ = max(npair, 1)
+        ox /= c_
+        oy /= c_
+        px, py = P[m, 0], P[m, 1]
+        ax_, ay_ = A[m, 0], A[m, 1]
+        rad = math.hypot(ox - px, oy - py)
+        ao = math.hypot(ax_ - ox, ay_ - oy)
+        ap = math.hypot(ax_ - px, ay_ - py)
+        rr = max(rad, 1e-12)
+        tx, ty = (ox - px) / rr, (oy - py) / rr
+        if ao < ap:
+            cx_, cy_, cc = tx, ty, INSCRIBED
+        else:
+            cx_, cy_, cc = -tx, -ty, CIRCUMSCRIBED
+        # the section must bow across its chord by SAGITTA_FRACTION of the circle's sagitta
+        mx = 0.0
+        my = 0.0
+        for i in range(K):
+            if v[i]:
+                mx += t[i, 0]
+                my += t[i, 1]
+        cn = max(cnt, 1)
+        mx /= cn
+        my /= cn
+        cxx = 0.0
+        cyy = 0.0
+        cxy = 0.0
+        for i in range(K):
+            if v[i]:
+                dx, dy = t[i, 0] - mx, t[i, 1] - my
+                cxx += dx * dx
+                cyy += dy * dy
+                cxy += dx * dy
+        ph = 0.5 * math.atan2(2 * cxy, cxx - cyy)
+        cp, sp = math.cos(ph), math.sin(ph)
+        amax, amin, bmax, bmin = -np.inf, np.inf, -np.inf, np.inf
+        for i in range(K):
+            if v[i]:
+                dx, dy = t[i, 0] - mx, t[i, 1] - my
+                al = dx * cp + dy * sp
+                ac = -dx * sp + dy * cp
+                amax, amin = max(amax, al), min(amin, al)
+                bmax, bmin = max(bmax, ac), min(bmin, ac)
+        half_len = 0.5 * (amax - amin)
+        bow = bmax - bmin
+        hl = min(half_len, rad)
+        sag = rad - math.sqrt(max(rad * rad - hl * hl, 0.0))
+        straight = (npair == 0) or (rad > straight_factor * r) or (bow < SAGITTA_FRACTION * sag)
+        n0x, n0y = nrm[0, 0], nrm[0, 1]
+        side = (px - ax_) * n0x + (py - ay_) * n0y
+        amb = abs(side) < 1e-9 + 1e-6 * ap
+        if straight:
+            sg = 1.0 if side >= 0 else -1.0
+            rx, ry = -sg * n0x, -sg * n0y
+            cc = AMBIGUOUS if amb else STRAIGHT
+        else:
+            rx, ry = cx_, cy_
+            centre[m, 0], centre[m, 1] = ox, oy
+        if cnt < min_points:
+            cc = FEW
+            rx, ry = 0.0, 0.0
+        elif ratio0 > AREA_EIG_RATIO:
+            cc = AREA
+            rx, ry = 0.0, 0.0
+        out[m, 0], out[m, 1] = rx, ry
+        case[m] = cc
+    return out, case, centre
 
 
 def tangent_directions_2d(P: np.ndarray, T: np.ndarray, valid: np.ndarray, A: np.ndarray,
@@ -67,65 +199,11 @@ def tangent_directions_2d(P: np.ndarray, T: np.ndarray, valid: np.ndarray, A: np
     ``T[:, 0]`` is P itself; ``A`` (M, 2) the section centroid. Returns unit directions (M, 2)
     (zero where undefined), the case per sample (:data:`CASES`) and the circle centres (M, 2).
     """
-    M = len(P)
-    out = np.zeros((M, 2))
-    case = np.full(M, FEW, dtype=np.int8)
-    centre = np.full((M, 2), np.nan)
-    for s in range(0, M, CHUNK):
-        sl = slice(s, min(M, s + CHUNK))
-        t, v, p, a = T[sl], valid[sl], P[sl], A[sl]
-        cnt = v.sum(axis=1)
-        normals, ratio = _line_normals(t, v, k_fit)
-        # eq. 4-5: pairwise intersections of the normal lines t_i + λ n_i (pairs i < j)
-        kk = t.shape[1]
-        ii, jj = np.triu_indices(kk, 1)
-        ni, nj = normals[:, ii], normals[:, jj]
-        cross = ni[..., 0] * nj[..., 1] - ni[..., 1] * nj[..., 0]
-        dt = t[:, jj] - t[:, ii]                                             # t_j - t_i
-        num = dt[..., 0] * nj[..., 1] - dt[..., 1] * nj[..., 0]
-        ok = v[:, ii] & v[:, jj] & (np.abs(cross) >= np.sin(np.radians(parallel_deg)))
-        lam = np.where(ok, num / np.where(ok, cross, 1.0), 0.0)
-        X = t[:, ii] + lam[..., None] * ni                                  # (m, pairs, 2)
-        npair = ok.sum(axis=1)
-        o_c = (X * ok[..., None]).sum(axis=1) / np.maximum(npair, 1)[:, None]
-        rad = np.linalg.norm(o_c - p, axis=1)
-        # step II and III
-        ao, ap = np.linalg.norm(a - o_c, axis=1), np.linalg.norm(a - p, axis=1)
-        to_o = (o_c - p) / np.maximum(rad, 1e-12)[:, None]
-        circ = np.where((ao < ap)[:, None], to_o, -to_o)
-        c = np.where(ao < ap, INSCRIBED, CIRCUMSCRIBED).astype(np.int8)
-        # a circle must bow: the section's spread across its chord line must reach half the
-        # sagitta R - sqrt(R^2 - L^2) that a circle of radius OP over T's half-length L has
-        # (else O is noise of a straight section scattered around P)
-        w = v.astype(float)
-        mu = (t * w[..., None]).sum(axis=1) / np.maximum(cnt, 1)[:, None]
-        ct = (t - mu[:, None, :]) * w[..., None]
-        cxx, cyy = (ct[..., 0] ** 2).sum(1), (ct[..., 1] ** 2).sum(1)
-        cxy = (ct[..., 0] * ct[..., 1]).sum(1)
-        ph = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
-        along = ct[..., 0] * np.cos(ph)[:, None] + ct[..., 1] * np.sin(ph)[:, None]
-        across = -ct[..., 0] * np.sin(ph)[:, None] + ct[..., 1] * np.cos(ph)[:, None]
-        half_len = 0.5 * (np.where(v, along, -np.inf).max(1) - np.where(v, along, np.inf).min(1))
-        bow = np.where(v, across, -np.inf).max(1) - np.where(v, across, np.inf).min(1)
-        hl = np.minimum(half_len, rad)
-        sag = rad - np.sqrt(np.maximum(rad**2 - hl**2, 0.0))
-        not_circle = bow < SAGITTA_FRACTION * sag
-        straight = (npair == 0) | (rad > straight_factor * r) | not_circle
-        n0 = normals[:, 0]                                                  # line normal at P
-        side = ((p - a) * n0).sum(axis=1)
-        amb = np.abs(side) < 1e-9 + 1e-6 * ap
-        lin = -np.where((side >= 0)[:, None], n0, -n0)                    # look against outward
-        res = np.where(straight[:, None], lin, circ)
-        c = np.where(straight, np.where(amb, AMBIGUOUS, STRAIGHT), c).astype(np.int8)
-        bad_few = cnt < min_points
-        bad_area = ~bad_few & (ratio[:, 0] > AREA_EIG_RATIO)
-        c[bad_area] = AREA
-        c[bad_few] = FEW
-        res[bad_few | bad_area] = 0.0
-        out[sl] = res
-        case[sl] = c
-        centre[sl] = np.where(straight[:, None], np.nan, o_c)
-    return out, case, centre
+    return _tangent_2d_kernel(np.ascontiguousarray(P, float), np.ascontiguousarray(T, float),
+                              np.ascontiguousarray(valid, np.bool_),
+                              np.ascontiguousarray(A, float), float(r), int(k_fit),
+                              int(min_points), float(np.sin(np.radians(parallel_deg))),
+                              float(straight_factor))
 
 
 def slab_centroids(coord: np.ndarray, values: np.ndarray, query: np.ndarray, half: float

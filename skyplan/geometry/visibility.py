@@ -13,6 +13,7 @@ import numpy as np
 import open3d as o3d
 
 from skyplan.config import CameraConfig
+from skyplan.formats.voxels import FREE
 from skyplan.geometry.angles import direction_from_angles
 
 
@@ -123,3 +124,71 @@ def observations(cam_pos: np.ndarray, heading_deg: np.ndarray, pitch_deg: np.nda
         return Pairs(cat[0], cat[1], None, None, None)
     return Pairs(cat[0], cat[1], cat[2].astype(float), cat[3].astype(float),
                  cat[4].astype(float))
+
+
+def cone_directions(normals: np.ndarray, half_angle_deg: float, n: int) -> np.ndarray:
+    """``n`` unit directions (M, n, 3) evenly spread (Fibonacci) in the cone of half angle
+    ``half_angle_deg`` around each normal."""
+    i = np.arange(n) + 0.5
+    cos_t = 1.0 - i / n * (1.0 - np.cos(np.radians(half_angle_deg)))
+    sin_t = np.sqrt(np.maximum(1.0 - cos_t**2, 0.0))
+    phi = i * np.pi * (3.0 - np.sqrt(5.0))
+    local = np.stack([sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t], axis=1)   # (n, 3)
+    nz = np.asarray(normals, float)
+    ref = np.where((np.abs(nz[:, 2]) < 0.9)[:, None], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
+    e1 = np.cross(ref, nz)
+    e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    e2 = np.cross(nz, e1)
+    return (local[None, :, 0, None] * e1[:, None] + local[None, :, 1, None] * e2[:, None]
+            + local[None, :, 2, None] * nz[:, None])
+
+
+def probe_poses(points: np.ndarray, normals: np.ndarray, vm, scene, cfg, n_dirs: int = 48,
+                ranges: np.ndarray | None = None, chunk: int = 4096
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every *valid pose* of a dense probe set around each point (the geometric ceiling).
+
+    Probes: ``n_dirs`` directions in the incidence cone around the normal times ``ranges``
+    (default 3 from the safety distance to the GSD-limit range). A probe camera is valid when
+    it is in known-free space with the safety clearance, within the altitude limits, its ray
+    to the point rises or falls within the gimbal range widened by the off-axis margin of
+    ``aim_frame_frac`` (``offaxis_aim``), and nothing on ``scene`` blocks the ray. Returns
+    (point index, camera position, unit ray camera -> point) of the valid probes.
+    """
+    from skyplan.geometry.angles import angles_from_direction
+
+    pl, dr, vc, cam = cfg.planning, cfg.drone, cfg.viewpoints, cfg.camera
+    d_lim = pl.gsd_max_factor * cam.distance_for_gsd(pl.gsd_m)
+    if ranges is None:
+        lo = dr.safety_distance_m
+        ranges = np.geomspace(lo, max(0.999 * d_lim, lo), 3)     # (just inside the GSD)
+    margin = (np.degrees(np.arctan(vc.aim_frame_frac * np.tan(0.5 * cam.vfov_rad)))
+              if vc.offaxis_aim else 0.0)
+    out_i, out_c, out_r = [], [], []
+    pts = np.asarray(points, float)
+    for s in range(0, len(pts), chunk):
+        p, n = pts[s:s + chunk], np.asarray(normals[s:s + chunk], float)
+        dirs = cone_directions(n, pl.incidence_max_deg - 1e-6, n_dirs)         # (m, nd, 3)
+        m = len(p)
+        for r in ranges:
+            c = (p[:, None] + r * dirs).reshape(-1, 3)
+            d = dirs.reshape(-1, 3)
+            idx = np.repeat(np.arange(s, s + m), n_dirs)
+            _, pitch = angles_from_direction(-d)
+            ok = ((c[:, 2] >= dr.min_altitude_m) & (c[:, 2] <= dr.max_altitude_m)
+                  & (pitch >= dr.gimbal_pitch_min_deg - margin)
+                  & (pitch <= dr.gimbal_pitch_max_deg + margin))
+            k = np.flatnonzero(ok)
+            ok[k] = (vm.state_at(c[k]) == FREE) & (vm.clearance(c[k]) >= dr.safety_distance_m)
+            k = np.flatnonzero(ok)
+            if scene is not None and len(k):
+                eps = 1e-3 * r + 1e-3
+                hit = first_hit(scene, pts[idx[k]] + eps * d[k], d[k])
+                ok[k] = hit >= r - eps - 1e-3
+            k = np.flatnonzero(ok)
+            out_i.append(idx[k])
+            out_c.append(c[k])
+            out_r.append(-d[k])
+    if not out_i:
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3))
+    return np.concatenate(out_i), np.concatenate(out_c), np.concatenate(out_r)

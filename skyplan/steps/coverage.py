@@ -25,17 +25,15 @@ import numpy as np
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints
+from skyplan.formats.voxels import read_voxel_map
 from skyplan.geometry.sampling import sample_mesh_area
-from skyplan.geometry.visibility import observations, raycasting_scene
+from skyplan.geometry.selection import pair_quality
+from skyplan.geometry.visibility import observations, probe_poses, raycasting_scene
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
 SECTIONS = ("planning", "viewpoints", "seed")
 SMITH_THETA_MAX_DEG = 85.0
 INC_EDGES = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]
-
-
-def sigmoid(x: np.ndarray, x0: float, k: float) -> np.ndarray:
-    return 1.0 / (1.0 + np.exp(-k * (x - x0)))
 
 
 def pair_indices(group: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -61,11 +59,8 @@ def reconstructability(sample: np.ndarray, ray: np.ndarray, rng: np.ndarray,
     a, b = pair_indices(s)
     for lo in range(0, len(a), 1 << 22):
         i, j = a[lo:lo + (1 << 22)], b[lo:lo + (1 << 22)]
-        alpha = np.arccos(np.clip(np.einsum("nc,nc->n", r[i], r[j]), -1.0, 1.0))
-        w1 = sigmoid(alpha, math.pi / 16, 32.0)
-        w3 = 1.0 - sigmoid(alpha, math.pi / 4, 8.0)
-        w2 = 1.0 - np.maximum(d[i], d[j]) / d_max
-        q = w1 * w2 * w3 * np.minimum(c[i], c[j])                 # cos(max θ) = min cos θ
+        q = pair_quality(np.einsum("nc,nc->n", r[i], r[j]), np.maximum(d[i], d[j]),
+                         np.minimum(c[i], c[j]), d_max)           # cos(max θ) = min cos θ
         h += np.bincount(s[i], weights=q, minlength=n_samples)
     return h
 
@@ -78,14 +73,19 @@ def _frac(w: np.ndarray, mask: np.ndarray) -> float:
 def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.ndarray | None,
                      label_names: list[str] | None, viewpoints: ViewpointSet,
                      cfg: SkyplanConfig, n_samples: int | None = None,
-                     return_samples: bool = False) -> dict[str, Any]:
+                     return_samples: bool = False, vm=None) -> dict[str, Any]:
     """Coverage and reconstructability of ``viewpoints`` on a mesh (contract 6).
 
     Uses the camera that ``viewpoints`` declares; the GSD target and limits, incidence limit
     and k come from ``cfg.planning``. Triangles labelled with a hidden region
     (``skyplan.scenes.HIDDEN_LABELS``, faces that only close the solids) are not sampled but
     still occlude. With ``return_samples`` the per-sample arrays are
-    returned under ``"_samples"`` (points, normals, area weight, counts, h).
+    returned under ``"_samples"`` (points, normals, area weight, counts, h). With the
+    occupancy map ``vm`` each region is also measured against its own *geometric ceiling*:
+    the area fraction seen by ≥ k valid probe poses
+    (:func:`skyplan.geometry.visibility.probe_poses`: safe, gimbal-reachable, unoccluded
+    cameras in the incidence cone, safety distance to GSD range), reported as
+    ``ceiling_ge3`` and ``frac_ge3_of_ceiling``.
     """
     pl, vc = cfg.planning, cfg.viewpoints
     cam = viewpoints.camera
@@ -129,6 +129,10 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
         sm = obs.range_m < d_max
         h = reconstructability(obs.sample[sm], obs.ray[sm], obs.range_m[sm], obs.cos_inc[sm],
                                d_max, len(pts))
+    ceiling = None
+    if vm is not None and len(pts):
+        pi, _, _ = probe_poses(pts, nrm, vm, raycasting_scene(vertices, triangles), cfg)
+        ceiling = np.bincount(pi, minlength=len(pts)) >= k
     g_edges = [0.0] + [pl.gsd_m * f for f in (0.5, 0.75, 1.0, 1.25)] + [gsd_lim, 2 * gsd_lim]
     g_edges = sorted(set(g_edges)) + [math.inf]
     seen = np.isfinite(best_gsd)
@@ -159,7 +163,14 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
                          "frac_ge1": _frac(w[m], count[m] >= 1),
                          "frac_ge3": _frac(w[m], count[m] >= k),
                          "frac_h_ge3": _frac(w[m], h[m] >= 3.0)}
+            if ceiling is not None:
+                cf = _frac(w[m], ceiling[m])
+                per[name]["ceiling_ge3"] = cf
+                per[name]["frac_ge3_of_ceiling"] = (_frac(w[m], (count[m] >= k) & ceiling[m])
+                                                    / cf if cf > 0 else None)
         out["per_region"] = per
+    if ceiling is not None:
+        out["ceiling_ge3"] = _frac(w, ceiling)
     if return_samples:
         out["_samples"] = {"points": pts, "normals": nrm, "weight": w, "count": count, "h": h,
                            "best_gsd": best_gsd}
@@ -229,7 +240,8 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> CoverageResult:
         if ws.scene_info.exists():
             names = read_json(ws.scene_info, "scene info").get("label_names")
             inputs.append(ws.scene_info)
-        s = coverage_on_mesh(gv, gt, labels, names, vs, cfg, return_samples=True)
+        vm = read_voxel_map(ws.occupancy) if ws.occupancy.exists() else None
+        s = coverage_on_mesh(gv, gt, labels, names, vs, cfg, return_samples=True, vm=vm)
         pngs["gt"] = s.pop("_samples")
         surfaces["gt"] = s
         inputs.append(ws.gt_mesh)

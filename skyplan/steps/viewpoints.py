@@ -40,6 +40,7 @@ from skyplan.geometry.visibility import (
     camera_rotations,
     line_of_sight,
     observations,
+    probe_poses,
     raycasting_scene,
 )
 from skyplan.ui import info, track
@@ -453,6 +454,12 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
                        pl.incidence_max_deg, scene, tol,
                        geometry=vc.selection == "multicover")
     cap = np.bincount(obs.sample, minlength=len(Q))
+    pool_t, pool_n = P[pool_s], Pn[pool_s]
+    if vc.probe_views > 0 and vc.selection != "none":
+        pool_c, pool_d, pool_t, pool_n, heading, pitch, obs, cap, n_probe = probe_candidates(
+            Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch, cfg, geo, vm,
+            scene, tol)
+        fstats["probe_candidates"] = n_probe
     demand = np.minimum(cap, pl.min_views)
     d_max = h_dmax(cfg, geo)
     n_par = 0
@@ -485,11 +492,11 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     k = pl.min_views
     vps = []
     for new_id, j in enumerate(sel):
-        s = pool_s[j]
-        dist = float(np.linalg.norm(P[s] - pool_c[j]))
+        dist = float(np.linalg.norm(pool_t[j] - pool_c[j]))
         vps.append(Viewpoint(id=new_id, position=tuple(pool_c[j]), yaw_deg=float(heading[j]),
-                             pitch_deg=float(pitch[j]), target=tuple(P[s]), distance_m=dist,
-                             gsd_m=cfg.camera.gsd_at(dist), normal=tuple(Pn[s])))
+                             pitch_deg=float(pitch[j]), target=tuple(pool_t[j]),
+                             distance_m=dist, gsd_m=cfg.camera.gsd_at(dist),
+                             normal=tuple(pool_n[j])))
     stats = {
         **{k_: round(v, 6) for k_, v in geo.items()},
         "dense_points": int(len(dense)), "samples": int(n_base),
@@ -516,6 +523,51 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     }
     vs = ViewpointSet(camera=cfg.camera, viewpoints=vps, source="skyplan", meta=stats)
     return ViewpointsResult(viewpoints=vs, stats=stats)
+
+
+def probe_candidates(Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch,
+                     cfg: SkyplanConfig, geo: dict[str, float], vm: VoxelMap, scene, tol):
+    """Undersides: candidates where only they can see.
+
+    Cover points seen by fewer than k pool views (below eaves, in arcades and courtyards)
+    get poses from the dense probe of :func:`skyplan.geometry.visibility.probe_poses`
+    (every safe, gimbal-reachable, unoccluded camera in their incidence cone, from the
+    safety distance to the GSD range), up to ``probe_views`` spread over each point's valid
+    probes; their observations join the pool's.
+    """
+    vc, pl = cfg.viewpoints, cfg.planning
+    low = np.flatnonzero(cap < pl.min_views)
+    if len(low) == 0:
+        return pool_c, pool_d, pool_t, pool_n, heading, pitch, obs, cap, 0
+    pi, pc, pr = probe_poses(Q[low], Qn[low], vm, scene, cfg)
+    dr = cfg.drone
+    ax = clamp_pitch(pr, dr.gimbal_pitch_min_deg, dr.gimbal_pitch_max_deg)
+    ok = in_frame(ax, pr, cfg) if vc.offaxis_aim else np.einsum("nc,nc->n", ax, pr) > 1 - 1e-9
+    pi, pc, ax = pi[ok], pc[ok], ax[ok]
+    # up to probe_views per point, evenly over its valid probes (pi is sorted per chunk)
+    order = np.argsort(pi, kind="stable")
+    pi, pc, ax = pi[order], pc[order], ax[order]
+    starts = np.searchsorted(pi, pi, side="left")
+    cnt = np.bincount(pi, minlength=len(low))[pi]
+    rank = np.arange(len(pi)) - starts
+    step = np.maximum(cnt / vc.probe_views, 1.0)
+    keep = np.floor(rank / step) != np.floor((rank - 1) / step)
+    pi, pc, ax = pi[keep], pc[keep], ax[keep]
+    if len(pi) == 0:
+        return pool_c, pool_d, pool_t, pool_n, heading, pitch, obs, cap, 0
+    h2, p2 = angles_from_direction(ax)
+    o2 = observations(pc, h2, p2, cfg.camera, Q, Qn, geo["range_limit_m"],
+                      pl.incidence_max_deg, scene, tol, geometry=obs.ray is not None)
+    V = len(pool_c)
+    cat = [np.concatenate([a, b]) if a is not None else None
+           for a, b in ((obs.view, o2.view + V), (obs.sample, o2.sample),
+                        (obs.range_m, o2.range_m), (obs.cos_inc, o2.cos_inc),
+                        (obs.ray, o2.ray))]
+    obs = type(obs)(cat[0].astype(np.int32), *cat[1:])
+    cap = cap + np.bincount(o2.sample, minlength=len(Q))
+    return (np.concatenate([pool_c, pc]), np.concatenate([pool_d, ax]),
+            np.concatenate([pool_t, Q[low[pi]]]), np.concatenate([pool_n, Qn[low[pi]]]),
+            np.concatenate([heading, h2]), np.concatenate([pitch, p2]), obs, cap, int(len(pi)))
 
 
 def h_dmax(cfg: SkyplanConfig, geo: dict[str, float]) -> float:
