@@ -22,6 +22,18 @@ DENSITY_K = 1.48
 SAME_SIDE = -0.5    # n_i·n_j above this: same side (opposite faces of a slab are ~ -1)
 
 
+def canonical_order(points: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
+    """Permutation sorting ``points`` (N, 3) by x, then y, then z (ties by ``extra`` columns).
+
+    Open3D's extraction kernels emit points in hash-map and thread order, which changes from
+    call to call; the exact float values do not, so sorting them gives one canonical order.
+    """
+    keys = [np.asarray(points)[:, c] for c in range(3)]
+    if extra is not None:
+        keys += [np.asarray(extra)[:, c] for c in range(np.asarray(extra).shape[1])]
+    return np.lexsort(keys[::-1])
+
+
 def disk_radius_for_spacing(spacing: float) -> float:
     """Poisson-disk radius whose pick density on a plane is one per ``spacing**2``."""
     return float(spacing) / np.sqrt(DENSITY_K)
@@ -88,11 +100,14 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
     ``normals``, two points conflict only when they are closer than rr *and* face the same
     side (n_i·n_j > −0.5, within 120°), so the two faces of a thin wall or slab do not
     suppress each other while a rounded edge, and the odd noisy normal of a fused surface,
-    is still sampled once.
+    is still sampled once. The result depends on the point set, not on its order: the
+    points are put in :func:`canonical_order` before the seeded draws.
     """
     pts = np.ascontiguousarray(points, dtype=float)
     if len(pts) == 0:
         return np.zeros(0, dtype=np.int64)
+    canon = canonical_order(pts, normals)
+    pts = pts[canon]
     rr = disk_radius_for_spacing(spacing)
     cell = rr / np.sqrt(3.0)
     rng = np.random.default_rng(seed)
@@ -102,9 +117,9 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
     rank = rng.permutation(27)[phase]
     order = np.lexsort((rng.permutation(len(pts)), rank))
     use_n = normals is not None
-    nrm = np.ascontiguousarray(normals, float) if use_n else np.zeros((1, 3))
+    nrm = np.ascontiguousarray(np.asarray(normals, float)[canon]) if use_n else np.zeros((1, 3))
     picked = _dart_throw(pts, nrm, use_n, order.astype(np.int64), float(rr), lo)
-    return np.flatnonzero(picked).astype(np.int64)
+    return np.sort(canon[np.flatnonzero(picked)]).astype(np.int64)
 
 
 def sample_mesh_area(vertices: np.ndarray, triangles: np.ndarray, n: int, seed: int = 0
