@@ -4,8 +4,8 @@ A :class:`Scene` is a triangle mesh in local ENU metres (z up, ground at z = 0) 
 region label per triangle. ``get_scene`` takes a built-in name (``pavilion``, ``complex``,
 ``sculpture``, ``district``), the path of any mesh file Open3D reads (PLY, OBJ, glTF/GLB,
 STL, OFF) or a CityJSON city model (``.json``; see ``skyplan/scenes/cityjson.py``). A mesh in
-a projected CRS (``crs``) or a local mesh with a WGS84 ``origin`` is georeferenced (``skyplan/scenes/georef.py``);
-the transform is kept as ``georef`` in ``scene.json``.
+a projected CRS (``crs``) or a local mesh with a WGS84 ``origin`` is georeferenced
+(``skyplan/scenes/georef.py``); the transform is kept as ``georef`` in ``scene.json``.
 """
 
 from __future__ import annotations
