@@ -17,6 +17,7 @@ The return-home height is the highest waypoint of the whole plan above the take-
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,8 @@ from skyplan.errors import InfeasibleError, InputError, SafetyError
 from skyplan.formats.routes import DroneRoute, Routes, Sortie
 from skyplan.missions.geodesy import GeoFrame
 from skyplan.missions.model import MissionPlan, PlanPoint, Shot
+
+Clearance = Callable[[np.ndarray, np.ndarray], np.ndarray]  # segments a, b -> bool each
 
 
 @dataclass(frozen=True)
@@ -102,8 +105,14 @@ def _fly_range(s: Sortie, airport: np.ndarray, cfg: SkyplanConfig) -> tuple[int,
     return lo, hi
 
 
-def merge_close(points: list[PlanPoint], spacing: float) -> list[PlanPoint]:
-    """Merge consecutive waypoints closer than ``spacing`` (see the module docstring)."""
+def merge_close(points: list[PlanPoint], spacing: float,
+                clear: Clearance | None = None) -> list[PlanPoint]:
+    """Merge consecutive waypoints closer than ``spacing`` (see the module docstring).
+
+    With ``clear`` (segments a, b -> bool per segment: keeps the safety distance), each merged
+    group sits at the first of its photo points whose chord from the previous waypoint is clear,
+    so a merge never swaps a validated segment for an unsafe chord where a safe choice exists.
+    """
     if spacing <= 0 or len(points) < 2:
         return points
     while True:
@@ -117,13 +126,25 @@ def merge_close(points: list[PlanPoint], spacing: float) -> list[PlanPoint]:
                 groups.append([p])
         if len(groups) == len(points):
             return points
-        points = [_merged(g) for g in groups]
+        merged = [_merged(groups[0], _bases(groups[0])[0])]
+        for g in groups[1:]:
+            bases = _bases(g)
+            if clear is not None and len(bases) > 1:
+                prev = np.repeat(merged[-1].enu[None], len(bases), axis=0)
+                ok = np.asarray(clear(prev, np.array([b.enu for b in bases])), bool)
+                bases = [bases[int(np.argmax(ok))]] if ok.any() else bases
+            merged.append(_merged(g, bases[0]))
+        points = merged
 
 
-def _merged(group: list[PlanPoint]) -> PlanPoint:
+def _bases(group: list[PlanPoint]) -> list[PlanPoint]:
+    """The points a merged group may sit at, in order of preference: its photo points."""
+    return [q for q in group if q.photo] or group[:1]
+
+
+def _merged(group: list[PlanPoint], base: PlanPoint) -> PlanPoint:
     if len(group) == 1:
         return group[0]
-    base = next((q for q in group if q.photo), group[0])
     shots = [Shot(s.viewpoint_id, s.heading_deg, s.pitch_deg,
                   round(float(s.offset_m + np.linalg.norm(q.enu - base.enu)), 4))
              for q in group for s in q.shots]
@@ -220,10 +241,11 @@ def site_fence(routes: Routes, frame: GeoFrame, margin: float
             [(float(a), float(b)) for a, b in zip(alat, alon, strict=True)])
 
 
-def build_plans(routes: Routes, cfg: SkyplanConfig, fmt: str, frame: GeoFrame
-                ) -> list[MissionPlan]:
+def build_plans(routes: Routes, cfg: SkyplanConfig, fmt: str, frame: GeoFrame,
+                clear: Clearance | None = None) -> list[MissionPlan]:
     """Every mission file of one format: one per drone and sortie, checked against the app's
-    limits (InfeasibleError before anything is written)."""
+    limits (InfeasibleError before anything is written); ``clear`` guides merging
+    (:func:`merge_close`)."""
     lim = format_limits(cfg, fmt)
     plans: list[MissionPlan] = []
     top = max(float(w.position[2]) for d in routes.drones for s in d.sorties
@@ -239,7 +261,7 @@ def build_plans(routes: Routes, cfg: SkyplanConfig, fmt: str, frame: GeoFrame
             plan = MissionPlan(
                 drone=d.id, sortie=k + 1, n_sorties=len(d.sorties), airport_enu=airport,
                 airport_lat=float(alat[0]), airport_lon=float(alon[0]), airport_h=float(ah[0]),
-                points=merge_close(pts, lim.min_spacing_m), finish=finish, frame=frame,
+                points=merge_close(pts, lim.min_spacing_m, clear), finish=finish, frame=frame,
                 speed_mps=pts[0].speed_mps, capture_s=cfg.drone.capture_s,
                 yaw_rate_dps=cfg.drone.yaw_rate_dps, takeoff_climb_m=cfg.export.takeoff_climb_m,
                 airport_tolerance_m=cfg.export.airport_tolerance_m,

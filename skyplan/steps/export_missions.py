@@ -83,8 +83,28 @@ def _guard_out(out: Path) -> None:
                          str(out), "choose an empty or new folder for --out")
 
 
+class ClearanceTest:
+    """Segments a, b -> bool per segment: keeps the safety distance from occupied or unknown
+    space in ``WS/voxels/occupancy.npz`` (read on first use)."""
+
+    def __init__(self, ws: Workspace, cfg: SkyplanConfig):
+        self.path, self.cfg, self._vm = ws.occupancy, cfg, None
+
+    def clearance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        if self._vm is None:
+            from skyplan.formats.voxels import read_voxel_map
+
+            self._vm = read_voxel_map(self.path)
+        step = self.cfg.routing.check_step_m or 0.25 * self._vm.voxel_size
+        return self._vm.segment_clearance(a, b, step)
+
+    def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return self.clearance(a, b) >= self.cfg.drone.safety_distance_m - 1e-3
+
+
 def check_merged_clearance(ws: Workspace, cfg: SkyplanConfig, routes: Routes,
-                           plans: dict[str, list[MissionPlan]]) -> None:
+                           plans: dict[str, list[MissionPlan]],
+                           clear: ClearanceTest | None) -> None:
     """Refuse (SafetyError) when a chord flown instead of merged waypoints comes closer to
     occupied or unknown space than the safety distance (or cannot be checked)."""
     by_key = {(d.id, k + 1): s for d in routes.drones for k, s in enumerate(d.sorties)}
@@ -97,16 +117,12 @@ def check_merged_clearance(ws: Workspace, cfg: SkyplanConfig, routes: Routes,
             where += [f"{fmt} {p.name}"] * len(sa)
     if not where:
         return
-    if not ws.occupancy.exists():
+    if clear is None:
         raise SafetyError(f"merged waypoints change {len(where)} segment(s) of the validated "
                           "routes and there is no occupancy map to re-check them",
                           str(ws.occupancy), "run `skyplan fuse` (or export only formats "
                           "without a minimum spacing)")
-    from skyplan.formats.voxels import read_voxel_map
-
-    vm = read_voxel_map(ws.occupancy)
-    step = cfg.routing.check_step_m or 0.25 * vm.voxel_size
-    cl = vm.segment_clearance(np.concatenate(a), np.concatenate(b), step)
+    cl = clear.clearance(np.concatenate(a), np.concatenate(b))
     safety = cfg.drone.safety_distance_m
     if cl.size and cl.min() < safety - 1e-3:
         i = int(cl.argmin())
@@ -152,8 +168,9 @@ def write_missions(ws: Workspace, routes: Routes, raw: bytes, cfg: SkyplanConfig
     frame = GeoFrame(cfg.geo, cfg.export.geoid_undulation_m)
     # build everything in memory first: any refusal happens before a byte is written
     check_payload(cfg)
-    plans = {fmt: build_plans(routes, cfg, fmt, frame) for fmt in formats}
-    check_merged_clearance(ws, cfg, routes, plans)
+    clear = ClearanceTest(ws, cfg) if ws.occupancy.exists() else None
+    plans = {fmt: build_plans(routes, cfg, fmt, frame, clear) for fmt in formats}
+    check_merged_clearance(ws, cfg, routes, plans, clear)
     res = ExportResult(out_dir=out_dir)
     with atomic_dir(out_dir) as tmp:
         for fmt in formats:
