@@ -22,7 +22,7 @@ def _wall_clear(a, b):
 
 
 def test_merge_sits_where_the_chord_is_clear():
-    # from (0, 1) to two co-located views that the wall (ending at x = 4.2) hides from it differently
+    # from (0, 1) to two co-located views: the wall (ending at x = 4.2) blocks the first chord
     pts = [_pt(0, [0, 1, 10]), _pt(1, [4.8, -0.2, 10]), _pt(2, [5.2, -0.2, 10])]
     plain = merge_close(pts, 0.6)
     assert len(plain) == 2 and np.allclose(plain[1].enu, [4.8, -0.2, 10])  # first photo point
