@@ -92,7 +92,7 @@ def main() -> None:
 
         ids = [b.id for b in res.blocks.blocks[:args.limit]]
         runs = []
-        for w in [int(x) for x in args.workers.split(",")]:
+        for w in [int(x) for x in args.workers.split(",")] if ids else []:
             copy = tmp / f"run{w}"
             shutil.copytree(site, copy)
             l0, t0 = load(), time.perf_counter()

@@ -140,3 +140,24 @@ def test_every_point_has_exactly_one_owner(tmp_path):
     hits = np.array([b.owns(np.clip(pts, lo, np.nextafter(hi, -np.inf))) for b in sb.blocks])
     assert np.all(hits.sum(axis=0) == 1)
     assert np.array_equal(owner, hits.argmax(axis=0))
+
+
+def test_blocks_on_an_imported_site_mesh(tmp_path):
+    """A site given as a plain mesh file (no labels, no ground region) is cut the same way."""
+    import open3d as o3d
+
+    from skyplan.scenes import get_scene
+
+    s = district_scene(2, 1)
+    path = tmp_path / "site.ply"
+    o3d.io.write_triangle_mesh(str(path), s.to_legacy())
+    imported = get_scene(path)
+    assert imported.label_names == ["surface"]
+    ws = make_site(tmp_path / "site", imported,
+                   {"planning": {"gsd_m": 0.015}, "drone": {"endurance_s": 1500.0}})
+    sb = blocks_step.run(ws).blocks
+    assert sb.site["buildings"] == sum(len(t.buildings) for t in layout(2, 1))
+    assert sb.site["ground_z"] == pytest.approx(0.5, abs=0.01)  # re-centred: slab bottom at 0
+    assert len(sb.blocks) >= 2 and all(b.fits and not b.cuts_building for b in sb.blocks)
+    for b in sb.blocks:
+        assert load_scene(ws.block(b.id)).label_names == ["surface"]

@@ -1,7 +1,9 @@
 """Partition of a site into blocks that each fit one drone flight (paper §4.2, Fig. 5a).
 
-The site mesh is sampled by area into a coarse 2.5-D height raster (``blocks.raster_m``);
-cells higher than ``blocks.building_min_height_m`` above the ground level are building, and
+The site mesh is sampled by area into a coarse 2.5-D height raster (``blocks.raster_m``, the
+highest sample per cell); the ground level is the raster's 25th percentile (a site is mostly
+open ground, and a cell that caught only a slab's underside stays below it); cells higher
+than ``blocks.building_min_height_m`` above the ground level are building, and
 their 8-connected components are the buildings. The site rectangle is then bisected
 recursively, always across its longer side: the cut goes through the free stretch (a street:
 no building cell across the whole region) nearest to the cut that halves the region's
@@ -27,7 +29,7 @@ from scipy import ndimage
 from skyplan.config import SkyplanConfig
 from skyplan.geometry.sampling import sample_mesh_area
 
-SAMPLES_PER_CELL = 2.0
+SAMPLES_PER_CELL = 4.0
 
 
 @dataclass
@@ -84,7 +86,7 @@ def site_raster(vertices: np.ndarray, triangles: np.ndarray, visible: np.ndarray
     height = np.full(shape[0] * shape[1], -np.inf)
     np.maximum.at(height, flat, pts[:, 2])
     seen = np.isfinite(height)
-    ground_z = float(np.percentile(height[seen], 5)) if seen.any() else 0.0
+    ground_z = float(np.percentile(height[seen], 25)) if seen.any() else 0.0
     height = np.where(seen, height, ground_z).reshape(shape)
     mask = height > ground_z + bc.building_min_height_m
     labels, _ = ndimage.label(mask, structure=np.ones((3, 3), int))
