@@ -142,3 +142,25 @@ def test_site_on_dask_scheduler_and_two_workers(tmp_path, cluster):
     assert again.keys() == first.keys()
     assert [k for k in first if first[k] != again[k]] == []
     assert not list(copy.rglob(".*.tmp"))
+    # the schedule of the site that ran takes its stage times from the blocks' own files
+    from skyplan.steps import schedule as schedule_step
+
+    schedule_step.run(ws)
+    data = json.loads(ws.schedule.read_text())
+    per = read_viewpoints(ws.viewpoints).meta["per_block"]
+    cfg = ws.load_config()
+    n = data["capture_drones"]
+    for b in data["blocks"]:
+        bws = ws.block(b["id"])
+        assert b["source"] == {"explore": "scan", "capture": "routes",
+                               "photos": "gathered viewpoints"}
+        assert b["photos"] == per[b["id"]]
+        length = json.loads(bws.manifest_path("scan").read_text())["path_length_m"]
+        st = b["stages"]
+        assert st["explore"]["duration_s"] == pytest.approx(
+            length / cfg.drone.speed_mps + cfg.drone.takeoff_landing_s, abs=0.01)
+        times = [d.total_time_s for d in read_routes(bws.routes).drones if d.sorties]
+        assert st["capture"]["duration_s"] == pytest.approx(max(times) * len(times) / n,
+                                                            abs=0.01)
+        assert st["reconstruct"]["duration_s"] == pytest.approx(
+            per[b["id"]] * cfg.schedule.recon_s_per_photo, abs=0.01)
