@@ -19,8 +19,8 @@ def register(app: typer.Typer) -> None:
                                     help="YAML config file or preset name (demo, default)"),
         force: bool = typer.Option(False, "--force", help="overwrite an existing configuration"),
         scene: str = typer.Option(None, "--scene", "-s",
-                                  help="ground truth: pavilion, complex, sculpture, a mesh file "
-                                       "or a CityJSON model"),
+                                  help="ground truth: pavilion, complex, sculpture, district, "
+                                       "a mesh file or a CityJSON model"),
         crs: str = typer.Option(None, "--crs", help="the mesh's projected CRS (EPSG:XXXX): "
                                                     "missions at its true position"),
         origin: str = typer.Option(None, "--origin", help="LAT,LON,ALT of a local mesh's origin"),
@@ -41,3 +41,8 @@ def register(app: typer.Typer) -> None:
                  f"({g.height_ref}); geoid undulation "
                  + (f"{n:.3f} m (EGM96)" if n is not None else "unknown (no offline EGM96 grid)"))
         info(f"workspace ready: {res.workspace}")
+        if res.site:
+            from skyplan.sites import BLOCKS_HINT
+
+            info(f"note: this scene is too big for one workspace (scan and fuse will refuse "
+                 f"it); {BLOCKS_HINT}")

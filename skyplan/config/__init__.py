@@ -32,11 +32,13 @@ from skyplan.config.core import (
     ScannerConfig,
 )
 from skyplan.config.evaluate import EvaluateConfig
+from skyplan.config.explore import ExploreConfig
 from skyplan.config.export import ExportConfig
 from skyplan.config.fuse import FuseConfig
 from skyplan.config.reconstruct import ReconstructConfig
 from skyplan.config.routing import RoutingConfig
 from skyplan.config.scan import ScanConfig
+from skyplan.config.site import BlocksConfig, ScheduleConfig
 from skyplan.config.viewpoints import ViewpointsConfig
 from skyplan.errors import ConfigError
 
@@ -72,6 +74,7 @@ class SkyplanConfig(Section):
     planning: PlanningConfig = Field(default_factory=PlanningConfig)
     geo: GeoConfig = Field(default_factory=GeoConfig)
     scan: ScanConfig = Field(default_factory=ScanConfig)
+    explore: ExploreConfig = Field(default_factory=ExploreConfig)
     fuse: FuseConfig = Field(default_factory=FuseConfig)
     viewpoints: ViewpointsConfig = Field(default_factory=ViewpointsConfig)
     routing: RoutingConfig = Field(default_factory=RoutingConfig)
@@ -80,6 +83,8 @@ class SkyplanConfig(Section):
     reconstruct: ReconstructConfig = Field(default_factory=ReconstructConfig)
     evaluate: EvaluateConfig = Field(default_factory=EvaluateConfig)
     baseline: BaselineConfig = Field(default_factory=BaselineConfig)
+    blocks: BlocksConfig = Field(default_factory=BlocksConfig)
+    schedule: ScheduleConfig = Field(default_factory=ScheduleConfig)
 
     def digest(self, *sections: str) -> str:
         """SHA-256 of the given sections (all when none), to tell stale step outputs."""
@@ -178,15 +183,22 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>") -> SkyplanC
         raise ConfigError(what, source, fix) from err
 
 
-def load_config(path: str | Path | None = None) -> SkyplanConfig:
+def load_config(path: str | Path | None = None, allow_empty: bool = True) -> SkyplanConfig:
     """Load a YAML config (defaults when ``path`` is None); a bare name that is no file is a
-    packaged preset (``demo``, ``default``)."""
+    packaged preset (``demo``, ``default``). An empty file means all defaults unless
+    ``allow_empty`` is False (a workspace's ``skyplan.yaml`` always holds every key, so an
+    empty one is damaged and refused)."""
     if path is None:
         return SkyplanConfig()
     path = Path(path)
     if not path.exists() and path.name == str(path) and preset_path(str(path)).exists():
         path = preset_path(str(path))
-    return config_from_dict(_resolve(path), str(path))
+    data = _resolve(path)
+    if not data and not allow_empty:
+        raise ConfigError("workspace config is empty (it always lists every setting)",
+                          str(path), "restore it, or re-create it with `skyplan init WS "
+                          "--config FILE --force`")
+    return config_from_dict(data, str(path))
 
 
 def save_config(cfg: SkyplanConfig) -> str:

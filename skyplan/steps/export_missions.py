@@ -1,12 +1,13 @@
 """`skyplan export-missions`: routes.json -> flight files for real drones, one per battery sortie.
 
-Refuses (SafetyError, nothing written) unless ``validation.json`` says ok for the current
-routes.json bytes, and refuses any waypoint above ``drone.max_altitude_m``. Where co-located
-waypoints were merged for an app's minimum spacing, the chords flown instead are re-checked for
-clearance against ``WS/voxels/occupancy.npz``; a file its app would reject is refused
-(InfeasibleError). Writes the pilot's flight card (``flight-card.md`` / ``.html``) beside the
-files. The whole output folder is written to a temporary folder and swapped in at the end, so a
-failed export leaves the previous one untouched.
+Refuses (SafetyError, nothing written) unless ``validation.json`` says ok and nothing it
+depended on (routes, occupancy map, scan, scene, safety config sections) has changed since
+(:func:`skyplan.steps.validate.require_validated`), and refuses any waypoint above
+``drone.max_altitude_m``. Where co-located waypoints were merged for an app's minimum spacing,
+the chords flown instead are re-checked for clearance against ``WS/voxels/occupancy.npz``; a
+file its app would reject is refused (InfeasibleError). Writes the pilot's flight card
+(``flight-card.md`` / ``.html``) beside the files. The whole output folder is written to a
+temporary folder and swapped in at the end, so a failed export leaves the previous one untouched.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from skyplan.missions.geodesy import GeoFrame
 from skyplan.missions.model import MissionPlan
 from skyplan.missions.payloads import check_payload
 from skyplan.missions.plan import build_plans, check_altitudes, merged_segments
+from skyplan.steps.validate import require_validated
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json, write_text
 
 STEP = "export-missions"
@@ -65,32 +67,6 @@ def parse_formats(text: str | None, default: list[str]) -> list[str]:
         raise InputError(f"unknown mission format(s) {bad or '(none)'}", "--format",
                          f"use a comma-separated list of {', '.join(ALL_FORMATS)}")
     return list(dict.fromkeys(names))
-
-
-def check_validation(ws: Workspace, routes_bytes: bytes) -> None:
-    """Refuse unless validation.json is ok and was made from these exact routes.json bytes."""
-    fix = "run `skyplan validate WS` (after `skyplan route`) first"
-    if not ws.validation.exists():
-        raise SafetyError("routes have not been validated (no validation.json)",
-                          str(ws.validation), fix)
-    try:
-        val = read_json(ws.validation, "validation file")
-        ok, digest = val["ok"], val["routes_sha256"]
-    except (InputError, KeyError, TypeError) as err:
-        raise SafetyError(f"unreadable validation ({err})", str(ws.validation), fix) from err
-    if ok is not True:
-        viol = val.get("violations") or []
-        first = ""
-        if viol and isinstance(viol[0], dict):
-            v = viol[0]
-            first = (f" (first: {v.get('kind')} drone {v.get('drone')} sortie {v.get('sortie')}"
-                     f": {v.get('detail')})")
-        raise SafetyError(f"routes failed validation with {len(viol)} violation(s){first}",
-                          str(ws.validation), "fix the plan, rerun `skyplan route` and "
-                          "`skyplan validate`")
-    if digest != hashlib.sha256(routes_bytes).hexdigest():
-        raise SafetyError("validation is stale: routes.json changed after it was validated",
-                          str(ws.validation), "rerun `skyplan validate WS`")
 
 
 def _load_routes(ws: Workspace) -> tuple[Routes, bytes]:
@@ -155,14 +131,25 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
     started = time.time()
     formats = list(formats) if formats is not None else list(cfg.export.formats)
     routes, raw = _load_routes(ws)
-    check_validation(ws, raw)
+    require_validated(ws, cfg)  # the gate: verdict ok, and nothing it depended on changed
     check_altitudes(routes, cfg)
     if not routes.drones or not any(d.sorties for d in routes.drones):
         raise InputError("routes.json has no sortie", str(ws.routes), "rerun `skyplan route`")
-    frame = GeoFrame(cfg.geo, cfg.export.geoid_undulation_m)
     out_dir = Path(out) if out is not None else ws.missions_dir
     _guard_out(out_dir)
+    res = write_missions(ws, routes, raw, cfg, formats, out_dir)
+    inside = out_dir.resolve().is_relative_to(ws.root.resolve())
+    outputs = [ws.root / out_dir.resolve().relative_to(ws.root.resolve())] if inside else []
+    ws.write_manifest(STEP, cfg, SECTIONS, [ws.routes, ws.validation], outputs, started,
+                      extra=None if inside else {"out_dir": str(out_dir)})
+    return res
 
+
+def write_missions(ws: Workspace, routes: Routes, raw: bytes, cfg: SkyplanConfig,
+                   formats: list[str], out_dir: Path) -> ExportResult:
+    """Write every sortie of ``routes`` (validated, from the bytes ``raw``, planned in ``ws``)
+    into ``out_dir`` in one atomic swap, with its ``index.json``."""
+    frame = GeoFrame(cfg.geo, cfg.export.geoid_undulation_m)
     # build everything in memory first: any refusal happens before a byte is written
     check_payload(cfg)
     plans = {fmt: build_plans(routes, cfg, fmt, frame) for fmt in formats}
@@ -212,8 +199,4 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
             "height_mode": cfg.export.height_mode, "formats": formats,
             "rth_height_m": round(res.rth_height_m, 2),
             "waypoints": res.n_waypoints, "photos": res.n_photos, "files": res.files})
-    inside = out_dir.resolve().is_relative_to(ws.root.resolve())
-    outputs = [ws.root / out_dir.resolve().relative_to(ws.root.resolve())] if inside else []
-    ws.write_manifest(STEP, cfg, SECTIONS, [ws.routes, ws.validation], outputs, started,
-                      extra=None if inside else {"out_dir": str(out_dir)})
     return res

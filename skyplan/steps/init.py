@@ -45,6 +45,7 @@ class InitResult:
     scene: str | None = None
     n_triangles: int = 0
     georef: dict | None = None
+    site: bool = False  # too big for one workspace: to be cut with `skyplan blocks`
 
 
 def place_site(cfg: SkyplanConfig, georef: dict | None) -> None:
@@ -115,6 +116,9 @@ def run(root: str | Path, config_file: str | Path | None = None, force: bool = F
 
             shutil.rmtree(ws.root, ignore_errors=True)
         raise
+    from skyplan.sites import too_big
+
     return InitResult(workspace=ws.root, config=cfg, scene=sc.name if sc else None,
                       n_triangles=len(sc.triangles) if sc else 0,
-                      georef=sc.georef if sc else None)
+                      georef=sc.georef if sc else None,
+                      site=sc is not None and too_big(*sc.object_bounds(), cfg))

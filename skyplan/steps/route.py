@@ -46,8 +46,8 @@ from skyplan.geometry.flight import (
 from skyplan.geometry.paths import FreeSpace, polyline_length
 from skyplan.geometry.pinhole import Pinhole
 from skyplan.geometry.tsp import split_sorties, tour_coords, tour_matrix
-from skyplan.steps.validate import check_routes, column_ok, validation_report
-from skyplan.workspace import Workspace, atomic_dir, write_json
+from skyplan.steps.validate import check_routes, column_ok, write_validation
+from skyplan.workspace import Workspace, atomic_dir
 
 PLAN_MARGIN_M = 0.0  # planning clearance margin over the safety distance (validate has 1 mm)
 
@@ -317,7 +317,7 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> RouteResult:
                           f"{v['kind']} drone {v['drone']} sortie {v['sortie']}: {v['detail']})",
                           "route", "nothing was written; report this as a bug")
     write_routes(ws.routes, routes)
-    write_json(ws.validation, validation_report(ws.routes.read_bytes(), routes, []))
+    write_validation(ws, cfg, routes, [])
     with atomic_dir(ws.plan_model) as tmp:  # the planned photos as a COLMAP model
         write_colmap_text_model(tmp, planned_poses(routes, Pinhole.from_config(cfg.camera)))
     ws.write_manifest("route", cfg, ("drone", "fleet", "routing", "camera"),
