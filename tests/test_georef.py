@@ -6,7 +6,6 @@ mesh goes through `init --crs`, a route through its installed vertices, and `exp
 
 from __future__ import annotations
 
-import hashlib
 import json
 import zipfile
 
@@ -21,6 +20,7 @@ from skyplan.formats.routes import DroneRoute, Routes, Sortie, Waypoint, write_r
 from skyplan.scenes import load_scene
 from skyplan.scenes.georef import enu_to_source, undulation
 from skyplan.steps import export_missions, init
+from skyplan.steps.validate import write_validation
 from skyplan.workspace import Workspace
 from tests.mission_checks import check_plan
 from tests.util import run_cli
@@ -69,9 +69,9 @@ def _site_ws(tmp_path, crs):
     wps += [Waypoint(tuple(enu[k] + [0, 0, 5.0]), 10 + k, 90.0, -45.0) for k in range(8, 12)]
     wps += [Waypoint((airport[0], airport[1], airport[2] + 14.0), None, 0.0, 0.0),
             Waypoint(airport, None, 0.0, 0.0)]
-    write_routes(ws.routes, Routes([DroneRoute("A", airport, [Sortie(wps, 1.0, 1.0)])]))
-    sha = hashlib.sha256(ws.routes.read_bytes()).hexdigest()
-    ws.validation.write_text(json.dumps({"ok": True, "routes_sha256": sha}))
+    routes = Routes([DroneRoute("A", airport, [Sortie(wps, 1.0, 1.0)])])
+    write_routes(ws.routes, routes)
+    write_validation(ws, ws.load_config(), routes, [])
     export_missions.run(ws, ws.load_config(), ["dji-wpml", "mavlink-wpl", "qgc-plan"])
     return ws, src
 

@@ -19,9 +19,8 @@ def register(app: typer.Typer) -> None:
                                     help="YAML config file or preset name (demo, default)"),
         force: bool = typer.Option(False, "--force", help="overwrite an existing configuration"),
         scene: str = typer.Option(None, "--scene", "-s",
-                                  help="ground truth: pavilion, complex, sculpture, district, a "
-                                       "mesh file "
-                                       "or a CityJSON model"),
+                                  help="ground truth: pavilion, complex, sculpture, district, "
+                                       "a mesh file or a CityJSON model"),
         crs: str = typer.Option(None, "--crs", help="the mesh's projected CRS (EPSG:XXXX): "
                                                     "missions at its true position"),
         origin: str = typer.Option(None, "--origin", help="LAT,LON,ALT of a local mesh's origin"),

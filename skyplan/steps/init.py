@@ -44,8 +44,8 @@ class InitResult:
     config: SkyplanConfig
     scene: str | None = None
     n_triangles: int = 0
-    site: bool = False  # too big for one workspace: to be cut with `skyplan blocks`
     georef: dict | None = None
+    site: bool = False  # too big for one workspace: to be cut with `skyplan blocks`
 
 
 def place_site(cfg: SkyplanConfig, georef: dict | None) -> None:
