@@ -135,6 +135,7 @@ viewpoints:
   coverage_samples: 20000
   reconstructability_dmax_factor: 0.0
 routing:
+  drones: null
   endurance_scale: 2.4
   allocation: compact
   capacity_slack: 0.1

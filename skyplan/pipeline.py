@@ -1,78 +1,138 @@
-"""The chain of steps in order, and `skyplan run`: rerun only what is stale.
+"""The step table, and `skyplan run`: rerun only what is stale.
+
+:data:`TABLE` is the one place that says, for every step, which config sections it reads and
+which workspace artifacts it reads and writes (names of :class:`~skyplan.workspace.Workspace`
+paths). Manifests record exactly those (:func:`record`), freshness compares exactly those, and
+``tests/test_step_table.py`` runs every step with a config that records the sections it touches.
 
 A step is fresh when its manifest says its inputs, outputs, config sections and the skyplan
-version are unchanged (see :meth:`skyplan.workspace.Workspace.is_fresh`). Since every
-manifest records the digests of the files a step consumed, rerunning a step that changes
-its outputs makes every downstream step stale, and editing one setting in
-``WS/skyplan.yaml`` reruns exactly the steps that read that section and what follows them.
+version are unchanged (:func:`skyplan.manifest.is_fresh`). Since every manifest records the
+digests of the files a step consumed, rerunning a step that changes its outputs makes every
+downstream step stale, and editing one setting in ``WS/skyplan.yaml`` reruns exactly the steps
+that read that section and what follows them.
 """
 
 from __future__ import annotations
 
 import importlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
+from skyplan import manifest
 from skyplan.config import SkyplanConfig
-from skyplan.errors import InputError, SafetyError
+from skyplan.errors import InputError
 from skyplan.ui import info
 from skyplan.workspace import Workspace
 
 
 @dataclass(frozen=True)
 class Step:
-    """One stage of the chain: the module whose ``run(ws, cfg)`` performs it.
+    """One step: its module's ``run(ws, cfg, ...)`` performs it.
 
-    ``alternatives`` name other steps that write the same outputs (``baseline`` for
-    ``viewpoints``, ``import-depth`` for ``scan``); whichever of them ran last owns the stage,
-    so `run` never replaces a baseline plan by skyplan's or imported depth by a simulated scan.
+    ``sections`` are the config sections it reads (``seed`` is one); ``inputs`` and ``outputs``
+    name :class:`Workspace` paths. ``chain``: `skyplan run` runs it. ``alternatives`` name
+    off-chain steps that write the same outputs (``baseline`` for ``viewpoints``,
+    ``import-depth`` for ``scan``); whichever ran last owns the stage, so `run` never replaces
+    a baseline plan by skyplan's or imported depth by a simulated scan. ``replay`` lists the
+    manifest keys `run` passes back to ``run`` when it reruns the step (a baseline's
+    ``pattern``); ``None``: `run` cannot rerun it (its inputs live outside the workspace).
     """
 
     name: str
     module: str
+    sections: tuple[str, ...] = ()
+    inputs: tuple[str, ...] = ()
+    outputs: tuple[str, ...] = ()
     needs_gt: bool = False
+    chain: bool = True
     alternatives: tuple[str, ...] = ()
+    replay: tuple[str, ...] | None = ()
 
-    def provider(self, ws: Workspace) -> tuple[str, dict | None]:
+    def input_paths(self, ws: Workspace) -> list[Path]:
+        return [getattr(ws, a) for a in self.inputs]
+
+    def output_paths(self, ws: Workspace) -> list[Path]:
+        return [getattr(ws, a) for a in self.outputs]
+
+    def provider(self, ws: Workspace) -> tuple[Step, dict | None]:
         """The step that last wrote this stage's outputs, and its manifest."""
-        best, man = self.name, ws.read_manifest(self.name)
+        best, man = self, manifest.read_manifest(ws, self.name)
         for alt in self.alternatives:
-            other = ws.read_manifest(alt)
+            other = manifest.read_manifest(ws, alt)
             if other is not None and (man is None or
                                       other.get("finished_at", "") >= man.get("finished_at", "")):
-                best, man = alt, other
+                best, man = TABLE[alt], other
         return best, man
 
-    def manifest_name(self, ws: Workspace) -> str:
-        return self.provider(ws)[0]
-
-    def call(self, ws: Workspace, cfg: SkyplanConfig):
-        name, man = self.provider(ws)
-        if name == "baseline":
-            from skyplan.steps import baseline
-
-            return baseline.run(ws, cfg, man["pattern"])
-        if name != self.name:
-            raise InputError(f"the outputs of '{self.name}' came from `skyplan {name}` and are "
-                             "stale", str(ws.root), f"rerun `skyplan {name}` first")
-        return importlib.import_module(self.module).run(ws, cfg)
+    def is_fresh(self, ws: Workspace, cfg: SkyplanConfig) -> bool:
+        return manifest.is_fresh(ws, self.name, cfg, self.sections)
 
 
-# The chain, in order. Only steps that exist are listed.
-STEPS: list[Step] = [
-    Step("scan", "skyplan.steps.scan", needs_gt=True, alternatives=("import-depth",)),
-    Step("fuse", "skyplan.steps.fuse"),
-    Step("viewpoints", "skyplan.steps.viewpoints", alternatives=("baseline",)),
-    Step("coverage", "skyplan.steps.coverage"),
-    Step("assign", "skyplan.steps.assign"),
-    Step("route", "skyplan.steps.route"),
-    Step("validate", "skyplan.steps.validate"),
-    Step("export-missions", "skyplan.steps.export_missions"),
-    Step("capture", "skyplan.steps.capture", needs_gt=True),
-    Step("reconstruct", "skyplan.steps.reconstruct"),
-    Step("evaluate", "skyplan.steps.evaluate", needs_gt=True),
+_VIEWS = ("viewpoints", "viewpoints_csv")
+_VOXELS = ("tsdf", "surface", "voxel_mesh", "occupancy")
+_ALL: list[Step] = [
+    Step("init", "skyplan.steps.init", ("seed", "fleet"), (),
+         ("config_path", "gt_mesh", "gt_labels", "scene_info"), chain=False, replay=None),
+    Step("scan", "skyplan.steps.scan",
+         ("seed", "scanner", "drone", "scan", "camera", "planning", "fleet"), ("gt_mesh",),
+         ("scan_dir",), needs_gt=True, alternatives=("import-depth",)),
+    Step("import-depth", "skyplan.steps.import_depth", ("scanner",), (), ("scan_dir",),
+         chain=False, replay=None),
+    Step("fuse", "skyplan.steps.fuse", ("planning", "fuse", "scanner"), ("scan_dir",), _VOXELS),
+    Step("viewpoints", "skyplan.steps.viewpoints",
+         ("camera", "drone", "planning", "viewpoints", "seed"),
+         ("surface", "voxel_mesh", "occupancy"), _VIEWS, alternatives=("baseline",)),
+    Step("baseline", "skyplan.steps.baseline", ("camera", "drone", "planning", "baseline"),
+         ("occupancy", "voxel_mesh", "gt_mesh"), _VIEWS, chain=False, replay=("pattern",)),
+    Step("coverage", "skyplan.steps.coverage", ("planning", "viewpoints", "seed"),
+         ("viewpoints", "voxel_mesh", "gt_mesh", "gt_labels", "scene_info"), ("coverage_dir",)),
+    Step("assign", "skyplan.steps.assign", ("drone", "fleet", "routing", "planning", "seed"),
+         ("viewpoints",), ("assignment",)),
+    Step("route", "skyplan.steps.route", ("drone", "fleet", "routing", "seed"),
+         ("assignment", "viewpoints", "occupancy"), ("routes", "validation")),
+    Step("validate", "skyplan.steps.validate", ("drone", "fleet", "routing"),
+         ("routes", "occupancy", "assignment"), ("validation",)),
+    Step("export-missions", "skyplan.steps.export_missions", ("drone", "fleet", "geo", "export"),
+         ("routes", "validation"), ("missions_dir",)),
+    Step("capture", "skyplan.steps.capture", ("camera", "geo", "capture", "drone"),
+         ("routes", "gt_mesh", "scene_info"), ("images_dir",), needs_gt=True),
+    Step("reconstruct", "skyplan.steps.reconstruct", ("reconstruct", "geo", "seed"),
+         ("images_dir",), ("sfm_database", "sfm_model", "sfm_points", "sfm_report")),
+    Step("evaluate", "skyplan.steps.evaluate", ("evaluate", "seed"),
+         ("gt_mesh", "gt_labels", "sfm_points", "sfm_report", "coverage_report"),
+         ("eval_report", "eval_histogram", "eval_error_cloud"), needs_gt=True),
 ]
+#: Every step by name (chain order first, then the off-chain ones where they fit).
+TABLE: dict[str, Step] = {s.name: s for s in _ALL}
+#: The chain `skyplan run` walks, in order.
+STEPS: list[Step] = [s for s in _ALL if s.chain]
+
+
+def record(ws: Workspace, step: str, cfg: SkyplanConfig, started: float,
+           extra: dict[str, Any] | None = None, inputs: Iterable[Path] | None = None,
+           outputs: Iterable[Path] | None = None) -> dict[str, Any]:
+    """Write ``step``'s manifest with the sections, inputs and outputs the table declares.
+
+    A step may pass the subset of its declared ``inputs``/``outputs`` it actually used this
+    time (a baseline drawn from the ground truth reads no voxels); naming a path the table
+    does not declare is a bug and refused.
+    """
+    s = TABLE[step]
+    ins = s.input_paths(ws) if inputs is None else _declared(ws, s, "inputs", inputs)
+    outs = s.output_paths(ws) if outputs is None else _declared(ws, s, "outputs", outputs)
+    return manifest.write_manifest(ws, step, cfg, s.sections, ins, outs, started, extra)
+
+
+def _declared(ws: Workspace, s: Step, group: str, paths: Iterable[Path]) -> list[Path]:
+    allowed = {Path(p) for p in (s.input_paths(ws) if group == "inputs" else s.output_paths(ws))}
+    paths = [Path(p) for p in paths]
+    extra = [str(p) for p in paths if p not in allowed]
+    if extra:
+        raise AssertionError(f"step table: {s.name} {group} do not declare {extra}")
+    return paths
 
 
 @dataclass
@@ -96,28 +156,68 @@ def select(start: str | None, stop: str | None) -> list[Step]:
     return STEPS[i:j]
 
 
+def execute(step: str, ws: Workspace, cfg: SkyplanConfig, **kwargs: Any) -> Any:
+    """Run one step (its module's ``run(ws, cfg=cfg, **kwargs)``) and return its result."""
+    return importlib.import_module(TABLE[step].module).run(ws, cfg=cfg, **kwargs)
+
+
+def rerun(stage: Step, ws: Workspace, cfg: SkyplanConfig) -> Any:
+    """Rerun whichever step owns ``stage``, with the arguments its manifest recorded."""
+    s, man = stage.provider(ws)
+    if s.replay is None:
+        raise InputError(f"the outputs of '{stage.name}' came from `skyplan {s.name}` and are "
+                         "stale", str(ws.root), f"rerun `skyplan {s.name}` first")
+    return execute(s.name, ws, cfg, **{k: (man or {})[k] for k in s.replay})
+
+
 def run_chain(ws: Workspace, start: str | None = None, stop: str | None = None,
               force: bool = False, on_step: Callable[[str], None] | None = None) -> RunReport:
-    """Run the selected steps in order, skipping fresh ones unless ``force``."""
+    """Run the selected steps in order, skipping fresh ones unless ``force``.
+
+    A step that finds the plan unsafe (``validate``) raises, which stops the chain.
+    """
     cfg = ws.load_config()
     report = RunReport()
     has_gt = ws.gt_mesh.exists()
-    for step in select(start, stop):
-        if step.needs_gt and not has_gt and step.manifest_name(ws) == step.name:
-            report.skipped.append(step.name)
-            info(f"[dim]skip {step.name}: no ground truth in this workspace[/dim]")
+    for stage in select(start, stop):
+        owner = stage.provider(ws)[0]
+        if stage.needs_gt and not has_gt and owner is stage:
+            report.skipped.append(stage.name)
+            info(f"[dim]skip {stage.name}: no ground truth in this workspace[/dim]")
             continue
-        if not force and ws.is_fresh(step.manifest_name(ws), cfg):
-            report.skipped.append(step.name)
-            info(f"[dim]fresh {step.name}[/dim]")
+        if not force and owner.is_fresh(ws, cfg):
+            report.skipped.append(stage.name)
+            info(f"[dim]fresh {stage.name}[/dim]")
             continue
         if on_step:
-            on_step(step.name)
+            on_step(stage.name)
         t0 = time.time()
-        res = step.call(ws, cfg)
-        if getattr(res, "ok", True) is False:
-            raise SafetyError(f"step '{step.name}' found the plan unsafe", str(ws.root),
-                              f"see {step.name}'s report in the workspace and fix the plan")
-        report.seconds[step.name] = round(time.time() - t0, 2)
-        report.ran.append(step.name)
+        rerun(stage, ws, cfg)
+        report.seconds[stage.name] = round(time.time() - t0, 2)
+        report.ran.append(stage.name)
     return report
+
+
+def table_markdown() -> str:
+    """The step table as Markdown (docs/pipeline.md shows it; a test keeps them equal)."""
+    rows = ["| step | in `run` | config sections | reads | writes |",
+            "|---|---|---|---|---|"]
+    ws = Workspace(".")
+    for s in TABLE.values():
+        where = "yes" if s.chain else (f"alternative of {_owner(s.name)}" if _owner(s.name)
+                                       else "no")
+        if s.replay:
+            where += f" (rerun with its {', '.join(s.replay)})"
+
+        def files(attrs: tuple[str, ...]) -> str:
+            folder = ("_dir", "_model")
+            return ", ".join(f"`{ws.rel(getattr(ws, a))}{'/' if a.endswith(folder) else ''}`"
+                             for a in attrs) or "—"
+
+        rows.append(f"| {s.name} | {where} | {', '.join(s.sections) or '—'} | "
+                    f"{files(s.inputs)} | {files(s.outputs)} |")
+    return "\n".join(rows) + "\n"
+
+
+def _owner(alt: str) -> str | None:
+    return next((s.name for s in STEPS if alt in s.alternatives), None)

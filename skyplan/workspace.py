@@ -16,112 +16,33 @@ A workspace is a plain folder::
     WS/sfm/                    COLMAP database and model, points.ply
     WS/eval/                   report.json, plots, error cloud
     WS/manifests/STEP.json     what each step consumed and produced
+    WS/logs/STEP.log           the last run of each step (and COLMAP's own log)
 
-Every write goes to a temporary name in the same folder and is renamed into place, so
-an interrupted or failed step leaves the previous output untouched.
+Writes are atomic (:mod:`skyplan.fileio`); manifests are :mod:`skyplan.manifest`'s; which step
+reads and writes which of these is the step table's (:data:`skyplan.pipeline.TABLE`).
 """
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
-import json
-import os
-import shutil
-import tempfile
-import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from skyplan import __version__
-from skyplan.config import SkyplanConfig, load_config, save_config
+from skyplan.config import SkyplanConfig, load_config, save_config, with_overrides
 from skyplan.errors import InputError
+from skyplan.fileio import (  # re-exported: the writers most modules use with a Workspace
+    atomic_dir,
+    atomic_path,
+    file_digest,
+    read_json,
+    write_json,
+    write_text,
+)
+
+__all__ = ["Workspace", "atomic_dir", "atomic_path", "file_digest", "read_json", "write_json",
+           "write_text"]
 
 CONFIG_NAME = "skyplan.yaml"
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary file path beside ``path``; rename it onto ``path`` on success."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix + ".tmp",
-                               dir=path.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        os.chmod(tmp_path, 0o644 & ~_umask())
-        os.replace(tmp_path, path)
-    finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
-
-
-@contextlib.contextmanager
-def atomic_dir(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary folder beside ``path``; swap it in for ``path`` on success."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
-    try:
-        yield tmp
-        os.chmod(tmp, 0o755 & ~_umask())
-        old = None
-        if path.exists():
-            old = path.with_name(f".{path.name}.old.{os.getpid()}")
-            os.replace(path, old)
-        os.replace(tmp, path)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-
-
-def write_text(path: str | Path, text: str) -> None:
-    """Atomically write a text file."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
-
-
-def write_json(path: str | Path, data: Any) -> None:
-    """Atomically write JSON (NaN is refused: JSON has none)."""
-    write_text(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
-
-
-def read_json(path: str | Path, what: str = "file") -> Any:
-    """Read JSON, turning a missing or broken file into one clear error."""
-    path = Path(path)
-    if not path.exists():
-        raise InputError(f"missing {what}", str(path), "run the step that writes it first")
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise InputError(f"unreadable {what} ({err})", str(path),
-                         "rerun the step that writes it") from err
-
-
-def file_digest(path: str | Path) -> str:
-    """SHA-256 of a file, or of a folder's files (names and contents, sorted)."""
-    path = Path(path)
-    h = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for f in files:
-        if path.is_dir():
-            h.update(str(f.relative_to(path)).encode())
-        with open(f, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
-    return h.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -146,6 +67,18 @@ class Workspace:
 
     def save_config(self, cfg: SkyplanConfig) -> None:
         write_text(self.config_path, save_config(cfg))
+
+    def override_config(self, values: dict[str, Any], source: str) -> SkyplanConfig:
+        """The workspace config with command-line overrides (dotted keys; ``None`` values are
+        options not given) applied and saved, so a later `skyplan run` keeps them."""
+        cfg = self.load_config()
+        values = {k: v for k, v in values.items() if v is not None}
+        if not values:
+            return cfg
+        new = with_overrides(cfg, values, source)
+        if new != cfg:
+            self.save_config(new)
+        return new
 
     # scene ---------------------------------------------------------------------------
     @property
@@ -208,6 +141,10 @@ class Workspace:
     @property
     def coverage_dir(self) -> Path:
         return self.root / "coverage"
+
+    @property
+    def coverage_report(self) -> Path:
+        return self.coverage_dir / "report.json"
 
     @property
     def assignment(self) -> Path:
@@ -304,44 +241,29 @@ class Workspace:
     def rel(self, path: Path) -> str:
         return str(Path(path).relative_to(self.root))
 
+    # logs ----------------------------------------------------------------------------
+    @property
+    def logs_dir(self) -> Path:
+        return self.root / "logs"
+
+    def log_path(self, step: str) -> Path:
+        """The log of the last run of ``step`` (also COLMAP's: ``log_path("colmap")``)."""
+        return self.logs_dir / f"{step}.log"
+
+    # superseded by skyplan.manifest / skyplan.pipeline.record; kept for steps not yet ported
     def write_manifest(self, step: str, cfg: SkyplanConfig, sections: tuple[str, ...],
                        inputs: list[Path], outputs: list[Path], started: float,
                        extra: dict[str, Any] | None = None) -> dict[str, Any]:
-        """Record what a step consumed and produced, so `run` can tell stale from fresh."""
-        manifest = {
-            "step": step,
-            "version": __version__,
-            "config_digest": cfg.digest(*sections),
-            "config_sections": list(sections),
-            "inputs": {self.rel(p): file_digest(p) for p in inputs if Path(p).exists()},
-            "outputs": {self.rel(p): file_digest(p) for p in outputs if Path(p).exists()},
-            "wall_s": round(time.time() - started, 3),
-            "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        }
-        if extra:
-            manifest.update(extra)
-        write_json(self.manifest_path(step), manifest)
-        return manifest
+        from skyplan.manifest import write_manifest
+
+        return write_manifest(self, step, cfg, sections, inputs, outputs, started, extra)
 
     def read_manifest(self, step: str) -> dict[str, Any] | None:
-        path = self.manifest_path(step)
-        if not path.exists():
-            return None
-        try:
-            return json.loads(path.read_text())
-        except json.JSONDecodeError:
-            return None
+        from skyplan.manifest import read_manifest
+
+        return read_manifest(self, step)
 
     def is_fresh(self, step: str, cfg: SkyplanConfig) -> bool:
-        """True when the step's outputs exist and its inputs and config are unchanged."""
-        man = self.read_manifest(step)
-        if man is None or man.get("version") != __version__:
-            return False
-        if man.get("config_digest") != cfg.digest(*man.get("config_sections", [])):
-            return False
-        for group in ("inputs", "outputs"):
-            for rel, digest in man.get(group, {}).items():
-                p = self.root / rel
-                if not p.exists() or file_digest(p) != digest:
-                    return False
-        return True
+        from skyplan.manifest import is_fresh
+
+        return is_fresh(self, step, cfg)

@@ -18,7 +18,8 @@ def register(app: typer.Typer) -> None:
         workspace: Path = typer.Argument(..., help="workspace folder"),
         formats: str = typer.Option(None, "--format", "-f",
                                     help="comma-separated: dji-wpml,qgc-plan,mavlink-wpl,"
-                                         "litchi-csv,kml,geojson (default: export.formats)"),
+                                         "litchi-csv,kml,geojson (default: export.formats; "
+                                         "saved there unless --out is given)"),
         out: Path = typer.Option(None, "--out", "-o", help="output folder (default WS/missions)"),
     ) -> None:
         """Write flight files per drone and sortie (refused unless routes are validated)."""
@@ -27,7 +28,11 @@ def register(app: typer.Typer) -> None:
 
         ws = Workspace(workspace)
         cfg = ws.load_config()
-        res = step.run(ws, cfg, step.parse_formats(formats, cfg.export.formats), out)
+        chosen = step.parse_formats(formats, cfg.export.formats)
+        if out is None:  # into the workspace: saved, so `skyplan run` keeps the choice
+            cfg = ws.override_config({"export.formats": chosen if formats else None},
+                                     f"--format {formats}")
+        res = step.run(ws, cfg, chosen, out)
         split = {k: v for k, v in res.split_sorties.items() if v}
         info(f"{len(res.files)} mission files in {res.out_dir}: {res.n_waypoints} waypoints, "
              f"{res.n_photos} photos" + (f"; sorties split for limits: {split}" if split else ""))

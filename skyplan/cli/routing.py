@@ -18,14 +18,16 @@ def register(app: typer.Typer) -> None:
         workspace: Path = typer.Argument(..., help="workspace folder"),
         drones: int = typer.Option(None, "--drones", "-n",
                                    help="use N drones: the first N of the fleet, or the fleet "
-                                   "pattern repeated (clone k of A is A-k at A's airport)"),
+                                   "pattern repeated (clone k of A is A-k at A's airport); "
+                                   "saved as routing.drones in WS/skyplan.yaml"),
     ) -> None:
         """Share the viewpoints among the drones (optimal mass transport, paper eq. 10)."""
         from skyplan.steps import assign as step
         from skyplan.workspace import Workspace
 
         ws = Workspace(workspace)
-        res = step.run(ws, ws.load_config(), drones=drones)
+        cfg = ws.override_config({"routing.drones": drones}, f"--drones {drones}")
+        res = step.run(ws, cfg)
         shares = ", ".join(f"{k}: {v}" for k, v in res.counts.items())
         info(f"assigned {res.n_viewpoints} viewpoints to {res.n_drones} drones ({res.method}): "
              f"{shares}; estimated makespan {res.makespan_s / 60:.1f} min")
@@ -45,17 +47,11 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def validate(workspace: Path = typer.Argument(..., help="workspace folder")) -> None:
         """Independent safety check of routes.json against the voxel map."""
-        from skyplan.errors import SafetyError
         from skyplan.steps import validate as step
         from skyplan.workspace import Workspace
 
         ws = Workspace(workspace)
         res = step.run(ws, ws.load_config())
-        if not res.ok:
-            v = res.violations[0]
-            raise SafetyError(f"{len(res.violations)} violations; first: {v['kind']} drone "
-                              f"{v['drone']} sortie {v['sortie']}: {v['detail']}",
-                              str(res.path), "do not fly this plan; rerun `skyplan route`")
         c = res.checked
         info(f"validation ok: {c['drones']} drones, {c['sorties']} sorties, {c['segments']} "
              f"segments, {c['viewpoints']} viewpoints")

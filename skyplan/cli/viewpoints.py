@@ -17,22 +17,15 @@ def register(app: typer.Typer) -> None:
     def viewpoints(
         workspace: Path = typer.Argument(..., help="workspace folder"),
         method: str = typer.Option(None, "--method",
-                                   help="tangent (paper §3.2) or normal (TSDF gradient)"),
+                                   help="tangent (paper §3.2) or normal (TSDF gradient); saved "
+                                   "as planning.method in WS/skyplan.yaml"),
     ) -> None:
         """Best-coverage viewpoints from the fused voxel map -> WS/viewpoints.json (+ .csv)."""
-        from skyplan.errors import ConfigError
         from skyplan.steps import viewpoints as step
         from skyplan.workspace import Workspace
 
         ws = Workspace(workspace)
-        cfg = ws.load_config()
-        if method is not None:
-            if method not in ("tangent", "normal"):
-                raise ConfigError(f"unknown method {method!r}", "--method",
-                                  "use tangent or normal")
-            cfg = cfg.model_copy(update={"planning": cfg.planning.model_copy(
-                update={"method": method})})
-        step.run(ws, cfg)
+        step.run(ws, ws.override_config({"planning.method": method}, f"--method {method}"))
         info(f"wrote {ws.viewpoints} and {ws.viewpoints_csv}")
 
     @app.command()

@@ -49,6 +49,7 @@ __all__ = [
     "load_config",
     "save_config",
     "config_from_dict",
+    "with_overrides",
     "preset_path",
 ]
 
@@ -150,6 +151,19 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>") -> SkyplanC
             what = f"invalid value for '{key}': {first['msg']}"
             fix = "fix the value (see configs/default.yaml for the allowed ranges)"
         raise ConfigError(what, source, fix) from err
+
+
+def with_overrides(cfg: SkyplanConfig, values: dict[str, Any], source: str) -> SkyplanConfig:
+    """A copy of ``cfg`` with dotted keys set (``{"planning.method": "normal"}``), validated
+    like a file; ``source`` names the option in the error line."""
+    data = cfg.model_dump(mode="json")
+    for key, val in values.items():
+        *path, last = key.split(".")
+        node = data
+        for p in path:
+            node = node[p]
+        node[last] = val
+    return config_from_dict(data, source)
 
 
 def load_config(path: str | Path | None = None) -> SkyplanConfig:

@@ -13,6 +13,9 @@ class RoutingConfig(Section):
     """Allocation, tour, collision-free path and sortie settings."""
 
     # allocation ---------------------------------------------------------------------
+    drones: int | None = Field(
+        None, ge=1, description="plan with this many drones: the first N of the fleet, or the "
+        "fleet pattern repeated (clone k of A is A-k at A's airport); unset: the whole fleet")
     endurance_scale: float = Field(2.4, ge=0, description="'scale' of the paper's eq. 10")
     allocation: Literal["ot", "compact"] = Field(
         "compact", description="'ot': eq. 10 transport only; 'compact': then capacity-"

@@ -28,6 +28,7 @@ from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints
 from skyplan.geometry.flight import DroneSpec, climb_height, resolve_fleet, turn_time
 from skyplan.geometry.transport import capacities, centroids, compact_territories, solve_transport
 from skyplan.geometry.tsp import morton_order, split_sorties, tour_coords
+from skyplan.pipeline import record
 from skyplan.workspace import Workspace
 
 MASS_UNIT_S = 0.1  # integer transport mass unit
@@ -228,10 +229,10 @@ class AssignResult:
     counts: dict
 
 
-def run(ws: Workspace, cfg: SkyplanConfig, drones: int | None = None) -> AssignResult:
-    """Read ``viewpoints.json``, write ``assignment.json``."""
+def run(ws: Workspace, cfg: SkyplanConfig) -> AssignResult:
+    """Read ``viewpoints.json``, write ``assignment.json`` for ``routing.drones`` drones."""
     started = time.time()
-    specs = resolve_fleet(cfg, drones)
+    specs = resolve_fleet(cfg, cfg.routing.drones)
     vs: ViewpointSet = read_viewpoints(ws.viewpoints)
     if not vs.viewpoints:
         raise InputError("no viewpoints to assign", str(ws.viewpoints),
@@ -260,8 +261,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, drones: int | None = None) -> AssignR
                  "viewpoints": len(ids), "total_work_s": round(total_work, 2),
                  "makespan_estimate_s": round(float(alloc.times_s.max()), 2)})
     write_assignment(ws.assignment, Assignment(drones=out, method=alloc.method, meta=meta))
-    ws.write_manifest("assign", cfg, ("drone", "fleet", "routing", "planning"),
-                      [ws.viewpoints], [ws.assignment], started)
+    record(ws, "assign", cfg, started)
     return AssignResult(n_drones=len(specs), n_viewpoints=len(ids), method=alloc.method,
                         makespan_s=float(alloc.times_s.max()),
                         counts={d.id: len(d.viewpoint_ids) for d in out})

@@ -26,6 +26,7 @@ from skyplan.errors import InfeasibleError, InputError
 from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, write_viewpoints
 from skyplan.geometry import patterns as pat
 from skyplan.geometry.angles import direction_from_angles
+from skyplan.pipeline import record
 from skyplan.workspace import Workspace
 
 PATTERNS = ("lawnmower", "double-grid", "oblique", "orbit")
@@ -355,9 +356,8 @@ def run(ws: Workspace, cfg: SkyplanConfig, pattern: str | None = None) -> Baseli
         meta["stray_voxels_ignored"] = geo.notes["stray_voxels_ignored"]
     vs = to_viewpoints(poses, keep, geo, cfg, pattern, meta)
     write_viewpoints(ws.viewpoints, vs, ws.viewpoints_csv)
-    ws.write_manifest("baseline", cfg, ("camera", "drone", "planning", "baseline"), geo.inputs,
-                      [ws.viewpoints, ws.viewpoints_csv], started,
-                      extra={"pattern": pattern, "n_viewpoints": len(vs.viewpoints),
+    record(ws, "baseline", cfg, started, inputs=geo.inputs,
+           extra={"pattern": pattern, "n_viewpoints": len(vs.viewpoints),
                              "dropped": dropped})
     return BaselineResult(pattern=pattern, n_viewpoints=len(vs.viewpoints),
                           n_generated=len(poses), dropped=dropped, geometry=geo.source,

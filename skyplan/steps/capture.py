@@ -32,10 +32,9 @@ from skyplan.formats.routes import read_routes
 from skyplan.geometry.angles import world_T_cam
 from skyplan.geometry.pinhole import Pinhole
 from skyplan.geometry.render import Renderer
+from skyplan.pipeline import record
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir, read_json
-
-SECTIONS = ("camera", "geo", "capture", "drone")
 
 
 @dataclass
@@ -133,9 +132,8 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> CaptureResult:
     wall = time.time() - t_render
     cpu = (time.process_time() - cpu0) / len(poses)
     outputs = [ws.images_dir]
-    ws.write_manifest("capture", cfg, SECTIONS, [ws.routes, ws.gt_mesh, ws.scene_info],
-                      outputs, started,
-                      extra={"n_images": len(poses), "width": cam.width, "height": cam.height,
+    record(ws, "capture", cfg, started, outputs=outputs,
+           extra={"n_images": len(poses), "width": cam.width, "height": cam.height,
                              "images_per_s": round(len(poses) / max(wall, 1e-9), 3),
                              "cpu_s_per_image": round(cpu, 4)})
     return CaptureResult(n_images=len(poses), width=cam.width, height=cam.height,

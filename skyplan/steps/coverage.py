@@ -27,9 +27,9 @@ from skyplan.errors import InputError
 from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints
 from skyplan.geometry.sampling import sample_mesh_area
 from skyplan.geometry.visibility import observations, raycasting_scene
+from skyplan.pipeline import record
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
-SECTIONS = ("planning", "viewpoints", "seed")
 SMITH_THETA_MAX_DEG = 85.0
 INC_EDGES = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]
 
@@ -235,10 +235,10 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> CoverageResult:
         inputs.append(ws.gt_mesh)
     report = {"viewpoints": len(vs.viewpoints), "source": vs.source, "surfaces": surfaces}
     with atomic_dir(ws.coverage_dir) as tmp:
-        write_json(tmp / "report.json", report)
+        write_json(tmp / ws.coverage_report.name, report)
         for name, smp in pngs.items():
             heatmap(tmp / f"heatmap_{name}.png", smp,
                     f"{name} surface: {surfaces[name]['frac_ge3']:.1%} with ≥ "
                     f"{cfg.planning.min_views} views ({vs.source})", cfg.planning.min_views)
-    ws.write_manifest("coverage", cfg, SECTIONS, inputs, [ws.coverage_dir], started)
+    record(ws, "coverage", cfg, started, inputs=inputs)
     return CoverageResult(report=report)

@@ -26,9 +26,8 @@ from scipy.spatial import cKDTree
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
+from skyplan.pipeline import record
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
-
-SECTIONS = ("evaluate", "seed")
 
 
 @dataclass
@@ -284,8 +283,8 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
     st = distance_stats(d_acc)
 
     per_region: dict[str, Any] = {}
-    coverage = read_json(ws.coverage_dir / "report.json", "coverage report") \
-        if (ws.coverage_dir / "report.json").exists() else None
+    coverage = read_json(ws.coverage_report, "coverage report") \
+        if ws.coverage_report.exists() else None
     cov_gt = (coverage or {}).get("surfaces", {}).get("gt") if coverage else None
     if labels is not None:
         lab_gt = labels[tri]
@@ -342,10 +341,7 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
         write_json(tmp / ws.eval_report.name, _finite(report))
         _histogram_png(tmp / ws.eval_histogram.name, d_acc, d_comp, edges, tau)
         _error_cloud(tmp / ws.eval_error_cloud.name, recon_t, d_acc, hmax)
-    ws.write_manifest("evaluate", cfg, SECTIONS,
-                      [ws.gt_mesh, ws.gt_labels, ws.sfm_points, ws.sfm_report,
-                       ws.coverage_dir / "report.json"],
-                      [ws.eval_report, ws.eval_histogram, ws.eval_error_cloud], started)
+    record(ws, "evaluate", cfg, started)
     return EvalResult(report=report)
 
 

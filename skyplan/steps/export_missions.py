@@ -20,10 +20,10 @@ from skyplan.formats.routes import Routes, routes_from_dict
 from skyplan.missions import EXTENSIONS, dji_wpml, geojson, kml, litchi_csv, mavlink_wpl, qgc_plan
 from skyplan.missions.geodesy import GeoFrame
 from skyplan.missions.plan import build_plans, check_altitudes
+from skyplan.pipeline import record
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
 STEP = "export-missions"
-SECTIONS = ("drone", "fleet", "geo", "export")
 WRITERS = {"dji-wpml": dji_wpml.write, "qgc-plan": qgc_plan.write,
            "mavlink-wpl": mavlink_wpl.write, "litchi-csv": litchi_csv.write}
 
@@ -145,6 +145,6 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
             "waypoints": res.n_waypoints, "photos": res.n_photos, "files": res.files})
     inside = out_dir.resolve().is_relative_to(ws.root.resolve())
     outputs = [ws.root / out_dir.resolve().relative_to(ws.root.resolve())] if inside else []
-    ws.write_manifest(STEP, cfg, SECTIONS, [ws.routes, ws.validation], outputs, started,
-                      extra=None if inside else {"out_dir": str(out_dir)})
+    record(ws, STEP, cfg, started, outputs=outputs,
+           extra=None if inside else {"out_dir": str(out_dir)})
     return res

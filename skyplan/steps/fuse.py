@@ -38,6 +38,7 @@ from skyplan.geometry.tsdf import (
     observation_weights,
     shared_pool,
 )
+from skyplan.pipeline import record
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 
@@ -306,8 +307,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
         "frames", "valid_pixels", "tsdf_blocks", "tsdf_voxels", "surface_points",
         "mesh_triangles", "surface_area_m2", "bounds_min", "bounds_max", "grid_shape",
         "unknown_fraction", "timings_s")}
-    ws.write_manifest("fuse", cfg, ("planning", "fuse", "scanner"), inputs=[ws.scan_dir],
-                      outputs=names, started=started, extra={"summary": summary})
+    record(ws, "fuse", cfg, started, extra={"summary": summary})
     return res
 
 

@@ -31,6 +31,7 @@ from PIL import Image
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.scan import DepthFrame, ScanSet, check_pose, write_depth_png, write_scan_index
+from skyplan.pipeline import record
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir, file_digest
 
@@ -304,8 +305,8 @@ def run(ws: Workspace, src: str | Path, layout: str = "auto", intrinsics: str | 
                                  rig_poses=np.array([f.world_T_cam[:3, 3] for f in frames])))
     total = len(frames) * intr.width * intr.height
     traj_file = src / "groundtruth.txt" if layout == "tum" else sorted(src.glob("*.log"))[0]
-    ws.write_manifest("import-depth", cfg, ("scanner",), [], [ws.scan_dir], started,
-                      extra={"source": str(src.resolve()), "layout": layout,
+    record(ws, "import-depth", cfg, started,
+           extra={"source": str(src.resolve()), "layout": layout,
                              "trajectory_sha256": file_digest(traj_file),
                              "frames": len(frames), "skipped": skipped})
     return ImportResult(layout=layout, frames=len(frames), skipped=skipped,

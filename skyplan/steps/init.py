@@ -10,6 +10,7 @@ import numpy as np
 
 from skyplan.config import FleetConfig, FleetDrone, SkyplanConfig, load_config
 from skyplan.errors import InputError
+from skyplan.pipeline import record
 from skyplan.workspace import Workspace
 
 AIRPORT_MARGIN_M = 8.0
@@ -79,8 +80,8 @@ def run(root: str | Path, config_file: str | Path | None = None, force: bool = F
             install_scene(ws, sc, seed=cfg.seed)
             outputs += [ws.gt_mesh, ws.gt_labels, ws.scene_info]
         ws.save_config(cfg)
-        ws.write_manifest("init", cfg, (), [], outputs, started,
-                          extra={"scene": sc.name if sc is not None else None})
+        record(ws, "init", cfg, started, outputs=outputs,
+               extra={"scene": sc.name if sc is not None else None})
     except BaseException:
         if created:
             import shutil

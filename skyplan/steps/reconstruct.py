@@ -26,10 +26,9 @@ from PIL import Image, UnidentifiedImageError
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.images import IMAGE_SUFFIXES, read_exif, read_poses
+from skyplan.pipeline import record
 from skyplan.ui import info
 from skyplan.workspace import Workspace, atomic_dir, file_digest, write_json
-
-SECTIONS = ("reconstruct", "geo", "seed")
 
 
 @dataclass
@@ -312,8 +311,8 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
     extra: dict[str, Any] = {"images": str(folder)}
     if not own:  # a folder outside the workspace: recorded by digest, not as a WS input
         extra["images_digest"] = file_digest(folder)
-    ws.write_manifest("reconstruct", cfg, SECTIONS, [ws.images_dir] if own else [],
-                      [ws.sfm_model, ws.sfm_points, ws.sfm_report], started, extra=extra)
+    record(ws, "reconstruct", cfg, started, extra=extra,
+           inputs=None if own else [])
     return ReconstructResult(captured=n, registered=registered, points=report["points3D"],
                              mean_reprojection_error_px=report["mean_reprojection_error_px"],
                              georegistered=geo["georegistered"], dense=dense, matching=matching,

@@ -43,6 +43,7 @@ from skyplan.geometry.flight import (
 )
 from skyplan.geometry.paths import FreeSpace, polyline_length
 from skyplan.geometry.tsp import split_sorties, tour_coords, tour_matrix
+from skyplan.pipeline import record
 from skyplan.steps.validate import check_routes, column_ok, validation_report
 from skyplan.workspace import Workspace, write_json
 
@@ -315,9 +316,7 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> RouteResult:
                           "route", "nothing was written; report this as a bug")
     write_routes(ws.routes, routes)
     write_json(ws.validation, validation_report(ws.routes.read_bytes(), routes, []))
-    ws.write_manifest("route", cfg, ("drone", "fleet", "routing"),
-                      [ws.assignment, ws.viewpoints, ws.occupancy], [ws.routes, ws.validation],
-                      started)
+    record(ws, "route", cfg, started)
     n_wp = sum(len(s.waypoints) for d in routes.drones for s in d.sorties)
     n_tr = sum(1 for d in routes.drones for s in d.sorties for w in s.waypoints
                if w.viewpoint_id is None)

@@ -20,10 +20,9 @@ from skyplan.formats.scan import NO_RETURN, DepthFrame, ScanSet, write_depth_png
 from skyplan.geometry import stereo
 from skyplan.geometry.explore import ExplorationPath, plan_path
 from skyplan.geometry.raycast import CUBE_FACES, DepthRenderer, cube_face_K, cube_face_poses
+from skyplan.pipeline import record
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
-
-SECTIONS = ("seed", "scanner", "drone", "scan", "camera", "planning", "fleet")
 
 
 @dataclass
@@ -104,8 +103,8 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ScanResult:
     result = ScanResult(poses=len(poses), frames=len(frames), valid_fraction=n_valid / total,
                         no_return_fraction=n_free / total, path_length_m=path.length_m,
                         min_clearance_m=path.min_clearance_m, kinds=dict(kinds))
-    ws.write_manifest("scan", cfg, SECTIONS, [ws.gt_mesh], [ws.scan_dir], started,
-                      extra={"poses": result.poses, "frames": result.frames,
+    record(ws, "scan", cfg, started,
+           extra={"poses": result.poses, "frames": result.frames,
                              "valid_fraction": round(result.valid_fraction, 4),
                              "min_clearance_m": round(result.min_clearance_m, 3)})
     return result

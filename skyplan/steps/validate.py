@@ -27,9 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from skyplan.config import SkyplanConfig
+from skyplan.errors import SafetyError
 from skyplan.formats.routes import Routes, read_assignment, routes_from_dict
 from skyplan.formats.voxels import FREE, VoxelMap, read_voxel_map
 from skyplan.geometry.flight import ground_zone_m, resolve_fleet, sortie_time
+from skyplan.pipeline import record
 from skyplan.workspace import Workspace, read_json, write_json
 
 POS_TOL = 2e-3  # m: positions are stored to 0.1 mm
@@ -190,7 +192,8 @@ class ValidateResult:
 
 
 def run(ws: Workspace, cfg: SkyplanConfig) -> ValidateResult:
-    """Check ``WS/routes.json`` and write ``WS/validation.json`` (also when violations exist)."""
+    """Check ``WS/routes.json`` and write ``WS/validation.json`` (also when violations exist);
+    a plan with violations then raises :class:`SafetyError` (which stops `skyplan run`)."""
     started = time.time()
     vm = read_voxel_map(ws.occupancy)
     read_json(ws.routes, "routes file")  # clear error when missing or not JSON
@@ -207,7 +210,10 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> ValidateResult:
     viol = check_routes(routes, vm, cfg, ids)
     rep = validation_report(raw, routes, viol)
     write_json(ws.validation, rep)
-    ws.write_manifest("validate", cfg, ("drone", "fleet", "routing"), inputs,
-                      [ws.validation], started, extra={"ok": rep["ok"]})
-    return ValidateResult(ok=rep["ok"], violations=viol, checked=rep["checked"],
-                          path=ws.validation)
+    record(ws, "validate", cfg, started, extra={"ok": rep["ok"]}, inputs=inputs)
+    if not rep["ok"]:
+        v = viol[0]
+        raise SafetyError(f"{len(viol)} violations; first: {v['kind']} drone {v['drone']} "
+                          f"sortie {v['sortie']}: {v['detail']}", str(ws.validation),
+                          "do not fly this plan; rerun `skyplan route`")
+    return ValidateResult(ok=True, violations=viol, checked=rep["checked"], path=ws.validation)

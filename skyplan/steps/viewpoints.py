@@ -41,10 +41,10 @@ from skyplan.geometry.visibility import (
     observations,
     raycasting_scene,
 )
+from skyplan.pipeline import record
 from skyplan.ui import info, track
 from skyplan.workspace import Workspace, file_digest
 
-SECTIONS = ("camera", "drone", "planning", "viewpoints", "seed")
 EPS_DEG = 1e-6
 
 
@@ -533,8 +533,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ViewpointsResult:
         raise InfeasibleError("no feasible viewpoint for any surface sample", str(ws.occupancy),
                               "check the safety distance, altitude and gimbal limits")
     write_viewpoints(ws.viewpoints, res.viewpoints, ws.viewpoints_csv)
-    ws.write_manifest("viewpoints", cfg, SECTIONS, [ws.surface, ws.voxel_mesh, ws.occupancy],
-                      [ws.viewpoints, ws.viewpoints_csv], started)
+    record(ws, "viewpoints", cfg, started)
     s = res.stats
     info(f"{s['selected']} viewpoints (pool {s['pool']}, {s['samples']} samples, "
          f"{s['no_feasible_pose']} without a feasible pose, "

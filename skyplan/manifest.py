@@ -1,0 +1,75 @@
+"""Step manifests: what a step consumed and produced, so `skyplan run` can tell stale from fresh.
+
+``WS/manifests/STEP.json`` records the skyplan version, the digest of the config sections the
+step reads, and the content digests of its input and output files. A step is fresh when all of
+them are unchanged. Which sections, inputs and outputs a step has is declared once, in the step
+table (:data:`skyplan.pipeline.TABLE`); this module only writes and checks the records.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from skyplan import __version__
+from skyplan.config import SkyplanConfig
+from skyplan.fileio import file_digest, write_json
+from skyplan.workspace import Workspace
+
+
+def write_manifest(ws: Workspace, step: str, cfg: SkyplanConfig, sections: Iterable[str],
+                   inputs: Iterable[Path], outputs: Iterable[Path], started: float,
+                   extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Record a finished step (files that do not exist are left out of the record)."""
+    sections = sorted(sections)
+    manifest = {
+        "step": step,
+        "version": __version__,
+        "config_digest": cfg.digest(*sections),
+        "config_sections": sections,
+        "inputs": {ws.rel(p): file_digest(p) for p in inputs if Path(p).exists()},
+        "outputs": {ws.rel(p): file_digest(p) for p in outputs if Path(p).exists()},
+        "wall_s": round(time.time() - started, 3),
+        "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    if extra:
+        manifest.update(extra)
+    write_json(ws.manifest_path(step), manifest)
+    return manifest
+
+
+def read_manifest(ws: Workspace, step: str) -> dict[str, Any] | None:
+    """The step's manifest, or None when it never ran (or its record is unreadable)."""
+    path = ws.manifest_path(step)
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None
+
+
+def is_fresh(ws: Workspace, step: str, cfg: SkyplanConfig,
+             sections: Iterable[str] | None = None) -> bool:
+    """True when the step's outputs exist and its inputs and config are unchanged.
+
+    ``sections`` are the ones the step reads now (from the step table); a manifest written
+    when the step read other sections is stale.
+    """
+    man = read_manifest(ws, step)
+    if man is None or man.get("version") != __version__:
+        return False
+    recorded = man.get("config_sections", [])
+    if sections is not None and sorted(sections) != sorted(recorded):
+        return False
+    if man.get("config_digest") != cfg.digest(*recorded):
+        return False
+    for group in ("inputs", "outputs"):
+        for rel, digest in man.get(group, {}).items():
+            p = ws.root / rel
+            if not p.exists() or file_digest(p) != digest:
+                return False
+    return True
