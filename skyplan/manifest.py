@@ -47,9 +47,10 @@ def read_manifest(ws: Workspace, step: str) -> dict[str, Any] | None:
     if not path.exists():
         return None
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError:
-        return None
+        man = json.loads(path.read_bytes())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None  # a damaged manifest makes its step stale (it reruns)
+    return man if isinstance(man, dict) else None
 
 
 def is_fresh(ws: Workspace, step: str, cfg: SkyplanConfig,
@@ -63,12 +64,17 @@ def is_fresh(ws: Workspace, step: str, cfg: SkyplanConfig,
     if man is None or man.get("version") != __version__:
         return False
     recorded = man.get("config_sections", [])
+    if not isinstance(recorded, list) or not set(map(str, recorded)) <= set(type(cfg).model_fields):
+        return False
     if sections is not None and sorted(sections) != sorted(recorded):
         return False
     if man.get("config_digest") != cfg.digest(*recorded):
         return False
     for group in ("inputs", "outputs"):
-        for rel, digest in man.get(group, {}).items():
+        files = man.get(group, {})
+        if not isinstance(files, dict):
+            return False
+        for rel, digest in files.items():
             p = ws.root / rel
             if not p.exists() or file_digest(p) != digest:
                 return False

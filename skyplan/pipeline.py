@@ -24,7 +24,8 @@ from typing import Any
 from skyplan import manifest
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
-from skyplan.ui import info
+from skyplan.logs import step_log
+from skyplan.ui import activity, info
 from skyplan.workspace import Workspace
 
 
@@ -32,8 +33,10 @@ from skyplan.workspace import Workspace
 class Step:
     """One step: its module's ``run(ws, cfg, ...)`` performs it.
 
-    ``sections`` are the config sections it reads (``seed`` is one); ``inputs`` and ``outputs``
-    name :class:`Workspace` paths. ``chain``: `skyplan run` runs it. ``alternatives`` name
+    ``sections`` are the config sections its outputs depend on (``seed`` is one); ``checks``
+    those it only reads to refuse work up front (resource guards, the export gate), which
+    cannot change its outputs and so do not make it stale. ``inputs`` and ``outputs`` name
+    :class:`Workspace` paths. ``chain``: `skyplan run` runs it. ``alternatives`` name
     off-chain steps that write the same outputs (``baseline`` for ``viewpoints``,
     ``import-depth`` for ``scan``); whichever ran last owns the stage, so `run` never replaces
     a baseline plan by skyplan's or imported depth by a simulated scan. ``replay`` lists the
@@ -50,6 +53,7 @@ class Step:
     chain: bool = True
     alternatives: tuple[str, ...] = ()
     replay: tuple[str, ...] | None = ()
+    checks: tuple[str, ...] = ()
 
     def input_paths(self, ws: Workspace) -> list[Path]:
         return [getattr(ws, a) for a in self.inputs]
@@ -73,12 +77,14 @@ class Step:
 
 _VIEWS = ("viewpoints", "viewpoints_csv")
 _VOXELS = ("tsdf", "surface", "voxel_mesh", "occupancy")
+_SAFETY = ("drone", "fleet", "fuse", "planning", "routing", "scanner")
+_SAFETY_FILES = ("routes", "assignment", "occupancy", "scan_dir", "gt_mesh", "scene_info")
 _ALL: list[Step] = [
     Step("init", "skyplan.steps.init", ("seed", "fleet"), (),
          ("config_path", "gt_mesh", "gt_labels", "scene_info"), chain=False, replay=None),
     Step("scan", "skyplan.steps.scan",
-         ("seed", "scanner", "drone", "scan", "camera", "planning", "fleet"), ("gt_mesh",),
-         ("scan_dir",), needs_gt=True, alternatives=("import-depth",)),
+         ("seed", "scanner", "drone", "scan", "camera", "planning", "fleet"), inputs=("gt_mesh",),
+         outputs=("scan_dir",), checks=("fuse",), needs_gt=True, alternatives=("import-depth",)),
     Step("import-depth", "skyplan.steps.import_depth", ("scanner",), (), ("scan_dir",),
          chain=False, replay=None),
     Step("fuse", "skyplan.steps.fuse", ("planning", "fuse", "scanner"), ("scan_dir",), _VOXELS),
@@ -91,12 +97,13 @@ _ALL: list[Step] = [
          ("viewpoints", "voxel_mesh", "gt_mesh", "gt_labels", "scene_info"), ("coverage_dir",)),
     Step("assign", "skyplan.steps.assign", ("drone", "fleet", "routing", "planning", "seed"),
          ("viewpoints",), ("assignment",)),
-    Step("route", "skyplan.steps.route", ("drone", "fleet", "routing", "seed"),
-         ("assignment", "viewpoints", "occupancy"), ("routes", "validation")),
-    Step("validate", "skyplan.steps.validate", ("drone", "fleet", "routing"),
-         ("routes", "occupancy", "assignment"), ("validation",)),
-    Step("export-missions", "skyplan.steps.export_missions", ("drone", "fleet", "geo", "export"),
-         ("routes", "validation"), ("missions_dir",)),
+    # validation.json records the digests of what a safety verdict rests on (_SAFETY*)
+    Step("route", "skyplan.steps.route", (*_SAFETY, "seed"),
+         ("viewpoints", *_SAFETY_FILES), ("routes", "validation")),
+    Step("validate", "skyplan.steps.validate", _SAFETY, _SAFETY_FILES, ("validation",)),
+    Step("export-missions", "skyplan.steps.export_missions",
+         ("drone", "fleet", "geo", "export", "camera"), inputs=("routes", "validation"),
+         outputs=("missions_dir",), checks=("fuse", "planning", "routing", "scanner")),
     Step("capture", "skyplan.steps.capture", ("camera", "geo", "capture", "drone"),
          ("routes", "gt_mesh", "scene_info"), ("images_dir",), needs_gt=True),
     Step("reconstruct", "skyplan.steps.reconstruct", ("reconstruct", "geo", "seed"),
@@ -156,9 +163,14 @@ def select(start: str | None, stop: str | None) -> list[Step]:
     return STEPS[i:j]
 
 
-def execute(step: str, ws: Workspace, cfg: SkyplanConfig, **kwargs: Any) -> Any:
-    """Run one step (its module's ``run(ws, cfg=cfg, **kwargs)``) and return its result."""
-    return importlib.import_module(TABLE[step].module).run(ws, cfg=cfg, **kwargs)
+def execute(step: str, ws: Workspace, cfg: SkyplanConfig, keep_log: bool = False,
+            **kwargs: Any) -> Any:
+    """Run one step (its module's ``run(ws, cfg=cfg, **kwargs)``) and return its result,
+    logging to ``WS/logs/STEP.log`` (``keep_log``: left open for the command's summary) and
+    showing its live status line on stderr."""
+    mod = importlib.import_module(TABLE[step].module)
+    with step_log(ws, step, keep=keep_log), activity(step):
+        return mod.run(ws, cfg=cfg, **kwargs)
 
 
 def rerun(stage: Step, ws: Workspace, cfg: SkyplanConfig) -> Any:
@@ -200,7 +212,7 @@ def run_chain(ws: Workspace, start: str | None = None, stop: str | None = None,
 
 def table_markdown() -> str:
     """The step table as Markdown (docs/pipeline.md shows it; a test keeps them equal)."""
-    rows = ["| step | in `run` | config sections | reads | writes |",
+    rows = ["| step | in `run` | config sections (+ only checked) | reads | writes |",
             "|---|---|---|---|---|"]
     ws = Workspace(".")
     for s in TABLE.values():
@@ -214,7 +226,10 @@ def table_markdown() -> str:
             return ", ".join(f"`{ws.rel(getattr(ws, a))}{'/' if a.endswith(folder) else ''}`"
                              for a in attrs) or "—"
 
-        rows.append(f"| {s.name} | {where} | {', '.join(s.sections) or '—'} | "
+        sections = ", ".join(s.sections) or "—"
+        if s.checks:
+            sections += f" (+ {', '.join(s.checks)})"
+        rows.append(f"| {s.name} | {where} | {sections} | "
                     f"{files(s.inputs)} | {files(s.outputs)} |")
     return "\n".join(rows) + "\n"
 

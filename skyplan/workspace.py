@@ -35,12 +35,14 @@ from skyplan.fileio import (  # re-exported: the writers most modules use with a
     atomic_path,
     file_digest,
     read_json,
+    recover_dir,
+    remove_stale,
     write_json,
     write_text,
 )
 
-__all__ = ["Workspace", "atomic_dir", "atomic_path", "file_digest", "read_json", "write_json",
-           "write_text"]
+__all__ = ["Workspace", "atomic_dir", "atomic_path", "file_digest", "read_json", "recover_dir",
+           "remove_stale", "write_json", "write_text"]
 
 CONFIG_NAME = "skyplan.yaml"
 
@@ -60,10 +62,20 @@ class Workspace:
         return self.root / CONFIG_NAME
 
     def load_config(self) -> SkyplanConfig:
+        """The workspace config; first finishes interrupted writes (see :meth:`recover`)."""
         if not self.config_path.exists():
             raise InputError("not a skyplan workspace (no skyplan.yaml)", str(self.root),
                              "create one with `skyplan init`")
-        return load_config(self.config_path)
+        self.recover()
+        return load_config(self.config_path, allow_empty=False)
+
+    def recover(self) -> list[Path]:
+        """Remove temporary files left by killed steps and put back the last good folder of an
+        interrupted swap (every step loads the config first, so this runs at each start)."""
+        try:
+            return remove_stale(self.root)
+        except OSError:
+            return []  # a read-only workspace: reads still work, writes report the error
 
     def save_config(self, cfg: SkyplanConfig) -> None:
         write_text(self.config_path, save_config(cfg))
@@ -171,6 +183,11 @@ class Workspace:
     def fleet_file(folder: Path, ext: str) -> Path:
         """The fleet overview of an export folder: FOLDER/fleet.EXT (.kml, .geojson)."""
         return Path(folder) / f"fleet{ext}"
+
+    @staticmethod
+    def flight_card(folder: Path, ext: str) -> Path:
+        """The pilot's flight card of an export folder: FOLDER/flight-card.EXT (.md, .html)."""
+        return Path(folder) / f"flight-card{ext}"
 
     @staticmethod
     def missions_index(folder: Path) -> Path:

@@ -32,13 +32,13 @@ def test_run_skips_fresh_and_reruns_what_a_setting_affects(tmp_path):
     first = run_cli("run", ws, "--to", "export-missions", check=True)
     upto = step_names()[: step_names().index("export-missions") + 1]
     for name in upto:
-        assert f"▶ {name}" in first.stdout, name
+        assert f"▶ {name}" in first.stderr, name
     done = _manifests(ws)
     assert set(upto) <= set(done)
     assert (ws / "missions").is_dir() and json.loads((ws / "validation.json").read_text())["ok"]
 
     again = run_cli("run", ws, "--to", "export-missions", check=True)
-    assert "▶" not in again.stdout  # everything fresh
+    assert "▶" not in again.stderr  # everything fresh
 
     # a routing-only setting: the exploration and the viewpoints stay, allocation reruns
     data = yaml.safe_load((ws / "skyplan.yaml").read_text())
@@ -46,8 +46,8 @@ def test_run_skips_fresh_and_reruns_what_a_setting_affects(tmp_path):
     (ws / "skyplan.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
     third = run_cli("run", ws, "--to", "export-missions", check=True)
     for name in ("scan", "fuse", "viewpoints", "coverage"):
-        assert f"▶ {name}" not in third.stdout, name
-    assert "▶ assign" in third.stdout
+        assert f"▶ {name}" not in third.stderr, name
+    assert "▶ assign" in third.stderr
     assert _manifests(ws)["fuse"] == done["fuse"]
 
     bad = run_cli("run", ws, "--from", "nosuchstep")

@@ -62,7 +62,7 @@ def test_reconstruct_and_evaluate_end_to_end(photos):
     ws = photos
     proc = run_cli("reconstruct", ws.root)
     assert proc.returncode == 0, proc.stderr
-    assert "sparse only" in proc.stdout and "no CUDA" in proc.stdout or pycolmap.has_cuda
+    assert "sparse only" in proc.stderr and "no CUDA" in proc.stderr or pycolmap.has_cuda
     rep = json.loads(ws.sfm_report.read_text())
     assert rep["captured_images"] == 36
     assert rep["registered_images"] >= 34

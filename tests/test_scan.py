@@ -161,7 +161,7 @@ def test_scan_imported_large_mesh_and_cli(tmp_path):
     cfgfile.write_text("scanner: {face_resolution_px: 16}\nscan: {max_poses: 120}\n")
     run_cli("init", ws, "--scene", path, "--config", cfgfile, check=True)
     r = run_cli("scan", ws, check=True)
-    assert "poses" in r.stdout and "valid" in r.stdout
+    assert "poses" in r.stderr and "valid" in r.stderr
     sc = read_scan(ws / "scan")
     poses = sorted({f.rig_pose for f in sc.frames})
     assert 10 < len(poses) <= 120

@@ -18,6 +18,7 @@ from skyplan.workspace import Workspace
 from tests.photo_scene import install_test_scene, orbit_routes, small_config
 
 TOUCHED: set[str] = set()
+PAUSED: list[bool] = []
 FIELDS = frozenset(SkyplanConfig.model_fields)
 FAST = {
     "planning": {"gsd_m": 0.002, "voxel_size_m": 0.25, "occupancy_voxel_m": 0.3,
@@ -31,9 +32,21 @@ class Recording(SkyplanConfig):
     """A config that notes every top-level section a step reads."""
 
     def __getattribute__(self, name: str):
-        if name in FIELDS:
+        if name in FIELDS and not PAUSED:
             TOUCHED.add(name)
         return super().__getattribute__(name)
+
+    def model_dump(self, *args, **kwargs):  # a whole-config dump reads every section
+        if not PAUSED:
+            TOUCHED.update(FIELDS)
+        return super().model_dump(*args, **kwargs)
+
+    def digest(self, *sections: str) -> str:  # the manifest's digest is not the step's reading
+        PAUSED.append(True)
+        try:
+            return super().digest(*sections)
+        finally:
+            PAUSED.pop()
 
 
 def _files(ws: Workspace) -> dict[str, int]:
@@ -49,8 +62,8 @@ def _check(ws: Workspace, cfg: SkyplanConfig, name: str, **kwargs) -> None:
     before = _files(ws)
     TOUCHED.clear()
     execute(name, ws, Recording.model_validate(cfg.model_dump()), **kwargs)
-    assert TOUCHED == set(step.sections), f"{name}: table {sorted(step.sections)}, " \
-                                          f"read {sorted(TOUCHED)}"
+    declared = set(step.sections) | set(step.checks)
+    assert TOUCHED == declared, f"{name}: table {sorted(declared)}, read {sorted(TOUCHED)}"
     after = _files(ws)
     written = {rel for rel, t in after.items() if before.get(rel) != t}
     outs = [ws.rel(p) for p in step.output_paths(ws)]

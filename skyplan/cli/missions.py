@@ -7,7 +7,8 @@ from pathlib import Path
 
 import typer
 
-from skyplan.ui import console, info
+from skyplan.cli.common import json_option
+from skyplan.ui import console, emit, info
 
 ORDER = 60
 
@@ -21,8 +22,10 @@ def register(app: typer.Typer) -> None:
                                          "litchi-csv,kml,geojson (default: export.formats; "
                                          "saved there unless --out is given)"),
         out: Path = typer.Option(None, "--out", "-o", help="output folder (default WS/missions)"),
+        as_json: bool = json_option(),
     ) -> None:
         """Write flight files per drone and sortie (refused unless routes are validated)."""
+        from skyplan.pipeline import execute
         from skyplan.steps import export_missions as step
         from skyplan.workspace import Workspace
 
@@ -32,10 +35,13 @@ def register(app: typer.Typer) -> None:
         if out is None:  # into the workspace: saved, so `skyplan run` keeps the choice
             cfg = ws.override_config({"export.formats": chosen if formats else None},
                                      f"--format {formats}")
-        res = step.run(ws, cfg, chosen, out)
-        split = {k: v for k, v in res.split_sorties.items() if v}
+        res = execute("export-missions", ws, cfg, keep_log=True, formats=chosen, out=out)
+        emit(res, as_json)
+        merged = ", ".join(f"{k} {v}" for k, v in res.merged_photos.items() if v)
         info(f"{len(res.files)} mission files in {res.out_dir}: {res.n_waypoints} waypoints, "
-             f"{res.n_photos} photos" + (f"; sorties split for limits: {split}" if split else ""))
+             f"{res.n_photos} photos, one file per sortie"
+             + (f"; photos merged onto co-located waypoints: {merged}" if merged else ""))
+        info(f"flight card: {res.out_dir / 'flight-card.html'}")
         info(f"return-home height: {res.rth_height_m:.1f} m above take-off (DJI files carry it; "
              "set the autopilot's RTL altitude to at least this for MAVLink missions)")
 

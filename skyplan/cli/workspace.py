@@ -6,7 +6,8 @@ from pathlib import Path
 
 import typer
 
-from skyplan.ui import info
+from skyplan.cli.common import json_option
+from skyplan.ui import emit, info
 
 ORDER = 10
 
@@ -19,11 +20,17 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help="overwrite an existing configuration"),
         scene: str = typer.Option(None, "--scene", "-s",
                                   help="ground truth: pavilion, complex, sculpture or a mesh file"),
+        as_json: bool = json_option(),
     ) -> None:
         """Create a workspace with its resolved configuration (and a ground-truth scene)."""
+        from skyplan.logs import step_log
         from skyplan.steps import init as step
+        from skyplan.workspace import Workspace
 
-        res = step.run(workspace, config, force=force, scene=scene)
+        with step_log(Workspace(workspace), "init", keep=True):
+            res = step.run(workspace, config, force=force, scene=scene)
+        emit({"workspace": res.workspace, "scene": res.scene, "n_triangles": res.n_triangles},
+             as_json)
         if res.scene:
             info(f"scene '{res.scene}' installed ({res.n_triangles} triangles)")
         info(f"workspace ready: {res.workspace}")

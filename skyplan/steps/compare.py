@@ -210,8 +210,12 @@ class CompareResult:
                 "table": {"headers": ["metric", *self.headers()],
                           "rows": [[label, *cells] for label, cells in self.rows()]}}
 
+    def json_data(self) -> dict[str, Any]:
+        """:meth:`to_dict` with non-finite numbers as null (what ``--json`` writes)."""
+        return _clean(self.to_dict())
+
     def write_json(self, path: str | Path) -> None:
-        write_json(path, _clean(self.to_dict()))
+        write_json(path, self.json_data())
 
     def write_markdown(self, path: str | Path) -> None:
         write_text(path, self.to_markdown())
@@ -221,6 +225,9 @@ class CompareResult:
         from skyplan.steps.compare_plots import plot_coverage, plot_errors
 
         folder = Path(folder)
+        if folder.exists() and not folder.is_dir():
+            raise InputError("--plots names an existing file; it takes a folder", str(folder),
+                             "pass a new or existing folder for the plots")
         folder.mkdir(parents=True, exist_ok=True)
         out = []
         p = plot_errors(self.valid, folder / "error_distribution.png")

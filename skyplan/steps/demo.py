@@ -15,12 +15,12 @@ from pathlib import Path
 
 from skyplan.errors import InputError
 from skyplan.formats.viewpoints import read_viewpoints
-from skyplan.pipeline import run_chain
-from skyplan.steps import baseline, init
+from skyplan.pipeline import execute, run_chain
+from skyplan.steps import init
 from skyplan.ui import console, info, is_quiet
 from skyplan.workspace import Workspace, write_text
 
-DEMO_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "demo.yaml"
+DEMO_CONFIG = Path(__file__).resolve().parents[1] / "presets" / "demo.yaml"
 SHARED_STEPS = ("scan", "fuse")
 
 
@@ -68,7 +68,7 @@ def run(root: str | Path, scene: str = "pavilion", patterns: tuple[str, ...] = (
             run_chain(ws, stop="export-missions", on_step=say)
         else:
             _share_exploration(main_ws, ws)
-            baseline.run(ws, ws.load_config(), name)
+            execute("baseline", ws, ws.load_config(), pattern=name)
             run_chain(ws, start="coverage", stop="export-missions", on_step=say)
         n_views = len(read_viewpoints(ws.viewpoints).viewpoints)
         if n_views <= max_photos:

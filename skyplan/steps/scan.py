@@ -21,6 +21,7 @@ from skyplan.geometry import stereo
 from skyplan.geometry.explore import ExplorationPath, plan_path
 from skyplan.geometry.raycast import CUBE_FACES, DepthRenderer, cube_face_K, cube_face_poses
 from skyplan.pipeline import record
+from skyplan.resources import check_scan
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 
@@ -71,6 +72,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ScanResult:
     scene = load_scene(ws)
     renderer = DepthRenderer(scene.vertices, scene.triangles)
     lo, hi = scene.object_bounds()
+    check_scan(cfg, lo, hi, estimate_poses(lo, hi, cfg, 1.0), str(ws.gt_mesh))
     path = exploration_path(renderer, lo, hi, cfg)
     res = cfg.scanner.face_resolution_px
     K = cube_face_K(res)
