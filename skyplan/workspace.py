@@ -158,6 +158,10 @@ class Workspace:
     def coverage_report(self) -> Path:
         return self.coverage_dir / "report.json"
 
+    def coverage_heatmap(self, surface: str) -> Path:
+        """Heat-map of the views per sample of one surface (``gt``, ``fused``)."""
+        return self.coverage_dir / f"heatmap_{surface}.png"
+
     @property
     def assignment(self) -> Path:
         return self.root / "assignment.json"

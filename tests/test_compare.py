@@ -34,14 +34,14 @@ def _evaluated_ws(tmp: Path) -> Path:
     ws = Workspace(root)
     write_routes(ws.routes, _routes())
     region = {"area_m2": 50.0, "frac_ge1": 0.6, "frac_ge3": 0.25, "frac_h_ge3": 0.2}
-    write_json(ws.coverage_dir / "report.json", {"surfaces": {"gt": {
+    write_json(ws.coverage_report, {"surfaces": {"gt": {
         "area_m2": 300.0, "n_samples": 5000, "frac_ge1": 0.9, "frac_ge3": 0.71,
         "frac_h_ge3": 0.66, "gsd_hist": {}, "incidence_hist": {},
         "per_region": {"facade": region, "eave_underside": dict(region, frac_ge3=0.05),
                        "ground": dict(region, frac_ge3=0.99)}}}})
     write_json(ws.manifest_path("coverage"), {
         "step": "coverage", "inputs": {"viewpoints.json": file_digest(ws.viewpoints)}})
-    write_json(ws.eval_dir / "report.json", {
+    write_json(ws.eval_report, {
         "tau_m": 0.1, "error_mean_m": 0.03, "error_median_m": 0.021, "error_p90_m": 0.08,
         "accuracy": 0.93, "completeness": 0.81, "fscore": 0.866, "registered_images": 90,
         "captured_images": 98, "mean_reprojection_error_px": 0.7,

@@ -93,13 +93,13 @@ def test_coverage_cli_writes_report_and_heatmaps(tmp_path):
     assert run_cli("viewpoints", ws.root).returncode == 0
     p = run_cli("coverage", ws.root)
     assert p.returncode == 0, p.stderr
-    rep = json.loads((ws.coverage_dir / "report.json").read_text())
+    rep = json.loads((ws.coverage_report).read_text())
     for name in ("fused", "gt"):
         s = rep["surfaces"][name]
         for key in ("area_m2", "n_samples", "frac_ge1", "frac_ge3", "frac_h_ge3", "gsd_hist",
                     "incidence_hist"):
             assert key in s
-        assert (ws.coverage_dir / f"heatmap_{name}.png").stat().st_size > 1000
+        assert (ws.coverage_heatmap(name)).stat().st_size > 1000
     assert set(rep["surfaces"]["gt"]["per_region"]) == {"ground", "building"}
     assert rep["surfaces"]["gt"]["frac_ge3"] > 0.8
 

@@ -134,7 +134,7 @@ def test_fpfh_ransac_recovers_large_offset_when_not_georegistered(tmp_path, clai
 
 def test_per_region_completeness_and_cli(tmp_path):
     ws, _ = _workspace(tmp_path, np.eye(4), georegistered=True, drop_label=0)  # no ground
-    write_json(ws.coverage_dir / "report.json", {"surfaces": {"gt": {
+    write_json(ws.coverage_report, {"surfaces": {"gt": {
         "frac_ge1": 0.9, "frac_ge3": 0.8, "frac_h_ge3": 0.7,
         "per_region": {"facade": {"frac_ge1": 0.95, "frac_ge3": 0.85}}}}})
     proc = run_cli("evaluate", ws.root)

@@ -41,7 +41,7 @@ def register(app: typer.Typer) -> None:
         info(f"{len(res.files)} mission files in {res.out_dir}: {res.n_waypoints} waypoints, "
              f"{res.n_photos} photos, one file per sortie"
              + (f"; photos merged onto co-located waypoints: {merged}" if merged else ""))
-        info(f"flight card: {res.out_dir / 'flight-card.html'}")
+        info(f"flight card: {ws.flight_card(res.out_dir, '.html')}")
         info(f"return-home height: {res.rth_height_m:.1f} m above take-off (DJI files carry it; "
              "set the autopilot's RTL altitude to at least this for MAVLink missions)")
 

@@ -289,7 +289,7 @@ def _routes_part(ws: Workspace, s: WorkspaceSummary) -> None:
 
 
 def _captured_part(ws: Workspace, s: WorkspaceSummary) -> None:
-    poses = ws.images_dir / "poses.json"
+    poses = ws.poses
     if poses.exists():
         data = read_json(poses, "photo poses")
         s.n_captured = len(data) if isinstance(data, list) else len(data.get("images", []))
@@ -325,7 +325,7 @@ def load_gt(ws: Workspace) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str
 
 
 def _coverage_part(ws: Workspace, s: WorkspaceSummary, vs, cfg) -> None:
-    report = ws.coverage_dir / "report.json"
+    report = ws.coverage_report
     current = _coverage_report_is_current(ws)
     gt = None
     if report.exists():
@@ -349,7 +349,7 @@ def _coverage_part(ws: Workspace, s: WorkspaceSummary, vs, cfg) -> None:
 
 
 def _eval_part(ws: Workspace, s: WorkspaceSummary) -> None:
-    path = ws.eval_dir / "report.json"
+    path = ws.eval_report
     if not path.exists():
         return
     rep = read_json(path, "evaluation report")

@@ -230,7 +230,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> CoverageResult:
     with atomic_dir(ws.coverage_dir) as tmp:
         write_json(tmp / ws.coverage_report.name, report)
         for name, smp in pngs.items():
-            heatmap(tmp / f"heatmap_{name}.png", smp,
+            heatmap(tmp / ws.coverage_heatmap(name).name, smp,
                     f"{name} surface: {surfaces[name]['frac_ge3']:.1%} with ≥ "
                     f"{cfg.planning.min_views} views ({vs.source})", cfg.planning.min_views)
     record(ws, "coverage", cfg, started, inputs=inputs)
