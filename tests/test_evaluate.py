@@ -9,8 +9,10 @@ import open3d as o3d
 import pytest
 
 from skyplan.config import SkyplanConfig
+from skyplan.geometry.accuracy import fscore
+from skyplan.geometry.registration import voxel_filter
+from skyplan.geometry.sampling import sample_mesh_area
 from skyplan.steps import evaluate
-from skyplan.steps.evaluate import fscore, sample_mesh, triangle_normals, voxel_filter
 from skyplan.workspace import Workspace, write_json
 from tests.photo_scene import install_test_scene, scene_mesh
 from tests.util import run_cli
@@ -32,11 +34,10 @@ def _workspace(tmp_path, M: np.ndarray, georegistered: bool, outlier_frac: float
     install_test_scene(ws)
     v, t, lab = scene_mesh()
     rng = np.random.default_rng(seed)
-    pts, tri = sample_mesh(v, t, 60000, rng)
+    pts, tri, n, _ = sample_mesh_area(v, t, 60000, seed)
     if drop_label is not None:
         keep = lab[tri] != drop_label
-        pts, tri = pts[keep], tri[keep]
-    n = triangle_normals(v, t)[tri]
+        pts, tri, n = pts[keep], tri[keep], n[keep]
     pts = pts + n * rng.normal(0, SIGMA, len(pts))[:, None]  # error along the normal
     n_out = int(round(outlier_frac * len(pts)))
     if n_out:
@@ -70,8 +71,7 @@ def _check_recovered(T_found, M, rot_deg=0.3, trans_m=0.02):
 
 def test_sampling_and_voxel_filter():
     v, t, lab = scene_mesh()
-    rng = np.random.default_rng(0)
-    pts, tri = sample_mesh(v, t, 200000, rng)
+    pts, tri, _, _ = sample_mesh_area(v, t, 200000, 0)
     area = 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
     # area-weighted: each region's share of samples equals its share of area
     for k in range(3):
