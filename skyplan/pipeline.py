@@ -84,9 +84,13 @@ _ALL: list[Step] = [
          ("config_path", "gt_mesh", "gt_labels", "scene_info"), chain=False, replay=None),
     Step("scan", "skyplan.steps.scan",
          ("seed", "scanner", "drone", "scan", "camera", "planning", "fleet"), inputs=("gt_mesh",),
-         outputs=("scan_dir",), checks=("fuse",), needs_gt=True, alternatives=("import-depth",)),
+         outputs=("scan_dir",), checks=("fuse",), needs_gt=True,
+         alternatives=("import-depth", "explore")),
     Step("import-depth", "skyplan.steps.import_depth", ("scanner",), (), ("scan_dir",),
          chain=False, replay=None),
+    Step("explore", "skyplan.steps.explore",
+         ("seed", "scanner", "drone", "fleet", "explore", "fuse", "planning", "routing"),
+         ("gt_mesh",), ("scan_dir",), needs_gt=True, chain=False),
     Step("fuse", "skyplan.steps.fuse", ("planning", "fuse", "scanner"), ("scan_dir",), _VOXELS),
     Step("viewpoints", "skyplan.steps.viewpoints",
          ("camera", "drone", "planning", "viewpoints", "seed"),
@@ -107,10 +111,21 @@ _ALL: list[Step] = [
     Step("capture", "skyplan.steps.capture", ("camera", "geo", "capture", "drone"),
          ("routes", "gt_mesh", "scene_info"), ("images_dir",), needs_gt=True),
     Step("reconstruct", "skyplan.steps.reconstruct", ("reconstruct", "geo", "seed"),
-         ("images_dir",), ("sfm_database", "sfm_model", "sfm_points", "sfm_report")),
+         ("images_dir", "voxel_mesh"), ("sfm_dir",)),
     Step("evaluate", "skyplan.steps.evaluate", ("evaluate", "seed"),
-         ("gt_mesh", "gt_labels", "sfm_points", "sfm_report", "coverage_report"),
-         ("eval_report", "eval_histogram", "eval_error_cloud"), needs_gt=True),
+         ("gt_mesh", "gt_labels", "scene_info", "sfm_points", "sfm_dense", "sfm_report",
+          "coverage_report"),
+         ("eval_report", "eval_histogram", "eval_error_cloud", "eval_error_png"), needs_gt=True),
+    # sites: a large scene cut into blocks, each an ordinary workspace (docs/pipeline.md)
+    Step("blocks", "skyplan.steps.blocks",
+         ("seed", "blocks", "drone", "fleet", "scan", "scanner", "camera", "planning",
+          "viewpoints", "fuse"), ("gt_mesh", "gt_labels"), ("blocks_index", "blocks_dir"),
+         chain=False, replay=None),
+    Step("schedule", "skyplan.steps.schedule", ("schedule", "drone"), ("blocks_index",),
+         ("schedule", "schedule_gantt", "schedule_curve"), chain=False, replay=None),
+    Step("gather", "skyplan.steps.gather", ("export", "geo", "drone", "fleet"),
+         ("blocks_index", "blocks_dir"), ("viewpoints", "viewpoints_csv", "routes", "missions_dir"),
+         chain=False, replay=None),
 ]
 #: Every step by name (chain order first, then the off-chain ones where they fit).
 TABLE: dict[str, Step] = {s.name: s for s in _ALL}
@@ -134,9 +149,9 @@ def record(ws: Workspace, step: str, cfg: SkyplanConfig, started: float,
 
 
 def _declared(ws: Workspace, s: Step, group: str, paths: Iterable[Path]) -> list[Path]:
-    allowed = {Path(p) for p in (s.input_paths(ws) if group == "inputs" else s.output_paths(ws))}
+    allowed = [Path(p) for p in (s.input_paths(ws) if group == "inputs" else s.output_paths(ws))]
     paths = [Path(p) for p in paths]
-    extra = [str(p) for p in paths if p not in allowed]
+    extra = [str(p) for p in paths if not any(p == a or p.is_relative_to(a) for a in allowed)]
     if extra:
         raise AssertionError(f"step table: {s.name} {group} do not declare {extra}")
     return paths

@@ -32,11 +32,13 @@ from skyplan.config.core import (
     ScannerConfig,
 )
 from skyplan.config.evaluate import EvaluateConfig
+from skyplan.config.explore import ExploreConfig
 from skyplan.config.export import ExportConfig
 from skyplan.config.fuse import FuseConfig
 from skyplan.config.reconstruct import ReconstructConfig
 from skyplan.config.routing import RoutingConfig
 from skyplan.config.scan import ScanConfig
+from skyplan.config.site import BlocksConfig, ScheduleConfig
 from skyplan.config.viewpoints import ViewpointsConfig
 from skyplan.errors import ConfigError
 
@@ -73,6 +75,7 @@ class SkyplanConfig(Section):
     planning: PlanningConfig = Field(default_factory=PlanningConfig)
     geo: GeoConfig = Field(default_factory=GeoConfig)
     scan: ScanConfig = Field(default_factory=ScanConfig)
+    explore: ExploreConfig = Field(default_factory=ExploreConfig)
     fuse: FuseConfig = Field(default_factory=FuseConfig)
     viewpoints: ViewpointsConfig = Field(default_factory=ViewpointsConfig)
     routing: RoutingConfig = Field(default_factory=RoutingConfig)
@@ -81,6 +84,8 @@ class SkyplanConfig(Section):
     reconstruct: ReconstructConfig = Field(default_factory=ReconstructConfig)
     evaluate: EvaluateConfig = Field(default_factory=EvaluateConfig)
     baseline: BaselineConfig = Field(default_factory=BaselineConfig)
+    blocks: BlocksConfig = Field(default_factory=BlocksConfig)
+    schedule: ScheduleConfig = Field(default_factory=ScheduleConfig)
 
     def digest(self, *sections: str) -> str:
         """SHA-256 of the given sections (all when none), to tell stale step outputs."""

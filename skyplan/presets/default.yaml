@@ -80,6 +80,21 @@ scan:
   clearance_margin_m: 0.3
   check_step_m: 0.1
   max_poses: 3000
+explore:
+  voxel_m: 0.5
+  region_min_m: null
+  region_max_m: null
+  margin_m: 6.0
+  ceiling_margin_m: 5.0
+  sense_spacing_m: 3.0
+  task_cell_m: 3.0
+  min_task_voxels: 3
+  surface_weight: 0.5
+  view_distance_m: 3.0
+  clearance_margin_m: 0.3
+  max_visits: 2
+  max_legs: 2000
+
 fuse:
   block_resolution: 8
   block_count: 20000
@@ -199,6 +214,14 @@ reconstruct:
   matching: auto
   exhaustive_max_images: 60
   spatial_neighbors: 30
+  pair_neighbors: 20
+  pair_bridge_neighbors: 8
+  pair_min_overlap: 0.2
+  pair_max_axis_angle_deg: 60.0
+  pair_samples: 20000
+  use_pose_priors: true
+  prior_position_std_m: 1.0
+  merge_models: true
   sequential_overlap: 10
   max_num_features: 8192
   max_image_size: -1
@@ -209,8 +232,28 @@ reconstruct:
   min_registered: 3
   georegister_max_error_m: 1.0
   dense: auto
+  stereo:
+    pairs: 2
+    views: 6
+    min_angle_deg: 3.0
+    good_angle_deg: 10.0
+    max_angle_deg: 35.0
+    max_axis_angle_deg: 45.0
+    max_image_size: 1000
+    block_size: 5
+    uniqueness_ratio: 10
+    lr_max_diff_px: 1.0
+    min_texture: 2.0
+    depth_margin: 1.3
+    max_disparities: 256
+    consistency_rel: 0.01
+    min_consistent: 1
+    voxel_m: 0.0
+    voxel_px: 2.0
+    mesh_min_weight: 2.0
   geo_max_offset_km: 50.0
 evaluate:
+  model: auto
   voxel_m: 0.1
   threshold_m: 0.1
   gt_samples_per_voxel: 8.0
@@ -234,3 +277,14 @@ baseline:
   orbit_heights_m: []
   orbit_angle_step_deg: 10.0
   orbit_target_height_m: null
+blocks:
+  raster_m: 1.0
+  building_min_height_m: 2.0
+  overlap_m: 15.0
+  min_block_m: 30.0
+  capture_drones: null
+schedule:
+  recon_s_per_photo: 2.0
+  explorers: 1
+  n_max: 8
+  min_gain: 0.05

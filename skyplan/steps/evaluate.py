@@ -51,10 +51,11 @@ class EvalResult:
 
 
 def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
-    """Score ``WS/sfm/points.ply`` against ``WS/scene/gt_mesh.ply`` into ``WS/eval/``."""
+    """Score the dense (``WS/sfm/dense.ply``) or sparse (``points.ply``) model against
+    ``WS/scene/gt_mesh.ply`` into ``WS/eval/``."""
     started = time.time()
     ev = cfg.evaluate
-    scene, recon_raw, sfm = _load(ws)
+    scene, model, recon_raw, sfm = _load(ws, ev.model)
     F, labels, excluded = _kept_triangles(scene, ev)
     phase("sampling the ground truth")
     gt = gt_samples(scene.vertices, F, ev.voxel_m, ev.gt_samples_per_voxel, ev.max_gt_samples,
@@ -71,7 +72,7 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
     cov_gt = (coverage or {}).get("surfaces", {}).get("gt") if coverage else None
     per_region = per_region_scores(labels[gt.triangles], list(scene.label_names), d,
                                    ev.threshold_m, cov_gt)
-    report = _report(ev, d, gt, sfm, geo, reg_info, per_region, cov_gt,
+    report = _report(ev, d, gt, sfm, model, geo, reg_info, per_region, cov_gt,
                      {"recon_raw": int(len(recon_raw)), "recon_voxel": int(len(recon))},
                      excluded)
     edges = np.asarray(report["histogram"]["bin_edges_m"])
@@ -80,26 +81,27 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
         _histogram_png(tmp / ws.eval_histogram.name, d.accuracy, d.completeness, edges,
                        ev.threshold_m)
         _error_cloud(tmp / ws.eval_error_cloud.name, recon_t, d.accuracy, float(edges[-1]))
-    record(ws, "evaluate", cfg, started)
+        _error_cloud_png(tmp / ws.eval_error_png.name, recon_t, d.accuracy, float(edges[-1]),
+                         f"{model[1]} model: distance to GT (paper Fig. 9c)")
+    record(ws, "evaluate", cfg, started, inputs=[ws.gt_mesh, ws.gt_labels, ws.scene_info,
+                                                  model[0], ws.sfm_report, ws.coverage_report])
     return EvalResult(report=report)
 
 
-def _load(ws: Workspace) -> tuple[Scene, np.ndarray, dict]:
-    """The GT scene, the reconstructed points and the SfM report (when there is one)."""
+def _load(ws: Workspace, which: str) -> tuple[Scene, tuple[Path, str], np.ndarray, dict]:
+    """The GT scene, the scored model (path, kind), its points and the SfM report."""
     if not ws.gt_mesh.exists():
         raise InputError("no ground truth to evaluate against", str(ws.gt_mesh),
                          "evaluate needs a synthetic scene (skyplan init --scene NAME)")
-    if not ws.sfm_points.exists():
-        raise InputError("no reconstructed points", str(ws.sfm_points),
-                         "run `skyplan reconstruct` first")
+    model = scored_model(ws, which)
     scene = load_scene(ws)
-    recon = np.asarray(read_points(ws.sfm_points, "reconstructed point cloud",
+    recon = np.asarray(read_points(model[0], f"reconstructed {model[1]} point cloud",
                                    "rerun `skyplan reconstruct`").points)
     if len(recon) < 10:
-        raise InputError(f"only {len(recon)} reconstructed points", str(ws.sfm_points),
+        raise InputError(f"only {len(recon)} reconstructed points", str(model[0]),
                          "rerun `skyplan reconstruct` with more images")
     sfm = read_json(ws.sfm_report, "SfM report") if ws.sfm_report.exists() else {}
-    return scene, recon, sfm
+    return scene, model, recon, sfm
 
 
 def _kept_triangles(scene: Scene, ev: EvaluateConfig) -> tuple[np.ndarray, np.ndarray, list]:
@@ -116,7 +118,8 @@ def _kept_triangles(scene: Scene, ev: EvaluateConfig) -> tuple[np.ndarray, np.nd
     return F, labels, excluded
 
 
-def _report(ev: EvaluateConfig, d: Distances, gt: GroundSamples, sfm: dict, geo: bool,
+def _report(ev: EvaluateConfig, d: Distances, gt: GroundSamples, sfm: dict,
+            model: tuple[Path, str], geo: bool,
             reg_info: dict, per_region: dict, cov_gt: dict | None, points: dict,
             excluded: list) -> dict[str, Any]:
     tau = ev.threshold_m
@@ -139,6 +142,7 @@ def _report(ev: EvaluateConfig, d: Distances, gt: GroundSamples, sfm: dict, geo:
         "registered_images": sfm.get("registered_images"),
         "captured_images": sfm.get("captured_images"),
         "mean_reprojection_error_px": sfm.get("mean_reprojection_error_px"),
+        "model": model[1], "model_ply": model[0].name,
         "dense": sfm.get("dense"), "georegistered": geo,
         "points": {**points, "gt_samples": gt.n_drawn, "gt_voxel": int(len(gt.points))},
         "gt_area_m2": gt.area_m2, "excluded_regions": excluded,
@@ -160,6 +164,44 @@ def _finite(x: Any) -> Any:
     if isinstance(x, float) and not np.isfinite(x):
         return None
     return x
+
+
+def scored_model(ws: Workspace, which: str) -> tuple[Path, str]:
+    """The point cloud ``evaluate.model`` asks for -> (path, "dense" | "sparse")."""
+    if which in ("auto", "dense") and ws.sfm_dense.exists():
+        return ws.sfm_dense, "dense"
+    if which == "dense":
+        raise InputError("no dense model", str(ws.sfm_dense),
+                         "run `skyplan reconstruct` with reconstruct.dense: auto, or set "
+                         "evaluate.model: sparse")
+    if not ws.sfm_points.exists():
+        raise InputError("no reconstructed points", str(ws.sfm_points),
+                         "run `skyplan reconstruct` first")
+    return ws.sfm_points, "sparse"
+
+
+def _error_cloud_png(path: Path, points: np.ndarray, d: np.ndarray, dmax: float,
+                     title: str) -> None:
+    """The error cloud from above, the south and the west, coloured like the PLY."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5), dpi=90)
+    panels = [(0, 1, 2, 1, "from above (x, y)"), (0, 2, 1, -1, "from the south (x, z)"),
+              (1, 2, 0, 1, "from the west (y, z)")]
+    sc = None
+    for ax, (i, j, depth, sgn, name) in zip(axes, panels, strict=True):
+        o = np.argsort(sgn * points[:, depth], kind="stable")     # nearest drawn last
+        sc = ax.scatter(points[o, i], points[o, j], c=np.clip(d[o], 0, dmax), s=1,
+                        cmap="jet", vmin=0, vmax=dmax)
+        ax.set_aspect("equal")
+        ax.set_title(name)
+    fig.colorbar(sc, ax=axes, label="distance to nearest GT point (m)")
+    fig.suptitle(title)
+    fig.savefig(path)
+    plt.close(fig)
 
 
 def _histogram_png(path: Path, d_acc: np.ndarray, d_comp: np.ndarray, edges: np.ndarray,

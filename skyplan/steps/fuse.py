@@ -40,6 +40,7 @@ from skyplan.geometry.tsdf import (
 )
 from skyplan.pipeline import record
 from skyplan.resources import check_disk, check_grid, grid_voxels
+from skyplan.sites import check_one_workspace
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
 
@@ -253,10 +254,12 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
             raise InputError(f"depth file of frame {f.index} is missing", str(scan.depth_path(f)),
                              "restore the file or remove the frame from frames.json")
     dmax = depth_limit(cfg, scan)
-    origins = np.array([f.world_T_cam[:3, 3] for f in scan.frames])
-    check_grid(grid_voxels(origins.min(axis=0), origins.max(axis=0), pl.occupancy_voxel_m,
-                           fu.border_voxels), cfg, f"fusing {len(scan.frames)} frames",
-               str(ws.scan_frames))
+    cams = np.array([f.world_T_cam[:3, 3] for f in scan.frames]).reshape(-1, 3)
+    if len(cams):
+        lo, hi = cams.min(axis=0), cams.max(axis=0)
+        check_one_workspace(lo, hi, cfg, str(ws.scan_frames), scanned=True)
+        check_grid(grid_voxels(lo, hi, pl.occupancy_voxel_m, fu.border_voxels), cfg,
+                   f"fusing {len(scan.frames)} frames", str(ws.scan_frames))
     timings = {}
     t = time.perf_counter()
     tsdf, carve, stats = integrate_frames(cfg, scan, progress=progress)
