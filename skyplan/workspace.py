@@ -20,6 +20,7 @@ A workspace is a plain folder::
     WS/eval/                   report.json, plots, error cloud
     WS/report.html, plan.ply   3D plan report and frusta + routes for any viewer (report)
     WS/manifests/STEP.json     what each step consumed and produced
+    WS/logs/STEP.log           the last run of each step (and COLMAP's own log)
 
 A site adds (see docs/pipeline.md, "Sites and blocks")::
 
@@ -27,264 +28,34 @@ A site adds (see docs/pipeline.md, "Sites and blocks")::
     WS/blocks/<id>/            one ordinary workspace per block
     WS/schedule.json           three-stage pipeline timeline; schedule_gantt.png, schedule_n.png
 
-Every write goes to a temporary name in the same folder and is renamed into place, so
-an interrupted or failed step leaves the previous output untouched.
+Writes are atomic (:mod:`skyplan.fileio`); manifests are :mod:`skyplan.manifest`'s; which step
+reads and writes which of these is the step table's (:data:`skyplan.pipeline.TABLE`).
 """
 
 from __future__ import annotations
 
-import contextlib
-import errno
-import glob
-import hashlib
-import json
-import os
-import re
-import shutil
-import signal
-import tempfile
-import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from skyplan import __version__
-from skyplan.config import SkyplanConfig, load_config, save_config
+from skyplan.config import SkyplanConfig, load_config, save_config, with_overrides
 from skyplan.errors import InputError
+from skyplan.fileio import (  # re-exported: the writers most modules use with a Workspace
+    atomic_dir,
+    atomic_path,
+    file_digest,
+    json_text,
+    read_json,
+    recover_dir,
+    remove_stale,
+    write_json,
+    write_text,
+)
+
+__all__ = ["Workspace", "atomic_dir", "atomic_path", "file_digest", "json_text", "read_json",
+           "recover_dir", "remove_stale", "write_json", "write_text"]
 
 CONFIG_NAME = "skyplan.yaml"
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-# Temporary names: ".NAME.PID.XXXXXXXX[SUFFIX].tmp" (file or folder being written by process
-# PID) and ".NAME.old" (the previous folder during a swap). Older releases wrote
-# ".NAME.XXXXXXXX[SUFFIX].tmp" and ".NAME.old.PID"; both are recognised too.
-_TMP_RE = re.compile(r"^\.(?P<name>.+?)\.(?:(?P<pid>\d+)\.)?[a-z0-9_]{8}(?:\.[^.]*)?\.tmp$")
-_OLD_RE = re.compile(r"^\.(?P<name>.+)\.old(?:\.\d+)?$")
-_fault_hits: dict[str, int] = {}
-
-
-def _fault(point: str, path: Path) -> None:
-    """Fault injection for the fault campaign (tests only): ``SKYPLAN_FAULT=POINT[#N]:ACTION``
-    makes the N-th (default first) pass through ``point`` raise an OSError ``ACTION`` (ENOSPC,
-    EROFS, EACCES, EIO) or kill the process (``kill``: SIGKILL, ``term``: SIGTERM)."""
-    spec = os.environ.get("SKYPLAN_FAULT")
-    if not spec:
-        return
-    want, _, action = spec.partition(":")
-    name, _, nth = want.partition("#")
-    if name != point:
-        return
-    _fault_hits[point] = _fault_hits.get(point, 0) + 1
-    if _fault_hits[point] != int(nth or 1):
-        return
-    if action == "kill":
-        os.kill(os.getpid(), signal.SIGKILL)
-        time.sleep(5)  # SIGKILL arrives before this returns
-    if action == "term":
-        os.kill(os.getpid(), signal.SIGTERM)  # handled at once, or when no longer held
-        return
-    code = getattr(errno, action)
-    raise OSError(code, os.strerror(code), str(path))
-
-
-def _pid_alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def _remove(p: Path) -> None:
-    if p.is_dir() and not p.is_symlink():
-        shutil.rmtree(p, ignore_errors=True)
-    else:
-        with contextlib.suppress(FileNotFoundError):
-            p.unlink()
-
-
-def recover_dir(path: str | Path) -> None:
-    """The recovery rule of the folder swap, applied before any new write of ``path``.
-
-    A ``.NAME.old`` beside ``path`` means a swap was interrupted: when ``path`` is missing
-    (killed between the two renames) the old folder — the last good output — is put back;
-    when ``path`` exists the swap had completed and the old folder is deleted.
-    """
-    path = Path(path)
-    if not path.parent.is_dir():
-        return
-    for old in sorted(path.parent.glob(f".{glob.escape(path.name)}.old*")):
-        m = _OLD_RE.match(old.name)
-        if m is None or m["name"] != path.name:
-            continue
-        if not path.exists():
-            os.replace(old, path)
-        else:
-            _remove(old)
-
-
-def remove_stale(folder: str | Path, recursive: bool = True) -> list[Path]:
-    """Delete the temporary files and folders of dead processes under ``folder`` and finish
-    interrupted folder swaps (:func:`recover_dir`); returns what was removed or restored."""
-    folder = Path(folder)
-    done: list[Path] = []
-    if not folder.is_dir():
-        return done
-    for top, dirs, files in os.walk(folder):
-        here = Path(top)
-        for name in sorted(dirs + files):
-            m = _TMP_RE.match(name)
-            if m is not None and (m["pid"] is None or not _pid_alive(int(m["pid"]))):
-                _remove(here / name)
-                done.append(here / name)
-            o = _OLD_RE.match(name)
-            if o is not None:
-                recover_dir(here / o["name"])
-                done.append(here / o["name"])
-        dirs[:] = [d for d in dirs if not (_TMP_RE.match(d) or _OLD_RE.match(d))
-                   and (here / d).exists()] if recursive else []
-    return done
-
-
-@contextlib.contextmanager
-def _signals_held() -> Iterator[None]:
-    """Defer SIGINT and SIGTERM (main thread) until the block is over."""
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    sigs = {signal.SIGINT, signal.SIGTERM}
-    before = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, before)
-
-
-def _tmp_prefix(path: Path) -> str:
-    return f".{path.name}.{os.getpid()}."
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary file path beside ``path``; rename it onto ``path`` on success."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=_tmp_prefix(path), suffix=path.suffix + ".tmp",
-                               dir=path.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        os.chmod(tmp_path, 0o644 & ~_umask())
-        _fault("write", path)
-        os.replace(tmp_path, path)
-    finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
-
-
-@contextlib.contextmanager
-def atomic_dir(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary folder beside ``path``; swap it in for ``path`` on success.
-
-    The swap is two renames (``path`` -> ``.NAME.old``, temporary -> ``path``) and a delete;
-    a process killed at any point leaves either the old or the new folder in place, or the old
-    one under ``.NAME.old``, which :func:`recover_dir` (run first here and by every step at
-    start, via :meth:`Workspace.recover`) puts back.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    recover_dir(path)
-    tmp = Path(tempfile.mkdtemp(prefix=_tmp_prefix(path), suffix=".tmp", dir=path.parent))
-    try:
-        yield tmp
-        os.chmod(tmp, 0o755 & ~_umask())
-        _fault("swap-begin", path)
-        old = path.with_name(f".{path.name}.old")
-        had_old = path.exists()
-        with _signals_held():  # SIGINT/SIGTERM wait until both renames are done
-            if had_old:
-                os.replace(path, old)
-                _fault("swap-moved", path)
-            try:
-                os.replace(tmp, path)
-            except BaseException:
-                if had_old and not path.exists():
-                    os.replace(old, path)  # put the previous folder back
-                raise
-            _fault("swap-placed", path)
-        if had_old:
-            shutil.rmtree(old, ignore_errors=True)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-
-
-def write_text(path: str | Path, text: str) -> None:
-    """Atomically write a text file."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
-
-
-def json_text(data: Any) -> str:
-    """The JSON text skyplan writes (NaN is refused: JSON has none)."""
-    return json.dumps(data, indent=1, allow_nan=False) + "\n"
-
-
-def write_json(path: str | Path, data: Any) -> None:
-    """Atomically write JSON."""
-    write_text(path, json_text(data))
-
-
-def read_json(path: str | Path, what: str = "file", kind: type = dict) -> Any:
-    """Read JSON whose top level is a ``kind`` (object or list), turning a missing, broken or
-    wrongly shaped file into one clear error."""
-    path = Path(path)
-    if not path.exists():
-        raise InputError(f"missing {what}", str(path), "run the step that writes it first")
-    try:
-        data = json.loads(path.read_bytes())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise InputError(f"unreadable {what} ({err})", str(path),
-                         "rerun the step that writes it") from err
-    if not isinstance(data, kind):
-        names = {dict: "an object", list: "a list"}
-        raise InputError(f"damaged {what}: the JSON holds {_json_kind(data)} where "
-                         f"{names.get(kind, kind.__name__)} belongs", str(path),
-                         "rerun the step that writes it")
-    return data
-
-
-def _json_kind(data: Any) -> str:
-    return {dict: "an object", list: "a list", str: "a string", bool: "a boolean",
-            type(None): "null"}.get(type(data), "a number")
-
-
-def file_digest(path: str | Path) -> str:
-    """SHA-256 of a file, or of a folder's files (names and contents, sorted)."""
-    path = Path(path)
-    h = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for f in files:
-        if path.is_dir():
-            h.update(str(f.relative_to(path)).encode())
-        with open(f, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
-    return h.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -319,6 +90,18 @@ class Workspace:
 
     def save_config(self, cfg: SkyplanConfig) -> None:
         write_text(self.config_path, save_config(cfg))
+
+    def override_config(self, values: dict[str, Any], source: str) -> SkyplanConfig:
+        """The workspace config with command-line overrides (dotted keys; ``None`` values are
+        options not given) applied and saved, so a later `skyplan run` keeps them."""
+        cfg = self.load_config()
+        values = {k: v for k, v in values.items() if v is not None}
+        if not values:
+            return cfg
+        new = with_overrides(cfg, values, source)
+        if new != cfg:
+            self.save_config(new)
+        return new
 
     # scene ---------------------------------------------------------------------------
     @property
@@ -391,6 +174,14 @@ class Workspace:
     @property
     def coverage_dir(self) -> Path:
         return self.root / "coverage"
+
+    @property
+    def coverage_report(self) -> Path:
+        return self.coverage_dir / "report.json"
+
+    def coverage_heatmap(self, surface: str) -> Path:
+        """Heat-map of the views per sample of one surface (``gt``, ``fused``)."""
+        return self.coverage_dir / f"heatmap_{surface}.png"
 
     @property
     def assignment(self) -> Path:
@@ -552,52 +343,29 @@ class Workspace:
     def rel(self, path: Path) -> str:
         return str(Path(path).relative_to(self.root))
 
+    # logs ----------------------------------------------------------------------------
+    @property
+    def logs_dir(self) -> Path:
+        return self.root / "logs"
+
+    def log_path(self, step: str) -> Path:
+        """The log of the last run of ``step`` (also COLMAP's: ``log_path("colmap")``)."""
+        return self.logs_dir / f"{step}.log"
+
+    # superseded by skyplan.manifest / skyplan.pipeline.record; kept for steps not yet ported
     def write_manifest(self, step: str, cfg: SkyplanConfig, sections: tuple[str, ...],
                        inputs: list[Path], outputs: list[Path], started: float,
                        extra: dict[str, Any] | None = None) -> dict[str, Any]:
-        """Record what a step consumed and produced, so `run` can tell stale from fresh."""
-        manifest = {
-            "step": step,
-            "version": __version__,
-            "config_digest": cfg.digest(*sections),
-            "config_sections": list(sections),
-            "inputs": {self.rel(p): file_digest(p) for p in inputs if Path(p).exists()},
-            "outputs": {self.rel(p): file_digest(p) for p in outputs if Path(p).exists()},
-            "wall_s": round(time.time() - started, 3),
-            "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        }
-        if extra:
-            manifest.update(extra)
-        write_json(self.manifest_path(step), manifest)
-        return manifest
+        from skyplan.manifest import write_manifest
+
+        return write_manifest(self, step, cfg, sections, inputs, outputs, started, extra)
 
     def read_manifest(self, step: str) -> dict[str, Any] | None:
-        path = self.manifest_path(step)
-        if not path.exists():
-            return None
-        try:
-            man = json.loads(path.read_bytes())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-            return None  # a damaged manifest makes its step stale (it reruns)
-        return man if isinstance(man, dict) else None
+        from skyplan.manifest import read_manifest
+
+        return read_manifest(self, step)
 
     def is_fresh(self, step: str, cfg: SkyplanConfig) -> bool:
-        """True when the step's outputs exist and its inputs and config are unchanged."""
-        man = self.read_manifest(step)
-        if man is None or man.get("version") != __version__:
-            return False
-        sections = man.get("config_sections", [])
-        known = set(type(cfg).model_fields)
-        if not isinstance(sections, list) or not set(map(str, sections)) <= known:
-            return False
-        if man.get("config_digest") != cfg.digest(*sections):
-            return False
-        for group in ("inputs", "outputs"):
-            files = man.get(group, {})
-            if not isinstance(files, dict):
-                return False
-            for rel, digest in files.items():
-                p = self.root / rel
-                if not p.exists() or file_digest(p) != digest:
-                    return False
-        return True
+        from skyplan.manifest import is_fresh
+
+        return is_fresh(self, step, cfg)

@@ -233,7 +233,7 @@ def test_unsafe_and_low_poses_are_dropped_and_counted(tmp_path):
     assert unsafe > 0
     assert vs.meta["dropped"] == {"altitude": n, "gimbal": 0, "safety": unsafe}
     assert len(vs.viewpoints) == 3 * n - n - unsafe
-    assert "dropped" in proc.stdout
+    assert "dropped" in proc.stderr
     _check_safe(root)
 
 

@@ -64,7 +64,7 @@ def _gt_distance(mesh, pts):
 
 def test_fused_mesh_matches_ground_truth(fused):
     ws, mesh, scan, proc = fused
-    assert "fused 120 frames" in proc.stdout and "unknown" in proc.stdout
+    assert "fused 120 frames" in proc.stderr and "unknown" in proc.stderr
     fm = o3d.io.read_triangle_mesh(str(ws.voxel_mesh))
     assert len(fm.triangles) > 1000
     o3d.utility.random.seed(1)

@@ -100,7 +100,7 @@ def test_tum_round_trip(tmp_path, rendered):
     ws = new_ws(tmp_path / "ws")
     r = run_cli("import-depth", ws.root, tmp_path / "tum", "--intrinsics",
                 tmp_path / "tum" / "intr.json", check=True)
-    assert "5 frames" in r.stdout and "tum" in r.stdout
+    assert "5 frames" in r.stderr and "tum" in r.stderr
     check_same(ws, z, poses)
     man = ws.read_manifest("import-depth")
     assert man["layout"] == "tum" and man["frames"] == 5

@@ -426,7 +426,7 @@ def test_cli_format_option_and_inspect(tmp_path):
     out = tmp_path / "out"
     ok = run_cli("export-missions", ws.root, "--format", "qgc-plan,dji-wpml", "--out", out,
                  check=True)
-    assert "mission files" in ok.stdout
+    assert "mission files" in ok.stderr
     assert sorted(p.name for p in out.iterdir()) == ["dji-wpml", "fleet.geojson", "fleet.kml",
                                                      "flight-card.html", "flight-card.md",
                                                      "index.json", "qgc-plan"]

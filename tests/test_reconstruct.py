@@ -78,7 +78,7 @@ def test_reconstruct_and_evaluate_end_to_end(photos):
     ws = photos
     proc = run_cli("reconstruct", ws.root)
     assert proc.returncode == 0, proc.stderr
-    assert "dense (cpu)" in proc.stdout or pycolmap.has_cuda
+    assert "dense (cpu)" in proc.stdout + proc.stderr or pycolmap.has_cuda
     rep = json.loads(ws.sfm_report.read_text())
     assert rep["captured_images"] == 36
     assert rep["registered_images"] >= 34

@@ -34,8 +34,11 @@ def _command_modules() -> list:
     return sorted(mods, key=lambda m: (getattr(m, "ORDER", 100), m.__name__))
 
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Plan multi-drone 3D-scanning flights and measure the reconstructed model.")
+app = typer.Typer(no_args_is_help=True, pretty_exceptions_enable=False,
+                  context_settings={"help_option_names": ["-h", "--help"]},
+                  help="Plan multi-drone 3D-scanning flights and measure the reconstructed model. "
+                  "Progress and summaries go to stderr (and WS/logs/STEP.log); with --json a "
+                  "step prints its result object on stdout.")
 
 def _version(value: bool) -> None:
     if value:

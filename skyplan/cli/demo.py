@@ -6,7 +6,8 @@ from pathlib import Path
 
 import typer
 
-from skyplan.ui import info
+from skyplan.cli.common import json_option
+from skyplan.ui import emit, info
 
 ORDER = 95
 
@@ -22,12 +23,14 @@ def register(app: typer.Typer) -> None:
                                     help="YAML config (default: skyplan/presets/demo.yaml)"),
         max_photos: int = typer.Option(300, "--max-photos",
                                        help="photograph and reconstruct plans up to this size"),
+        as_json: bool = json_option(),
     ) -> None:
         """Plan, fly (simulated), reconstruct and evaluate skyplan against baselines."""
         from skyplan.steps import demo as step
 
         patterns = tuple(p.strip() for p in baselines.split(",") if p.strip())
         res = step.run(folder, scene, patterns, config, max_photos)
+        emit(res, as_json)
         took = ", ".join(f"{k} {v:.0f} s" for k, v in res.seconds.items())
         if res.failed:
             first = res.errors[0]

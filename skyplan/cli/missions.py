@@ -7,7 +7,8 @@ from pathlib import Path
 
 import typer
 
-from skyplan.ui import console, info
+from skyplan.cli.common import json_option
+from skyplan.ui import console, emit, info
 
 ORDER = 60
 
@@ -18,21 +19,29 @@ def register(app: typer.Typer) -> None:
         workspace: Path = typer.Argument(..., help="workspace folder"),
         formats: str = typer.Option(None, "--format", "-f",
                                     help="comma-separated: dji-wpml,qgc-plan,mavlink-wpl,"
-                                         "litchi-csv,kml,geojson (default: export.formats)"),
+                                         "litchi-csv,kml,geojson (default: export.formats; "
+                                         "saved there unless --out is given)"),
         out: Path = typer.Option(None, "--out", "-o", help="output folder (default WS/missions)"),
+        as_json: bool = json_option(),
     ) -> None:
         """Write flight files per drone and sortie (refused unless routes are validated)."""
+        from skyplan.pipeline import execute
         from skyplan.steps import export_missions as step
         from skyplan.workspace import Workspace
 
         ws = Workspace(workspace)
         cfg = ws.load_config()
-        res = step.run(ws, cfg, step.parse_formats(formats, cfg.export.formats), out)
-        merged = {k: v for k, v in res.merged_photos.items() if v}
+        chosen = step.parse_formats(formats, cfg.export.formats)
+        if out is None:  # into the workspace: saved, so `skyplan run` keeps the choice
+            cfg = ws.override_config({"export.formats": chosen if formats else None},
+                                     f"--format {formats}")
+        res = execute("export-missions", ws, cfg, keep_log=True, formats=chosen, out=out)
+        emit(res, as_json)
+        merged = ", ".join(f"{k} {v}" for k, v in res.merged_photos.items() if v)
         info(f"{len(res.files)} mission files in {res.out_dir}: {res.n_waypoints} waypoints, "
              f"{res.n_photos} photos, one file per sortie"
              + (f"; photos merged onto co-located waypoints: {merged}" if merged else ""))
-        info(f"flight card: {res.out_dir / 'flight-card.html'}")
+        info(f"flight card: {ws.flight_card(res.out_dir, '.html')}")
         info(f"return-home height: {res.rth_height_m:.1f} m above take-off (DJI files carry it; "
              "set the autopilot's RTL altitude to at least this for MAVLink missions)")
 

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import typer
 
-from skyplan.ui import info
+from skyplan.cli.common import json_option
+from skyplan.ui import emit, info
 
 ORDER = 90
 
@@ -18,6 +19,7 @@ def register(app: typer.Typer) -> None:
         start: str = typer.Option(None, "--from", help="first step to consider"),
         stop: str = typer.Option(None, "--to", help="last step to consider"),
         force: bool = typer.Option(False, "--force", help="rerun even fresh steps"),
+        as_json: bool = json_option(),
         blocks: bool = typer.Option(False, "--blocks",
                                     help="run every block of a site (after `skyplan blocks`) "
                                     "as tasks on Dask, then gather the site result"),
@@ -51,5 +53,6 @@ def register(app: typer.Typer) -> None:
 
         rep = run_chain(Workspace(workspace), start, stop, force,
                         on_step=lambda name: info(f"[bold]▶ {name}[/bold]"))
+        emit(rep, as_json)
         ran = ", ".join(f"{n} ({rep.seconds[n]:.1f} s)" for n in rep.ran) or "nothing"
         info(f"ran: {ran}; fresh or skipped: {', '.join(rep.skipped) or 'none'}")

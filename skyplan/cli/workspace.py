@@ -6,7 +6,8 @@ from pathlib import Path
 
 import typer
 
-from skyplan.ui import info
+from skyplan.cli.common import json_option
+from skyplan.ui import emit, info
 
 ORDER = 10
 
@@ -26,12 +27,18 @@ def register(app: typer.Typer) -> None:
         origin: str = typer.Option(None, "--origin", help="LAT,LON,ALT of a local mesh's origin"),
         heights: str = typer.Option("amsl", "--heights",
                                     help="what the mesh's z (or ALT) is: amsl or ellipsoid"),
+        as_json: bool = json_option(),
     ) -> None:
         """Create a workspace with its resolved configuration (and a ground-truth scene)."""
+        from skyplan.logs import step_log
         from skyplan.steps import init as step
+        from skyplan.workspace import Workspace
 
-        res = step.run(workspace, config, force=force, scene=scene, crs=crs, origin=origin,
-                       heights=heights)
+        with step_log(Workspace(workspace), "init", keep=True):
+            res = step.run(workspace, config, force=force, scene=scene, crs=crs, origin=origin,
+                           heights=heights)
+        emit({"workspace": res.workspace, "scene": res.scene, "n_triangles": res.n_triangles},
+             as_json)
         if res.scene:
             info(f"scene '{res.scene}' installed ({res.n_triangles} triangles)")
         g = res.config.geo

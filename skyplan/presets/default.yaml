@@ -160,6 +160,7 @@ viewpoints:
   graph_min_baseline_ratio: 0.02
   bridge_views: 200
 routing:
+  drones: null
   endurance_scale: 2.4
   allocation: compact
   capacity_slack: 0.1

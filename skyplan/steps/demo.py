@@ -15,8 +15,8 @@ from pathlib import Path
 
 from skyplan.errors import InputError, SkyplanError
 from skyplan.formats.viewpoints import read_viewpoints
-from skyplan.pipeline import run_chain
-from skyplan.steps import baseline, init
+from skyplan.pipeline import execute, run_chain
+from skyplan.steps import init
 from skyplan.ui import console, info, is_quiet
 from skyplan.workspace import Workspace, write_text
 
@@ -58,7 +58,7 @@ def _run_plan(ws: Workspace, name: str, main_ws: Workspace, config: Path, scene:
                              str(main_ws.root), "see skyplan's error above")
         _share_exploration(main_ws, ws)
         say("baseline")
-        baseline.run(ws, ws.load_config(), name)
+        execute("baseline", ws, ws.load_config(), pattern=name)
         run_chain(ws, start="coverage", stop="export-missions", on_step=say)
     n_views = len(read_viewpoints(ws.viewpoints).viewpoints)
     if n_views <= max_photos:

@@ -37,11 +37,11 @@ from skyplan.missions.geodesy import GeoFrame
 from skyplan.missions.model import MissionPlan
 from skyplan.missions.payloads import check_payload
 from skyplan.missions.plan import build_plans, check_altitudes, merged_segments
+from skyplan.pipeline import record
 from skyplan.steps.validate import require_validated
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json, write_text
 
 STEP = "export-missions"
-SECTIONS = ("drone", "fleet", "geo", "export", "camera")
 FLYABLE = ("dji-wpml", "litchi-csv", "qgc-plan", "mavlink-wpl")
 WRITERS = {"dji-wpml": dji_wpml.write, "qgc-plan": qgc_plan.write,
            "mavlink-wpl": mavlink_wpl.write, "litchi-csv": litchi_csv.write}
@@ -156,8 +156,8 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
     res = write_missions(ws, routes, raw, cfg, formats, out_dir)
     inside = out_dir.resolve().is_relative_to(ws.root.resolve())
     outputs = [ws.root / out_dir.resolve().relative_to(ws.root.resolve())] if inside else []
-    ws.write_manifest(STEP, cfg, SECTIONS, [ws.routes, ws.validation], outputs, started,
-                      extra=None if inside else {"out_dir": str(out_dir)})
+    record(ws, STEP, cfg, started, outputs=outputs,
+           extra=None if inside else {"out_dir": str(out_dir)})
     return res
 
 

@@ -26,11 +26,11 @@ from PIL import Image, UnidentifiedImageError
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.images import IMAGE_SUFFIXES, PoseRecord, read_exif, read_poses
+from skyplan.pipeline import record
 from skyplan.recon import dense, pairs, sparse
 from skyplan.ui import info
 from skyplan.workspace import Workspace, atomic_dir, file_digest, write_json
 
-SECTIONS = ("reconstruct", "geo", "seed")
 MIN_FEATURES = 100  # mean SIFT features per photo below which the cause is "no texture"
 
 
@@ -209,7 +209,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
         inputs.append(ws.voxel_mesh)
     outputs = [ws.sfm_model, ws.sfm_points, ws.sfm_report]
     outputs += [p for p in (ws.sfm_dense, ws.sfm_mesh) if p.exists()]
-    ws.write_manifest("reconstruct", cfg, SECTIONS, inputs, outputs, started, extra=extra)
+    record(ws, "reconstruct", cfg, started, extra=extra, inputs=inputs, outputs=outputs)
     geo = report["georegistration"]
     return ReconstructResult(captured=n, registered=report["registered_images"],
                              points=report["points3D"],

@@ -45,6 +45,7 @@ from skyplan.geometry.flight import (
 from skyplan.geometry.paths import FreeSpace, polyline_length
 from skyplan.geometry.pinhole import Pinhole
 from skyplan.geometry.tsp import split_sorties, tour_coords, tour_matrix
+from skyplan.pipeline import record
 from skyplan.steps.validate import check_routes, column_ok, write_routes_validated
 from skyplan.workspace import Workspace, atomic_dir
 
@@ -318,9 +319,7 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> RouteResult:
     write_routes_validated(ws, cfg, routes)
     with atomic_dir(ws.plan_model) as tmp:  # the planned photos as a COLMAP model
         write_colmap_text_model(tmp, planned_poses(routes, Pinhole.from_config(cfg.camera)))
-    ws.write_manifest("route", cfg, ("drone", "fleet", "routing", "camera"),
-                      [ws.assignment, ws.viewpoints, ws.occupancy],
-                      [ws.routes, ws.validation, ws.plan_model], started)
+    record(ws, "route", cfg, started)
     n_wp = sum(len(s.waypoints) for d in routes.drones for s in d.sorties)
     n_tr = sum(1 for d in routes.drones for s in d.sorties for w in s.waypoints
                if w.viewpoint_id is None)

@@ -38,6 +38,7 @@ from skyplan.errors import InputError, SafetyError
 from skyplan.formats.routes import Routes, read_assignment, routes_from_dict, routes_to_dict
 from skyplan.formats.voxels import FREE, VoxelMap, read_voxel_map
 from skyplan.geometry.flight import ground_zone_m, resolve_fleet, sortie_time
+from skyplan.pipeline import record
 from skyplan.workspace import Workspace, atomic_path, file_digest, json_text, read_json, write_json
 
 POS_TOL = 2e-3  # m: positions are stored to 0.1 mm
@@ -297,7 +298,8 @@ class ValidateResult:
 
 
 def run(ws: Workspace, cfg: SkyplanConfig) -> ValidateResult:
-    """Check ``WS/routes.json`` and write ``WS/validation.json`` (also when violations exist)."""
+    """Check ``WS/routes.json`` and write ``WS/validation.json`` (also when violations exist);
+    a plan with violations then raises :class:`SafetyError` (which stops `skyplan run`)."""
     started = time.time()
     vm = read_voxel_map(ws.occupancy)
     read_json(ws.routes, "routes file")  # clear error when missing or not JSON
@@ -311,7 +313,10 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> ValidateResult:
         inputs.append(ws.assignment)
     viol = check_routes(routes, vm, cfg, ids)
     rep = write_validation(ws, cfg, routes, viol)
-    ws.write_manifest("validate", cfg, BASIS_SECTIONS, inputs,
-                      [ws.validation], started, extra={"ok": rep["ok"]})
-    return ValidateResult(ok=rep["ok"], violations=viol, checked=rep["checked"],
-                          path=ws.validation)
+    record(ws, "validate", cfg, started, extra={"ok": rep["ok"]})
+    if not rep["ok"]:
+        v = viol[0]
+        raise SafetyError(f"{len(viol)} violations; first: {v['kind']} drone {v['drone']} "
+                          f"sortie {v['sortie']}: {v['detail']}", str(ws.validation),
+                          "do not fly this plan; rerun `skyplan route`")
+    return ValidateResult(ok=True, violations=viol, checked=rep["checked"], path=ws.validation)

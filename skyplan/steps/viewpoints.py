@@ -45,13 +45,10 @@ from skyplan.geometry.visibility import (
     probe_poses,
     raycasting_scene,
 )
+from skyplan.pipeline import record
 from skyplan.ui import info, track
 from skyplan.workspace import Workspace, file_digest
 
-# reachability reads the fleet's airports and route's roadmap settings
-SECTIONS = ("camera", "drone", "planning", "viewpoints", "seed", "fleet",
-            "routing.takeoff_height_m", "routing.path_stride_voxels", "routing.path_max_nodes",
-            "routing.check_step_m")
 EPS_DEG = 1e-6
 
 
@@ -654,9 +651,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ViewpointsResult:
         raise InfeasibleError("no feasible viewpoint for any surface sample", str(ws.occupancy),
                               "check the safety distance, altitude and gimbal limits")
     write_viewpoints(ws.viewpoints, res.viewpoints, ws.viewpoints_csv)
-    ws.write_manifest("viewpoints", cfg, SECTIONS, [ws.surface, ws.voxel_mesh, ws.occupancy],
-                      [ws.viewpoints, ws.viewpoints_csv], started,
-                      extra={"timings_s": res.stats["timings_s"]})
+    record(ws, "viewpoints", cfg, started, extra={"timings_s": res.stats["timings_s"]})
     s = res.stats
     info(f"{s['selected']} viewpoints (pool {s['pool']}, {s['samples']} samples, "
          f"{s['no_feasible_pose']} without a feasible pose, "
