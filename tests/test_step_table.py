@@ -62,7 +62,7 @@ def _check(ws: Workspace, cfg: SkyplanConfig, name: str, **kwargs) -> None:
     before = _files(ws)
     TOUCHED.clear()
     execute(name, ws, Recording.model_validate(cfg.model_dump()), **kwargs)
-    declared = set(step.sections) | set(step.checks)
+    declared = {k.split(".")[0] for k in step.sections} | set(step.checks)  # dotted: one key
     assert TOUCHED == declared, f"{name}: table {sorted(declared)}, read {sorted(TOUCHED)}"
     after = _files(ws)
     written = {rel for rel, t in after.items() if before.get(rel) != t}

@@ -233,7 +233,10 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> CoverageResult:
         if ws.scene_info.exists():
             names = read_json(ws.scene_info, "scene info").get("label_names")
             inputs.append(ws.scene_info)
-        vm = read_voxel_map(ws.occupancy) if ws.occupancy.exists() else None
+        vm = None
+        if ws.occupancy.exists():
+            vm = read_voxel_map(ws.occupancy)
+            inputs.append(ws.occupancy)
         s = coverage_on_mesh(gv, gt, labels, names, vs, cfg, return_samples=True, vm=vm)
         pngs["gt"] = s.pop("_samples")
         surfaces["gt"] = s
