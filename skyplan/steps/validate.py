@@ -196,11 +196,11 @@ def _basis_files(ws: Workspace) -> list[Path]:
 def safety_basis(ws: Workspace, cfg: SkyplanConfig, routes_bytes: bytes | None = None) -> dict:
     """Digests of the inputs and config sections a validation of ``ws`` depends on
     (``routes_bytes``: the routes about to be written, instead of the file on disk)."""
-    dump = cfg.model_dump(mode="json")
     files = {ws.rel(p): file_digest(p) if p.exists() else None for p in _basis_files(ws)}
     if routes_bytes is not None:
         files[ws.rel(ws.routes)] = hashlib.sha256(routes_bytes).hexdigest()
-    return {"files": files, "config": {k: dump[k] for k in BASIS_SECTIONS}}
+    return {"files": files,
+            "config": {k: getattr(cfg, k).model_dump(mode="json") for k in BASIS_SECTIONS}}
 
 
 def validation_report(routes_bytes: bytes, routes: Routes, violations: list[dict],
