@@ -64,7 +64,8 @@ def is_fresh(ws: Workspace, step: str, cfg: SkyplanConfig,
     if man is None or man.get("version") != __version__:
         return False
     recorded = man.get("config_sections", [])
-    if not isinstance(recorded, list) or not set(map(str, recorded)) <= set(type(cfg).model_fields):
+    if not isinstance(recorded, list) or not {str(k).split(".")[0] for k in recorded} <= set(
+            type(cfg).model_fields):  # a dotted name is one setting of a section
         return False
     if sections is not None and sorted(sections) != sorted(recorded):
         return False
