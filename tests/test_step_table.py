@@ -73,7 +73,8 @@ def _check(ws: Workspace, cfg: SkyplanConfig, name: str, **kwargs) -> None:
     assert written, f"{name} wrote nothing"
     man = ws.read_manifest(name)
     ins = {ws.rel(p) for p in step.input_paths(ws)}
-    assert set(man["inputs"]) <= ins and set(man["outputs"]) <= set(outs)
+    assert set(man["inputs"]) <= ins
+    assert all(any(o == d or o.startswith(d + os.sep) for d in outs) for o in man["outputs"])
     assert sorted(man["config_sections"]) == sorted(step.sections)
 
 
