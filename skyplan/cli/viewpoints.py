@@ -43,4 +43,10 @@ def register(app: typer.Typer) -> None:
                         f" views {(r['frac_ge3_of_ceiling'] or 0):.1%} of it")
                 info(f"  {region}: {r['area_m2']:.1f} m², ≥{s['k']} views "
                      f"{r['frac_ge3']:.1%}, h ≥ 3 {r['frac_h_ge3']:.1%}{ceil}")
+            g = s.get("view_graph")
+            if g:
+                weak = g["weakest_links"][0] if g["weakest_links"] else None
+                info(f"  view graph: {g['components']} component(s) {g['component_sizes'][:6]}, "
+                     f"{g['links']} links" + (f", weakest {weak['a']}–{weak['b']} "
+                                               f"({weak['shared']} shared)" if weak else ""))
         info(f"wrote {ws.coverage_report}")

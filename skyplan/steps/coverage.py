@@ -27,8 +27,11 @@ from skyplan.errors import InputError
 from skyplan.formats.meshes import read_mesh
 from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints
 from skyplan.formats.voxels import read_voxel_map
+from skyplan.geometry.angles import direction_from_angles
 from skyplan.geometry.sampling import sample_mesh_area
 from skyplan.geometry.selection import pair_quality
+from skyplan.geometry.viewgraph import LinkRule
+from skyplan.geometry.viewgraph import build as build_view_graph
 from skyplan.geometry.visibility import observations, probe_poses, raycasting_scene
 from skyplan.pipeline import record
 from skyplan.scenes import read_gt_labels
@@ -112,11 +115,12 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
     h = np.zeros(len(pts))
     best_gsd = np.full(len(pts), np.inf)
     inc_counts = np.zeros(len(INC_EDGES) - 1, np.int64)
+    graph = None
+    scene = raycasting_scene(vertices, triangles) if len(pts) else None
     if vps and len(pts):
         pos = viewpoints.positions
         yaw = np.array([v.yaw_deg for v in vps])
         pitch = np.array([v.pitch_deg for v in vps])
-        scene = raycasting_scene(vertices, triangles)
         obs = observations(pos, yaw, pitch, cam, pts, nrm, max(d_max, r_gsd),
                            SMITH_THETA_MAX_DEG - 1e-9, scene,
                            occlusion_tol=0.01 + 1e-3 * max(d_max, r_gsd))
@@ -131,9 +135,13 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
         sm = obs.range_m < d_max
         h = reconstructability(obs.sample[sm], obs.ray[sm], obs.range_m[sm], obs.cos_inc[sm],
                                d_max, len(pts))
+        # the view graph over the valid observations (the same visibility rule as the planner)
+        graph = build_view_graph(pos, direction_from_angles(yaw, pitch), obs.view[valid],
+                                 obs.sample[valid], obs.range_m[valid], len(pts),
+                                 LinkRule.from_config(cfg), w_area).summary(viewpoints.ids)
     ceiling = None
     if vm is not None and len(pts):
-        pi, _, _ = probe_poses(pts, nrm, vm, raycasting_scene(vertices, triangles), cfg)
+        pi, _, _ = probe_poses(pts, nrm, vm, scene, cfg)
         ceiling = np.bincount(pi, minlength=len(pts)) >= k
     g_edges = [0.0] + [pl.gsd_m * f for f in (0.5, 0.75, 1.0, 1.25)] + [gsd_lim, 2 * gsd_lim]
     g_edges = sorted(set(g_edges)) + [math.inf]
@@ -151,6 +159,7 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
                      "what": "finest GSD per sample over views in frame, unoccluded, θ<85°"},
         "incidence_hist": {"bin_edges_deg": INC_EDGES, "counts": inc_counts.tolist(),
                            "what": "incidence of valid observations"},
+        "view_graph": graph,
     }
     if labels is not None and label_names:
         lab = np.asarray(labels)[tri]
