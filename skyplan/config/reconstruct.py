@@ -31,7 +31,7 @@ class DenseConfig(Section):
     max_disparities: int = Field(384, ge=16, description="largest SGBM disparity range")
     consistency_rel: float = Field(
         0.01, gt=0, description="relative depth agreement of a consistent partner")
-    min_consistent: int = Field(1, ge=0, description="least consistent partners per pixel")
+    min_consistent: int = Field(2, ge=0, description="least consistent partners per pixel")
     voxel_m: float = Field(
         0.0, ge=0, description="fusion and TSDF voxel (m); 0 = voxel_px pixel footprints")
     voxel_px: float = Field(
@@ -52,13 +52,10 @@ class ReconstructConfig(Section):
     exhaustive_max_images: int = Field(60, ge=2, description="largest set matched exhaustively")
     spatial_neighbors: int = Field(30, ge=2, description="spatial matching: neighbours per image")
     pair_neighbors: int = Field(
-        20, ge=1, description="viewgraph matching: best co-visible partners per photo")
+        20, ge=1, description="viewgraph matching: heaviest view-graph links per photo "
+                             "(link rule: viewpoints.graph_*)")
     pair_bridge_neighbors: int = Field(
         8, ge=0, description="viewgraph matching: best partners in other view groups per photo")
-    pair_min_overlap: float = Field(
-        0.2, ge=0, le=1, description="viewgraph matching: least shared-surface fraction")
-    pair_max_axis_angle_deg: float = Field(
-        60.0, gt=0, le=90, description="viewgraph matching: largest angle between the axes")
     pair_samples: int = Field(
         20000, ge=100, description="viewgraph matching: surface samples of the co-visibility")
     use_pose_priors: bool = Field(
