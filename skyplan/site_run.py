@@ -17,6 +17,7 @@ HPC or Kubernetes cluster) and be able to import skyplan.
 
 from __future__ import annotations
 
+import logging
 import os
 import resource
 import shutil
@@ -94,8 +95,10 @@ def _client(workers: int | None, scheduler: str | None):
         except (OSError, TimeoutError) as err:
             raise InputError(f"cannot reach the Dask scheduler ({err})", scheduler,
                              "start one with `dask scheduler` or check the address") from err
+    # the engine's own log lines (a failed task's traceback, shutdown notices) stay out of
+    # the user's terminal: failures are reported once, as one line, by run_site
     cluster = LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=None)
+                           dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
@@ -151,6 +154,20 @@ def run_site(ws: Workspace, start: str | None = None, stop: str | None = None,
     return rep
 
 
+def _worker_executing(dask_worker) -> list[str]:
+    """Keys of the tasks a worker is executing now (run on the worker)."""
+    return [str(ts.key) for ts in dask_worker.state.executing]
+
+
+def _executing(client) -> set[str]:
+    """Keys executing on any worker (not merely queued there); dead workers are skipped."""
+    try:
+        per = client.run(_worker_executing, on_error="ignore")
+    except (OSError, TimeoutError):
+        return set()
+    return {k for keys in per.values() if isinstance(keys, list) for k in keys}
+
+
 def _watch(client, stage_of: dict, last_of: dict, rep: SiteRunReport) -> None:
     """Wait for every task, showing blocks done / running / failed as they change."""
     from distributed import wait
@@ -177,8 +194,8 @@ def _watch(client, stage_of: dict, last_of: dict, rep: SiteRunReport) -> None:
                                                    out["peak_rss_mib"])
                 if last_of[bid] is fut:
                     rep.done.append(bid)
-        processing = {k for keys in client.processing().values() for k in keys}
-        running = sorted({stage_of[f][0] for f in pending if f.key in processing})
+        executing = _executing(client)
+        running = sorted({stage_of[f][0] for f in pending if f.key in executing})
         state = (len(rep.done), len(running), len(rep.failed))
         if state != shown:
             shown = state

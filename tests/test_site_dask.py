@@ -119,10 +119,10 @@ def test_site_on_dask_scheduler_and_two_workers(tmp_path, cluster):
     assert _outputs(ws) == first
     assert {p: p.read_bytes() for p in sorted(ws.blocks_dir.glob("*/manifests/*.json"))} \
         == manifests
-    # the copy, with every block's viewpoints made stale, through the cluster again; one
+    # the copy, with every block's routes made stale, through the cluster again; one
     # worker is killed while both are busy: its task reruns on the other worker and every
     # file comes out identical
-    for man in sorted(copy.glob("blocks/*/manifests/viewpoints.json")):
+    for man in sorted(copy.glob("blocks/*/manifests/route.json")):
         man.unlink()
     run = subprocess.Popen([sys.executable, "-m", "skyplan", "run", str(copy), "--blocks",
                             "--scheduler", addr, "--to", "export-missions"], cwd=ROOT,
