@@ -98,7 +98,7 @@ def _client(workers: int | None, scheduler: str | None):
     # the engine's own log lines (a failed task's traceback, shutdown notices) stay out of
     # the user's terminal: failures are reported once, as one line, by run_site
     cluster = LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.ERROR)
+                           dashboard_address=":0", silence_logs=logging.CRITICAL)
     return Client(cluster), cluster
 
 
@@ -154,13 +154,12 @@ def run_site(ws: Workspace, start: str | None = None, stop: str | None = None,
     return rep
 
 
-def _worker_executing(dask_worker) -> list[str]:
-    """Keys of the tasks a worker is executing now (run on the worker)."""
-    return [str(ts.key) for ts in dask_worker.state.executing]
-
-
 def _executing(client) -> set[str]:
     """Keys executing on any worker (not merely queued there); dead workers are skipped."""
+
+    def _worker_executing(dask_worker) -> list[str]:  # sent by value: any skyplan on workers
+        return [str(ts.key) for ts in dask_worker.state.executing]
+
     try:
         per = client.run(_worker_executing, on_error="ignore")
     except (OSError, TimeoutError):
