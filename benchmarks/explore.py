@@ -31,7 +31,7 @@ from skyplan.workspace import Workspace  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SETTINGS = {"planning": {"voxel_size_m": 0.25, "occupancy_voxel_m": 0.5},
-            "fuse": {"no_return_carve_m": 8.0}}
+            "fuse": {"no_return_carve_m": 8.0, "surface_range_m": 6.0}}
 
 
 def gt_samples(scene, n: int = 20000):

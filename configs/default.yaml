@@ -89,12 +89,12 @@ explore:
   margin_m: 6.0
   ceiling_margin_m: 5.0
   sense_spacing_m: 3.0
-  task_cell_m: 3.0
-  min_task_voxels: 3
-  surface_weight: 0.5
+  task_cell_m: 4.0
+  min_task_voxels: 6
+  surface_weight: 0.3
   view_distance_m: 3.0
   clearance_margin_m: 0.3
-  max_visits: 2
+  max_visits: 1
   max_legs: 2000
 
 fuse:
@@ -110,6 +110,7 @@ fuse:
   carve_step_voxels: 0.5
   surface_margin_voxels: 1.0
   carve_sigma: 3.0
+  surface_range_m: null
   no_return_carve_m: null
   zero_is_no_return: false
   no_return_erode_px: 2

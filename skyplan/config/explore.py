@@ -33,14 +33,14 @@ class ExploreConfig(Section):
         "metres along its flight (and at every task)",
     )
     task_cell_m: float = Field(
-        3.0, gt=0, description="frontier and under-observed voxels are grouped into view tasks "
+        4.0, gt=0, description="frontier and under-observed voxels are grouped into view tasks "
         "on cells of this size",
     )
     min_task_voxels: int = Field(
-        3, ge=1, description="a cell needs this many frontier / under-observed voxels to be a task"
+        6, ge=1, description="a cell needs this many frontier / under-observed voxels to be a task"
     )
     surface_weight: float = Field(
-        0.5, gt=0, description="an occupied voxel is well observed once its quality-weighted "
+        0.3, gt=0, description="an occupied voxel is well observed once its quality-weighted "
         "observed area (sum over pixels of TSDF weight x pixel footprint / voxel face) reaches "
         "this; below it the surface is under-observed and gets a view task",
     )
@@ -53,7 +53,7 @@ class ExploreConfig(Section):
         "and unknown space",
     )
     max_visits: int = Field(
-        2, ge=1, description="a task cell that stays open after this many visits is given up "
+        1, ge=1, description="a task cell that stays open after this many visits is given up "
         "(an unobservable frontier)",
     )
     max_legs: int = Field(2000, ge=1, description="cap on flight legs of the whole fleet")

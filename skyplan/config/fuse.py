@@ -54,6 +54,12 @@ class FuseConfig(Section):
     carve_sigma: float = Field(
         3.0, ge=0, description="carving also stops this many stereo sigma_z before the hit"
     )
+    surface_range_m: float | None = Field(
+        None, gt=0, description="depths up to this range are fused into the TSDF surface; "
+        "farther ones (up to the depth limit) only carve the free space before them and block "
+        "carving as weak obstacles; default (null): the depth limit. The paper's best sensing "
+        "range is scanner.best_range_m (6 m; see docs/algorithms.md for the measured choice)",
+    )
     no_return_carve_m: float | None = Field(
         None, ge=0, description="no-return pixels (and returns beyond range) carve free space "
         "up to this range; default (null): the depth limit, min(scanner.max_range_m, the "

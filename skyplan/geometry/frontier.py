@@ -167,6 +167,13 @@ class ExplorationMap:
                 "unknown_fraction": round(float(((st == UNKNOWN) & b).sum()) / nb, 5)}
 
 
+def planning_safety(safety_m: float, voxel_m: float) -> float:
+    """Clearance the map must show for ``safety_m`` from the true surface: a hit marks the
+    voxel it falls in, anywhere in the cube, up to half a diagonal from its centre, while
+    :meth:`VoxelMap.clearance` takes off only half a voxel."""
+    return float(safety_m + (np.sqrt(3.0) / 2.0 - 0.5) * voxel_m)
+
+
 @dataclass
 class Tasks:
     """View tasks: cell key, target (what is to be seen), view point, kind and gain."""
@@ -235,7 +242,7 @@ def extract_tasks(emap: ExplorationMap, vm: VoxelMap, fs: FreeSpace, visits: dic
     back = np.where(kinds == 0, -(dr.safety_distance_m + ex.clearance_margin_m + vs),
                     ex.view_distance_m)
     want = targets + u * back[:, None]
-    views, ok = _snap_views(vm, fs, want, targets, dr.safety_distance_m + ex.clearance_margin_m,
+    views, ok = _snap_views(vm, fs, want, targets, fs.safety + ex.clearance_margin_m,
                             emap.cfg.scanner.best_range_m)
     return Tasks(keys=keys[ok], targets=targets[ok], views=views[ok], kind=kinds[ok],
                  gain=gains[ok].astype(float))
@@ -376,7 +383,8 @@ def explore(sense: SenseFn, specs: list[DroneSpec], block: tuple[np.ndarray, np.
     record(vm.state, 0)
     while any(r.active for r in runs):
         vm = emap.voxel_map()
-        fs = FreeSpace(vm, dr.safety_distance_m, dr.min_altitude_m, dr.max_altitude_m,
+        fs = FreeSpace(vm, planning_safety(dr.safety_distance_m, vm.voxel_size),
+                       dr.min_altitude_m, dr.max_altitude_m,
                        stride=rc.path_stride_voxels, max_nodes=rc.path_max_nodes,
                        step_m=rc.check_step_m)
         tasks = extract_tasks(emap, vm, fs, visits)

@@ -82,6 +82,13 @@ def depth_limit(cfg: SkyplanConfig, scan: ScanSet) -> float:
     return float(min(cfg.scanner.max_range_m, scan.max_depth_m))
 
 
+def surface_range(cfg: SkyplanConfig, dmax: float) -> float:
+    """Farthest depth fused into the surface: ``fuse.surface_range_m``, default the depth limit
+    (never beyond it)."""
+    sr = cfg.fuse.surface_range_m
+    return float(dmax if sr is None else min(dmax, sr))
+
+
 def no_return_range(cfg: SkyplanConfig, dmax: float) -> float:
     """How far a no-return ray carves: ``fuse.no_return_carve_m``, default the depth limit."""
     nr = cfg.fuse.no_return_carve_m
@@ -98,6 +105,7 @@ def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = Tru
     """Fuse every frame of ``scan``; returns the TSDF, carving rays and pixel statistics."""
     pl, fu = cfg.planning, cfg.fuse
     dmax = depth_limit(cfg, scan)
+    srange = surface_range(cfg, dmax)
     tsdf = WeightedTSDF(pl.voxel_size_m, pl.truncation_voxels, fu.block_resolution,
                         fu.block_count, dmax)
     stats = {"valid": 0, "beyond": 0, "max_depth": 0.0, "frames_with_depth": 0}
@@ -119,13 +127,16 @@ def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = Tru
         if nvalid:
             d = np.where(valid, depth, np.float32(0.0))
             cos = incidence_cosine(d, f.K, fu.normal_window_px)
+            # the surface from depths within the surface range; all of them carve below
+            d = np.where(d <= srange, d, np.float32(0.0))
             w = None
             if fu.weighting == "stereo":
                 w = observation_weights(
                     d, f.K, sigma_per_z2=sigma_per_z2(cfg),
                     noise_floor_m=fu.noise_floor_voxels * pl.voxel_size_m,
                     min_incidence=fu.min_incidence_weight, cos=cos)
-            tsdf.integrate(d, f.K, f.world_T_cam, w)
+            if (d > 0).any():
+                tsdf.integrate(d, f.K, f.world_T_cam, w)
         if keep_carving:
             vv, uu = np.meshgrid(np.arange(s // 2, f.height, s), np.arange(s // 2, f.width, s),
                                  indexing="ij")
@@ -178,6 +189,9 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
     nr = no_return_range(cfg, dmax)
     k_sigma = sigma_per_z2(cfg)
     margin = fu.surface_margin_voxels * ovs
+    # hits beyond the surface range are not fused, but something is there: weak obstacles
+    srange = surface_range(cfg, dmax)
+    far: list[np.ndarray] = []
     # per frame carve spans (metres along the ray)
     spans = []
     lo = np.full(3, np.inf)
@@ -202,6 +216,7 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
         t0 = np.where(nret, 0.0 if cf.marked else sc.min_range_m, t0)
         spans.append((o, dw, t0, t1, hit))
         ends = o + dw * np.where(hit, t_hit, np.maximum(t1, 0.0))[:, None]
+        far.append(ends[hit & (d > srange)])
         lo = np.minimum(lo, np.minimum(ends.min(axis=0), o))
         hi = np.maximum(hi, np.maximum(ends.max(axis=0), o))
     if len(surface_pts):
@@ -216,7 +231,9 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
             "or raise fuse.max_grid_voxels")
     tol = fu.occupied_margin_voxels * pl.voxel_size_m
     grid.mark_occupied(surface_pts, margin=tol)
-    if weak_pts is not None and len(weak_pts):
+    far_pts = np.concatenate(far) if far else np.zeros((0, 3))
+    weak_pts = far_pts if weak_pts is None else np.concatenate([weak_pts, far_pts])
+    if len(weak_pts):
         grid.mark_occupied(weak_pts, weak=True, margin=tol)
     step = fu.carve_step_voxels * ovs
     grid.prepare()
