@@ -24,6 +24,7 @@ from skyplan.geometry import stereo
 from skyplan.geometry.flight import resolve_fleet
 from skyplan.geometry.frontier import ExplorationResult, Frames, SenseFn, explore
 from skyplan.geometry.raycast import DepthRenderer, cube_face_K, cube_face_poses
+from skyplan.sites import check_one_workspace
 from skyplan.workspace import Workspace, atomic_dir, atomic_path
 
 SECTIONS = ("seed", "scanner", "drone", "fleet", "explore", "fuse", "planning", "routing")
@@ -154,6 +155,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ExploreResult:
     started = time.time()
     cfg = cfg or ws.load_config()
     scene = load_scene(ws)
+    check_one_workspace(*scene.object_bounds(), cfg, str(ws.gt_mesh))
     renderer = DepthRenderer(scene.vertices, scene.triangles)
     measure = stereo.depth_sensor(scene, cfg.scanner)
     bounds = scene.object_bounds()
