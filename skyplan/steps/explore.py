@@ -25,6 +25,7 @@ from skyplan.geometry.flight import resolve_fleet
 from skyplan.geometry.frontier import ExplorationResult, Frames, SenseFn, explore
 from skyplan.geometry.raycast import DepthRenderer, cube_face_K, cube_face_poses
 from skyplan.pipeline import record as record_step
+from skyplan.sites import check_one_workspace
 from skyplan.workspace import Workspace, atomic_dir, atomic_path
 
 
@@ -153,6 +154,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ExploreResult:
     started = time.time()
     cfg = cfg or ws.load_config()
     scene = load_scene(ws)
+    check_one_workspace(*scene.object_bounds(), cfg, str(ws.gt_mesh))
     renderer = DepthRenderer(scene.vertices, scene.triangles)
     measure = stereo.depth_sensor(scene, cfg.scanner)
     bounds = scene.object_bounds()
