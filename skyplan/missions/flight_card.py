@@ -81,7 +81,7 @@ def _speed(cfg: SkyplanConfig) -> float:
 
 
 def card_blocks(plans: dict[str, list[MissionPlan]], routes: Routes, cfg: SkyplanConfig,
-                files: dict[tuple[str, str], str], title: str) -> list[Block]:
+                files: dict[tuple[str, str], str], title: str, heights: str = "") -> list[Block]:
     """The card's blocks. ``files`` maps (format, plan name) to the file's path in the export."""
     fmts = list(plans)
     any_plans = next(iter(plans.values()))
@@ -93,7 +93,8 @@ def card_blocks(plans: dict[str, list[MissionPlan]], routes: Routes, cfg: Skypla
     out = [Block("h1", f"Flight card: {title}"),
            Block("p", f"Site origin {g.lat_deg:.7f}, {g.lon_deg:.7f}, height {g.height_m:g} m "
                       f"({g.height_ref}). Mission heights are {heights}. Return-to-home "
-                      f"height {rth:.1f} m above take-off (clears every waypoint)."),
+                      f"height {rth:.1f} m above take-off (clears every waypoint)."
+                      + (f" Datum: {heights}." if heights else "")),
            Block("p", f"Rig: {cfg.drone.model} with {cfg.camera.name} "
                       f"({cfg.camera.width_px}x{cfg.camera.height_px} px, "
                       f"{cfg.camera.focal_mm:g} mm); cruise {_speed(cfg):g} m/s; "

@@ -116,11 +116,23 @@ def check_merged_clearance(ws: Workspace, cfg: SkyplanConfig, routes: Routes,
                           "allows it, or drop the format")
 
 
+def heights_note(frame: GeoFrame, cfg: SkyplanConfig) -> str:
+    """What datum the files' heights are in (index.json, flight card)."""
+    rel = ("waypoint heights relative to the take-off point" if cfg.export.height_mode ==
+           "relative" else "absolute waypoint heights (DJI WGS84 ellipsoid, MAVLink/KML AMSL)")
+    n = frame.undulation_m
+    home = (f"home/KML heights AMSL (EGM96 undulation {n:g} m)" if n is not None else
+            "AMSL" if frame.ref == "amsl" else
+            "home/KML heights ellipsoidal: no geoid model, AMSL unknown")
+    return f"{rel}; {home}"
+
+
 def _write_card(out: Path, plans: dict[str, list[MissionPlan]], routes: Routes,
                 cfg: SkyplanConfig, files: list[dict], title: str) -> None:
     fly = {f: ps for f, ps in plans.items() if f in FLYABLE} or plans
     names = {(r["format"], Path(r["path"]).stem): r["path"] for r in files if r["drone"]}
-    blocks = flight_card.card_blocks(fly, routes, cfg, names, title)
+    blocks = flight_card.card_blocks(fly, routes, cfg, names, title,
+                                     heights_note(fly[next(iter(fly))][0].frame, cfg))
     write_text(Workspace.flight_card(out, ".md"), flight_card.to_markdown(blocks))
     write_text(Workspace.flight_card(out, ".html"), flight_card.to_html(blocks))
 
@@ -197,6 +209,7 @@ def write_missions(ws: Workspace, routes: Routes, raw: bytes, cfg: SkyplanConfig
             "format": "skyplan-missions", "version": 1,
             "routes_sha256": hashlib.sha256(raw).hexdigest(),
             "height_mode": cfg.export.height_mode, "formats": formats,
+            "heights": heights_note(frame, cfg),
             "rth_height_m": round(res.rth_height_m, 2),
             "waypoints": res.n_waypoints, "photos": res.n_photos, "files": res.files})
     return res
