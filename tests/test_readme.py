@@ -27,6 +27,7 @@ def test_tour_lists_only_real_commands():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(2400)  # two full chains with photos and reconstruction
 def test_quick_tour_runs_verbatim(tmp_path):
     venv = tmp_path / ".venv" / "bin"
     venv.mkdir(parents=True)
