@@ -113,10 +113,10 @@ def scenes() -> list[dict]:
 
     import tests.voxel_fixtures as vf
     from skyplan.formats.voxels import read_voxel_map
+    from skyplan.geometry import coverage as cov
     from skyplan.geometry.sampling import even_subsample
     from skyplan.geometry.visibility import raycasting_scene
     from skyplan.scenes import get_scene
-    from skyplan.steps import coverage as cov
     from skyplan.steps import viewpoints as vp
     from skyplan.workspace import Workspace
     from tests.test_coverage import SCENES

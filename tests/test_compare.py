@@ -99,7 +99,8 @@ def test_compare_error_line_for_non_workspace_and_stale_coverage(tmp_path):
     nope.mkdir()
     proc = run_cli("compare", a, nope, "--json", tmp_path / "c.json")
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == [
+    lines = proc.stderr.strip().splitlines()  # summaries, then the one error line
+    assert [ln for ln in lines if ln.startswith("error:")] == lines[-1:] == [
         f"error: {nope}: not a skyplan workspace (no skyplan.yaml) — pass skyplan workspace "
         "folders"]
     assert "orbit" in proc.stdout  # the table is still printed for the valid workspace

@@ -11,9 +11,10 @@ import pytest
 import yaml
 
 from skyplan.formats.viewpoints import read_viewpoints
-from skyplan.geometry.viewcount import sample_surface, view_counts
+from skyplan.geometry.sampling import sample_mesh_area
+from skyplan.geometry.viewcount import view_counts
+from skyplan.geometry.visibility import raycasting_scene
 from skyplan.scenes import get_scene
-from skyplan.steps.baseline import _o3d_scene
 from skyplan.steps.compare import compare
 from skyplan.workspace import Workspace
 from tests import voxel_fixtures as vf
@@ -34,13 +35,13 @@ def _independent(ws: Workspace, cfg) -> float:
     """Area fraction of eave undersides + facades seen by >= k views (independent count)."""
     sc = get_scene("pavilion")
     mask = np.isin(sc.labels, [sc.label_names.index(r) for r in REGIONS])
-    pts, nrm, _ = sample_surface(sc.vertices, sc.triangles, 4000, seed=1, mask=mask)
+    pts, _, nrm, _ = sample_mesh_area(sc.vertices, sc.triangles[mask], 4000, seed=1)
     vs = read_viewpoints(ws.viewpoints)
     cam, pl = vs.camera, cfg.planning
     c = view_counts(pts, nrm, vs.positions, [v.yaw_deg for v in vs.viewpoints],
                     [v.pitch_deg for v in vs.viewpoints], cam.fx_px, cam.fy_px, cam.width_px,
                     cam.height_px, cam.distance_for_gsd(pl.gsd_m * pl.gsd_max_factor),
-                    pl.incidence_max_deg, _o3d_scene(sc.vertices, sc.triangles))
+                    pl.incidence_max_deg, raycasting_scene(sc.vertices, sc.triangles))
     return float(np.mean(c >= pl.min_views))
 
 

@@ -12,8 +12,8 @@ import pytest
 import tests.voxel_fixtures as vf
 from skyplan.config import CameraConfig, SkyplanConfig
 from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, read_viewpoints
+from skyplan.geometry import coverage as cov
 from skyplan.geometry.angles import angles_from_direction
-from skyplan.steps import coverage as cov
 from skyplan.steps import viewpoints as vp
 from skyplan.workspace import Workspace
 from tests.test_viewpoints import coarse_cfg, make_ws

@@ -17,9 +17,9 @@ import pytest
 
 import tests.voxel_fixtures as vf
 from skyplan.config import SkyplanConfig
+from skyplan.geometry.coverage import coverage_on_mesh
 from skyplan.scenes import load_scene
 from skyplan.steps import viewpoints as vp
-from skyplan.steps.coverage import coverage_on_mesh
 from skyplan.workspace import Workspace
 
 BASE = {"planning": {"gsd_m": 0.00086, "voxel_size_m": 0.2, "occupancy_voxel_m": 0.5},

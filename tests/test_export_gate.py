@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -71,7 +72,9 @@ def test_gate_passes_then_refuses_each_change(planned, tmp_path):
     ws.config_path.write_text(yaml.safe_dump(data))
     line = _refusal(ws)
     assert "drone.safety_distance_m" in line and "1.0 -> 6.0" in line
-    assert validate.run(ws, ws.load_config()).ok is False  # and it really is unsafe now
+    with pytest.raises(SafetyError, match="violation"):  # and it really is unsafe now
+        validate.run(ws, ws.load_config())
+    assert json.loads(ws.validation.read_text())["ok"] is False
     data["drone"]["safety_distance_m"] = 1.0
     ws.config_path.write_text(yaml.safe_dump(data))
     assert validate.run(ws, ws.load_config()).ok

@@ -25,6 +25,7 @@ FAST = {
                  "overlap_front": 0.6, "overlap_side": 0.5},
     "scanner": {"face_resolution_px": 64},
     "scan": {"spacing_m": 5.0, "ring_step_m": 4.0, "outer_rings": 2},
+    "export": {"formats": ["dji-wpml", "qgc-plan", "kml"]},
 }
 
 

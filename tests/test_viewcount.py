@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from skyplan.config import CameraConfig
-from skyplan.geometry.viewcount import sample_surface, view_counts
-from skyplan.steps.baseline import _o3d_scene
+from skyplan.geometry.sampling import sample_mesh_area
+from skyplan.geometry.viewcount import view_counts
+from skyplan.geometry.visibility import raycasting_scene
 from tests.box_scene import _box
 
 
@@ -26,7 +27,7 @@ def test_view_counts_frustum_range_incidence_occlusion():
     def count(pos, heading, pitch, scene_mesh, max_d=100.0, inc=60.0):
         return view_counts(pts, nrm, np.array([pos]), np.array([heading]), np.array([pitch]),
                            cam.fx_px, cam.fy_px, cam.width_px, cam.height_px, max_d, inc,
-                           _o3d_scene(*scene_mesh))
+                           raycasting_scene(*scene_mesh))
 
     # nadir from 10 m, heading north: footprint W x H = 10.2 x 6.8 m, image height along y
     c = count((0, 0, 10), 0.0, -90.0, (pv, pt))
@@ -51,13 +52,11 @@ def test_view_counts_frustum_range_incidence_occlusion():
     assert look45[np.hypot(pts[:, 0], pts[:, 1]) < 0.5].min() == 1
 
 
-def test_sample_surface_is_area_weighted_and_masked():
+def test_mesh_samples_are_area_weighted():
     bv, bt = _box((0, 0, 0), (4, 1, 1))
-    pts, nrm, tri = sample_surface(bv, bt, 20000, seed=1)
+    pts, tri, nrm, _ = sample_mesh_area(bv, bt, 20000, seed=1)
     assert np.allclose(np.linalg.norm(nrm, axis=1), 1)
     big = np.abs(nrm[:, 2]) > 0.9  # top + bottom: 8 m2 of 18 m2 total
     assert abs(big.mean() - 8 / 18) < 0.02
-    mask = np.zeros(len(bt), bool)
-    mask[:2] = True
-    _, _, tri2 = sample_surface(bv, bt, 500, seed=1, mask=mask)
+    _, tri2, _, _ = sample_mesh_area(bv, bt[:2], 500, seed=1)
     assert set(tri2) <= {0, 1}

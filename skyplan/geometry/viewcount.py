@@ -12,26 +12,6 @@ import numpy as np
 from skyplan.geometry.angles import camera_rotation
 
 
-def sample_surface(vertices: np.ndarray, triangles: np.ndarray, n: int, seed: int,
-                   mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Area-weighted random points on the (masked) triangles: points, unit normals, triangle
-    index."""
-    tris = np.flatnonzero(mask) if mask is not None else np.arange(len(triangles))
-    a, b, c = (vertices[triangles[tris, k]] for k in range(3))
-    cross = np.cross(b - a, c - a)
-    area = 0.5 * np.linalg.norm(cross, axis=1)
-    if len(tris) == 0 or area.sum() <= 0:
-        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64)
-    rng = np.random.default_rng(seed)
-    pick = rng.choice(len(tris), size=n, p=area / area.sum())
-    r1, r2 = rng.random(n), rng.random(n)
-    s1 = np.sqrt(r1)
-    w = np.column_stack([1 - s1, s1 * (1 - r2), s1 * r2])
-    pts = w[:, :1] * a[pick] + w[:, 1:2] * b[pick] + w[:, 2:] * c[pick]
-    nrm = cross[pick] / np.maximum(np.linalg.norm(cross[pick], axis=1, keepdims=True), 1e-12)
-    return pts, nrm, tris[pick]
-
-
 def view_counts(points: np.ndarray, normals: np.ndarray, positions: np.ndarray,
                 headings: np.ndarray, pitches: np.ndarray, fx: float, fy: float, width: int,
                 height: int, max_distance_m: float, incidence_max_deg: float, scene,

@@ -123,3 +123,11 @@ def observations(cam_pos: np.ndarray, heading_deg: np.ndarray, pitch_deg: np.nda
         return Pairs(cat[0], cat[1], None, None, None)
     return Pairs(cat[0], cat[1], cat[2].astype(float), cat[3].astype(float),
                  cat[4].astype(float))
+
+
+def surface_distance(scene: o3d.t.geometry.RaycastingScene, points: np.ndarray) -> np.ndarray:
+    """Unsigned distance from each point to the scene's triangles."""
+    pts = np.atleast_2d(np.asarray(points, np.float32))
+    if len(pts) == 0:
+        return np.zeros(0)
+    return scene.compute_distance(o3d.core.Tensor(pts)).numpy().astype(float)

@@ -17,6 +17,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,7 @@ from skyplan.formats.meshes import read_mesh as read_checked_mesh
 from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, write_viewpoints
 from skyplan.geometry import patterns as pat
 from skyplan.geometry.angles import direction_from_angles
+from skyplan.geometry.visibility import first_hit, raycasting_scene, surface_distance
 from skyplan.pipeline import record
 from skyplan.workspace import Workspace
 
@@ -49,39 +51,6 @@ class SceneGeometry:
     notes: dict = field(default_factory=dict)
 
 
-def _o3d_scene(vertices: np.ndarray, triangles: np.ndarray):
-    import open3d as o3d
-
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
-                        o3d.core.Tensor(np.asarray(triangles, np.uint32)))
-    return scene
-
-
-def mesh_distance_fn(scene) -> Callable[[np.ndarray], np.ndarray]:
-    import open3d as o3d
-
-    def dist(points: np.ndarray) -> np.ndarray:
-        pts = np.atleast_2d(np.asarray(points, np.float32))
-        if len(pts) == 0:
-            return np.zeros(0)
-        return scene.compute_distance(o3d.core.Tensor(pts)).numpy().astype(float)
-
-    return dist
-
-
-def mesh_cast_fn(scene) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    import open3d as o3d
-
-    def cast(origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        rays = np.hstack([np.atleast_2d(origins), np.atleast_2d(dirs)]).astype(np.float32)
-        if len(rays) == 0:
-            return np.zeros(0)
-        return scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(float)
-
-    return cast
-
-
 def read_mesh(path: Path, what: str) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and triangles of a PLY mesh, checked."""
     return read_checked_mesh(path, what, "rewrite the mesh")
@@ -101,10 +70,10 @@ def geometry_from_mesh(vertices: np.ndarray, triangles: np.ndarray, thr: float,
     tri_top = vertices[triangles].max(axis=1)[:, 2]
     struct_v = vertices[np.unique(triangles[tri_top > GROUND_Z + thr])]
     lo, hi, top = _structure_box(struct_v if len(struct_v) else vertices, thr, where)
-    scene = _o3d_scene(vertices, triangles)
+    scene = raycasting_scene(vertices, triangles)
     return SceneGeometry(source="gt", footprint_min=lo, footprint_max=hi, top_z=top,
-                         ground_z=GROUND_Z, clearance=mesh_distance_fn(scene),
-                         cast=mesh_cast_fn(scene))
+                         ground_z=GROUND_Z, clearance=partial(surface_distance, scene),
+                         cast=partial(first_hit, scene))
 
 
 def _structure_voxels(vm, occ_mask: np.ndarray, thr: float) -> tuple[np.ndarray, int]:
@@ -154,7 +123,7 @@ def _voxel_geometry(ws: Workspace, thr: float) -> SceneGeometry:
 
     inputs = [ws.occupancy]
     if ws.voxel_mesh.exists():
-        cast = mesh_cast_fn(_o3d_scene(*read_mesh(ws.voxel_mesh, "fused mesh")))
+        cast = partial(first_hit, raycasting_scene(*read_mesh(ws.voxel_mesh, "fused mesh")))
         inputs.append(ws.voxel_mesh)
     else:
         def cast(origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:  # sphere tracing

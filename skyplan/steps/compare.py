@@ -6,7 +6,7 @@
 Missing parts are ``None`` (shown as "—"); a path that is not a workspace gives an error
 line instead of a column. Coverage on the ground truth comes from the coverage report when it
 was computed from the current viewpoints, else it is computed here with
-``skyplan.steps.coverage.coverage_on_mesh`` (when the ground-truth mesh exists).
+``skyplan.geometry.coverage.coverage_on_mesh`` (when the ground-truth mesh exists).
 """
 
 from __future__ import annotations
@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 
 from skyplan.errors import InputError, SkyplanError
+from skyplan.geometry.coverage import coverage_on_mesh
+from skyplan.scenes import load_scene
 from skyplan.workspace import Workspace, file_digest, read_json, write_json, write_text
 
 DASH = "—"
@@ -222,7 +224,7 @@ class CompareResult:
 
     def plot(self, folder: str | Path) -> list[Path]:
         """Error distributions on one axis and coverage heat-maps side by side (PNG)."""
-        from skyplan.steps.compare_plots import plot_coverage, plot_errors
+        from skyplan.plots import plot_coverage, plot_errors
 
         folder = Path(folder)
         if folder.exists() and not folder.is_dir():
@@ -316,14 +318,6 @@ def _set_coverage(s: WorkspaceSummary, surf: dict, source: str) -> None:
                     for lab, v in (surf.get("per_region") or {}).items() if isinstance(v, dict)}
 
 
-def load_gt(ws: Workspace) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """Ground-truth mesh arrays, per-triangle labels and label names."""
-    from skyplan.scenes import load_scene
-
-    sc = load_scene(ws)
-    return sc.vertices, sc.triangles, sc.labels, list(sc.label_names)
-
-
 def _coverage_part(ws: Workspace, s: WorkspaceSummary, vs, cfg) -> None:
     report = ws.coverage_report
     current = _coverage_report_is_current(ws)
@@ -333,19 +327,14 @@ def _coverage_part(ws: Workspace, s: WorkspaceSummary, vs, cfg) -> None:
     if gt is not None and current is not False:
         _set_coverage(s, gt, "report")
         return
-    coverage_on_mesh = None
-    if vs is not None and ws.gt_mesh.exists():
-        try:
-            from skyplan.steps.coverage import coverage_on_mesh
-        except ImportError:
-            s.notes.append("coverage: not computed (skyplan.steps.coverage is not available)")
-    if coverage_on_mesh is None:
+    if vs is None or not ws.gt_mesh.exists():
         if gt is not None:  # stale, and nothing to recompute it with
             _set_coverage(s, gt, "report (stale)")
             s.notes.append("coverage report predates the current viewpoints")
         return
-    v, t, labels, names = load_gt(ws)
-    _set_coverage(s, coverage_on_mesh(v, t, labels, names, vs, cfg), "computed")
+    sc = load_scene(ws)
+    _set_coverage(s, coverage_on_mesh(sc.vertices, sc.triangles, sc.labels,
+                                      list(sc.label_names), vs, cfg), "computed")
 
 
 def _eval_part(ws: Workspace, s: WorkspaceSummary) -> None:

@@ -44,7 +44,12 @@ from skyplan.geometry.flight import (
 from skyplan.geometry.paths import FreeSpace, polyline_length
 from skyplan.geometry.tsp import split_sorties, tour_coords, tour_matrix
 from skyplan.pipeline import record
-from skyplan.steps.validate import check_routes, column_ok, write_validation
+from skyplan.steps.validate import (
+    check_routes,
+    column_ok,
+    violation_summary,
+    write_validation,
+)
 from skyplan.workspace import Workspace
 
 PLAN_MARGIN_M = 0.0  # planning clearance margin over the safety distance (validate has 1 mm)
@@ -310,10 +315,8 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> RouteResult:
     routes = plan_routes(tasks, vm, cfg)
     viol = check_routes(routes, vm, cfg, ids)
     if viol:
-        v = viol[0]
-        raise SafetyError(f"planned routes fail validation ({len(viol)} violations; first: "
-                          f"{v['kind']} drone {v['drone']} sortie {v['sortie']}: {v['detail']})",
-                          "route", "nothing was written; report this as a bug")
+        raise SafetyError(f"planned routes fail validation ({violation_summary(viol)})", "route",
+                          "nothing was written; report this as a bug")
     write_routes(ws.routes, routes)
     write_validation(ws, cfg, routes, [])
     record(ws, "route", cfg, started)

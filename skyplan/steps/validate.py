@@ -45,6 +45,16 @@ POS_TOL = 2e-3  # m: positions are stored to 0.1 mm
 CLEAR_TOL = 1e-3  # m: clearance tolerance for that rounding (planned clearance ≥ safety exactly)
 
 
+def violation_summary(viol: list) -> str:
+    """"N violation(s); first: KIND drone D sortie S: DETAIL" — the one way a verdict is told."""
+    first = viol[0] if viol and isinstance(viol[0], dict) else {}
+    text = f"{len(viol)} violation(s)"
+    if first:
+        text += (f"; first: {first.get('kind')} drone {first.get('drone')} sortie "
+                 f"{first.get('sortie')}: {first.get('detail')}")
+    return text
+
+
 def _viol(kind: str, drone, sortie, detail: str, waypoint=None, segment=None) -> dict:
     v = {"kind": kind, "drone": drone, "sortie": sortie}
     if segment is not None:
@@ -247,14 +257,9 @@ def require_validated(ws: Workspace, cfg: SkyplanConfig) -> None:
     except (InputError, KeyError, TypeError) as err:
         raise SafetyError(f"unreadable or incomplete validation ({err})", where, fix) from err
     if ok is not True:
-        viol = val.get("violations") or []
-        first = ""
-        if viol and isinstance(viol[0], dict):
-            v = viol[0]
-            first = (f" (first: {v.get('kind')} drone {v.get('drone')} sortie {v.get('sortie')}"
-                     f": {v.get('detail')})")
-        raise SafetyError(f"routes failed validation with {len(viol)} violation(s){first}",
-                          where, "fix the plan, rerun `skyplan route` and `skyplan validate`")
+        raise SafetyError(f"routes failed validation "
+                          f"({violation_summary(val.get('violations') or [])})", where,
+                          "fix the plan, rerun `skyplan route` and `skyplan validate`")
     now = safety_basis(ws, cfg)
     rerun = "rerun `skyplan run WS` (or the changed steps, then `skyplan validate WS`)"
     missing = [k for k in now["files"] if k not in files] + \
@@ -300,8 +305,6 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> ValidateResult:
     rep = write_validation(ws, cfg, routes, viol)
     record(ws, "validate", cfg, started, extra={"ok": rep["ok"]})
     if not rep["ok"]:
-        v = viol[0]
-        raise SafetyError(f"{len(viol)} violations; first: {v['kind']} drone {v['drone']} "
-                          f"sortie {v['sortie']}: {v['detail']}", str(ws.validation),
+        raise SafetyError(violation_summary(viol), str(ws.validation),
                           "do not fly this plan; rerun `skyplan route`")
     return ValidateResult(ok=True, violations=viol, checked=rep["checked"], path=ws.validation)

@@ -54,23 +54,24 @@ def heat_data(summary, n: int = HEAT_SAMPLES) -> dict | None:
     if summary.heat is not None:
         return summary.heat
     from skyplan.formats.viewpoints import read_viewpoints
-    from skyplan.geometry.viewcount import sample_surface, view_counts
-    from skyplan.steps.baseline import _o3d_scene
-    from skyplan.steps.compare import load_gt
+    from skyplan.geometry.sampling import sample_mesh_area
+    from skyplan.geometry.viewcount import view_counts
+    from skyplan.geometry.visibility import raycasting_scene
+    from skyplan.scenes import HIDDEN_LABELS, load_scene
     from skyplan.workspace import Workspace
 
     ws = Workspace(summary.path)
     if not ws.gt_mesh.exists() or not ws.viewpoints.exists():
         return None
     cfg = ws.load_config()
-    v, t, labels, names = load_gt(ws)
-    from skyplan.scenes import HIDDEN_LABELS
+    sc = load_scene(ws)
+    v, t, labels, names = sc.vertices, sc.triangles, sc.labels, list(sc.label_names)
 
     skip = [names.index(n) for n in ("ground", *HIDDEN_LABELS) if n in names]
     mask = ~np.isin(labels, skip)
     if "ground" not in names:
         mask &= v[t].max(axis=1)[:, 2] > cfg.baseline.ground_threshold_m
-    pts, nrm, _ = sample_surface(v, t, n, cfg.seed, mask)
+    pts, _, nrm, _ = sample_mesh_area(v, t[mask], n, cfg.seed)
     vs = read_viewpoints(ws.viewpoints)
     cam = vs.camera
     pl = cfg.planning
@@ -78,7 +79,7 @@ def heat_data(summary, n: int = HEAT_SAMPLES) -> dict | None:
                          np.array([x.pitch_deg for x in vs.viewpoints]), cam.fx_px, cam.fy_px,
                          cam.width_px, cam.height_px,
                          cam.distance_for_gsd(pl.gsd_m * pl.gsd_max_factor),
-                         pl.incidence_max_deg, _o3d_scene(v, t))
+                         pl.incidence_max_deg, raycasting_scene(v, t))
     summary.heat = {"points": pts, "views": counts.astype(float)}
     return summary.heat
 

@@ -1,0 +1,162 @@
+"""Coverage (the algorithm of `skyplan coverage`): how well viewpoints cover a surface, and
+how reconstructable it is.
+
+:func:`coverage_on_mesh` takes any :class:`ViewpointSet` (ours or a baseline's) and a mesh,
+samples the mesh by area, and counts for each sample the *valid* views: in frame, unoccluded
+(batched ray cast against that mesh), incidence ≤ ``planning.incidence_max_deg`` and GSD ≤
+``gsd_max_factor`` × target. Reconstructability is h(s) of Smith et al. 2018 ("Aerial path
+planning for urban scene reconstruction"): for each pair of views i<j that see s (θ < 85°,
+d < d_max, unoccluded, in frame), with α the angle between the rays,
+
+    w1 = σ(α; π/16, 32), w3 = 1 − σ(α; π/4, 8), w2 = 1 − max(d_i, d_j)/d_max,
+    q_ij = w1 · w2 · w3 · cos(max(θ_i, θ_j)),   h(s) = Σ q_ij,
+
+with σ(x; x0, k) = 1 / (1 + exp(−k (x − x0))).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from skyplan.config import SkyplanConfig
+from skyplan.formats.viewpoints import ViewpointSet
+from skyplan.geometry.sampling import sample_mesh_area
+from skyplan.geometry.visibility import observations, raycasting_scene
+
+SMITH_THETA_MAX_DEG = 85.0
+INC_EDGES = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]
+
+
+def sigmoid(x: np.ndarray, x0: float, k: float) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-k * (x - x0)))
+
+
+def pair_indices(group: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All index pairs (a < b) of entries sharing a group id; ``group`` must be sorted."""
+    n = len(group)
+    if n < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    sizes = np.diff(np.r_[starts, n])
+    pos = np.arange(n) - np.repeat(starts, sizes)                # position inside the group
+    after = np.repeat(sizes, sizes) - pos - 1                    # partners after each entry
+    a = np.repeat(np.arange(n), after)
+    off = np.arange(len(a)) - np.repeat(np.cumsum(after) - after, after)
+    return a, a + 1 + off
+
+
+def reconstructability(sample: np.ndarray, ray: np.ndarray, rng: np.ndarray,
+                       cos_theta: np.ndarray, d_max: float, n_samples: int) -> np.ndarray:
+    """h(s) per sample from its valid observations (Smith et al. 2018)."""
+    order = np.argsort(sample, kind="stable")
+    s, r, d, c = sample[order], ray[order], rng[order], cos_theta[order]
+    h = np.zeros(n_samples)
+    a, b = pair_indices(s)
+    for lo in range(0, len(a), 1 << 22):
+        i, j = a[lo:lo + (1 << 22)], b[lo:lo + (1 << 22)]
+        alpha = np.arccos(np.clip(np.einsum("nc,nc->n", r[i], r[j]), -1.0, 1.0))
+        w1 = sigmoid(alpha, math.pi / 16, 32.0)
+        w3 = 1.0 - sigmoid(alpha, math.pi / 4, 8.0)
+        w2 = 1.0 - np.maximum(d[i], d[j]) / d_max
+        q = w1 * w2 * w3 * np.minimum(c[i], c[j])                 # cos(max θ) = min cos θ
+        h += np.bincount(s[i], weights=q, minlength=n_samples)
+    return h
+
+
+def _frac(w: np.ndarray, mask: np.ndarray) -> float:
+    tot = float(w.sum())
+    return float(w[mask].sum() / tot) if tot > 0 else 0.0
+
+
+def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.ndarray | None,
+                     label_names: list[str] | None, viewpoints: ViewpointSet,
+                     cfg: SkyplanConfig, n_samples: int | None = None,
+                     return_samples: bool = False) -> dict[str, Any]:
+    """Coverage and reconstructability of ``viewpoints`` on a mesh (contract 6).
+
+    Uses the camera that ``viewpoints`` declares; the GSD target and limits, incidence limit
+    and k come from ``cfg.planning``. Triangles labelled with a hidden region
+    (``skyplan.scenes.HIDDEN_LABELS``, faces that only close the solids) are not sampled but
+    still occlude. With ``return_samples`` the per-sample arrays are
+    returned under ``"_samples"`` (points, normals, area weight, counts, h).
+    """
+    pl, vc = cfg.planning, cfg.viewpoints
+    cam = viewpoints.camera
+    n = int(n_samples or vc.coverage_samples)
+    from skyplan.scenes import HIDDEN_LABELS
+
+    tri_idx = np.arange(len(triangles))
+    if labels is not None and label_names:
+        hidden = [label_names.index(h) for h in HIDDEN_LABELS if h in label_names]
+        tri_idx = tri_idx[~np.isin(np.asarray(labels), hidden)]       # closing-only faces
+    pts, tri, nrm, w_area = sample_mesh_area(vertices, np.asarray(triangles)[tri_idx], n,
+                                             seed=cfg.seed)
+    tri = tri_idx[tri]
+    w = np.full(len(pts), w_area)
+    k = pl.min_views
+    gsd_lim = pl.gsd_max_factor * pl.gsd_m
+    r_gsd = gsd_lim * cam.focal_mm * 1e-3 / cam.pixel_pitch_m     # farthest range within GSD
+    d_max = (vc.reconstructability_dmax_factor * cam.distance_for_gsd(pl.gsd_m)
+             if vc.reconstructability_dmax_factor > 0 else r_gsd)
+    vps = viewpoints.viewpoints
+    count = np.zeros(len(pts), np.int64)
+    h = np.zeros(len(pts))
+    best_gsd = np.full(len(pts), np.inf)
+    inc_counts = np.zeros(len(INC_EDGES) - 1, np.int64)
+    if vps and len(pts):
+        pos = viewpoints.positions
+        yaw = np.array([v.yaw_deg for v in vps])
+        pitch = np.array([v.pitch_deg for v in vps])
+        scene = raycasting_scene(vertices, triangles)
+        obs = observations(pos, yaw, pitch, cam, pts, nrm, max(d_max, r_gsd),
+                           SMITH_THETA_MAX_DEG - 1e-9, scene,
+                           occlusion_tol=0.01 + 1e-3 * max(d_max, r_gsd))
+        # (the sample lies on the mesh itself: a hit that close before it is the target)
+        gsd = obs.range_m * cam.pixel_pitch_m / (cam.focal_mm * 1e-3)
+        np.minimum.at(best_gsd, obs.sample, gsd)
+        valid = ((obs.cos_inc >= math.cos(math.radians(pl.incidence_max_deg)) - 1e-9)
+                 & (gsd <= gsd_lim * (1 + 1e-9)))
+        count = np.bincount(obs.sample[valid], minlength=len(pts))
+        inc = np.degrees(np.arccos(np.clip(obs.cos_inc[valid], -1, 1)))
+        inc_counts = np.histogram(inc, bins=INC_EDGES)[0]
+        sm = obs.range_m < d_max
+        h = reconstructability(obs.sample[sm], obs.ray[sm], obs.range_m[sm], obs.cos_inc[sm],
+                               d_max, len(pts))
+    g_edges = [0.0] + [pl.gsd_m * f for f in (0.5, 0.75, 1.0, 1.25)] + [gsd_lim, 2 * gsd_lim]
+    g_edges = sorted(set(g_edges)) + [math.inf]
+    seen = np.isfinite(best_gsd)
+    g_counts = np.histogram(best_gsd[seen], bins=g_edges)[0]
+    out: dict[str, Any] = {
+        "area_m2": round(float(w.sum()), 4), "n_samples": int(len(pts)), "k": k,
+        "frac_ge1": _frac(w, count >= 1), "frac_ge3": _frac(w, count >= k),
+        "frac_h_ge3": _frac(w, h >= 3.0),
+        "mean_views": float(np.average(count, weights=w)) if len(pts) else 0.0,
+        "mean_h": float(np.average(h, weights=w)) if len(pts) else 0.0,
+        "d_max_m": round(d_max, 4), "n_viewpoints": len(vps),
+        "gsd_hist": {"bin_edges_m": [e if math.isfinite(e) else None for e in g_edges],
+                     "counts": g_counts.tolist(),
+                     "what": "finest GSD per sample over views in frame, unoccluded, θ<85°"},
+        "incidence_hist": {"bin_edges_deg": INC_EDGES, "counts": inc_counts.tolist(),
+                           "what": "incidence of valid observations"},
+    }
+    if labels is not None and label_names:
+        lab = np.asarray(labels)[tri]
+        per = {}
+        for li, name in enumerate(label_names):
+            m = lab == li
+            if name in HIDDEN_LABELS:
+                continue
+            if not m.any():
+                continue
+            per[name] = {"area_m2": round(float(w[m].sum()), 4),
+                         "frac_ge1": _frac(w[m], count[m] >= 1),
+                         "frac_ge3": _frac(w[m], count[m] >= k),
+                         "frac_h_ge3": _frac(w[m], h[m] >= 3.0)}
+        out["per_region"] = per
+    if return_samples:
+        out["_samples"] = {"points": pts, "normals": nrm, "weight": w, "count": count, "h": h,
+                           "best_gsd": best_gsd}
+    return out
