@@ -128,7 +128,7 @@ def test_explore_step_cli_scan_artifacts_and_rerun(direct, tmp_path):
     ws.save_config(cfg)
     write_box_scene(ws.root)
     r = run_cli("explore", ws.root, check=True)
-    assert "legs" in r.stdout and "batteries" in r.stdout
+    assert "legs" in r.stderr and "batteries" in r.stderr
     rec = read_exploration(ws.exploration)
     # the step flies exactly what the planner alone flew
     assert [d["id"] for d in rec["drones"]] == [r.spec.id for r in res.drones]

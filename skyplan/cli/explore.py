@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from skyplan.cli.common import json_option, run_step
 from skyplan.ui import info
 
 ORDER = 21
@@ -13,14 +14,10 @@ ORDER = 21
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    def explore(workspace: Path = typer.Argument(..., help="workspace with a ground-truth scene")
-                ) -> None:
+    def explore(workspace: Path = typer.Argument(..., help="workspace with a ground-truth scene"),
+                as_json: bool = json_option()) -> None:
         """Explore the unknown scene with the fleet (frontiers, OT task sharing) into scan/."""
-        from skyplan.steps import explore as step
-        from skyplan.workspace import Workspace
-
-        ws = Workspace(workspace)
-        res = step.run(ws)
+        res, ws = run_step("explore", workspace, as_json)
         stops = ", ".join(f"{k}: {v}" for k, v in sorted(res.stops.items()))
         info(f"explore: {res.legs} legs, {res.senses} sensing positions, {res.frames} frames")
         info(f"flown {res.length_m:.0f} m in all, makespan {res.makespan_s / 60:.1f} min "

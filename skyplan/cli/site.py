@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from skyplan.cli.common import json_option, run_step
 from skyplan.ui import info
 
 ORDER = 80
@@ -13,13 +14,10 @@ ORDER = 80
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    def blocks(workspace: Path = typer.Argument(..., help="site workspace folder")) -> None:
+    def blocks(workspace: Path = typer.Argument(..., help="site workspace folder"),
+               as_json: bool = json_option()) -> None:
         """Cut the site into blocks that each fit one flight; one workspace per block."""
-        from skyplan.steps import blocks as step
-        from skyplan.workspace import Workspace
-
-        ws = Workspace(workspace)
-        res = step.run(ws, ws.load_config())
+        res, _ = run_step("blocks", workspace, as_json)
         bl = res.blocks.blocks
         tight = [b.id for b in bl if not b.fits]
         info(f"{len(bl)} blocks ({len(res.written)} written, {len(res.kept)} unchanged) of "
@@ -33,25 +31,19 @@ def register(app: typer.Typer) -> None:
         workspace: Path = typer.Argument(..., help="site workspace folder (after `blocks`)"),
         drones: int = typer.Option(None, "--drones", "-n",
                                    help="force N capture drones (default: chosen automatically)"),
+        as_json: bool = json_option(),
     ) -> None:
         """Three-stage pipeline timeline (eq. 11), auto-chosen N, Gantt and T_total(N) plots."""
-        from skyplan.steps import schedule as step
-        from skyplan.workspace import Workspace
-
-        ws = Workspace(workspace)
-        res = step.run(ws, ws.load_config(), n=drones)
+        res, ws = run_step("schedule", workspace, as_json, n=drones)
         t1 = res.curve[0][1]
         info(f"N = {res.n} capture drones: T_total {res.t_total_s / 60:.1f} min "
              f"({res.t_total_s / t1:.0%} of N = 1; eq. 11: {res.t_eq11_s / 60:.1f} min); "
              f"wrote {ws.schedule.name}, {ws.schedule_gantt.name}, {ws.schedule_curve.name}")
 
     @app.command()
-    def gather(workspace: Path = typer.Argument(..., help="site workspace folder")) -> None:
+    def gather(workspace: Path = typer.Argument(..., help="site workspace folder"),
+               as_json: bool = json_option()) -> None:
         """Site result from the planned blocks: viewpoints, routes and missions, overlaps once."""
-        from skyplan.steps import gather as step
-        from skyplan.workspace import Workspace
-
-        ws = Workspace(workspace)
-        res = step.run(ws, ws.load_config())
+        res, ws = run_step("gather", workspace, as_json)
         info(f"{res.blocks} blocks: {res.viewpoints} viewpoints ({res.planned - res.viewpoints} "
              f"overlap duplicates left out), {res.photos} photos in {ws.missions_dir}")
