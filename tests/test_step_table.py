@@ -134,3 +134,11 @@ def test_table_names_real_paths_and_steps():
         s.input_paths(ws), s.output_paths(ws)  # every name is a Workspace path
         assert set(s.sections) <= FIELDS, s.name
         assert all(a in TABLE and not TABLE[a].chain for a in s.alternatives), s.name
+
+
+def test_one_mission_format_registry():
+    from skyplan.config.export import ALL_FORMATS
+    from skyplan.missions import FLYABLE, FORMATS, READERS, WRITERS
+
+    assert set(FORMATS) == set(ALL_FORMATS) == set(READERS)
+    assert set(WRITERS) == set(FLYABLE) == {"dji-wpml", "litchi-csv", "qgc-plan", "mavlink-wpl"}

@@ -8,6 +8,8 @@ Formats (``export.formats`` names): ``dji-wpml`` (.kmz), ``qgc-plan`` (.plan), `
 from __future__ import annotations
 
 import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from skyplan.errors import InputError
@@ -15,11 +17,30 @@ from skyplan.formats.fields import parsing
 from skyplan.missions import dji_wpml, geojson, kml, litchi_csv, mavlink_wpl, qgc_plan
 from skyplan.missions.model import Mission
 
-EXTENSIONS = {"dji-wpml": ".kmz", "qgc-plan": ".plan", "mavlink-wpl": ".waypoints",
-              "litchi-csv": ".csv", "kml": ".kml", "geojson": ".geojson"}
-READERS = {"dji-wpml": dji_wpml.read, "qgc-plan": qgc_plan.read,
-           "mavlink-wpl": mavlink_wpl.read, "litchi-csv": litchi_csv.read, "kml": kml.read,
-           "geojson": geojson.read}
+
+@dataclass(frozen=True)
+class MissionFormat:
+    """One mission format: file extension, reader, and the per-sortie flight-file writer
+    (``None`` for the KML/GeoJSON previews, which the export writes per drone and fleet)."""
+
+    ext: str
+    read: Callable[[Path], list[Mission]]
+    write: Callable | None = None
+
+
+#: The one registry of mission formats (``export.formats`` names), flyable ones first.
+FORMATS: dict[str, MissionFormat] = {
+    "dji-wpml": MissionFormat(".kmz", dji_wpml.read, dji_wpml.write),
+    "litchi-csv": MissionFormat(".csv", litchi_csv.read, litchi_csv.write),
+    "qgc-plan": MissionFormat(".plan", qgc_plan.read, qgc_plan.write),
+    "mavlink-wpl": MissionFormat(".waypoints", mavlink_wpl.read, mavlink_wpl.write),
+    "kml": MissionFormat(".kml", kml.read),
+    "geojson": MissionFormat(".geojson", geojson.read),
+}
+EXTENSIONS = {k: f.ext for k, f in FORMATS.items()}
+READERS = {k: f.read for k, f in FORMATS.items()}
+WRITERS = {k: f.write for k, f in FORMATS.items() if f.write is not None}
+FLYABLE = tuple(WRITERS)
 _BY_EXT = {v: k for k, v in EXTENSIONS.items()} | {".txt": None, ".json": None}
 
 
@@ -56,4 +77,5 @@ def read_mission(path: str | Path) -> list[Mission]:
         return READERS[sniff_format(path)](path)
 
 
-__all__ = ["EXTENSIONS", "READERS", "read_mission", "sniff_format", "Mission"]
+__all__ = ["EXTENSIONS", "FLYABLE", "FORMATS", "READERS", "WRITERS", "MissionFormat",
+           "read_mission", "sniff_format", "Mission"]

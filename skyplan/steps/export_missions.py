@@ -25,13 +25,11 @@ from skyplan.errors import InputError, SafetyError
 from skyplan.formats.routes import Routes, routes_from_dict
 from skyplan.missions import (
     EXTENSIONS,
-    dji_wpml,
+    FLYABLE,
+    WRITERS,
     flight_card,
     geojson,
     kml,
-    litchi_csv,
-    mavlink_wpl,
-    qgc_plan,
 )
 from skyplan.missions.geodesy import GeoFrame
 from skyplan.missions.model import MissionPlan
@@ -42,9 +40,6 @@ from skyplan.steps.validate import require_validated
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json, write_text
 
 STEP = "export-missions"
-FLYABLE = ("dji-wpml", "litchi-csv", "qgc-plan", "mavlink-wpl")
-WRITERS = {"dji-wpml": dji_wpml.write, "qgc-plan": qgc_plan.write,
-           "mavlink-wpl": mavlink_wpl.write, "litchi-csv": litchi_csv.write}
 
 
 @dataclass
