@@ -333,21 +333,3 @@ class Workspace:
     def log_path(self, step: str) -> Path:
         """The log of the last run of ``step`` (also COLMAP's: ``log_path("colmap")``)."""
         return self.logs_dir / f"{step}.log"
-
-    # superseded by skyplan.manifest / skyplan.pipeline.record; kept for steps not yet ported
-    def write_manifest(self, step: str, cfg: SkyplanConfig, sections: tuple[str, ...],
-                       inputs: list[Path], outputs: list[Path], started: float,
-                       extra: dict[str, Any] | None = None) -> dict[str, Any]:
-        from skyplan.manifest import write_manifest
-
-        return write_manifest(self, step, cfg, sections, inputs, outputs, started, extra)
-
-    def read_manifest(self, step: str) -> dict[str, Any] | None:
-        from skyplan.manifest import read_manifest
-
-        return read_manifest(self, step)
-
-    def is_fresh(self, step: str, cfg: SkyplanConfig) -> bool:
-        from skyplan.manifest import is_fresh
-
-        return is_fresh(self, step, cfg)

@@ -14,6 +14,7 @@ import yaml
 from skyplan.config import SkyplanConfig
 from skyplan.formats.viewpoints import read_viewpoints
 from skyplan.geometry.angles import direction_from_angles, world_T_cam
+from skyplan.manifest import is_fresh
 from tests.box_scene import box_building, write_box_scene, write_box_voxels
 from tests.util import run_cli
 
@@ -97,7 +98,7 @@ def test_lawnmower_spacing_gsd_and_overlap(tmp_path):
     ws = Workspace(root)
     assert baseline_pattern(ws) == "lawnmower"
     assert run(ws, cfg).pattern == "lawnmower"  # reuses the recorded pattern
-    assert ws.is_fresh("baseline", cfg)
+    assert is_fresh(ws, "baseline", cfg)
     assert np.allclose([v.pitch_deg for v in vs.viewpoints], -90.0)
     pos = vs.positions
     # altitude gives the stated GSD on the roof: GSD = (z - roof) * pixel pitch / f

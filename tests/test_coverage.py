@@ -14,6 +14,7 @@ from skyplan.config import CameraConfig, SkyplanConfig
 from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, read_viewpoints
 from skyplan.geometry import coverage as cov
 from skyplan.geometry.angles import angles_from_direction
+from skyplan.manifest import write_manifest
 from skyplan.steps import viewpoints as vp
 from skyplan.workspace import Workspace
 from tests.test_viewpoints import coarse_cfg, make_ws
@@ -132,11 +133,11 @@ def test_bad_voxels_refused_without_partial_output(tmp_path):
     # empty surface (manifest consistent)
     ws.surface.write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\n"
                           "property float y\nproperty float z\nend_header\n")
-    ws.write_manifest("fuse", cfg, ("planning",), [], [ws.surface, ws.voxel_mesh, ws.occupancy],
+    write_manifest(ws, "fuse", cfg, ("planning",), [], [ws.surface, ws.voxel_mesh, ws.occupancy],
                       0.0)
     _assert_refused(ws, words=("empty",))
     ws.surface.write_bytes(good)
-    ws.write_manifest("fuse", cfg, ("planning",), [], [ws.surface, ws.voxel_mesh, ws.occupancy],
+    write_manifest(ws, "fuse", cfg, ("planning",), [], [ws.surface, ws.voxel_mesh, ws.occupancy],
                       0.0)
     assert vp.run(ws, cfg).viewpoints.viewpoints                     # restored: it plans
 

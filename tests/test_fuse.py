@@ -16,6 +16,7 @@ from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN, read_voxel_map
 from skyplan.geometry.tsdf import WeightedTSDF, incidence_cosine, observation_weights
+from skyplan.manifest import is_fresh
 from skyplan.steps import fuse, init
 from skyplan.workspace import Workspace, file_digest
 from tests.synthetic_scan import (
@@ -160,7 +161,7 @@ def test_outputs_and_manifest(fused):
     assert "scan" in man["inputs"] and man["summary"]["frames"] == 120
     vbg = o3d.t.geometry.VoxelBlockGrid.load(str(ws.tsdf))
     assert vbg.hashmap().size() == man["summary"]["tsdf_blocks"]
-    assert ws.is_fresh("fuse", ws.load_config())
+    assert is_fresh(ws, "fuse", ws.load_config())
 
 
 # weights and the weighted kernel --------------------------------------------------------

@@ -16,6 +16,7 @@ from skyplan.errors import InputError
 from skyplan.formats.scan import read_scan
 from skyplan.geometry.angles import world_T_cam
 from skyplan.geometry.raycast import DepthRenderer
+from skyplan.manifest import read_manifest
 from skyplan.scenes import get_scene
 from skyplan.steps import import_depth
 from skyplan.workspace import Workspace, file_digest
@@ -102,7 +103,7 @@ def test_tum_round_trip(tmp_path, rendered):
                 tmp_path / "tum" / "intr.json", check=True)
     assert "5 frames" in r.stderr and "tum" in r.stderr
     check_same(ws, z, poses)
-    man = ws.read_manifest("import-depth")
+    man = read_manifest(ws, "import-depth")
     assert man["layout"] == "tum" and man["frames"] == 5
 
 

@@ -21,6 +21,7 @@ from pymavlink import mavwp
 from skyplan.config import config_from_dict
 from skyplan.errors import ConfigError, InfeasibleError, SafetyError
 from skyplan.formats.routes import DroneRoute, Routes, Sortie, Waypoint, write_routes
+from skyplan.manifest import read_manifest
 from skyplan.missions import read_mission
 from skyplan.missions.geodesy import GeoFrame
 from skyplan.steps import export_missions
@@ -120,7 +121,7 @@ def test_layout_and_names(exported):
     assert (ws.missions_dir / "fleet.kml").exists() and (ws.missions_dir / "fleet.geojson").exists()
     index = json.loads((ws.missions_dir / "index.json").read_text())
     assert index["routes_sha256"] == hashlib.sha256(ws.routes.read_bytes()).hexdigest()
-    assert ws.read_manifest("export-missions")["outputs"]
+    assert read_manifest(ws, "export-missions")["outputs"]
 
 
 def test_wpl_pymavlink_and_tabs(exported):
@@ -349,7 +350,7 @@ def test_refusals_leave_no_output(tmp_path, case):
            "above_takeoff": "above the maximum altitude"}[case]
     assert key in lines[0]
     assert not ws.missions_dir.exists()
-    assert ws.read_manifest("export-missions") is None
+    assert read_manifest(ws, "export-missions") is None
 
 
 def test_refusal_keeps_previous_export(tmp_path):

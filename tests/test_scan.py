@@ -9,6 +9,7 @@ import pytest
 from skyplan.config import SkyplanConfig
 from skyplan.formats.scan import read_scan
 from skyplan.geometry import stereo
+from skyplan.manifest import read_manifest
 from skyplan.scenes import get_scene, install_scene
 from skyplan.steps import scan
 from skyplan.workspace import Workspace, file_digest
@@ -74,7 +75,7 @@ def test_scan_path_keeps_safety_distance(complex_scan):
     assert cams[:, 2].min() < 3.0  # low passes see under the overhangs
     assert res.frames == 6 * res.poses == len(sc.frames)
     assert 0.05 < res.valid_fraction < 0.9
-    man = ws.read_manifest("scan")
+    man = read_manifest(ws, "scan")
     assert man["frames"] == res.frames and "scan" in man["outputs"]
 
 

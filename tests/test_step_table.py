@@ -12,6 +12,7 @@ import pytest
 from skyplan.config import SkyplanConfig, with_overrides
 from skyplan.formats.depth_datasets import write_tum
 from skyplan.formats.scan import read_scan
+from skyplan.manifest import read_manifest
 from skyplan.pipeline import STEPS, TABLE, execute, table_markdown
 from skyplan.steps import init as init_step
 from skyplan.workspace import Workspace
@@ -72,7 +73,7 @@ def _check(ws: Workspace, cfg: SkyplanConfig, name: str, **kwargs) -> None:
                                                  for o in outs))
     assert not stray, f"{name} wrote undeclared {stray}"
     assert written, f"{name} wrote nothing"
-    man = ws.read_manifest(name)
+    man = read_manifest(ws, name)
     ins = {ws.rel(p) for p in step.input_paths(ws)}
     assert set(man["inputs"]) <= ins and set(man["outputs"]) <= set(outs)
     assert sorted(man["config_sections"]) == sorted(step.sections)

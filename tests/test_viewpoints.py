@@ -25,6 +25,7 @@ from skyplan.geometry.tangent import (
     tangent_directions_2d,
 )
 from skyplan.geometry.visibility import camera_rotations, raycasting_scene
+from skyplan.manifest import read_manifest
 from skyplan.steps import viewpoints as vp
 from skyplan.workspace import Workspace
 
@@ -270,7 +271,7 @@ def test_json_csv_twin_and_meta(pavilion):
                 "uncovered_points", "pool", "selected"):
         assert key in vs.meta
     assert "timings_s" not in vs.meta  # wall times live in the manifest only
-    assert "timings_s" in ws.read_manifest("viewpoints")
+    assert "timings_s" in read_manifest(ws, "viewpoints")
     # heading/pitch agree with position -> target
     v = vs.viewpoints[0]
     h, p = angles_from_direction(np.subtract(v.target, v.position))

@@ -1,6 +1,7 @@
 import pytest
 
 from skyplan.config import SkyplanConfig
+from skyplan.manifest import is_fresh, write_manifest
 from skyplan.workspace import Workspace, atomic_dir, atomic_path, write_json
 
 
@@ -33,15 +34,15 @@ def test_manifest_freshness(tmp_path):
     src.write_text("a")
     out = tmp_path / "out.txt"
     out.write_text("b")
-    ws.write_manifest("s", cfg, ("planning",), [src], [out], started=0.0)
-    assert ws.is_fresh("s", cfg)
+    write_manifest(ws, "s", cfg, ("planning",), [src], [out], started=0.0)
+    assert is_fresh(ws, "s", cfg)
     cfg2 = SkyplanConfig()
     cfg2.camera.focal_mm = 24
-    assert ws.is_fresh("s", cfg2)  # camera is not one of its sections
+    assert is_fresh(ws, "s", cfg2)  # camera is not one of its sections
     cfg2.planning.gsd_m = 0.01
-    assert not ws.is_fresh("s", cfg2)
+    assert not is_fresh(ws, "s", cfg2)
     src.write_text("changed")
-    assert not ws.is_fresh("s", cfg)
+    assert not is_fresh(ws, "s", cfg)
 
 
 def test_atomic_outputs_are_readable(tmp_path):

@@ -30,6 +30,7 @@ from skyplan.formats.voxels import (
     write_voxel_map,
 )
 from skyplan.geometry.sampling import sample_mesh_area
+from skyplan.manifest import write_manifest
 from skyplan.workspace import Workspace, atomic_path
 
 Mesh = tuple[np.ndarray, np.ndarray]
@@ -172,7 +173,7 @@ def write_perfect_voxels(ws: Workspace, solids: list[Mesh], ground_half: float |
         o3d.io.write_triangle_mesh(str(tmp.with_suffix(".ply")), _legacy(seen))
         tmp.with_suffix(".ply").replace(tmp)
     write_voxel_map(ws.occupancy, vm)
-    ws.write_manifest("fuse", cfg, ("planning", "fuse"), [],
+    write_manifest(ws, "fuse", cfg, ("planning", "fuse"), [],
                       [ws.surface, ws.voxel_mesh, ws.occupancy], started)
     return mesh
 

@@ -29,6 +29,7 @@ from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, write_viewpoints
 from skyplan.geometry import patterns as pat
 from skyplan.geometry.angles import direction_from_angles
 from skyplan.geometry.visibility import first_hit, raycasting_scene, surface_distance
+from skyplan.manifest import read_manifest
 from skyplan.pipeline import record
 from skyplan.workspace import Workspace
 
@@ -259,7 +260,7 @@ def baseline_pattern(ws: Workspace) -> str | None:
     tell a baseline workspace from a planned one and not overwrite its viewpoints."""
     from skyplan.workspace import file_digest
 
-    man = ws.read_manifest("baseline")
+    man = read_manifest(ws, "baseline")
     if not man or not ws.viewpoints.exists():
         return None
     if man.get("outputs", {}).get(ws.rel(ws.viewpoints)) != file_digest(ws.viewpoints):
@@ -275,7 +276,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, pattern: str | None = None) -> Baseli
     """
     started = time.time()
     if pattern is None:
-        man = ws.read_manifest("baseline")
+        man = read_manifest(ws, "baseline")
         pattern = man.get("pattern") if man else None
         if pattern is None:
             raise InputError("no baseline pattern given or recorded", str(ws.root),

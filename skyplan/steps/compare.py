@@ -21,6 +21,7 @@ import numpy as np
 
 from skyplan.errors import InputError, SkyplanError
 from skyplan.geometry.coverage import coverage_on_mesh
+from skyplan.manifest import read_manifest
 from skyplan.scenes import load_scene
 from skyplan.workspace import Workspace, file_digest, read_json, write_json, write_text
 
@@ -299,7 +300,7 @@ def _captured_part(ws: Workspace, s: WorkspaceSummary) -> None:
 
 def _coverage_report_is_current(ws: Workspace) -> bool | None:
     """True/False when the coverage manifest records the viewpoints digest; None if unknown."""
-    man = ws.read_manifest("coverage")
+    man = read_manifest(ws, "coverage")
     if not man or not ws.viewpoints.exists():
         return None
     rel = ws.rel(ws.viewpoints)

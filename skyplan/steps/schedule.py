@@ -30,6 +30,7 @@ from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.blocks import read_blocks
 from skyplan.formats.routes import read_routes
+from skyplan.manifest import read_manifest
 from skyplan.pipeline import record
 from skyplan.workspace import Workspace, atomic_path, read_json, write_json
 
@@ -59,7 +60,7 @@ def block_times(ws: Workspace, cfg: SkyplanConfig, gathered: dict[str, int] | No
     for b in sb.blocks:
         bws = ws.block(b.id)
         src = {}
-        man = bws.read_manifest("scan")
+        man = read_manifest(bws, "scan")
         if man is not None and "path_length_m" in man:
             t1 = float(man["path_length_m"]) / dr.speed_mps + dr.takeoff_landing_s
             src["explore"] = "scan"

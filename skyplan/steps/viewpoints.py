@@ -44,6 +44,7 @@ from skyplan.geometry.visibility import (
     observations,
     raycasting_scene,
 )
+from skyplan.manifest import read_manifest
 from skyplan.pipeline import record
 from skyplan.ui import info, track
 from skyplan.workspace import Workspace, file_digest
@@ -63,7 +64,7 @@ def check_fuse_outputs(ws: Workspace) -> None:
     for p in (ws.surface, ws.voxel_mesh, ws.occupancy):
         if not p.exists():
             raise InputError("missing voxel map file", str(p), "run `skyplan fuse` first")
-    man = ws.read_manifest("fuse")
+    man = read_manifest(ws, "fuse")
     if man is None:
         raise InputError("no fuse manifest: the voxel map is of unknown origin",
                          str(ws.manifest_path("fuse")), "rerun `skyplan fuse`")
