@@ -12,6 +12,7 @@ import pytest
 from skyplan.config import SkyplanConfig, with_overrides
 from skyplan.formats.depth_datasets import write_tum
 from skyplan.formats.scan import read_scan
+from skyplan.manifest import read_manifest
 from skyplan.pipeline import STEPS, TABLE, execute, table_markdown
 from skyplan.steps import init as init_step
 from skyplan.workspace import Workspace
@@ -25,6 +26,7 @@ FAST = {
                  "overlap_front": 0.6, "overlap_side": 0.5},
     "scanner": {"face_resolution_px": 64},
     "scan": {"spacing_m": 5.0, "ring_step_m": 4.0, "outer_rings": 2},
+    "export": {"formats": ["dji-wpml", "qgc-plan", "kml"]},
 }
 
 
@@ -71,7 +73,7 @@ def _check(ws: Workspace, cfg: SkyplanConfig, name: str, **kwargs) -> None:
                                                  for o in outs))
     assert not stray, f"{name} wrote undeclared {stray}"
     assert written, f"{name} wrote nothing"
-    man = ws.read_manifest(name)
+    man = read_manifest(ws, name)
     ins = {ws.rel(p) for p in step.input_paths(ws)}
     assert set(man["inputs"]) <= ins
     assert all(any(o == d or o.startswith(d + os.sep) for d in outs) for o in man["outputs"])
@@ -134,3 +136,11 @@ def test_table_names_real_paths_and_steps():
         s.input_paths(ws), s.output_paths(ws)  # every name is a Workspace path
         assert set(s.sections) <= FIELDS, s.name
         assert all(a in TABLE and not TABLE[a].chain for a in s.alternatives), s.name
+
+
+def test_one_mission_format_registry():
+    from skyplan.config.export import ALL_FORMATS
+    from skyplan.missions import FLYABLE, FORMATS, READERS, WRITERS
+
+    assert set(FORMATS) == set(ALL_FORMATS) == set(READERS)
+    assert set(WRITERS) == set(FLYABLE) == {"dji-wpml", "litchi-csv", "qgc-plan", "mavlink-wpl"}

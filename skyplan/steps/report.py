@@ -96,7 +96,7 @@ def coverage_colors(v: np.ndarray, t: np.ndarray, ws: Workspace, cfg: SkyplanCon
     from scipy.spatial import cKDTree
 
     from skyplan.formats.viewpoints import read_viewpoints
-    from skyplan.steps.coverage import coverage_on_mesh
+    from skyplan.geometry.coverage import coverage_on_mesh
 
     res = coverage_on_mesh(v, t, None, None, read_viewpoints(ws.viewpoints), cfg,
                            return_samples=True)

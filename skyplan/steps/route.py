@@ -46,7 +46,12 @@ from skyplan.geometry.paths import FreeSpace, polyline_length
 from skyplan.geometry.pinhole import Pinhole
 from skyplan.geometry.tsp import split_sorties, tour_coords, tour_matrix
 from skyplan.pipeline import record
-from skyplan.steps.validate import check_routes, column_ok, write_routes_validated
+from skyplan.steps.validate import (
+    check_routes,
+    column_ok,
+    violation_summary,
+    write_routes_validated,
+)
 from skyplan.workspace import Workspace, atomic_dir
 
 PLAN_MARGIN_M = 0.0  # planning clearance margin over the safety distance (validate has 1 mm)
@@ -312,10 +317,8 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> RouteResult:
     routes = plan_routes(tasks, vm, cfg)
     viol = check_routes(routes, vm, cfg, ids)
     if viol:
-        v = viol[0]
-        raise SafetyError(f"planned routes fail validation ({len(viol)} violations; first: "
-                          f"{v['kind']} drone {v['drone']} sortie {v['sortie']}: {v['detail']})",
-                          "route", "nothing was written; report this as a bug")
+        raise SafetyError(f"planned routes fail validation ({violation_summary(viol)})", "route",
+                          "nothing was written; report this as a bug")
     write_routes_validated(ws, cfg, routes)
     with atomic_dir(ws.plan_model) as tmp:  # the planned photos as a COLMAP model
         write_colmap_text_model(tmp, planned_poses(routes, Pinhole.from_config(cfg.camera)))
