@@ -149,19 +149,28 @@ def scenes() -> list[dict]:
         cp = gt.compute_closest_points(o3d.core.Tensor(dense[idx].astype(np.float32)))
         n_true = cp["primitive_normals"].numpy()
         lab = sc.labels[cp["primitive_ids"].numpy()]
-        for method in ("tangent", "normal"):
-            c = coarse_cfg(planning={**pl, "method": method})
+        vm = read_voxel_map(ws.occupancy)
+        for method, selection in (("tangent", "reconstruct"), ("tangent", "multicover"),
+                                  ("tangent", "paper"), ("normal", "reconstruct")):
+            c = coarse_cfg(planning={**pl, "method": method},
+                           viewpoints={"selection": selection})
             u, dstats = vp.shooting_directions(dense, dn, idx, c,
                                                raycasting_scene(*vp.read_mesh(ws.voxel_mesh)),
                                                read_voxel_map(ws.occupancy))
             err = np.degrees(np.arccos(np.clip(-(u * n_true).sum(1), -1, 1)))
             res = vp.run(ws, c)
             s = cov.coverage_on_mesh(mesh[0], mesh[1], sc.labels, sc.label_names,
-                                     res.viewpoints, c, n_samples=20000)
+                                     res.viewpoints, c, n_samples=20000, vm=vm)
             per_err = {ln: round(float(np.median(err[lab == i])), 2)
                        for i, ln in enumerate(sc.label_names) if (lab == i).any()}
             out.append({
-                "scene": name, "method": method, "samples": res.stats["samples"],
+                "scene": name, "method": method, "selection": selection,
+                "samples": res.stats["samples"],
+                "views_over_k_cover_bound": res.stats["views_over_k_cover_bound"],
+                "predicted_h_ge_3_frac": res.stats.get("predicted_h_ge_3_frac"),
+                "per_region": {k: {q: (round(x, 3) if isinstance(x, float) else x)
+                                   for q, x in v.items()} for k, v in s["per_region"].items()},
+                "overlap": s.get("overlap"),
                 "selected": res.stats["selected"], "pool": res.stats["pool"],
                 "no_feasible_pose": res.stats["no_feasible_pose"],
                 "repaired": res.stats["repaired"],
@@ -175,7 +184,7 @@ def scenes() -> list[dict]:
                 "per_region_frac_ge3": {k: round(v["frac_ge3"], 3)
                                         for k, v in s["per_region"].items()},
                 "plan_s": res.stats["timings_s"]})
-            print(f"{name:9s} {method:7s} views {out[-1]['selected']:5d}  "
+            print(f"{name:9s} {method:7s} {selection:11s} views {out[-1]['selected']:5d}  "
                   f"dir err med {out[-1]['direction_err_deg_median']:6.2f}° "
                   f"p90 {out[-1]['direction_err_deg_p90']:6.2f}°  "
                   f"GT ≥1 {s['frac_ge1']:.3f} ≥3 {s['frac_ge3']:.3f} h≥3 {s['frac_h_ge3']:.3f}",

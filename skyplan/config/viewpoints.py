@@ -80,10 +80,16 @@ class ViewpointsConfig(Section):
         2, ge=1, le=4, description="the selection covers points this many times denser than "
         "the view targets (spacing / this)"
     )
-    selection: Literal["reconstruct", "multicover", "none"] = Field(
+    selection: Literal["reconstruct", "multicover", "paper", "none"] = Field(
         "reconstruct", description="reconstruct: greedy on k-cover + reconstructability h(s) "
         "(Smith et al. 2018) then a removal pass; multicover: minimal set with >= k views and "
-        "a parallax fix; none: keep all"
+        "a parallax fix; paper: §3.2 as written (one tangent-circle pose per sample at the "
+        "overlap interval, A from the local structure, no repair, no pool, no selection); "
+        "none: keep the whole pool"
+    )
+    centroid_radius_m: float = Field(
+        0.0, ge=0, description="section centroid A over the points within this radius of P; "
+        "0 = the whole slab (selection paper: the stand-off distance)"
     )
     h_target: float = Field(
         3.5, gt=0, description="reconstruct: h(s) wanted per sample (gains above it count 0)"

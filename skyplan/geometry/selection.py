@@ -309,20 +309,33 @@ def _term(o, cnt, hh, acc, smp, dem, wgt, lam, H):
 @nb.njit(cache=True)
 def _apply(v, sign, voff, sptr, sobs, view, smp, cam, pts, nrm, d_max, cnt, hh, acc, gain,
            chosen, dem, wgt, lam, H, stamp, touched, nt, tick):
-    """Add (sign=+1) or remove (-1) view v; keep acc, h, counts and unchosen gains exact."""
+    """Add (sign=+1) or remove (-1) view v; keep h, counts, unchosen gains and the acc of
+    chosen views exact. At a *saturated* point (c ≥ k_s and h ≥ H: every unchosen term is 0
+    and stays 0, since the greedy only adds and the removal keeps saturated points
+    saturated) the acc of unchosen views is not maintained; it is recomputed from the chosen
+    views when one of them is picked there."""
     for ov in range(voff[v], voff[v + 1]):
         s = smp[ov]
-        for t in range(sptr[s], sptr[s + 1]):
-            o = sobs[t]
-            u = view[o]
-            if not chosen[u] and u != v:
-                gain[u] -= _term(o, cnt, hh, acc, smp, dem, wgt, lam, H)
+        sat = cnt[s] >= dem[s] and hh[s] >= H
+        if sat and sign > 0:
+            a = 0.0
+            for t in range(sptr[s], sptr[s + 1]):
+                o = sobs[t]
+                if chosen[view[o]] and view[o] != v:
+                    a += _q(o, ov, cam, view, smp, pts, nrm, d_max)
+            acc[ov] = a
+        if not sat:
+            for t in range(sptr[s], sptr[s + 1]):
+                o = sobs[t]
+                u = view[o]
+                if not chosen[u] and u != v:
+                    gain[u] -= _term(o, cnt, hh, acc, smp, dem, wgt, lam, H)
         hh[s] += sign * acc[ov]
         cnt[s] += sign
         for t in range(sptr[s], sptr[s + 1]):
             o = sobs[t]
             u = view[o]
-            if u == v:
+            if u == v or (sat and not chosen[u]):
                 continue
             acc[o] += sign * _q(o, ov, cam, view, smp, pts, nrm, d_max)
             if not chosen[u]:

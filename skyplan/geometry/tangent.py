@@ -218,6 +218,28 @@ def slab_centroids(coord: np.ndarray, values: np.ndarray, query: np.ndarray, hal
     return (cum[hi] - cum[lo]) / cnt[:, None]
 
 
+def local_centroids(frame_pts: np.ndarray, frame_q: np.ndarray, half: float, radius: float,
+                    chunk: int = 2048) -> np.ndarray:
+    """In-plane centroid of the slab points within ``radius`` of each query (frame coords
+    (u, w, q), q the slab axis): A "from the local structure" instead of the whole slab."""
+    tree = cKDTree(frame_pts)
+    out = np.empty((len(frame_q), 2))
+    for s in range(0, len(frame_q), chunk):
+        fq = frame_q[s:s + chunk]
+        lists = tree.query_ball_point(fq, float(np.hypot(radius, half)), workers=-1)
+        lens = np.fromiter(map(len, lists), np.int64, len(lists))
+        idx = np.concatenate([np.asarray(x, np.int64) for x in lists]) if lens.sum() else \
+            np.zeros(0, np.int64)
+        own = np.repeat(np.arange(len(fq)), lens)
+        d = frame_pts[idx] - fq[own]
+        ok = (np.abs(d[:, 2]) <= half) & (np.hypot(d[:, 0], d[:, 1]) <= radius)
+        cnt = np.maximum(np.bincount(own[ok], minlength=len(fq)), 1)
+        for c in range(2):
+            out[s:s + chunk, c] = np.bincount(own[ok], weights=frame_pts[idx[ok], c],
+                                              minlength=len(fq)) / cnt
+    return out
+
+
 def _section_neighbours(tree: cKDTree, frame_pts: np.ndarray, frame_q: np.ndarray, r: float,
                         half: float, k: int, pts_n: np.ndarray | None = None,
                         q_n: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -249,7 +271,7 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
                        straight_factor: float, bins: int = 24,
                        dense_normals: np.ndarray | None = None,
                        sample_normals: np.ndarray | None = None,
-                       progress=None) -> dict[str, np.ndarray]:
+                       progress=None, centroid_radius: float = 0.0) -> dict[str, np.ndarray]:
     """3-D shooting directions from a horizontal (yaw) and a vertical (pitch) section.
 
     The vertical section through P contains the vertical axis and the yaw direction
@@ -259,7 +281,8 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     (M, 3) unit, zero where undefined, ``yaw_case`` and ``pitch_case`` (:data:`CASES`).
     ``progress(iterable, description, total)`` may wrap the section loop (a progress bar).
     With normals given, section points facing away from P's side (n·n_P < −0.5: the far face
-    of a thin slab) are left out of T.
+    of a thin slab) are left out of T. ``centroid_radius`` > 0 takes A over the section
+    points within that radius of P (the local structure) instead of the whole slab.
     """
     dense = np.asarray(dense, float)
     P = np.asarray(samples, float)
@@ -269,7 +292,10 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     htree = cKDTree(dense * sc)
     Th, okh = _section_neighbours(htree, dense, P, r, half, k_section, dense_normals,
                                   sample_normals)
-    Ah = slab_centroids(dense[:, 2], dense[:, :2], P[:, 2], half)
+    if centroid_radius > 0:
+        Ah = local_centroids(dense, P, half, centroid_radius)
+    else:
+        Ah = slab_centroids(dense[:, 2], dense[:, :2], P[:, 2], half)
     uh, yaw_case, _ = tangent_directions_2d(P[:, :2], Th, okh, Ah, r, k_fit, min_points,
                                             parallel_deg, straight_factor)
     has_yaw = np.linalg.norm(uh, axis=1) > 0.5
@@ -304,7 +330,12 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
         Tv, okv = _section_neighbours(vtree, frame, fq, r, half, k_section,
                                       None if dense_normals is None else dense_normals[sub],
                                       None if sample_normals is None else sample_normals[ids])
-        Av = slab_centroids(cen @ q, np.stack([cen @ e, cen[:, 2]], axis=1), fq[:, 2], half)
+        if centroid_radius > 0:
+            Av = local_centroids(np.stack([cen @ e, cen[:, 2], cen @ q], axis=1), fq, half,
+                                 centroid_radius)
+        else:
+            Av = slab_centroids(cen @ q, np.stack([cen @ e, cen[:, 2]], axis=1), fq[:, 2],
+                                half)
         uv, vc, _ = tangent_directions_2d(fq[:, :2], Tv, okv, Av, r, k_fit, min_points,
                                           parallel_deg, straight_factor)
         if kind == "yaw":

@@ -28,7 +28,12 @@ from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints
 from skyplan.formats.voxels import read_voxel_map
 from skyplan.geometry.sampling import sample_mesh_area
 from skyplan.geometry.selection import pair_quality
-from skyplan.geometry.visibility import observations, probe_poses, raycasting_scene
+from skyplan.geometry.visibility import (
+    camera_rotations,
+    observations,
+    probe_poses,
+    raycasting_scene,
+)
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
 SECTIONS = ("planning", "viewpoints", "seed")
@@ -63,6 +68,38 @@ def reconstructability(sample: np.ndarray, ray: np.ndarray, rng: np.ndarray,
                          np.minimum(c[i], c[j]), d_max)           # cos(max θ) = min cos θ
         h += np.bincount(s[i], weights=q, minlength=n_samples)
     return h
+
+
+def photo_overlaps(view: np.ndarray, sample: np.ndarray, positions: np.ndarray,
+                   R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Front and side overlap of each photo with its best neighbour on the surface.
+
+    Overlap(i, j) = share of the samples photo i validly sees that photo j sees too. A
+    neighbour displaced mostly along photo i's image y axis (the footprint height, the
+    direction ``overlap_front`` applies to in the stand-off spacing) is a *front* neighbour,
+    mostly along image x a *side* one. Returns (front, side), each (V,), 0 without one.
+    """
+    from scipy import sparse
+
+    V = len(positions)
+    front, side = np.zeros(V), np.zeros(V)
+    if len(view) == 0:
+        return front, side
+    A = sparse.csr_matrix((np.ones(len(view)), (view, sample)),
+                          shape=(V, int(sample.max()) + 1))
+    C = (A @ A.T).tocoo()
+    own = np.asarray(A.sum(axis=1)).ravel()
+    i, j, c = C.row, C.col, C.data
+    m = i != j
+    i, j, c = i[m], j[m], c[m]
+    d = positions[j] - positions[i]
+    x = np.einsum("nc,nc->n", d, R[i, :, 0])
+    y = np.einsum("nc,nc->n", d, R[i, :, 1])
+    ov = c / np.maximum(own[i], 1)
+    is_front = np.abs(y) > np.abs(x)
+    np.maximum.at(front, i[is_front], ov[is_front])
+    np.maximum.at(side, i[~is_front], ov[~is_front])
+    return front, side
 
 
 def _frac(w: np.ndarray, mask: np.ndarray) -> float:
@@ -108,6 +145,8 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
     vps = viewpoints.viewpoints
     count = np.zeros(len(pts), np.int64)
     h = np.zeros(len(pts))
+    ov_front = ov_side = np.zeros(len(vps))
+    seen_pairs = (np.zeros(0, np.int64), np.zeros(0, np.int64))
     best_gsd = np.full(len(pts), np.inf)
     inc_counts = np.zeros(len(INC_EDGES) - 1, np.int64)
     if vps and len(pts):
@@ -124,6 +163,9 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
         valid = ((obs.cos_inc >= math.cos(math.radians(pl.incidence_max_deg)) - 1e-9)
                  & (gsd <= gsd_lim * (1 + 1e-9)))
         count = np.bincount(obs.sample[valid], minlength=len(pts))
+        ov_front, ov_side = photo_overlaps(obs.view[valid], obs.sample[valid], pos,
+                                           camera_rotations(yaw, pitch))
+        seen_pairs = (obs.view[valid], obs.sample[valid])
         inc = np.degrees(np.arccos(np.clip(obs.cos_inc[valid], -1, 1)))
         inc_counts = np.histogram(inc, bins=INC_EDGES)[0]
         sm = obs.range_m < d_max
@@ -168,9 +210,32 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
                 per[name]["ceiling_ge3"] = cf
                 per[name]["frac_ge3_of_ceiling"] = (_frac(w[m], (count[m] >= k) & ceiling[m])
                                                     / cf if cf > 0 else None)
+        # overlaps per region: a photo belongs where most of its valid samples lie
+        L = len(label_names)
+        pv, ps = seen_pairs
+        photo_lab = np.full(len(vps), -1)
+        if len(pv):
+            votes = np.bincount(pv * L + lab[ps], minlength=len(vps) * L).reshape(-1, L)
+            photo_lab = np.where(votes.sum(1) > 0, votes.argmax(1), -1)
+        for li, name in enumerate(label_names):
+            m = photo_lab == li
+            if name in per and m.any():
+                per[name]["photos"] = int(m.sum())
+                per[name]["overlap_front_median"] = float(np.median(ov_front[m]))
+                per[name]["overlap_side_median"] = float(np.median(ov_side[m]))
+                per[name]["overlap_met_frac"] = float(np.mean(
+                    (ov_front[m] >= pl.overlap_front) & (ov_side[m] >= pl.overlap_side)))
         out["per_region"] = per
     if ceiling is not None:
         out["ceiling_ge3"] = _frac(w, ceiling)
+    if len(vps):
+        out["overlap"] = {
+            "front_median": float(np.median(ov_front)), "side_median": float(np.median(ov_side)),
+            "met_frac": float(np.mean((ov_front >= pl.overlap_front)
+                                      & (ov_side >= pl.overlap_side))),
+            "asked": [pl.overlap_front, pl.overlap_side],
+            "what": "per photo, the share of its valid samples its best front (image-y) and "
+                    "side (image-x) neighbour also sees"}
     if return_samples:
         out["_samples"] = {"points": pts, "normals": nrm, "weight": w, "count": count, "h": h,
                            "best_gsd": best_gsd}

@@ -172,6 +172,15 @@ def inside_along(scene, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
     return hit & (np.einsum("nc,nc->n", n, dirs) > 0)
 
 
+def centroid_radius(cfg: SkyplanConfig) -> float:
+    """Radius of the section centroid A: ``centroid_radius_m``; 0 = whole slab, except for
+    ``selection: paper``, where A comes from the local structure (default: the stand-off)."""
+    vc = cfg.viewpoints
+    if vc.centroid_radius_m > 0 or vc.selection != "paper":
+        return vc.centroid_radius_m
+    return standoff(cfg)["distance_m"]
+
+
 def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
                         cfg: SkyplanConfig, scene, vm: VoxelMap
                         ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -185,7 +194,8 @@ def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
     res = tangent_directions(dense, P, vc.neighbor_radius_m, half, vc.section_points,
                              vc.line_fit_neighbors, vc.min_section_points, vc.parallel_deg,
                              vc.straight_radius_factor, dense_normals=dense_n,
-                             sample_normals=dense_n[idx], progress=track)
+                             sample_normals=dense_n[idx], progress=track,
+                             centroid_radius=centroid_radius(cfg))
     u = res["direction"]
     stats["yaw_cases"] = {CASES[k]: int((res["yaw_case"] == k).sum()) for k in CASES}
     stats["pitch_cases"] = {CASES[k]: int((res["pitch_case"] == k).sum()) for k in CASES}
@@ -208,7 +218,7 @@ def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
         far_in = np.where(decided, ray_far, far_in)
     flip = cam_in & ~far_in
     amb = (res["pitch_case"] == 3) | (res["yaw_case"] == 3)
-    if not vc.tangent_side_check:
+    if not vc.tangent_side_check or vc.selection == "paper":
         flip &= amb
     u[flip] = -u[flip]
     stats["side_flips"] = int(flip.sum())
@@ -286,6 +296,8 @@ def repair_groups(cfg: SkyplanConfig, geo: dict[str, float]) -> list[tuple[float
     facs = [f for f in vc.repair_distance_factors
             if dr.safety_distance_m <= f * geo["distance_m"] <= geo["range_limit_m"] + 1e-9]
     facs = sorted(set(facs), key=lambda f: abs(math.log(f)))
+    if vc.selection == "paper":                  # the paper's pose or none (no repair)
+        return []
     return [(beta, f) for beta in [0.0, *vc.repair_cone_deg] for f in facs]
 
 
@@ -389,7 +401,9 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     tol = vc.occlusion_tol_m or 0.5 * pl.voxel_size_m
     cams, rays, dirs, ok, fstats = place_poses(P, Pn, u, cfg, geo, vm, scene, tol)
     n_base = len(idx)
-    idx2 = densify_targets(dense, dense_n, idx, cams, ok, cfg, geo)
+    paper = vc.selection == "paper"
+    idx2 = (np.zeros(0, np.int64) if paper
+            else densify_targets(dense, dense_n, idx, cams, ok, cfg, geo))
     fstats["densified_targets"] = int(len(idx2))
     if len(idx2):
         u2, _ = shooting_directions(dense, dense_n, idx2, cfg, scene, vm)
@@ -403,7 +417,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     # candidate pool: the base pose plus tilted extras (rays tilted, axes re-aimed)
     base = np.flatnonzero(ok)
     pool_c, pool_d, pool_s = [cams[base]], [dirs[base]], [base]
-    if vc.pool_cone_views and vc.pool_cone_deg > 0 and len(base):
+    if vc.pool_cone_views and vc.pool_cone_deg > 0 and len(base) and not paper:
         rng = np.random.default_rng(cfg.seed)
         off = rng.random(len(base)) * 2 * np.pi
         dist = np.linalg.norm(P[base] - cams[base], axis=1)
@@ -456,7 +470,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
                        geometry=vc.selection == "multicover")
     cap = np.bincount(obs.sample, minlength=len(Q))
     pool_t, pool_n = P[pool_s], Pn[pool_s]
-    if vc.probe_views > 0 and vc.selection != "none":
+    if vc.probe_views > 0 and vc.selection not in ("none", "paper"):
         pool_c, pool_d, pool_t, pool_n, heading, pitch, obs, cap, n_probe = probe_candidates(
             Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch, cfg, geo, vm,
             scene, tol)
@@ -474,7 +488,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
                                             np.ones(len(Q)), vc.coverage_weight, vc.h_target,
                                             vc.h_min_gain)
         sel = np.sort(sel)
-    else:
+    else:                                        # none, paper: every pose of the pool
         sel = np.arange(len(pool_c))
     timings["selection"] = time.perf_counter() - t0
 
