@@ -211,7 +211,8 @@ def test_flat_roof_pitch_is_nadir(pavilion, method):
     # (|x|, |y| > 3), so more than sqrt(1 - 0.4²) = 0.92 m inside the wall lines
     roof = _select(vs, lambda t, n: (n[:, 2] > 0.9) & (t[:, 2] > 4.3)
                    & np.all(np.abs(t[:, :2]) < 2.05, axis=1))
-    assert len(roof) >= 3
+    # 4.1 m x 4.1 m at spacing 2.18 m: 3.5 samples expected, 2-5 by the Poisson-disk draw
+    assert len(roof) >= 2
     pitch = np.array([v.pitch_deg for v in roof])
     assert np.median(pitch) < -89.5 and pitch.max() < -85.0
 
