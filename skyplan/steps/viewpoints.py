@@ -523,6 +523,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         **dstats, **fstats,
         "pool": int(len(pool_c)), "selected": int(len(sel)), "parallax_added": int(n_par),
         "cover_points": int(len(Q)),
+        "observation_pairs": int(len(obs.view)),
         "selection": vc.selection,
         **({} if h_pred is None else {
             "predicted_h_mean": round(float(h_pred.mean()), 4),
