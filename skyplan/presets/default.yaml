@@ -145,7 +145,13 @@ viewpoints:
   pool_cone_views: 4
   pool_normal_views: 2
   cover_density: 2
-  selection: multicover
+  selection: reconstruct
+  h_target: 3.5
+  h_min_gain: 3.0
+  coverage_weight: 10.0
+  probe_views: 8
+  pool_distance_factors: [0.7]
+  centroid_radius_m: 0.0
   min_parallax_deg: 5.0
   occlusion_tol_m: 0.0
   coverage_samples: 20000
