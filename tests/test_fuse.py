@@ -16,6 +16,7 @@ from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN, read_voxel_map
 from skyplan.geometry.tsdf import WeightedTSDF, incidence_cosine, observation_weights
+from skyplan.manifest import is_fresh
 from skyplan.steps import fuse, init
 from skyplan.workspace import Workspace, file_digest
 from tests.synthetic_scan import (
@@ -64,7 +65,7 @@ def _gt_distance(mesh, pts):
 
 def test_fused_mesh_matches_ground_truth(fused):
     ws, mesh, scan, proc = fused
-    assert "fused 120 frames" in proc.stdout and "unknown" in proc.stdout
+    assert "fused 120 frames" in proc.stderr and "unknown" in proc.stderr
     fm = o3d.io.read_triangle_mesh(str(ws.voxel_mesh))
     assert len(fm.triangles) > 1000
     o3d.utility.random.seed(1)
@@ -160,7 +161,7 @@ def test_outputs_and_manifest(fused):
     assert "scan" in man["inputs"] and man["summary"]["frames"] == 120
     vbg = o3d.t.geometry.VoxelBlockGrid.load(str(ws.tsdf))
     assert vbg.hashmap().size() == man["summary"]["tsdf_blocks"]
-    assert ws.is_fresh("fuse", ws.load_config())
+    assert is_fresh(ws, "fuse", ws.load_config())
 
 
 # weights and the weighted kernel --------------------------------------------------------

@@ -19,6 +19,9 @@ scanner:
   max_range_m: 15.0
   disparity_sigma_px: 0.15
   dropout: 0.02
+  depth: model
+  stereo_match_px: null
+  stereo_block_px: 5
 drone:
   model: generic-quad
   endurance_s: 3000.0
@@ -87,12 +90,12 @@ explore:
   margin_m: 6.0
   ceiling_margin_m: 5.0
   sense_spacing_m: 3.0
-  task_cell_m: 3.0
-  min_task_voxels: 3
-  surface_weight: 0.5
+  task_cell_m: 4.0
+  min_task_voxels: 6
+  surface_weight: 0.3
   view_distance_m: 3.0
   clearance_margin_m: 0.3
-  max_visits: 2
+  max_visits: 1
   max_legs: 2000
 fuse:
   block_resolution: 8
@@ -107,6 +110,7 @@ fuse:
   carve_step_voxels: 0.5
   surface_margin_voxels: 1.0
   carve_sigma: 3.0
+  surface_range_m: null
   no_return_carve_m: null
   zero_is_no_return: false
   no_return_erode_px: 2
@@ -148,8 +152,10 @@ viewpoints:
   h_target: 3.5
   h_min_gain: 3.0
   coverage_weight: 10.0
+  probe_views: 8
   pool_distance_factors:
   - 0.7
+  centroid_radius_m: 0.0
   min_parallax_deg: 5.0
   occlusion_tol_m: 0.0
   coverage_samples: 20000
@@ -161,6 +167,7 @@ viewpoints:
   graph_min_baseline_ratio: 0.02
   bridge_views: 200
 routing:
+  drones: null
   endurance_scale: 2.4
   allocation: compact
   capacity_slack: 0.1
@@ -204,6 +211,7 @@ export:
   dji_min_spacing_m: 0.5
   litchi_min_spacing_m: 0.6
   mavlink_min_spacing_m: 0.0
+  geofence_margin_m: 10.0
   mavlink_firmware: px4
 capture:
   scale: 0.125

@@ -17,6 +17,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,9 @@ from skyplan.formats.meshes import read_mesh as read_checked_mesh
 from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, write_viewpoints
 from skyplan.geometry import patterns as pat
 from skyplan.geometry.angles import direction_from_angles
+from skyplan.geometry.visibility import first_hit, raycasting_scene, surface_distance
+from skyplan.manifest import read_manifest
+from skyplan.pipeline import record
 from skyplan.workspace import Workspace
 
 PATTERNS = ("lawnmower", "double-grid", "oblique", "orbit")
@@ -48,39 +52,6 @@ class SceneGeometry:
     notes: dict = field(default_factory=dict)
 
 
-def _o3d_scene(vertices: np.ndarray, triangles: np.ndarray):
-    import open3d as o3d
-
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
-                        o3d.core.Tensor(np.asarray(triangles, np.uint32)))
-    return scene
-
-
-def mesh_distance_fn(scene) -> Callable[[np.ndarray], np.ndarray]:
-    import open3d as o3d
-
-    def dist(points: np.ndarray) -> np.ndarray:
-        pts = np.atleast_2d(np.asarray(points, np.float32))
-        if len(pts) == 0:
-            return np.zeros(0)
-        return scene.compute_distance(o3d.core.Tensor(pts)).numpy().astype(float)
-
-    return dist
-
-
-def mesh_cast_fn(scene) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    import open3d as o3d
-
-    def cast(origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        rays = np.hstack([np.atleast_2d(origins), np.atleast_2d(dirs)]).astype(np.float32)
-        if len(rays) == 0:
-            return np.zeros(0)
-        return scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(float)
-
-    return cast
-
-
 def read_mesh(path: Path, what: str) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and triangles of a PLY mesh, checked."""
     return read_checked_mesh(path, what, "rewrite the mesh")
@@ -100,10 +71,10 @@ def geometry_from_mesh(vertices: np.ndarray, triangles: np.ndarray, thr: float,
     tri_top = vertices[triangles].max(axis=1)[:, 2]
     struct_v = vertices[np.unique(triangles[tri_top > GROUND_Z + thr])]
     lo, hi, top = _structure_box(struct_v if len(struct_v) else vertices, thr, where)
-    scene = _o3d_scene(vertices, triangles)
+    scene = raycasting_scene(vertices, triangles)
     return SceneGeometry(source="gt", footprint_min=lo, footprint_max=hi, top_z=top,
-                         ground_z=GROUND_Z, clearance=mesh_distance_fn(scene),
-                         cast=mesh_cast_fn(scene))
+                         ground_z=GROUND_Z, clearance=partial(surface_distance, scene),
+                         cast=partial(first_hit, scene))
 
 
 def _structure_voxels(vm, occ_mask: np.ndarray, thr: float) -> tuple[np.ndarray, int]:
@@ -153,7 +124,7 @@ def _voxel_geometry(ws: Workspace, thr: float) -> SceneGeometry:
 
     inputs = [ws.occupancy]
     if ws.voxel_mesh.exists():
-        cast = mesh_cast_fn(_o3d_scene(*read_mesh(ws.voxel_mesh, "fused mesh")))
+        cast = partial(first_hit, raycasting_scene(*read_mesh(ws.voxel_mesh, "fused mesh")))
         inputs.append(ws.voxel_mesh)
     else:
         def cast(origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:  # sphere tracing
@@ -289,7 +260,7 @@ def baseline_pattern(ws: Workspace) -> str | None:
     tell a baseline workspace from a planned one and not overwrite its viewpoints."""
     from skyplan.workspace import file_digest
 
-    man = ws.read_manifest("baseline")
+    man = read_manifest(ws, "baseline")
     if not man or not ws.viewpoints.exists():
         return None
     if man.get("outputs", {}).get(ws.rel(ws.viewpoints)) != file_digest(ws.viewpoints):
@@ -305,7 +276,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, pattern: str | None = None) -> Baseli
     """
     started = time.time()
     if pattern is None:
-        man = ws.read_manifest("baseline")
+        man = read_manifest(ws, "baseline")
         pattern = man.get("pattern") if man else None
         if pattern is None:
             raise InputError("no baseline pattern given or recorded", str(ws.root),
@@ -348,9 +319,8 @@ def run(ws: Workspace, cfg: SkyplanConfig, pattern: str | None = None) -> Baseli
         meta["stray_voxels_ignored"] = geo.notes["stray_voxels_ignored"]
     vs = to_viewpoints(poses, keep, geo, cfg, pattern, meta)
     write_viewpoints(ws.viewpoints, vs, ws.viewpoints_csv)
-    ws.write_manifest("baseline", cfg, ("camera", "drone", "planning", "baseline"), geo.inputs,
-                      [ws.viewpoints, ws.viewpoints_csv], started,
-                      extra={"pattern": pattern, "n_viewpoints": len(vs.viewpoints),
+    record(ws, "baseline", cfg, started, inputs=geo.inputs,
+           extra={"pattern": pattern, "n_viewpoints": len(vs.viewpoints),
                              "dropped": dropped})
     return BaselineResult(pattern=pattern, n_viewpoints=len(vs.viewpoints),
                           n_generated=len(poses), dropped=dropped, geometry=geo.source,

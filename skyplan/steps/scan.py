@@ -2,7 +2,8 @@
 
 Flies the exploration path of :mod:`skyplan.geometry.explore` around the ground-truth scene
 and, at each pose, renders the rig's spherical depth as six 90-degree pinhole cube faces by
-CPU ray casting (z-depth), applies the stereo noise model, range limits and dropouts
+CPU ray casting (z-depth), applies the stereo noise model, range limits and dropouts — or,
+with ``scanner.depth: stereo``, renders and matches each binocular pair
 (:mod:`skyplan.geometry.stereo`), and writes the frames to ``WS/scan/`` in one atomic swap.
 """
 
@@ -20,12 +21,11 @@ from skyplan.formats.scan import NO_RETURN, DepthFrame, ScanSet, write_depth_png
 from skyplan.geometry import stereo
 from skyplan.geometry.explore import ExplorationPath, plan_path
 from skyplan.geometry.raycast import CUBE_FACES, DepthRenderer, cube_face_K, cube_face_poses
+from skyplan.pipeline import record
 from skyplan.resources import check_scan
 from skyplan.sites import check_one_workspace
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir
-
-SECTIONS = ("seed", "scanner", "drone", "scan", "camera", "planning", "fleet")
 
 
 @dataclass
@@ -74,8 +74,9 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ScanResult:
     scene = load_scene(ws)
     lo, hi = scene.object_bounds()
     check_one_workspace(lo, hi, cfg, str(ws.gt_mesh))
-    renderer = DepthRenderer(scene.vertices, scene.triangles)
     check_scan(cfg, lo, hi, estimate_poses(lo, hi, cfg, 1.0), str(ws.gt_mesh))
+    renderer = DepthRenderer(scene.vertices, scene.triangles)
+    measure = stereo.depth_sensor(scene, cfg.scanner)
     path = exploration_path(renderer, lo, hi, cfg)
     res = cfg.scanner.face_resolution_px
     K = cube_face_K(res)
@@ -88,7 +89,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ScanResult:
             T = cube_face_poses(path.positions[i], path.headings[i])
             z, _ = renderer.render(K, T, res, res)
             rng = np.random.default_rng([cfg.seed, int(i)])
-            depth, no_ret = stereo.simulate(z, cfg.scanner, rng)
+            depth, no_ret = measure(T, z, rng)
             n_valid += int((depth > 0).sum())
             n_free += int(no_ret.sum())
             for k in range(len(CUBE_FACES)):
@@ -108,8 +109,8 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ScanResult:
     result = ScanResult(poses=len(poses), frames=len(frames), valid_fraction=n_valid / total,
                         no_return_fraction=n_free / total, path_length_m=path.length_m,
                         min_clearance_m=path.min_clearance_m, kinds=dict(kinds))
-    ws.write_manifest("scan", cfg, SECTIONS, [ws.gt_mesh], [ws.scan_dir], started,
-                      extra={"poses": result.poses, "frames": result.frames,
+    record(ws, "scan", cfg, started,
+           extra={"poses": result.poses, "frames": result.frames,
                              "valid_fraction": round(result.valid_fraction, 4),
                              "min_clearance_m": round(result.min_clearance_m, 3),
                              "path_length_m": round(float(result.path_length_m), 2)})

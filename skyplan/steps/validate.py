@@ -35,13 +35,24 @@ import numpy as np
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError, SafetyError
-from skyplan.formats.routes import Routes, read_assignment, routes_from_dict
+from skyplan.formats.routes import Routes, read_assignment, routes_from_dict, routes_to_dict
 from skyplan.formats.voxels import FREE, VoxelMap, read_voxel_map
 from skyplan.geometry.flight import ground_zone_m, resolve_fleet, sortie_time
-from skyplan.workspace import Workspace, file_digest, read_json, write_json
+from skyplan.pipeline import record
+from skyplan.workspace import Workspace, atomic_path, file_digest, json_text, read_json, write_json
 
 POS_TOL = 2e-3  # m: positions are stored to 0.1 mm
 CLEAR_TOL = 1e-3  # m: clearance tolerance for that rounding (planned clearance ≥ safety exactly)
+
+
+def violation_summary(viol: list) -> str:
+    """"N violation(s); first: KIND drone D sortie S: DETAIL" — the one way a verdict is told."""
+    first = viol[0] if viol and isinstance(viol[0], dict) else {}
+    text = f"{len(viol)} violation(s)"
+    if first:
+        text += (f"; first: {first.get('kind')} drone {first.get('drone')} sortie "
+                 f"{first.get('sortie')}: {first.get('detail')}")
+    return text
 
 
 def _viol(kind: str, drone, sortie, detail: str, waypoint=None, segment=None) -> dict:
@@ -192,12 +203,14 @@ def _basis_files(ws: Workspace) -> list[Path]:
     return [ws.routes, ws.assignment, ws.occupancy, ws.scan_dir, ws.gt_mesh, ws.scene_info]
 
 
-def safety_basis(ws: Workspace, cfg: SkyplanConfig) -> dict:
-    """Digests of the inputs and config sections a validation of ``ws`` depends on."""
-    dump = cfg.model_dump(mode="json")
-    return {"files": {ws.rel(p): file_digest(p) if p.exists() else None
-                      for p in _basis_files(ws)},
-            "config": {k: dump[k] for k in BASIS_SECTIONS}}
+def safety_basis(ws: Workspace, cfg: SkyplanConfig, routes_bytes: bytes | None = None) -> dict:
+    """Digests of the inputs and config sections a validation of ``ws`` depends on
+    (``routes_bytes``: the routes about to be written, instead of the file on disk)."""
+    files = {ws.rel(p): file_digest(p) if p.exists() else None for p in _basis_files(ws)}
+    if routes_bytes is not None:
+        files[ws.rel(ws.routes)] = hashlib.sha256(routes_bytes).hexdigest()
+    return {"files": files,
+            "config": {k: getattr(cfg, k).model_dump(mode="json") for k in BASIS_SECTIONS}}
 
 
 def validation_report(routes_bytes: bytes, routes: Routes, violations: list[dict],
@@ -216,6 +229,18 @@ def write_validation(ws: Workspace, cfg: SkyplanConfig, routes: Routes,
     rep = validation_report(ws.routes.read_bytes(), routes, violations, safety_basis(ws, cfg))
     write_json(ws.validation, rep)
     return rep
+
+
+def write_routes_validated(ws: Workspace, cfg: SkyplanConfig, routes: Routes) -> None:
+    """Write ``routes.json`` and its (clean) ``validation.json`` as a pair: both are complete
+    in temporary files before either is renamed into place, so a full disk or a crash never
+    leaves new routes beside an old verdict (a kill between the two renames leaves a verdict
+    whose routes digest does not match, which the export gate refuses)."""
+    text = json_text(routes_to_dict(routes)).encode()
+    rep = validation_report(text, routes, [], safety_basis(ws, cfg, routes_bytes=text))
+    with atomic_path(ws.routes) as t_routes, atomic_path(ws.validation) as t_val:
+        t_routes.write_bytes(text)
+        t_val.write_text(json_text(rep))
 
 
 def _first_change(old, new, key: str) -> str | None:
@@ -247,14 +272,9 @@ def require_validated(ws: Workspace, cfg: SkyplanConfig) -> None:
     except (InputError, KeyError, TypeError) as err:
         raise SafetyError(f"unreadable or incomplete validation ({err})", where, fix) from err
     if ok is not True:
-        viol = val.get("violations") or []
-        first = ""
-        if viol and isinstance(viol[0], dict):
-            v = viol[0]
-            first = (f" (first: {v.get('kind')} drone {v.get('drone')} sortie {v.get('sortie')}"
-                     f": {v.get('detail')})")
-        raise SafetyError(f"routes failed validation with {len(viol)} violation(s){first}",
-                          where, "fix the plan, rerun `skyplan route` and `skyplan validate`")
+        raise SafetyError(f"routes failed validation "
+                          f"({violation_summary(val.get('violations') or [])})", where,
+                          "fix the plan, rerun `skyplan route` and `skyplan validate`")
     now = safety_basis(ws, cfg)
     rerun = "rerun `skyplan run WS` (or the changed steps, then `skyplan validate WS`)"
     missing = [k for k in now["files"] if k not in files] + \
@@ -283,7 +303,8 @@ class ValidateResult:
 
 
 def run(ws: Workspace, cfg: SkyplanConfig) -> ValidateResult:
-    """Check ``WS/routes.json`` and write ``WS/validation.json`` (also when violations exist)."""
+    """Check ``WS/routes.json`` and write ``WS/validation.json`` (also when violations exist);
+    a plan with violations then raises :class:`SafetyError` (which stops `skyplan run`)."""
     started = time.time()
     vm = read_voxel_map(ws.occupancy)
     read_json(ws.routes, "routes file")  # clear error when missing or not JSON
@@ -297,7 +318,8 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> ValidateResult:
         inputs.append(ws.assignment)
     viol = check_routes(routes, vm, cfg, ids)
     rep = write_validation(ws, cfg, routes, viol)
-    ws.write_manifest("validate", cfg, BASIS_SECTIONS, inputs,
-                      [ws.validation], started, extra={"ok": rep["ok"]})
-    return ValidateResult(ok=rep["ok"], violations=viol, checked=rep["checked"],
-                          path=ws.validation)
+    record(ws, "validate", cfg, started, extra={"ok": rep["ok"]})
+    if not rep["ok"]:
+        raise SafetyError(violation_summary(viol), str(ws.validation),
+                          "do not fly this plan; rerun `skyplan route`")
+    return ValidateResult(ok=True, violations=viol, checked=rep["checked"], path=ws.validation)
