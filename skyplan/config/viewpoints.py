@@ -129,6 +129,7 @@ class ViewpointsConfig(Section):
         0.02, ge=0, description="... and at least this x the mean range (0 = any)"
     )
     bridge_views: int = Field(
-        200, ge=0, description="at most this many views added to join the view graph into one "
-        "component (0 = off)"
+        0, ge=0, description="at most this many views added to join the view graph into one "
+        "component (0 = off: bridge views can sit closer than a mission format's waypoint "
+        "spacing to a planned view, see docs/algorithms.md)"
     )

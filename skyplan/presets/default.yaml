@@ -155,7 +155,7 @@ viewpoints:
   graph_max_axis_deg: 45.0
   graph_max_baseline_ratio: 1.0
   graph_min_baseline_ratio: 0.02
-  bridge_views: 200
+  bridge_views: 0
 routing:
   endurance_scale: 2.4
   allocation: compact
