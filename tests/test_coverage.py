@@ -12,8 +12,9 @@ import pytest
 import tests.voxel_fixtures as vf
 from skyplan.config import CameraConfig, SkyplanConfig
 from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, read_viewpoints
+from skyplan.geometry import coverage as cov
 from skyplan.geometry.angles import angles_from_direction
-from skyplan.steps import coverage as cov
+from skyplan.manifest import write_manifest
 from skyplan.steps import viewpoints as vp
 from skyplan.workspace import Workspace
 from tests.test_viewpoints import coarse_cfg, make_ws
@@ -93,13 +94,13 @@ def test_coverage_cli_writes_report_and_heatmaps(tmp_path):
     assert run_cli("viewpoints", ws.root).returncode == 0
     p = run_cli("coverage", ws.root)
     assert p.returncode == 0, p.stderr
-    rep = json.loads((ws.coverage_dir / "report.json").read_text())
+    rep = json.loads((ws.coverage_report).read_text())
     for name in ("fused", "gt"):
         s = rep["surfaces"][name]
         for key in ("area_m2", "n_samples", "frac_ge1", "frac_ge3", "frac_h_ge3", "gsd_hist",
                     "incidence_hist"):
             assert key in s
-        assert (ws.coverage_dir / f"heatmap_{name}.png").stat().st_size > 1000
+        assert (ws.coverage_heatmap(name)).stat().st_size > 1000
     assert set(rep["surfaces"]["gt"]["per_region"]) == {"ground", "building"}
     assert rep["surfaces"]["gt"]["frac_ge3"] > 0.8
     # a single box seen all round: one view-graph component holding every view
@@ -137,11 +138,11 @@ def test_bad_voxels_refused_without_partial_output(tmp_path):
     # empty surface (manifest consistent)
     ws.surface.write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\n"
                           "property float y\nproperty float z\nend_header\n")
-    ws.write_manifest("fuse", cfg, ("planning",), [], [ws.surface, ws.voxel_mesh, ws.occupancy],
+    write_manifest(ws, "fuse", cfg, ("planning",), [], [ws.surface, ws.voxel_mesh, ws.occupancy],
                       0.0)
     _assert_refused(ws, words=("empty",))
     ws.surface.write_bytes(good)
-    ws.write_manifest("fuse", cfg, ("planning",), [], [ws.surface, ws.voxel_mesh, ws.occupancy],
+    write_manifest(ws, "fuse", cfg, ("planning",), [], [ws.surface, ws.voxel_mesh, ws.occupancy],
                       0.0)
     assert vp.run(ws, cfg).viewpoints.viewpoints                     # restored: it plans
 

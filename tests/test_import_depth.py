@@ -16,6 +16,7 @@ from skyplan.errors import InputError
 from skyplan.formats.scan import read_scan
 from skyplan.geometry.angles import world_T_cam
 from skyplan.geometry.raycast import DepthRenderer
+from skyplan.manifest import read_manifest
 from skyplan.scenes import get_scene
 from skyplan.steps import import_depth
 from skyplan.workspace import Workspace, file_digest
@@ -100,9 +101,9 @@ def test_tum_round_trip(tmp_path, rendered):
     ws = new_ws(tmp_path / "ws")
     r = run_cli("import-depth", ws.root, tmp_path / "tum", "--intrinsics",
                 tmp_path / "tum" / "intr.json", check=True)
-    assert "5 frames" in r.stdout and "tum" in r.stdout
+    assert "5 frames" in r.stderr and "tum" in r.stderr
     check_same(ws, z, poses)
-    man = ws.read_manifest("import-depth")
+    man = read_manifest(ws, "import-depth")
     assert man["layout"] == "tum" and man["frames"] == 5
 
 

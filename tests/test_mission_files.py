@@ -25,6 +25,7 @@ from skyplan.formats.voxels import (
 from skyplan.missions import read_mission
 from skyplan.missions.geodesy import GeoFrame
 from skyplan.steps import export_missions
+from skyplan.steps.validate import write_validation
 from tests.mission_checks import check_plan, check_wpl_text, check_wpml
 from tests.test_missions import AIR_A, make_ws
 
@@ -72,7 +73,15 @@ def free_map(ws, block: tuple | None = None) -> VoxelMap:
         state.reshape(-1)[inside] = OCCUPIED
     vm = VoxelMap(state, esdf_from_state(state, VOXEL), lo, VOXEL)
     write_voxel_map(ws.occupancy, vm)
+    revalidate(ws)
     return vm
+
+
+def revalidate(ws) -> None:
+    """validation.json again, for the workspace's files and config as they are now."""
+    from skyplan.formats.routes import read_routes
+
+    write_validation(ws, ws.load_config(), read_routes(ws.routes), [])
 
 
 def _vp_positions(wps: list[Waypoint]) -> dict[int, np.ndarray]:
@@ -234,4 +243,5 @@ def test_camera_not_the_payload_is_refused(tmp_path):
     assert (cfg.camera.width_px, cfg.camera.focal_mm) == (8192, 24.0)  # P1 with a 24 mm lens
     ws2 = make_ws(tmp_path / "ws2", export={"dji_payload_enum": 50})
     ws2.save_config(cfg)
+    revalidate(ws2)
     export_missions.run(ws2, ws2.load_config(), ["qgc-plan"])

@@ -9,6 +9,7 @@ import pytest
 from skyplan.config import SkyplanConfig
 from skyplan.formats.scan import read_scan
 from skyplan.geometry import stereo
+from skyplan.manifest import read_manifest
 from skyplan.scenes import get_scene, install_scene
 from skyplan.steps import scan
 from skyplan.workspace import Workspace, file_digest
@@ -74,7 +75,7 @@ def test_scan_path_keeps_safety_distance(complex_scan):
     assert cams[:, 2].min() < 3.0  # low passes see under the overhangs
     assert res.frames == 6 * res.poses == len(sc.frames)
     assert 0.05 < res.valid_fraction < 0.9
-    man = ws.read_manifest("scan")
+    man = read_manifest(ws, "scan")
     assert man["frames"] == res.frames and "scan" in man["outputs"]
 
 
@@ -161,7 +162,7 @@ def test_scan_imported_large_mesh_and_cli(tmp_path):
     cfgfile.write_text("scanner: {face_resolution_px: 16}\nscan: {max_poses: 120}\n")
     run_cli("init", ws, "--scene", path, "--config", cfgfile, check=True)
     r = run_cli("scan", ws, check=True)
-    assert "poses" in r.stdout and "valid" in r.stdout
+    assert "poses" in r.stderr and "valid" in r.stderr
     sc = read_scan(ws / "scan")
     poses = sorted({f.rig_pose for f in sc.frames})
     assert 10 < len(poses) <= 120

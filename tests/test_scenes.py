@@ -173,7 +173,7 @@ def test_bad_meshes(tmp_path):
 def test_init_with_scene_and_bad_scene(tmp_path):
     ws = tmp_path / "ws"
     r = run_cli("init", ws, "--scene", "sculpture", check=True)
-    assert "sculpture" in r.stdout
+    assert "sculpture" in r.stderr
     s = load_scene(Workspace(ws))
     ref = get_scene("sculpture")
     assert np.allclose(s.vertices, ref.vertices) and np.array_equal(s.labels, ref.labels)

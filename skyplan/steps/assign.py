@@ -6,6 +6,9 @@
    ``|airport_u − v| + (E_u − e_u)·scale``; capacities proportional to the remaining endurance
    e_u with ``capacity_slack`` head-room; pairs a full battery cannot serve out and back are no
    arcs. Solved by min-cost flow (:mod:`skyplan.geometry.transport`).
+   ``allocation: eq10`` stops before this: eq. 10 exactly as the paper writes it, with no
+   capacities, i.e. each viewpoint goes to the drone of least ``|airport_u − v| + (E_u −
+   e_u)·scale`` (no balancing, no steps 3–4; for comparison with the default).
 3. ``allocation: compact``: keep each drone's amount of work, make its share contiguous by
    capacity-constrained clustering iterated with transport.
 4. Makespan re-balancing: estimate every drone's time from a real tour (LKH, Euclidean, with
@@ -28,6 +31,7 @@ from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints
 from skyplan.geometry.flight import DroneSpec, climb_height, resolve_fleet, turn_time
 from skyplan.geometry.transport import capacities, centroids, compact_territories, solve_transport
 from skyplan.geometry.tsp import morton_order, split_sorties, tour_coords
+from skyplan.pipeline import record
 from skyplan.workspace import Workspace
 
 MASS_UNIT_S = 0.1  # integer transport mass unit
@@ -157,6 +161,12 @@ def allocate(inp: AllocationInput, cfg: SkyplanConfig, voxel: float = 0.25, ids=
     A = np.stack([s.airport for s in specs])
     D = np.linalg.norm(inp.points[None, :, :] - A[:, None, :], axis=2)
     cost = D + ((E - e) * rc.endurance_scale)[:, None]
+    if method == "eq10":  # as the paper writes it: each viewpoint to its cheapest drone
+        labels = np.where(allowed, cost, np.inf).argmin(axis=0)
+        return Allocation(labels=labels, method="eq10-as-written",
+                          times_s=estimate_times(inp, labels, cfg, voxel),
+                          meta={"objective": float((cost[labels, np.arange(len(labels))]
+                                                    * m).sum() * MASS_UNIT_S)})
     t0 = time.perf_counter()
     cap = capacities(m, e, rc.capacity_slack)
     allowed_arg = None if allowed.all() else allowed
@@ -228,10 +238,10 @@ class AssignResult:
     counts: dict
 
 
-def run(ws: Workspace, cfg: SkyplanConfig, drones: int | None = None) -> AssignResult:
-    """Read ``viewpoints.json``, write ``assignment.json``."""
+def run(ws: Workspace, cfg: SkyplanConfig) -> AssignResult:
+    """Read ``viewpoints.json``, write ``assignment.json`` for ``routing.drones`` drones."""
     started = time.time()
-    specs = resolve_fleet(cfg, drones)
+    specs = resolve_fleet(cfg, cfg.routing.drones)
     vs: ViewpointSet = read_viewpoints(ws.viewpoints)
     if not vs.viewpoints:
         raise InputError("no viewpoints to assign", str(ws.viewpoints),
@@ -260,9 +270,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, drones: int | None = None) -> AssignR
                  "viewpoints": len(ids), "total_work_s": round(total_work, 2),
                  "makespan_estimate_s": round(float(alloc.times_s.max()), 2)})
     write_assignment(ws.assignment, Assignment(drones=out, method=alloc.method, meta=meta))
-    ws.write_manifest("assign", cfg, ("drone", "fleet", "routing", "planning"),
-                      [ws.viewpoints], [ws.assignment], started,
-                      extra={"ot_wall_s": alloc.meta.get("ot_wall_s")})
+    record(ws, "assign", cfg, started, extra={"ot_wall_s": alloc.meta.get("ot_wall_s")})
     return AssignResult(n_drones=len(specs), n_viewpoints=len(ids), method=alloc.method,
                         makespan_s=float(alloc.times_s.max()),
                         counts={d.id: len(d.viewpoint_ids) for d in out})

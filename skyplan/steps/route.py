@@ -10,7 +10,8 @@ then split optimally into sorties (:func:`skyplan.geometry.tsp.split_sorties`), 
 direction is faster. Transit points (path corners, airport, take-off column top) have
 ``viewpoint_id`` null and keep the previous waypoint's heading and pitch (the airport takes the
 first viewpoint's), so the drone turns only on arriving at a viewpoint. The plan is checked by
-:func:`skyplan.steps.validate.check_routes` before anything is written.
+:func:`skyplan.steps.validate.check_routes` before anything is written; with the routes,
+``WS/planned/`` gets the planned photos as a COLMAP text model (flight order, full resolution).
 """
 
 from __future__ import annotations
@@ -23,13 +24,13 @@ import numpy as np
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InfeasibleError, InputError, SafetyError
+from skyplan.formats.images import planned_poses, write_colmap_text_model
 from skyplan.formats.routes import (
     DroneRoute,
     Routes,
     Sortie,
     Waypoint,
     read_assignment,
-    write_routes,
 )
 from skyplan.formats.viewpoints import read_viewpoints
 from skyplan.formats.voxels import VoxelMap, read_voxel_map
@@ -42,9 +43,16 @@ from skyplan.geometry.flight import (
     turn_time,
 )
 from skyplan.geometry.paths import FreeSpace, polyline_length
+from skyplan.geometry.pinhole import Pinhole
 from skyplan.geometry.tsp import split_sorties, tour_coords, tour_matrix
-from skyplan.steps.validate import check_routes, column_ok, write_validation
-from skyplan.workspace import Workspace
+from skyplan.pipeline import record
+from skyplan.steps.validate import (
+    check_routes,
+    column_ok,
+    violation_summary,
+    write_routes_validated,
+)
+from skyplan.workspace import Workspace, atomic_dir
 
 PLAN_MARGIN_M = 0.0  # planning clearance margin over the safety distance (validate has 1 mm)
 
@@ -309,15 +317,12 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> RouteResult:
     routes = plan_routes(tasks, vm, cfg)
     viol = check_routes(routes, vm, cfg, ids)
     if viol:
-        v = viol[0]
-        raise SafetyError(f"planned routes fail validation ({len(viol)} violations; first: "
-                          f"{v['kind']} drone {v['drone']} sortie {v['sortie']}: {v['detail']})",
-                          "route", "nothing was written; report this as a bug")
-    write_routes(ws.routes, routes)
-    write_validation(ws, cfg, routes, [])
-    ws.write_manifest("route", cfg, ("drone", "fleet", "routing"),
-                      [ws.assignment, ws.viewpoints, ws.occupancy], [ws.routes, ws.validation],
-                      started)
+        raise SafetyError(f"planned routes fail validation ({violation_summary(viol)})", "route",
+                          "nothing was written; report this as a bug")
+    write_routes_validated(ws, cfg, routes)
+    with atomic_dir(ws.plan_model) as tmp:  # the planned photos as a COLMAP model
+        write_colmap_text_model(tmp, planned_poses(routes, Pinhole.from_config(cfg.camera)))
+    record(ws, "route", cfg, started)
     n_wp = sum(len(s.waypoints) for d in routes.drones for s in d.sorties)
     n_tr = sum(1 for d in routes.drones for s in d.sorties for w in s.waypoints
                if w.viewpoint_id is None)
