@@ -14,8 +14,8 @@ def test_demo_reports_every_failed_plan_and_exits_nonzero(tmp_path):
     out = tmp_path / "demo"
     p = run_cli("demo", out, "--scene", "sculpture", "--config", cfg)
     assert p.returncode != 0
-    line = p.stderr.strip()
-    assert line.startswith("error:") and "\n" not in line, p.stderr
+    line = p.stderr.strip().splitlines()[-1]              # progress lines come before it
+    assert line.startswith("error:"), p.stderr
     assert "3 of 3 plans failed" in line and "lawnmower" in line and "oblique" in line
     table = (out / "comparison.md").read_text()
     status = next(r for r in table.splitlines() if r.startswith("| status"))

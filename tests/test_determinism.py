@@ -23,7 +23,7 @@ SMALL = {
 STEPS = ("scan", "fuse", "viewpoints", "assign", "route", "validate", "export-missions")
 
 
-def _digests(root, skip=("manifests", "scan")) -> dict[str, str]:
+def _digests(root, skip=("manifests", "logs", "scan")) -> dict[str, str]:
     out = {}
     for p in sorted(root.rglob("*")):
         rel = p.relative_to(root)
