@@ -35,7 +35,7 @@ def _digests(root, skip=("manifests", "logs", "scan")) -> dict[str, str]:
 def _chain(tmp_path, name: str, threads: str = "2"):
     cfg = tmp_path / "small.yaml"
     cfg.write_text(yaml.safe_dump({"preset": "default", **SMALL}))
-    ws = tmp_path / name
+    ws = tmp_path / name / "ws"  # same folder name: the flight card shows it
     run_cli("init", ws, "--scene", "sculpture", "--config", cfg, check=True)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("OMP_NUM_THREADS", threads)
