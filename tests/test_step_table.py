@@ -75,7 +75,11 @@ def _check(ws: Workspace, cfg: SkyplanConfig, name: str, **kwargs) -> None:
     assert written, f"{name} wrote nothing"
     man = read_manifest(ws, name)
     ins = {ws.rel(p) for p in step.input_paths(ws)}
-    assert set(man["inputs"]) <= ins and set(man["outputs"]) <= set(outs)
+    def inside(rel: str, declared) -> bool:
+        return any(rel == d or rel.startswith(d + os.sep) for d in declared)
+
+    assert all(inside(r, ins) for r in man["inputs"]), (name, sorted(man["inputs"]))
+    assert all(inside(r, outs) for r in man["outputs"]), (name, sorted(man["outputs"]))
     assert sorted(man["config_sections"]) == sorted(step.sections)
 
 
