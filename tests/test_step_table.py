@@ -64,7 +64,7 @@ def _check(ws: Workspace, cfg: SkyplanConfig, name: str, **kwargs) -> None:
     before = _files(ws)
     TOUCHED.clear()
     execute(name, ws, Recording.model_validate(cfg.model_dump()), **kwargs)
-    declared = set(step.sections) | set(step.checks)
+    declared = {k.split(".")[0] for k in step.sections} | set(step.checks)  # dotted: one key
     assert TOUCHED == declared, f"{name}: table {sorted(declared)}, read {sorted(TOUCHED)}"
     after = _files(ws)
     written = {rel for rel, t in after.items() if before.get(rel) != t}
@@ -137,7 +137,7 @@ def test_table_names_real_paths_and_steps():
     ws = Workspace("/ws")
     for s in TABLE.values():
         s.input_paths(ws), s.output_paths(ws)  # every name is a Workspace path
-        assert set(s.sections) <= FIELDS, s.name
+        assert {k.split('.')[0] for k in s.sections} <= FIELDS, s.name
         assert all(a in TABLE and not TABLE[a].chain for a in s.alternatives), s.name
 
 

@@ -88,10 +88,12 @@ class SkyplanConfig(Section):
     schedule: ScheduleConfig = Field(default_factory=ScheduleConfig)
 
     def digest(self, *sections: str) -> str:
-        """SHA-256 of the given sections (all when none), to tell stale step outputs."""
+        """SHA-256 of the given sections (all when none), to tell stale step outputs; a
+        dotted name (``routing.path_stride_voxels``) stands for one setting of a section."""
         data = self.model_dump(mode="json")
         if sections:
-            data = {k: data[k] for k in sorted(sections)}
+            data = {k: data[k.split(".")[0]][k.split(".")[1]] if "." in k else data[k]
+                    for k in sorted(sections)}
         blob = json.dumps(data, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()
 
@@ -198,12 +200,15 @@ def with_overrides(cfg: SkyplanConfig, values: dict[str, Any], source: str) -> S
 
 
 def load_config(path: str | Path | None = None, allow_empty: bool = True) -> SkyplanConfig:
-    """Load a YAML config (defaults when ``path`` is None). An empty file means all defaults
-    unless ``allow_empty`` is False (a workspace's ``skyplan.yaml`` always holds every key,
-    so an empty one is damaged and refused)."""
+    """Load a YAML config (defaults when ``path`` is None); a bare name that is no file is a
+    packaged preset (``demo``, ``default``). An empty file means all defaults unless
+    ``allow_empty`` is False (a workspace's ``skyplan.yaml`` always holds every key, so an
+    empty one is damaged and refused)."""
     if path is None:
         return SkyplanConfig()
     path = Path(path)
+    if not path.exists() and path.name == str(path) and preset_path(str(path)).exists():
+        path = preset_path(str(path))
     data = _resolve(path)
     if not data and not allow_empty:
         raise ConfigError("workspace config is empty (it always lists every setting)",

@@ -23,15 +23,20 @@ import numpy as np
 
 from skyplan.config import SkyplanConfig
 from skyplan.formats.viewpoints import ViewpointSet
+from skyplan.geometry.angles import direction_from_angles
 from skyplan.geometry.sampling import sample_mesh_area
-from skyplan.geometry.visibility import observations, raycasting_scene
+from skyplan.geometry.selection import pair_quality
+from skyplan.geometry.viewgraph import LinkRule
+from skyplan.geometry.viewgraph import build as build_view_graph
+from skyplan.geometry.visibility import (
+    camera_rotations,
+    observations,
+    probe_poses,
+    raycasting_scene,
+)
 
 SMITH_THETA_MAX_DEG = 85.0
 INC_EDGES = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]
-
-
-def sigmoid(x: np.ndarray, x0: float, k: float) -> np.ndarray:
-    return 1.0 / (1.0 + np.exp(-k * (x - x0)))
 
 
 def pair_indices(group: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -57,13 +62,42 @@ def reconstructability(sample: np.ndarray, ray: np.ndarray, rng: np.ndarray,
     a, b = pair_indices(s)
     for lo in range(0, len(a), 1 << 22):
         i, j = a[lo:lo + (1 << 22)], b[lo:lo + (1 << 22)]
-        alpha = np.arccos(np.clip(np.einsum("nc,nc->n", r[i], r[j]), -1.0, 1.0))
-        w1 = sigmoid(alpha, math.pi / 16, 32.0)
-        w3 = 1.0 - sigmoid(alpha, math.pi / 4, 8.0)
-        w2 = 1.0 - np.maximum(d[i], d[j]) / d_max
-        q = w1 * w2 * w3 * np.minimum(c[i], c[j])                 # cos(max θ) = min cos θ
+        q = pair_quality(np.einsum("nc,nc->n", r[i], r[j]), np.maximum(d[i], d[j]),
+                         np.minimum(c[i], c[j]), d_max)           # cos(max θ) = min cos θ
         h += np.bincount(s[i], weights=q, minlength=n_samples)
     return h
+
+
+def photo_overlaps(view: np.ndarray, sample: np.ndarray, positions: np.ndarray,
+                   R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Front and side overlap of each photo with its best neighbour on the surface.
+
+    Overlap(i, j) = share of the samples photo i validly sees that photo j sees too. A
+    neighbour displaced mostly along photo i's image y axis (the footprint height, the
+    direction ``overlap_front`` applies to in the stand-off spacing) is a *front* neighbour,
+    mostly along image x a *side* one. Returns (front, side), each (V,), 0 without one.
+    """
+    from scipy import sparse
+
+    V = len(positions)
+    front, side = np.zeros(V), np.zeros(V)
+    if len(view) == 0:
+        return front, side
+    A = sparse.csr_matrix((np.ones(len(view)), (view, sample)),
+                          shape=(V, int(sample.max()) + 1))
+    C = (A @ A.T).tocoo()
+    own = np.asarray(A.sum(axis=1)).ravel()
+    i, j, c = C.row, C.col, C.data
+    m = i != j
+    i, j, c = i[m], j[m], c[m]
+    d = positions[j] - positions[i]
+    x = np.einsum("nc,nc->n", d, R[i, :, 0])
+    y = np.einsum("nc,nc->n", d, R[i, :, 1])
+    ov = c / np.maximum(own[i], 1)
+    is_front = np.abs(y) > np.abs(x)
+    np.maximum.at(front, i[is_front], ov[is_front])
+    np.maximum.at(side, i[~is_front], ov[~is_front])
+    return front, side
 
 
 def _frac(w: np.ndarray, mask: np.ndarray) -> float:
@@ -74,14 +108,19 @@ def _frac(w: np.ndarray, mask: np.ndarray) -> float:
 def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.ndarray | None,
                      label_names: list[str] | None, viewpoints: ViewpointSet,
                      cfg: SkyplanConfig, n_samples: int | None = None,
-                     return_samples: bool = False) -> dict[str, Any]:
+                     return_samples: bool = False, vm=None) -> dict[str, Any]:
     """Coverage and reconstructability of ``viewpoints`` on a mesh (contract 6).
 
     Uses the camera that ``viewpoints`` declares; the GSD target and limits, incidence limit
     and k come from ``cfg.planning``. Triangles labelled with a hidden region
     (``skyplan.scenes.HIDDEN_LABELS``, faces that only close the solids) are not sampled but
     still occlude. With ``return_samples`` the per-sample arrays are
-    returned under ``"_samples"`` (points, normals, area weight, counts, h).
+    returned under ``"_samples"`` (points, normals, area weight, counts, h). With the
+    occupancy map ``vm`` each region is also measured against its own *geometric ceiling*:
+    the area fraction seen by ≥ k valid probe poses
+    (:func:`skyplan.geometry.visibility.probe_poses`: safe, gimbal-reachable, unoccluded
+    cameras in the incidence cone, safety distance to GSD range), reported as
+    ``ceiling_ge3`` and ``frac_ge3_of_ceiling``.
     """
     pl, vc = cfg.planning, cfg.viewpoints
     cam = viewpoints.camera
@@ -104,13 +143,16 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
     vps = viewpoints.viewpoints
     count = np.zeros(len(pts), np.int64)
     h = np.zeros(len(pts))
+    ov_front = ov_side = np.zeros(len(vps))
+    seen_pairs = (np.zeros(0, np.int64), np.zeros(0, np.int64))
     best_gsd = np.full(len(pts), np.inf)
     inc_counts = np.zeros(len(INC_EDGES) - 1, np.int64)
+    graph = None
+    scene = raycasting_scene(vertices, triangles) if len(pts) else None
     if vps and len(pts):
         pos = viewpoints.positions
         yaw = np.array([v.yaw_deg for v in vps])
         pitch = np.array([v.pitch_deg for v in vps])
-        scene = raycasting_scene(vertices, triangles)
         obs = observations(pos, yaw, pitch, cam, pts, nrm, max(d_max, r_gsd),
                            SMITH_THETA_MAX_DEG - 1e-9, scene,
                            occlusion_tol=0.01 + 1e-3 * max(d_max, r_gsd))
@@ -120,11 +162,22 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
         valid = ((obs.cos_inc >= math.cos(math.radians(pl.incidence_max_deg)) - 1e-9)
                  & (gsd <= gsd_lim * (1 + 1e-9)))
         count = np.bincount(obs.sample[valid], minlength=len(pts))
+        ov_front, ov_side = photo_overlaps(obs.view[valid], obs.sample[valid], pos,
+                                           camera_rotations(yaw, pitch))
+        seen_pairs = (obs.view[valid], obs.sample[valid])
         inc = np.degrees(np.arccos(np.clip(obs.cos_inc[valid], -1, 1)))
         inc_counts = np.histogram(inc, bins=INC_EDGES)[0]
         sm = obs.range_m < d_max
         h = reconstructability(obs.sample[sm], obs.ray[sm], obs.range_m[sm], obs.cos_inc[sm],
                                d_max, len(pts))
+        # the view graph over the valid observations (the same visibility rule as the planner)
+        graph = build_view_graph(pos, direction_from_angles(yaw, pitch), obs.view[valid],
+                                 obs.sample[valid], obs.range_m[valid], len(pts),
+                                 LinkRule.from_config(cfg), w_area).summary(viewpoints.ids)
+    ceiling = None
+    if vm is not None and len(pts):
+        pi, _, _ = probe_poses(pts, nrm, vm, scene, cfg)
+        ceiling = np.bincount(pi, minlength=len(pts)) >= k
     g_edges = [0.0] + [pl.gsd_m * f for f in (0.5, 0.75, 1.0, 1.25)] + [gsd_lim, 2 * gsd_lim]
     g_edges = sorted(set(g_edges)) + [math.inf]
     seen = np.isfinite(best_gsd)
@@ -141,6 +194,7 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
                      "what": "finest GSD per sample over views in frame, unoccluded, θ<85°"},
         "incidence_hist": {"bin_edges_deg": INC_EDGES, "counts": inc_counts.tolist(),
                            "what": "incidence of valid observations"},
+        "view_graph": graph,
     }
     if labels is not None and label_names:
         lab = np.asarray(labels)[tri]
@@ -155,7 +209,37 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
                          "frac_ge1": _frac(w[m], count[m] >= 1),
                          "frac_ge3": _frac(w[m], count[m] >= k),
                          "frac_h_ge3": _frac(w[m], h[m] >= 3.0)}
+            if ceiling is not None:
+                cf = _frac(w[m], ceiling[m])
+                per[name]["ceiling_ge3"] = cf
+                per[name]["frac_ge3_of_ceiling"] = (_frac(w[m], (count[m] >= k) & ceiling[m])
+                                                    / cf if cf > 0 else None)
+        # overlaps per region: a photo belongs where most of its valid samples lie
+        L = len(label_names)
+        pv, ps = seen_pairs
+        photo_lab = np.full(len(vps), -1)
+        if len(pv):
+            votes = np.bincount(pv * L + lab[ps], minlength=len(vps) * L).reshape(-1, L)
+            photo_lab = np.where(votes.sum(1) > 0, votes.argmax(1), -1)
+        for li, name in enumerate(label_names):
+            m = photo_lab == li
+            if name in per and m.any():
+                per[name]["photos"] = int(m.sum())
+                per[name]["overlap_front_median"] = float(np.median(ov_front[m]))
+                per[name]["overlap_side_median"] = float(np.median(ov_side[m]))
+                per[name]["overlap_met_frac"] = float(np.mean(
+                    (ov_front[m] >= pl.overlap_front) & (ov_side[m] >= pl.overlap_side)))
         out["per_region"] = per
+    if ceiling is not None:
+        out["ceiling_ge3"] = _frac(w, ceiling)
+    if len(vps):
+        out["overlap"] = {
+            "front_median": float(np.median(ov_front)), "side_median": float(np.median(ov_side)),
+            "met_frac": float(np.mean((ov_front >= pl.overlap_front)
+                                      & (ov_side >= pl.overlap_side))),
+            "asked": [pl.overlap_front, pl.overlap_side],
+            "what": "per photo, the share of its valid samples its best front (image-y) and "
+                    "side (image-x) neighbour also sees"}
     if return_samples:
         out["_samples"] = {"points": pts, "normals": nrm, "weight": w, "count": count, "h": h,
                            "best_gsd": best_gsd}

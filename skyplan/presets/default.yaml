@@ -19,6 +19,9 @@ scanner:
   max_range_m: 15.0
   disparity_sigma_px: 0.15
   dropout: 0.02
+  depth: model
+  stereo_match_px: null
+  stereo_block_px: 5
 drone:
   model: generic-quad
   endurance_s: 3000.0
@@ -87,14 +90,13 @@ explore:
   margin_m: 6.0
   ceiling_margin_m: 5.0
   sense_spacing_m: 3.0
-  task_cell_m: 3.0
-  min_task_voxels: 3
-  surface_weight: 0.5
+  task_cell_m: 4.0
+  min_task_voxels: 6
+  surface_weight: 0.3
   view_distance_m: 3.0
   clearance_margin_m: 0.3
-  max_visits: 2
+  max_visits: 1
   max_legs: 2000
-
 fuse:
   block_resolution: 8
   block_count: 20000
@@ -108,6 +110,7 @@ fuse:
   carve_step_voxels: 0.5
   surface_margin_voxels: 1.0
   carve_sigma: 3.0
+  surface_range_m: null
   no_return_carve_m: null
   zero_is_no_return: false
   no_return_erode_px: 2
@@ -145,11 +148,24 @@ viewpoints:
   pool_cone_views: 4
   pool_normal_views: 2
   cover_density: 2
-  selection: multicover
+  selection: reconstruct
+  h_target: 3.5
+  h_min_gain: 3.0
+  coverage_weight: 10.0
+  probe_views: 8
+  pool_distance_factors:
+  - 0.7
+  centroid_radius_m: 0.0
   min_parallax_deg: 5.0
   occlusion_tol_m: 0.0
   coverage_samples: 20000
   reconstructability_dmax_factor: 0.0
+  graph_min_shared_m2: 2.0
+  graph_min_overlap: 0.2
+  graph_max_axis_deg: 45.0
+  graph_max_baseline_ratio: 1.0
+  graph_min_baseline_ratio: 0.02
+  bridge_views: 200
 routing:
   drones: null
   endurance_scale: 2.4
@@ -195,6 +211,7 @@ export:
   dji_min_spacing_m: 0.5
   litchi_min_spacing_m: 0.6
   mavlink_min_spacing_m: 0.0
+  geofence_margin_m: 10.0
   mavlink_firmware: px4
 capture:
   scale: 0.125
@@ -216,15 +233,14 @@ reconstruct:
   spatial_neighbors: 30
   pair_neighbors: 20
   pair_bridge_neighbors: 8
-  pair_min_overlap: 0.2
-  pair_max_axis_angle_deg: 60.0
   pair_samples: 20000
   use_pose_priors: true
   prior_position_std_m: 1.0
   merge_models: true
   sequential_overlap: 10
-  max_num_features: 8192
-  max_image_size: -1
+  max_num_features: 0
+  features_px: 300.0
+  max_image_size: 1600
   camera_model: SIMPLE_RADIAL
   refine_intrinsics: true
   num_threads: 2
@@ -244,10 +260,10 @@ reconstruct:
     uniqueness_ratio: 10
     lr_max_diff_px: 1.0
     min_texture: 2.0
-    depth_margin: 1.3
-    max_disparities: 256
+    depth_margin: 1.15
+    max_disparities: 384
     consistency_rel: 0.01
-    min_consistent: 1
+    min_consistent: 2
     voxel_m: 0.0
     voxel_px: 2.0
     mesh_min_weight: 2.0

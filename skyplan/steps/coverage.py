@@ -15,6 +15,7 @@ from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.meshes import read_mesh
 from skyplan.formats.viewpoints import read_viewpoints
+from skyplan.formats.voxels import read_voxel_map
 from skyplan.geometry.coverage import coverage_on_mesh
 from skyplan.pipeline import record
 from skyplan.scenes import read_gt_labels
@@ -75,7 +76,11 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> CoverageResult:
         if ws.scene_info.exists():
             names = read_json(ws.scene_info, "scene info").get("label_names")
             inputs.append(ws.scene_info)
-        s = coverage_on_mesh(gv, gt, labels, names, vs, cfg, return_samples=True)
+        vm = None
+        if ws.occupancy.exists():
+            vm = read_voxel_map(ws.occupancy)
+            inputs.append(ws.occupancy)
+        s = coverage_on_mesh(gv, gt, labels, names, vs, cfg, return_samples=True, vm=vm)
         pngs["gt"] = s.pop("_samples")
         surfaces["gt"] = s
         inputs.append(ws.gt_mesh)

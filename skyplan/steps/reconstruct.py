@@ -1,14 +1,16 @@
-"""`skyplan reconstruct`: structure from motion with COLMAP (pycolmap), geo-registered.
+"""`skyplan reconstruct`: structure from motion (COLMAP via pycolmap), geo-registered, dense.
 
-Works on the captured photos (``WS/images``, camera positions from ``poses.json``) and on any
+Works on the captured photos (``WS/images``, planned poses from ``poses.json``) and on any
 folder of JPEGs (``--images DIR``: intrinsics from EXIF focal length and focal-plane
-resolution / 35 mm equivalent, positions from EXIF GPS). Steps: image checks -> SIFT
-extraction (one COLMAP camera per distinct size and focal length) -> pose priors -> matching
-(rule in :func:`choose_matching`) -> incremental (default) or global mapping -> Sim3
-geo-registration of the largest model to the known camera positions (LO-RANSAC) -> dense
-patch-match stereo + fusion only when pycolmap has CUDA, else the sparse points (said so) ->
-``WS/sfm/``: ``database.db``, ``model/`` (binary COLMAP model), ``points.ply``,
-``report.json``. Everything is written atomically; a failure leaves no partial output.
+resolution / 35 mm equivalent, positions from EXIF GPS). Steps: image checks -> SIFT sized to
+the photos -> position priors -> matching (rule in :func:`choose_matching`; the plan's view
+graph for our photos, :mod:`skyplan.recon.pairs`) -> incremental (default) or global mapping
+with the priors -> Sim3 geo-registration of every model and the merge of the geo-registered
+ones (:mod:`skyplan.recon.sparse`) -> dense model (COLMAP patch-match on CUDA builds, else
+CPU stereo, :mod:`skyplan.recon.dense`) -> ``WS/sfm/``: ``database.db``, ``model/``,
+``points.ply`` (sparse), ``dense.ply``, ``mesh.ply``, ``report.json``. Written atomically;
+a failed run leaves ``WS/sfm`` untouched and its database and COLMAP log in
+``WS/sfm.failed/``.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from PIL import Image, UnidentifiedImageError
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.images import IMAGE_SUFFIXES, PoseRecord, read_exif, read_poses
+from skyplan.geometry.viewgraph import LinkRule
 from skyplan.pipeline import record
 from skyplan.recon import dense, pairs, sparse
 from skyplan.ui import info
@@ -162,7 +165,8 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
     positions, pos_source, origin = known_positions(ws, cfg, entries, own)
     plan_poses = _plan_poses(ws, entries) if own else []
     matching = choose_matching(cfg, n, bool(positions), bool(plan_poses))
-    opts = sparse.colmap_options(cfg, n)
+    opts = sparse.colmap_options(cfg, n, max(((e.width, e.height) for e in entries),
+                                             key=lambda wh: wh[0] * wh[1]))
     opts["incremental"].use_prior_position = cfg.reconstruct.use_pose_priors and bool(positions)
     pycolmap.set_random_seed(int(cfg.seed))
     info(f"reconstruct: {n} images from {folder}; positions: {pos_source}; "
@@ -257,7 +261,8 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
     with pycolmap.Database.open(db_path) as db:
         n_kp = [db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()]
         sparse.write_pose_priors(db, positions, rc.prior_position_std_m)
-    info(f"  features: {np.mean(n_kp):.0f} per image ({timings['extraction_s']:.1f} s)")
+    info(f"  features: {np.mean(n_kp):.0f} per image (at most "
+         f"{opts['extraction'].sift.max_num_features}; {timings['extraction_s']:.1f} s)")
     t = time.time()
     pair_plan = None
     if matching == "viewgraph":
@@ -331,11 +336,11 @@ def _pair_plan(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord]) -> pa
         raise InputError("fused mesh has no triangles", str(ws.voxel_mesh), "rerun fuse")
     rc, pl = cfg.reconstruct, cfg.planning
     cam = cfg.camera
-    # farthest useful range: where the photo's GSD is 4x the plan's limit
-    r_max = 4.0 * pl.gsd_max_factor * pl.gsd_m * cam.focal_mm * 1e-3 / cam.pixel_pitch_m
-    return pairs.plan_pairs(poses, v, t, rc.pair_neighbors, rc.pair_bridge_neighbors,
-                            rc.pair_min_overlap, rc.pair_max_axis_angle_deg, rc.pair_samples,
-                            r_max, 80.0, int(cfg.seed))
+    # farthest useful range: twice the GSD limit's distance (baselines see from farther)
+    r_max = 2.0 * pl.gsd_max_factor * pl.gsd_m * cam.focal_mm * 1e-3 / cam.pixel_pitch_m
+    return pairs.plan_pairs(poses, v, t, LinkRule.from_config(cfg), rc.pair_neighbors,
+                            rc.pair_bridge_neighbors, rc.pair_samples, r_max,
+                            pl.incidence_max_deg, int(cfg.seed))
 
 
 class _ColmapLog:
@@ -457,8 +462,8 @@ def _dense_cpu(ws: Workspace, cfg: SkyplanConfig, rec: Any, folder: Path, tmp: P
     info(f"  dense (cpu): {st['points']} points, mesh {st['mesh_triangles']} triangles from "
          f"{st['views_with_depth']}/{st['views']} depth maps "
          f"({sum(st['timings_s'].values()):.1f} s, peak {st['peak_rss_mib']:.0f} MiB)")
-    return {"ok": True, "method": "cpu", "note": st["method"], "dense_ply": dense_ply.name,
-            "mesh_ply": mesh_ply.name, **st}
+    return {**st, "ok": True, "method": "cpu", "note": st["method"],
+            "dense_ply": dense_ply.name, "mesh_ply": mesh_ply.name}
 
 
 def _dense_cuda(pycolmap: Any, rec: Any, images: Path, work: Path, dense_ply: Path,

@@ -38,10 +38,14 @@ from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_subsample
 from skyplan.geometry.selection import reconstruct_greedy
 from skyplan.geometry.tangent import CASES, tangent_directions
+from skyplan.geometry.viewgraph import LinkRule, induced
+from skyplan.geometry.viewgraph import bridge as bridge_views
+from skyplan.geometry.viewgraph import build as build_view_graph
 from skyplan.geometry.visibility import (
     camera_rotations,
     line_of_sight,
     observations,
+    probe_poses,
     raycasting_scene,
 )
 from skyplan.manifest import read_manifest
@@ -177,6 +181,15 @@ def inside_along(scene, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
     return hit & (np.einsum("nc,nc->n", n, dirs) > 0)
 
 
+def centroid_radius(cfg: SkyplanConfig) -> float:
+    """Radius of the section centroid A: ``centroid_radius_m``; 0 = whole slab, except for
+    ``selection: paper``, where A comes from the local structure (default: the stand-off)."""
+    vc = cfg.viewpoints
+    if vc.centroid_radius_m > 0 or vc.selection != "paper":
+        return vc.centroid_radius_m
+    return standoff(cfg)["distance_m"]
+
+
 def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
                         cfg: SkyplanConfig, scene, vm: VoxelMap
                         ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -190,7 +203,8 @@ def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
     res = tangent_directions(dense, P, vc.neighbor_radius_m, half, vc.section_points,
                              vc.line_fit_neighbors, vc.min_section_points, vc.parallel_deg,
                              vc.straight_radius_factor, dense_normals=dense_n,
-                             sample_normals=dense_n[idx], progress=track)
+                             sample_normals=dense_n[idx], progress=track,
+                             centroid_radius=centroid_radius(cfg))
     u = res["direction"]
     stats["yaw_cases"] = {CASES[k]: int((res["yaw_case"] == k).sum()) for k in CASES}
     stats["pitch_cases"] = {CASES[k]: int((res["pitch_case"] == k).sum()) for k in CASES}
@@ -213,7 +227,7 @@ def shooting_directions(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray,
         far_in = np.where(decided, ray_far, far_in)
     flip = cam_in & ~far_in
     amb = (res["pitch_case"] == 3) | (res["yaw_case"] == 3)
-    if not vc.tangent_side_check:
+    if not vc.tangent_side_check or vc.selection == "paper":
         flip &= amb
     u[flip] = -u[flip]
     stats["side_flips"] = int(flip.sum())
@@ -291,6 +305,8 @@ def repair_groups(cfg: SkyplanConfig, geo: dict[str, float]) -> list[tuple[float
     facs = [f for f in vc.repair_distance_factors
             if dr.safety_distance_m <= f * geo["distance_m"] <= geo["range_limit_m"] + 1e-9]
     facs = sorted(set(facs), key=lambda f: abs(math.log(f)))
+    if vc.selection == "paper":                  # the paper's pose or none (no repair)
+        return []
     return [(beta, f) for beta in [0.0, *vc.repair_cone_deg] for f in facs]
 
 
@@ -373,6 +389,24 @@ def densify_targets(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, cam
     return np.setdiff1d(terr[sub], idx)
 
 
+# --- reachability --------------------------------------------------------------------------
+def airport_space(vm: VoxelMap, cfg: SkyplanConfig):
+    """Route's safe-space roadmap, the take-off column tops of the fleet's usable airports,
+    and the refusal lines of the others (`route` refuses those airports itself)."""
+    from skyplan.geometry.flight import resolve_fleet
+    from skyplan.steps.route import check_airport, make_freespace
+
+    fs = make_freespace(vm, cfg)
+    tops, bad = [], []
+    for s in resolve_fleet(cfg):
+        try:
+            tops.append(s.airport + [0.0, 0.0, check_airport(s, vm, cfg, fs)])
+        except InputError as err:
+            bad.append(err.what)
+    tops = np.unique(np.array(tops, float).reshape(-1, 3), axis=0)
+    return fs, tops, sorted(set(bad))
+
+
 # --- the step ------------------------------------------------------------------------------
 def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
          mesh: tuple[np.ndarray, np.ndarray], cfg: SkyplanConfig) -> ViewpointsResult:
@@ -394,7 +428,9 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     tol = vc.occlusion_tol_m or 0.5 * pl.voxel_size_m
     cams, rays, dirs, ok, fstats = place_poses(P, Pn, u, cfg, geo, vm, scene, tol)
     n_base = len(idx)
-    idx2 = densify_targets(dense, dense_n, idx, cams, ok, cfg, geo)
+    paper = vc.selection == "paper"
+    idx2 = (np.zeros(0, np.int64) if paper
+            else densify_targets(dense, dense_n, idx, cams, ok, cfg, geo))
     fstats["densified_targets"] = int(len(idx2))
     if len(idx2):
         u2, _ = shooting_directions(dense, dense_n, idx2, cfg, scene, vm)
@@ -408,7 +444,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     # candidate pool: the base pose plus tilted extras (rays tilted, axes re-aimed)
     base = np.flatnonzero(ok)
     pool_c, pool_d, pool_s = [cams[base]], [dirs[base]], [base]
-    if vc.pool_cone_views and vc.pool_cone_deg > 0 and len(base):
+    if vc.pool_cone_views and vc.pool_cone_deg > 0 and len(base) and not paper:
         rng = np.random.default_rng(cfg.seed)
         off = rng.random(len(base)) * 2 * np.pi
         dist = np.linalg.norm(P[base] - cams[base], axis=1)
@@ -446,6 +482,21 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     pool_c, pool_d, pool_s = (np.concatenate(x) for x in (pool_c, pool_d, pool_s))
     timings["feasibility"] = time.perf_counter() - t0
 
+    # reachability: only candidates connected to every airport through safe space
+    t0 = time.perf_counter()
+    fs, sources, bad_airports = airport_space(vm, cfg)
+    if bad_airports:
+        fstats["unusable_airports"] = bad_airports
+    # no usable airport: nothing to connect to (route refuses such a fleet anyway)
+    reach = fs.reachable(sources, pool_c) if len(sources) else np.ones(len(pool_c), bool)
+    n_base_pool = len(base)
+    fstats["unreachable_candidates"] = int((~reach).sum())
+    lost = np.unique(pool_s[:n_base_pool][~reach[:n_base_pool]])
+    fstats["unreachable_base_poses"] = int(len(lost))
+    fstats["unreachable_replaced"] = int(np.isin(lost, pool_s[reach]).sum())
+    pool_c, pool_d, pool_s = pool_c[reach], pool_d[reach], pool_s[reach]
+    timings["reachability"] = time.perf_counter() - t0
+
     t0 = time.perf_counter()
     heading, pitch = angles_from_direction(pool_d)
     # the selection covers a finer even set of surface points than the view targets
@@ -460,6 +511,12 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
                        pl.incidence_max_deg, scene, tol,
                        geometry=vc.selection == "multicover")
     cap = np.bincount(obs.sample, minlength=len(Q))
+    pool_t, pool_n = P[pool_s], Pn[pool_s]
+    if vc.probe_views > 0 and vc.selection not in ("none", "paper"):
+        pool_c, pool_d, pool_t, pool_n, heading, pitch, obs, cap, n_probe = probe_candidates(
+            Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch, cfg, geo, vm,
+            scene, tol)
+        fstats["probe_candidates"] = n_probe
     demand = np.minimum(cap, pl.min_views)
     d_max = h_dmax(cfg, geo)
     n_par = 0
@@ -473,36 +530,58 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
                                             np.ones(len(Q)), vc.coverage_weight, vc.h_target,
                                             vc.h_min_gain)
         sel = np.sort(sel)
-    else:
+    else:                                        # none, paper: every pose of the pool
         sel = np.arange(len(pool_c))
     timings["selection"] = time.perf_counter() - t0
+
+    # view graph: bridge views from the pool until the selection is one component
+    t0 = time.perf_counter()
+    if len(mesh[1]):                               # fused mesh area, else samples x s²
+        v, t = mesh
+        cover_area = 0.5 * float(np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]],
+                                                         v[t[:, 2]] - v[t[:, 0]]), axis=1).sum())
+    else:
+        cover_area = float(len(P)) * geo["spacing_m"] ** 2
+    gstats = {}
+    if vc.selection != "none" and len(sel):
+        rng_m = np.linalg.norm(Q[obs.sample] - pool_c[obs.view], axis=1)
+        pool_graph = build_view_graph(pool_c, pool_d, obs.view, obs.sample, rng_m, len(Q),
+                                      LinkRule.from_config(cfg), cover_area / len(Q))
+        n0 = len(sel)
+        comps0 = len(induced(pool_graph, np.isin(np.arange(len(pool_c)), sel))
+                     .components()[1])
+        sel = np.sort(sel)                 # viewpoint ids follow the pool order
+        if vc.bridge_views > 0:
+            sel, _ = bridge_views(pool_graph, sel, vc.bridge_views)
+        chosen_g = induced(pool_graph, np.isin(np.arange(len(pool_c)), sel))
+        gstats = {"view_graph_components_before_bridging": comps0,
+                  "bridge_views_added": int(len(sel) - n0),
+                  "view_graph": chosen_g.summary()}
+    timings["view_graph"] = time.perf_counter() - t0
 
     # report
     chosen = np.zeros(len(pool_c), bool)
     chosen[sel] = True
     m = chosen[obs.view]
     got = np.bincount(obs.sample[m], minlength=len(Q))
-    if len(mesh[1]):                               # fused mesh area, else samples x s²
-        v, t = mesh
-        area = 0.5 * float(np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]],
-                                                   v[t[:, 2]] - v[t[:, 0]]), axis=1).sum())
-    else:
-        area = float(len(P)) * geo["spacing_m"] ** 2
+    area = cover_area
     fp = geo["footprint_w_m"] * geo["footprint_h_m"]
     k = pl.min_views
     vps = []
     for new_id, j in enumerate(sel):
-        s = pool_s[j]
-        dist = float(np.linalg.norm(P[s] - pool_c[j]))
+        dist = float(np.linalg.norm(pool_t[j] - pool_c[j]))
         vps.append(Viewpoint(id=new_id, position=tuple(pool_c[j]), yaw_deg=float(heading[j]),
-                             pitch_deg=float(pitch[j]), target=tuple(P[s]), distance_m=dist,
-                             gsd_m=cfg.camera.gsd_at(dist), normal=tuple(Pn[s])))
+                             pitch_deg=float(pitch[j]), target=tuple(pool_t[j]),
+                             distance_m=dist, gsd_m=cfg.camera.gsd_at(dist),
+                             normal=tuple(pool_n[j])))
     stats = {
         **{k_: round(v, 6) for k_, v in geo.items()},
         "dense_points": int(len(dense)), "samples": int(n_base),
         **dstats, **fstats,
+        **gstats,
         "pool": int(len(pool_c)), "selected": int(len(sel)), "parallax_added": int(n_par),
         "cover_points": int(len(Q)),
+        "observation_pairs": int(len(obs.view)),
         "selection": vc.selection,
         **({} if h_pred is None else {
             "predicted_h_mean": round(float(h_pred.mean()), 4),
@@ -524,6 +603,51 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     meta = {k_: v for k_, v in stats.items() if k_ != "timings_s"}
     vs = ViewpointSet(camera=cfg.camera, viewpoints=vps, source="skyplan", meta=meta)
     return ViewpointsResult(viewpoints=vs, stats=stats)
+
+
+def probe_candidates(Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch,
+                     cfg: SkyplanConfig, geo: dict[str, float], vm: VoxelMap, scene, tol):
+    """Undersides: candidates where only they can see.
+
+    Cover points seen by fewer than k pool views (below eaves, in arcades and courtyards)
+    get poses from the dense probe of :func:`skyplan.geometry.visibility.probe_poses`
+    (every safe, gimbal-reachable, unoccluded camera in their incidence cone, from the
+    safety distance to the GSD range), up to ``probe_views`` spread over each point's valid
+    probes; their observations join the pool's.
+    """
+    vc, pl = cfg.viewpoints, cfg.planning
+    low = np.flatnonzero(cap < pl.min_views)
+    if len(low) == 0:
+        return pool_c, pool_d, pool_t, pool_n, heading, pitch, obs, cap, 0
+    pi, pc, pr = probe_poses(Q[low], Qn[low], vm, scene, cfg)
+    dr = cfg.drone
+    ax = clamp_pitch(pr, dr.gimbal_pitch_min_deg, dr.gimbal_pitch_max_deg)
+    ok = in_frame(ax, pr, cfg) if vc.offaxis_aim else np.einsum("nc,nc->n", ax, pr) > 1 - 1e-9
+    pi, pc, ax = pi[ok], pc[ok], ax[ok]
+    # up to probe_views per point, evenly over its valid probes (pi is sorted per chunk)
+    order = np.argsort(pi, kind="stable")
+    pi, pc, ax = pi[order], pc[order], ax[order]
+    starts = np.searchsorted(pi, pi, side="left")
+    cnt = np.bincount(pi, minlength=len(low))[pi]
+    rank = np.arange(len(pi)) - starts
+    step = np.maximum(cnt / vc.probe_views, 1.0)
+    keep = np.floor(rank / step) != np.floor((rank - 1) / step)
+    pi, pc, ax = pi[keep], pc[keep], ax[keep]
+    if len(pi) == 0:
+        return pool_c, pool_d, pool_t, pool_n, heading, pitch, obs, cap, 0
+    h2, p2 = angles_from_direction(ax)
+    o2 = observations(pc, h2, p2, cfg.camera, Q, Qn, geo["range_limit_m"],
+                      pl.incidence_max_deg, scene, tol, geometry=obs.ray is not None)
+    V = len(pool_c)
+    cat = [np.concatenate([a, b]) if a is not None else None
+           for a, b in ((obs.view, o2.view + V), (obs.sample, o2.sample),
+                        (obs.range_m, o2.range_m), (obs.cos_inc, o2.cos_inc),
+                        (obs.ray, o2.ray))]
+    obs = type(obs)(cat[0].astype(np.int32), *cat[1:])
+    cap = cap + np.bincount(o2.sample, minlength=len(Q))
+    return (np.concatenate([pool_c, pc]), np.concatenate([pool_d, ax]),
+            np.concatenate([pool_t, Q[low[pi]]]), np.concatenate([pool_n, Qn[low[pi]]]),
+            np.concatenate([heading, h2]), np.concatenate([pitch, p2]), obs, cap, int(len(pi)))
 
 
 def h_dmax(cfg: SkyplanConfig, geo: dict[str, float]) -> float:
