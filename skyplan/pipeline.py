@@ -121,6 +121,8 @@ _ALL: list[Step] = [
          ("gt_mesh", "gt_labels", "scene_info", "sfm_points", "sfm_dense", "sfm_report",
           "coverage_report"),
          ("eval_report", "eval_histogram", "eval_error_cloud", "eval_error_png"), needs_gt=True),
+    Step("report", "skyplan.steps.report", ("camera", "planning"), ("routes",),
+         ("report", "plan_3d"), chain=False, replay=None),
     # sites: a large scene cut into blocks, each an ordinary workspace (docs/pipeline.md)
     Step("blocks", "skyplan.steps.blocks",
          ("seed", "blocks", "drone", "fleet", "scan", "scanner", "camera", "planning",

@@ -75,8 +75,11 @@ def _check(ws: Workspace, cfg: SkyplanConfig, name: str, **kwargs) -> None:
     assert written, f"{name} wrote nothing"
     man = read_manifest(ws, name)
     ins = {ws.rel(p) for p in step.input_paths(ws)}
-    assert set(man["inputs"]) <= ins
-    assert all(any(o == d or o.startswith(d + os.sep) for d in outs) for o in man["outputs"])
+    def inside(rel: str, declared) -> bool:
+        return any(rel == d or rel.startswith(d + os.sep) for d in declared)
+
+    assert all(inside(r, ins) for r in man["inputs"]), (name, sorted(man["inputs"]))
+    assert all(inside(r, outs) for r in man["outputs"]), (name, sorted(man["outputs"]))
     assert sorted(man["config_sections"]) == sorted(step.sections)
 
 
@@ -134,7 +137,7 @@ def test_table_names_real_paths_and_steps():
     ws = Workspace("/ws")
     for s in TABLE.values():
         s.input_paths(ws), s.output_paths(ws)  # every name is a Workspace path
-        assert set(s.sections) <= FIELDS, s.name
+        assert {k.split('.')[0] for k in s.sections} <= FIELDS, s.name
         assert all(a in TABLE and not TABLE[a].chain for a in s.alternatives), s.name
 
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from skyplan.cli.common import json_option, run_step
 from skyplan.ui import info
 
 ORDER = 65
@@ -17,12 +18,9 @@ def register(app: typer.Typer) -> None:
         workspace: Path = typer.Argument(..., help="workspace folder"),
         others: list[Path] = typer.Option(None, "--with", help="more workspaces for the "
                                                                "compare table"),
+        as_json: bool = json_option(),
     ) -> None:
         """Write WS/report.html (mesh, frusta, routes, coverage, compare, plots) and plan.ply."""
-        from skyplan.steps import report as step
-        from skyplan.workspace import Workspace
-
-        ws = Workspace(workspace)
-        res = step.run(ws, ws.load_config(), others or [])
+        res, _ = run_step("report", workspace, as_json, others=others or [])
         info(f"report: {res.path} ({res.n_triangles} triangles, {res.n_frusta} camera frusta, "
              f"{res.n_route_segments} route segments); frusta and routes: {res.ply}")

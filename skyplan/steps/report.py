@@ -27,6 +27,7 @@ from skyplan.formats.images import planned_poses
 from skyplan.formats.plan3d import write_plan_ply
 from skyplan.formats.routes import Routes, read_routes
 from skyplan.geometry.pinhole import Pinhole
+from skyplan.pipeline import record
 from skyplan.workspace import Workspace, write_text
 
 STEP = "report"
@@ -216,7 +217,6 @@ def run(ws: Workspace, cfg: SkyplanConfig, others: list[Path] | None = None) -> 
 </body></html>
 """
     write_text(ws.report, page)
-    ws.write_manifest(STEP, cfg, ("camera", "planning"), [ws.routes], [ws.report, ws.plan_3d],
-                      started)
+    record(ws, STEP, cfg, started)
     return ReportResult(path=ws.report, ply=ws.plan_3d, n_triangles=len(t), n_frusta=n_photos,
                         n_route_segments=len(rs))
