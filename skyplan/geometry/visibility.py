@@ -149,18 +149,22 @@ def probe_poses(points: np.ndarray, normals: np.ndarray, vm, scene, cfg, n_dirs:
     """Every *valid pose* of a dense probe set around each point (the geometric ceiling).
 
     Probes: ``n_dirs`` directions in the incidence cone around the normal times ``ranges``
-    (default 3 from the safety distance to the GSD-limit range). A probe camera is valid when
-    it is in known-free space with the safety clearance, within the altitude limits, its ray
-    to the point rises or falls within the gimbal range widened by the off-axis margin of
-    ``aim_frame_frac`` (``offaxis_aim``), and nothing on ``scene`` blocks the ray. Returns
-    (point index, camera position, unit ray camera -> point) of the valid probes.
+    (default 3 from the safety distance + one voxel to the GSD-limit range). A probe camera
+    is valid when it is in known-free space with the safety clearance, within the altitude
+    limits, its ray to the point rises or falls within the gimbal range widened by the
+    off-axis margin of ``aim_frame_frac`` (``offaxis_aim``), and nothing on ``scene``
+    blocks the ray. Returns (point index, camera position, unit ray camera -> point) of the
+    valid probes.
     """
     from skyplan.geometry.angles import angles_from_direction
 
     pl, dr, vc, cam = cfg.planning, cfg.drone, cfg.viewpoints, cfg.camera
     d_lim = pl.gsd_max_factor * cam.distance_for_gsd(pl.gsd_m)
     if ranges is None:
-        lo = dr.safety_distance_m
+        # one voxel beyond the safety distance: the ESDF's interpolated clearance is only
+        # voxel-accurate, and a probe at exactly the safety distance from its own target
+        # would sit on that error
+        lo = dr.safety_distance_m + vm.voxel_size
         ranges = np.geomspace(lo, max(0.999 * d_lim, lo), 3)     # (just inside the GSD)
     margin = (np.degrees(np.arctan(vc.aim_frame_frac * np.tan(0.5 * cam.vfov_rad)))
               if vc.offaxis_aim else 0.0)
