@@ -98,7 +98,7 @@ def test_probe_poses_are_valid_and_undersides_have_fewer():
     assert n[1] < n[0] and n[1] < n[2] and n[0] > 0
     dr = cfg.drone
     assert np.all((c[:, 2] >= dr.min_altitude_m) & (vm.state_at(c) == FREE))
-    assert np.all(vm.clearance(c) >= dr.safety_distance_m)
+    assert np.all(vm.clearance(c) >= dr.safety_distance_m + 0.5 * vm.voxel_size)
     rng_ = np.linalg.norm(pts[pi] - c, axis=1)
     assert np.all(first_hit(scene, c, ray) >= rng_ - 1e-2)          # unoccluded
     cos_inc = -np.einsum("nc,nc->n", ray, nrm[pi])

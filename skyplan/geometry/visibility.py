@@ -183,7 +183,10 @@ def probe_poses(points: np.ndarray, normals: np.ndarray, vm, scene, cfg, n_dirs:
                   & (pitch >= dr.gimbal_pitch_min_deg - margin)
                   & (pitch <= dr.gimbal_pitch_max_deg + margin))
             k = np.flatnonzero(ok)
-            ok[k] = (vm.state_at(c[k]) == FREE) & (vm.clearance(c[k]) >= dr.safety_distance_m)
+            # half a voxel of margin on the interpolated ESDF: a dense probe finds exactly the
+            # places where its error decides (measured: 1.45 m true for 1.5 m in the ESDF)
+            ok[k] = ((vm.state_at(c[k]) == FREE)
+                     & (vm.clearance(c[k]) >= dr.safety_distance_m + 0.5 * vm.voxel_size))
             k = np.flatnonzero(ok)
             if scene is not None and len(k):
                 eps = 1e-3 * r + 1e-3
