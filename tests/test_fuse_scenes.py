@@ -140,7 +140,7 @@ def test_imported_sequences_fuse_to_the_direct_scan_surface(tmp_path):
         ws = Workspace(tmp_path / name)
         init.run(ws.root, cfg_file)
         if name == "tum":  # through the CLI once
-            assert "tum" in run_cli("import-depth", ws.root, src, *extra, check=True).stdout
+            assert "tum" in run_cli("import-depth", ws.root, src, *extra, check=True).stderr
         else:
             assert import_depth.run(ws, src).layout == "open3d"
         fuse.run(ws, progress=False)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from skyplan.cli.common import json_option, run_step
 from skyplan.ui import info
 
 ORDER = 30
@@ -15,13 +16,10 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def fuse(
         workspace: Path = typer.Argument(..., help="workspace folder (with scan/)"),
+        as_json: bool = json_option(),
     ) -> None:
         """Fuse WS/scan/ into WS/voxels/ (TSDF, surface, mesh, occupancy + ESDF)."""
-        from skyplan.steps import fuse as step
-        from skyplan.workspace import Workspace
-
-        ws = Workspace(workspace)
-        r = step.run(ws)
+        r, ws = run_step("fuse", workspace, as_json)
         lo = ", ".join(f"{x:.1f}" for x in r.bounds_min)
         hi = ", ".join(f"{x:.1f}" for x in r.bounds_max)
         info(f"fused {r.frames} frames ({r.valid_pixels} depth pixels) into "

@@ -199,3 +199,11 @@ def probe_poses(points: np.ndarray, normals: np.ndarray, vm, scene, cfg, n_dirs:
     if not out_i:
         return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3))
     return np.concatenate(out_i), np.concatenate(out_c), np.concatenate(out_r)
+
+
+def surface_distance(scene: o3d.t.geometry.RaycastingScene, points: np.ndarray) -> np.ndarray:
+    """Unsigned distance from each point to the scene's triangles."""
+    pts = np.atleast_2d(np.asarray(points, np.float32))
+    if len(pts) == 0:
+        return np.zeros(0)
+    return scene.compute_distance(o3d.core.Tensor(pts)).numpy().astype(float)

@@ -23,11 +23,10 @@ from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.blocks import BlockInfo, SiteBlocks, write_blocks
 from skyplan.geometry.blocks import Region, SiteRaster, partition, site_raster
+from skyplan.pipeline import record
 from skyplan.workspace import Workspace, file_digest
 
 STEP = "blocks"
-SECTIONS = ("seed", "blocks", "drone", "fleet", "scan", "scanner", "camera", "planning",
-            "viewpoints", "fuse")
 AIRPORT_CLEARANCE_M = 6.0
 EDGE_M = 3.0
 
@@ -88,8 +87,7 @@ def _install(ws: Workspace, scene, cfg: SkyplanConfig) -> bool:
     ws.root.mkdir(parents=True, exist_ok=True)
     install_scene(ws, scene)
     ws.save_config(cfg)
-    ws.write_manifest("init", cfg, (), [], [ws.config_path, ws.gt_mesh, ws.gt_labels,
-                                           ws.scene_info], started, extra={"scene": scene.name})
+    record(ws, "init", cfg, started, extra={"scene": scene.name})
     return True
 
 
@@ -137,6 +135,5 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> BlocksResult:
         "scene_sha256": file_digest(ws.gt_mesh)},
         usable_endurance_s=cfg.drone.usable_s, capture_drones=n_cap, overlap_m=m)
     write_blocks(ws.blocks_index, sb)
-    ws.write_manifest(STEP, cfg, SECTIONS, [ws.gt_mesh, ws.gt_labels], [ws.blocks_index],
-                      started, extra={"blocks": len(infos)})
+    record(ws, STEP, cfg, started, outputs=[ws.blocks_index], extra={"blocks": len(infos)})
     return BlocksResult(blocks=sb, written=written, kept=kept)

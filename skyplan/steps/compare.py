@@ -6,7 +6,7 @@
 Missing parts are ``None`` (shown as "—"); a path that is not a workspace gives an error
 line instead of a column. Coverage on the ground truth comes from the coverage report when it
 was computed from the current viewpoints, else it is computed here with
-``skyplan.steps.coverage.coverage_on_mesh`` (when the ground-truth mesh exists).
+``skyplan.geometry.coverage.coverage_on_mesh`` (when the ground-truth mesh exists).
 """
 
 from __future__ import annotations
@@ -20,6 +20,9 @@ from typing import Any
 import numpy as np
 
 from skyplan.errors import InputError, SkyplanError
+from skyplan.geometry.coverage import coverage_on_mesh
+from skyplan.manifest import read_manifest
+from skyplan.scenes import load_scene
 from skyplan.workspace import Workspace, file_digest, read_json, write_json, write_text
 
 DASH = "—"
@@ -101,6 +104,7 @@ class CompareResult:
 
     workspaces: list[WorkspaceSummary]
     created_at: str = field(default_factory=lambda: time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+    status: dict[str, str] | None = None  # workspace name -> "ok" or where it failed (demo)
 
     @property
     def valid(self) -> list[WorkspaceSummary]:
@@ -128,7 +132,9 @@ class CompareResult:
 
         cov = lambda key: lambda w: (w.coverage or {}).get(key)  # noqa: E731
         ev = lambda key: lambda w: (w.evaluation or {}).get(key)  # noqa: E731
-        out = [
+        out = [("status", [self.status.get(w.name, "ok") if self.status else "ok"
+                           for w in ws])] if self.status else []
+        out += [
             ("plan", [w.source or DASH for w in ws]),
             row("images (viewpoints)", lambda w: w.n_images, "int"),
             row("photos captured", lambda w: w.n_captured, "int"),
@@ -210,15 +216,19 @@ class CompareResult:
                 "table": {"headers": ["metric", *self.headers()],
                           "rows": [[label, *cells] for label, cells in self.rows()]}}
 
+    def json_data(self) -> dict[str, Any]:
+        """:meth:`to_dict` with non-finite numbers as null (what ``--json`` writes)."""
+        return _clean(self.to_dict())
+
     def write_json(self, path: str | Path) -> None:
-        write_json(path, _clean(self.to_dict()))
+        write_json(path, self.json_data())
 
     def write_markdown(self, path: str | Path) -> None:
         write_text(path, self.to_markdown())
 
     def plot(self, folder: str | Path) -> list[Path]:
         """Error distributions on one axis and coverage heat-maps side by side (PNG)."""
-        from skyplan.steps.compare_plots import plot_coverage, plot_errors
+        from skyplan.plots import plot_coverage, plot_errors
 
         folder = Path(folder)
         if folder.exists() and not folder.is_dir():
@@ -285,7 +295,7 @@ def _routes_part(ws: Workspace, s: WorkspaceSummary) -> None:
 
 
 def _captured_part(ws: Workspace, s: WorkspaceSummary) -> None:
-    poses = ws.images_dir / "poses.json"
+    poses = ws.poses
     if poses.exists():
         data = read_json(poses, "photo poses")
         s.n_captured = len(data) if isinstance(data, list) else len(data.get("images", []))
@@ -293,7 +303,7 @@ def _captured_part(ws: Workspace, s: WorkspaceSummary) -> None:
 
 def _coverage_report_is_current(ws: Workspace) -> bool | None:
     """True/False when the coverage manifest records the viewpoints digest; None if unknown."""
-    man = ws.read_manifest("coverage")
+    man = read_manifest(ws, "coverage")
     if not man or not ws.viewpoints.exists():
         return None
     rel = ws.rel(ws.viewpoints)
@@ -312,16 +322,8 @@ def _set_coverage(s: WorkspaceSummary, surf: dict, source: str) -> None:
                     for lab, v in (surf.get("per_region") or {}).items() if isinstance(v, dict)}
 
 
-def load_gt(ws: Workspace) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """Ground-truth mesh arrays, per-triangle labels and label names."""
-    from skyplan.scenes import load_scene
-
-    sc = load_scene(ws)
-    return sc.vertices, sc.triangles, sc.labels, list(sc.label_names)
-
-
 def _coverage_part(ws: Workspace, s: WorkspaceSummary, vs, cfg) -> None:
-    report = ws.coverage_dir / "report.json"
+    report = ws.coverage_report
     current = _coverage_report_is_current(ws)
     gt = None
     if report.exists():
@@ -329,23 +331,18 @@ def _coverage_part(ws: Workspace, s: WorkspaceSummary, vs, cfg) -> None:
     if gt is not None and current is not False:
         _set_coverage(s, gt, "report")
         return
-    coverage_on_mesh = None
-    if vs is not None and ws.gt_mesh.exists():
-        try:
-            from skyplan.steps.coverage import coverage_on_mesh
-        except ImportError:
-            s.notes.append("coverage: not computed (skyplan.steps.coverage is not available)")
-    if coverage_on_mesh is None:
+    if vs is None or not ws.gt_mesh.exists():
         if gt is not None:  # stale, and nothing to recompute it with
             _set_coverage(s, gt, "report (stale)")
             s.notes.append("coverage report predates the current viewpoints")
         return
-    v, t, labels, names = load_gt(ws)
-    _set_coverage(s, coverage_on_mesh(v, t, labels, names, vs, cfg), "computed")
+    sc = load_scene(ws)
+    _set_coverage(s, coverage_on_mesh(sc.vertices, sc.triangles, sc.labels,
+                                      list(sc.label_names), vs, cfg), "computed")
 
 
 def _eval_part(ws: Workspace, s: WorkspaceSummary) -> None:
-    path = ws.eval_dir / "report.json"
+    path = ws.eval_report
     if not path.exists():
         return
     rep = read_json(path, "evaluation report")

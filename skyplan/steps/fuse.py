@@ -19,7 +19,7 @@ import open3d as o3d
 from scipy import ndimage
 
 from skyplan.config import SkyplanConfig
-from skyplan.errors import InputError
+from skyplan.errors import InputError, ResourceError
 from skyplan.formats.scan import ScanSet, read_scan
 from skyplan.formats.voxels import (
     FREE,
@@ -38,6 +38,7 @@ from skyplan.geometry.tsdf import (
     observation_weights,
     shared_pool,
 )
+from skyplan.pipeline import record
 from skyplan.resources import check_disk, check_grid, grid_voxels
 from skyplan.sites import check_one_workspace
 from skyplan.ui import track
@@ -84,6 +85,13 @@ def depth_limit(cfg: SkyplanConfig, scan: ScanSet) -> float:
     return float(min(cfg.scanner.max_range_m, scan.max_depth_m))
 
 
+def surface_range(cfg: SkyplanConfig, dmax: float) -> float:
+    """Farthest depth fused into the surface: ``fuse.surface_range_m``, default the depth limit
+    (never beyond it)."""
+    sr = cfg.fuse.surface_range_m
+    return float(dmax if sr is None else min(dmax, sr))
+
+
 def no_return_range(cfg: SkyplanConfig, dmax: float) -> float:
     """How far a no-return ray carves: ``fuse.no_return_carve_m``, default the depth limit."""
     nr = cfg.fuse.no_return_carve_m
@@ -100,6 +108,7 @@ def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = Tru
     """Fuse every frame of ``scan``; returns the TSDF, carving rays and pixel statistics."""
     pl, fu = cfg.planning, cfg.fuse
     dmax = depth_limit(cfg, scan)
+    srange = surface_range(cfg, dmax)
     tsdf = WeightedTSDF(pl.voxel_size_m, pl.truncation_voxels, fu.block_resolution,
                         fu.block_count, dmax)
     stats = {"valid": 0, "beyond": 0, "max_depth": 0.0, "frames_with_depth": 0}
@@ -121,13 +130,16 @@ def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = Tru
         if nvalid:
             d = np.where(valid, depth, np.float32(0.0))
             cos = incidence_cosine(d, f.K, fu.normal_window_px)
+            # the surface from depths within the surface range; all of them carve below
+            d = np.where(d <= srange, d, np.float32(0.0))
             w = None
             if fu.weighting == "stereo":
                 w = observation_weights(
                     d, f.K, sigma_per_z2=sigma_per_z2(cfg),
                     noise_floor_m=fu.noise_floor_voxels * pl.voxel_size_m,
                     min_incidence=fu.min_incidence_weight, cos=cos)
-            tsdf.integrate(d, f.K, f.world_T_cam, w)
+            if (d > 0).any():
+                tsdf.integrate(d, f.K, f.world_T_cam, w)
         if keep_carving:
             vv, uu = np.meshgrid(np.arange(s // 2, f.height, s), np.arange(s // 2, f.width, s),
                                  indexing="ij")
@@ -180,6 +192,9 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
     nr = no_return_range(cfg, dmax)
     k_sigma = sigma_per_z2(cfg)
     margin = fu.surface_margin_voxels * ovs
+    # hits beyond the surface range are not fused, but something is there: weak obstacles
+    srange = surface_range(cfg, dmax)
+    far: list[np.ndarray] = []
     # per frame carve spans (metres along the ray)
     spans = []
     lo = np.full(3, np.inf)
@@ -204,6 +219,7 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
         t0 = np.where(nret, 0.0 if cf.marked else sc.min_range_m, t0)
         spans.append((o, dw, t0, t1, hit))
         ends = o + dw * np.where(hit, t_hit, np.maximum(t1, 0.0))[:, None]
+        far.append(ends[hit & (d > srange)])
         lo = np.minimum(lo, np.minimum(ends.min(axis=0), o))
         hi = np.maximum(hi, np.maximum(ends.max(axis=0), o))
     if len(surface_pts):
@@ -211,14 +227,16 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
         hi = np.maximum(hi, surface_pts.max(axis=0))
     grid = OccupancyGrid(lo, hi, ovs, fu.border_voxels)
     if grid.size > fu.max_grid_voxels:
-        raise InputError(
+        raise ResourceError(
             f"occupancy grid of {grid.shape} voxels exceeds fuse.max_grid_voxels "
             f"({fu.max_grid_voxels})", "config planning.occupancy_voxel_m",
             "use a coarser planning.occupancy_voxel_m, a shorter fuse.no_return_carve_m, "
-            "or raise fuse.max_grid_voxels")
+            "raise fuse.max_grid_voxels, or split the site with `skyplan blocks`")
     tol = fu.occupied_margin_voxels * pl.voxel_size_m
     grid.mark_occupied(surface_pts, margin=tol)
-    if weak_pts is not None and len(weak_pts):
+    far_pts = np.concatenate(far) if far else np.zeros((0, 3))
+    weak_pts = far_pts if weak_pts is None else np.concatenate([weak_pts, far_pts])
+    if len(weak_pts):
         grid.mark_occupied(weak_pts, weak=True, margin=tol)
     step = fu.carve_step_voxels * ovs
     grid.prepare()
@@ -317,8 +335,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
         "frames", "valid_pixels", "tsdf_blocks", "tsdf_voxels", "surface_points",
         "mesh_triangles", "surface_area_m2", "bounds_min", "bounds_max", "grid_shape",
         "unknown_fraction", "timings_s")}
-    ws.write_manifest("fuse", cfg, ("planning", "fuse", "scanner"), inputs=[ws.scan_dir],
-                      outputs=names, started=started, extra={"summary": summary})
+    record(ws, "fuse", cfg, started, extra={"summary": summary})
     return res
 
 

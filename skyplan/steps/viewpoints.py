@@ -38,6 +38,9 @@ from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_subsample
 from skyplan.geometry.selection import reconstruct_greedy
 from skyplan.geometry.tangent import CASES, tangent_directions
+from skyplan.geometry.viewgraph import LinkRule, induced
+from skyplan.geometry.viewgraph import bridge as bridge_views
+from skyplan.geometry.viewgraph import build as build_view_graph
 from skyplan.geometry.visibility import (
     camera_rotations,
     line_of_sight,
@@ -45,10 +48,11 @@ from skyplan.geometry.visibility import (
     probe_poses,
     raycasting_scene,
 )
+from skyplan.manifest import read_manifest
+from skyplan.pipeline import record
 from skyplan.ui import info, track
 from skyplan.workspace import Workspace, file_digest
 
-SECTIONS = ("camera", "drone", "planning", "viewpoints", "seed")
 EPS_DEG = 1e-6
 
 
@@ -64,7 +68,7 @@ def check_fuse_outputs(ws: Workspace) -> None:
     for p in (ws.surface, ws.voxel_mesh, ws.occupancy):
         if not p.exists():
             raise InputError("missing voxel map file", str(p), "run `skyplan fuse` first")
-    man = ws.read_manifest("fuse")
+    man = read_manifest(ws, "fuse")
     if man is None:
         raise InputError("no fuse manifest: the voxel map is of unknown origin",
                          str(ws.manifest_path("fuse")), "rerun `skyplan fuse`")
@@ -385,6 +389,24 @@ def densify_targets(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, cam
     return np.setdiff1d(terr[sub], idx)
 
 
+# --- reachability --------------------------------------------------------------------------
+def airport_space(vm: VoxelMap, cfg: SkyplanConfig):
+    """Route's safe-space roadmap, the take-off column tops of the fleet's usable airports,
+    and the refusal lines of the others (`route` refuses those airports itself)."""
+    from skyplan.geometry.flight import resolve_fleet
+    from skyplan.steps.route import check_airport, make_freespace
+
+    fs = make_freespace(vm, cfg)
+    tops, bad = [], []
+    for s in resolve_fleet(cfg):
+        try:
+            tops.append(s.airport + [0.0, 0.0, check_airport(s, vm, cfg, fs)])
+        except InputError as err:
+            bad.append(err.what)
+    tops = np.unique(np.array(tops, float).reshape(-1, 3), axis=0)
+    return fs, tops, sorted(set(bad))
+
+
 # --- the step ------------------------------------------------------------------------------
 def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
          mesh: tuple[np.ndarray, np.ndarray], cfg: SkyplanConfig) -> ViewpointsResult:
@@ -460,6 +482,21 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     pool_c, pool_d, pool_s = (np.concatenate(x) for x in (pool_c, pool_d, pool_s))
     timings["feasibility"] = time.perf_counter() - t0
 
+    # reachability: only candidates connected to every airport through safe space
+    t0 = time.perf_counter()
+    fs, sources, bad_airports = airport_space(vm, cfg)
+    if bad_airports:
+        fstats["unusable_airports"] = bad_airports
+    # no usable airport: nothing to connect to (route refuses such a fleet anyway)
+    reach = fs.reachable(sources, pool_c) if len(sources) else np.ones(len(pool_c), bool)
+    n_base_pool = len(base)
+    fstats["unreachable_candidates"] = int((~reach).sum())
+    lost = np.unique(pool_s[:n_base_pool][~reach[:n_base_pool]])
+    fstats["unreachable_base_poses"] = int(len(lost))
+    fstats["unreachable_replaced"] = int(np.isin(lost, pool_s[reach]).sum())
+    pool_c, pool_d, pool_s = pool_c[reach], pool_d[reach], pool_s[reach]
+    timings["reachability"] = time.perf_counter() - t0
+
     t0 = time.perf_counter()
     heading, pitch = angles_from_direction(pool_d)
     # the selection covers a finer even set of surface points than the view targets
@@ -497,17 +534,37 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         sel = np.arange(len(pool_c))
     timings["selection"] = time.perf_counter() - t0
 
+    # view graph: bridge views from the pool until the selection is one component
+    t0 = time.perf_counter()
+    if len(mesh[1]):                               # fused mesh area, else samples x s²
+        v, t = mesh
+        cover_area = 0.5 * float(np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]],
+                                                         v[t[:, 2]] - v[t[:, 0]]), axis=1).sum())
+    else:
+        cover_area = float(len(P)) * geo["spacing_m"] ** 2
+    gstats = {}
+    if vc.selection != "none" and len(sel):
+        rng_m = np.linalg.norm(Q[obs.sample] - pool_c[obs.view], axis=1)
+        pool_graph = build_view_graph(pool_c, pool_d, obs.view, obs.sample, rng_m, len(Q),
+                                      LinkRule.from_config(cfg), cover_area / len(Q))
+        n0 = len(sel)
+        comps0 = len(induced(pool_graph, np.isin(np.arange(len(pool_c)), sel))
+                     .components()[1])
+        sel = np.sort(sel)                 # viewpoint ids follow the pool order
+        if vc.bridge_views > 0:
+            sel, _ = bridge_views(pool_graph, sel, vc.bridge_views)
+        chosen_g = induced(pool_graph, np.isin(np.arange(len(pool_c)), sel))
+        gstats = {"view_graph_components_before_bridging": comps0,
+                  "bridge_views_added": int(len(sel) - n0),
+                  "view_graph": chosen_g.summary()}
+    timings["view_graph"] = time.perf_counter() - t0
+
     # report
     chosen = np.zeros(len(pool_c), bool)
     chosen[sel] = True
     m = chosen[obs.view]
     got = np.bincount(obs.sample[m], minlength=len(Q))
-    if len(mesh[1]):                               # fused mesh area, else samples x s²
-        v, t = mesh
-        area = 0.5 * float(np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]],
-                                                   v[t[:, 2]] - v[t[:, 0]]), axis=1).sum())
-    else:
-        area = float(len(P)) * geo["spacing_m"] ** 2
+    area = cover_area
     fp = geo["footprint_w_m"] * geo["footprint_h_m"]
     k = pl.min_views
     vps = []
@@ -521,6 +578,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         **{k_: round(v, 6) for k_, v in geo.items()},
         "dense_points": int(len(dense)), "samples": int(n_base),
         **dstats, **fstats,
+        **gstats,
         "pool": int(len(pool_c)), "selected": int(len(sel)), "parallax_added": int(n_par),
         "cover_points": int(len(Q)),
         "observation_pairs": int(len(obs.view)),
@@ -642,9 +700,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ViewpointsResult:
         raise InfeasibleError("no feasible viewpoint for any surface sample", str(ws.occupancy),
                               "check the safety distance, altitude and gimbal limits")
     write_viewpoints(ws.viewpoints, res.viewpoints, ws.viewpoints_csv)
-    ws.write_manifest("viewpoints", cfg, SECTIONS, [ws.surface, ws.voxel_mesh, ws.occupancy],
-                      [ws.viewpoints, ws.viewpoints_csv], started,
-                      extra={"timings_s": res.stats["timings_s"]})
+    record(ws, "viewpoints", cfg, started, extra={"timings_s": res.stats["timings_s"]})
     s = res.stats
     info(f"{s['selected']} viewpoints (pool {s['pool']}, {s['samples']} samples, "
          f"{s['no_feasible_pose']} without a feasible pose, "
