@@ -7,6 +7,7 @@ import numpy as np
 import tests.voxel_fixtures as vf
 from skyplan.config import CameraConfig, SkyplanConfig
 from skyplan.formats.voxels import FREE, OCCUPIED, VoxelMap, esdf_from_state
+from skyplan.geometry.coverage import photo_overlaps, reconstructability
 from skyplan.geometry.selection import reconstruct_greedy
 from skyplan.geometry.viewcount import view_counts
 from skyplan.geometry.visibility import (
@@ -15,7 +16,6 @@ from skyplan.geometry.visibility import (
     probe_poses,
     raycasting_scene,
 )
-from skyplan.steps.coverage import photo_overlaps, reconstructability
 
 
 def _plane_scene(rng, n_pts=3000, n_views=60):
@@ -126,8 +126,8 @@ def test_photo_overlaps_of_a_nadir_grid():
 
 def test_paper_mode_and_reconstruct_on_a_box(tmp_path):
     from skyplan.geometry.angles import direction_from_angles
+    from skyplan.geometry.coverage import coverage_on_mesh
     from skyplan.steps import viewpoints as vp
-    from skyplan.steps.coverage import coverage_on_mesh
     from tests.test_viewpoints import coarse_cfg, make_ws
 
     cfg = coarse_cfg()
