@@ -119,7 +119,7 @@ def test_capture_cli_and_bad_input(captured, tmp_path):
     ws, cfg, _ = captured
     proc = run_cli("capture", ws.root)
     assert proc.returncode == 0, proc.stderr
-    assert "captured 12 photos 160x107" in proc.stdout
+    assert "captured 12 photos 160x107" in proc.stderr
     # no ground truth: one line, non-zero exit, nothing written
     ws2 = Workspace(tmp_path / "ws2")
     ws2.root.mkdir()

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from skyplan.cli.common import json_option, run_step
 from skyplan.ui import info
 
 ORDER = 70
@@ -16,13 +17,10 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def capture(
         workspace: Path = typer.Argument(..., help="workspace folder"),
+        as_json: bool = json_option(),
     ) -> None:
         """Render the planned photos of the ground-truth scene (JPEG + EXIF, poses)."""
-        from skyplan.steps import capture as step
-        from skyplan.workspace import Workspace
-
-        ws = Workspace(workspace)
-        res = step.run(ws, ws.load_config())
+        res, ws = run_step("capture", workspace, as_json)
         info(f"captured {res.n_images} photos {res.width}x{res.height} px "
              f"({res.images_per_s:.1f} images/s, GSD x{res.gsd_scale:g} of full size) "
              f"-> {ws.images_dir}")
@@ -32,13 +30,10 @@ def register(app: typer.Typer) -> None:
         workspace: Path = typer.Argument(..., help="workspace folder"),
         images: Path = typer.Option(None, "--images", help="reconstruct this folder of photos "
                                     "(EXIF only) instead of WS/images"),
+        as_json: bool = json_option(),
     ) -> None:
         """Structure from motion (COLMAP), geo-registered to the mission frame."""
-        from skyplan.steps import reconstruct as step
-        from skyplan.workspace import Workspace
-
-        ws = Workspace(workspace)
-        res = step.run(ws, ws.load_config(), images=images)
+        res, ws = run_step("reconstruct", workspace, as_json, images=images)
         r = res.report
         geo = r["georegistration"]
         geo_txt = (f"geo-registered from {geo['source']} (camera centres within "
@@ -55,13 +50,11 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def evaluate(
         workspace: Path = typer.Argument(..., help="workspace folder"),
+        as_json: bool = json_option(),
     ) -> None:
         """Score the reconstruction against the ground truth (paper §5.2 protocol)."""
-        from skyplan.steps import evaluate as step
-        from skyplan.workspace import Workspace
-
-        ws = Workspace(workspace)
-        r = step.run(ws, ws.load_config()).report
+        res, ws = run_step("evaluate", workspace, as_json)
+        r = res.report
         info(f"error median {r['error_median_m']:.3f} m, p90 {r['error_p90_m']:.3f} m; at "
              f"tau {r['tau_m']:g} m: accuracy {r['accuracy']:.3f}, completeness "
              f"{r['completeness']:.3f}, F-score {r['fscore']:.3f} -> {ws.eval_report}")

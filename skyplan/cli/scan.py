@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from skyplan.cli.common import json_option, run_step
 from skyplan.ui import info
 
 ORDER = 20
@@ -13,13 +14,10 @@ ORDER = 20
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    def scan(workspace: Path = typer.Argument(..., help="workspace with a ground-truth scene")
-             ) -> None:
+    def scan(workspace: Path = typer.Argument(..., help="workspace with a ground-truth scene"),
+             as_json: bool = json_option()) -> None:
         """Fly the simulated scanning ball around the scene and write depth frames to scan/."""
-        from skyplan.steps import scan as step
-        from skyplan.workspace import Workspace
-
-        res = step.run(Workspace(workspace))
+        res, _ = run_step("scan", workspace, as_json)
         kinds = ", ".join(f"{k} {n}" for k, n in sorted(res.kinds.items()))
         info(f"scan: {res.poses} poses, {res.frames} frames ({kinds})")
         info(f"valid pixels {100 * res.valid_fraction:.1f}%, "
@@ -38,13 +36,11 @@ def register(app: typer.Typer) -> None:
                                           help="depth units per metre (TUM 5000, Open3D 1000)"),
         max_dt: float = typer.Option(0.02, "--max-dt",
                                      help="TUM: largest depth-to-pose time difference (s)"),
+        as_json: bool = json_option(),
     ) -> None:
         """Convert a TUM RGB-D or Open3D depth sequence into scan/."""
-        from skyplan.steps import import_depth as step
-        from skyplan.workspace import Workspace
-
-        res = step.run(Workspace(workspace), src, layout=layout, intrinsics=intrinsics,
-                       depth_scale=depth_scale, max_dt=max_dt)
+        res, _ = run_step("import-depth", workspace, as_json, src=src, layout=layout,
+                          intrinsics=intrinsics, depth_scale=depth_scale, max_dt=max_dt)
         info(f"import-depth ({res.layout}): {res.frames} frames"
              + (f", {res.skipped} without a pose skipped" if res.skipped else "")
              + f", valid pixels {100 * res.valid_fraction:.1f}%"

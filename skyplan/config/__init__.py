@@ -54,6 +54,7 @@ __all__ = [
     "load_config",
     "save_config",
     "config_from_dict",
+    "with_overrides",
     "preset_path",
 ]
 
@@ -87,10 +88,12 @@ class SkyplanConfig(Section):
     schedule: ScheduleConfig = Field(default_factory=ScheduleConfig)
 
     def digest(self, *sections: str) -> str:
-        """SHA-256 of the given sections (all when none), to tell stale step outputs."""
+        """SHA-256 of the given sections (all when none), to tell stale step outputs; a
+        dotted name (``routing.path_stride_voxels``) stands for one setting of a section."""
         data = self.model_dump(mode="json")
         if sections:
-            data = {k: data[k] for k in sorted(sections)}
+            data = {k: data[k.split(".")[0]][k.split(".")[1]] if "." in k else data[k]
+                    for k in sorted(sections)}
         blob = json.dumps(data, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()
 
@@ -183,13 +186,29 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>") -> SkyplanC
         raise ConfigError(what, source, fix) from err
 
 
+def with_overrides(cfg: SkyplanConfig, values: dict[str, Any], source: str) -> SkyplanConfig:
+    """A copy of ``cfg`` with dotted keys set (``{"planning.method": "normal"}``), validated
+    like a file; ``source`` names the option in the error line."""
+    data = cfg.model_dump(mode="json")
+    for key, val in values.items():
+        *path, last = key.split(".")
+        node = data
+        for p in path:
+            node = node[p]
+        node[last] = val
+    return config_from_dict(data, source)
+
+
 def load_config(path: str | Path | None = None, allow_empty: bool = True) -> SkyplanConfig:
-    """Load a YAML config (defaults when ``path`` is None). An empty file means all defaults
-    unless ``allow_empty`` is False (a workspace's ``skyplan.yaml`` always holds every key,
-    so an empty one is damaged and refused)."""
+    """Load a YAML config (defaults when ``path`` is None); a bare name that is no file is a
+    packaged preset (``demo``, ``default``). An empty file means all defaults unless
+    ``allow_empty`` is False (a workspace's ``skyplan.yaml`` always holds every key, so an
+    empty one is damaged and refused)."""
     if path is None:
         return SkyplanConfig()
     path = Path(path)
+    if not path.exists() and path.name == str(path) and preset_path(str(path)).exists():
+        path = preset_path(str(path))
     data = _resolve(path)
     if not data and not allow_empty:
         raise ConfigError("workspace config is empty (it always lists every setting)",

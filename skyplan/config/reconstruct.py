@@ -27,11 +27,11 @@ class DenseConfig(Section):
     min_texture: float = Field(
         2.0, ge=0, description="least grey-level std in the block (8-bit levels)")
     depth_margin: float = Field(
-        1.3, ge=1, description="sparse depth range widened by this factor on both sides")
-    max_disparities: int = Field(256, ge=16, description="largest SGBM disparity range")
+        1.15, ge=1, description="sparse depth range widened by this factor on both sides")
+    max_disparities: int = Field(384, ge=16, description="largest SGBM disparity range")
     consistency_rel: float = Field(
         0.01, gt=0, description="relative depth agreement of a consistent partner")
-    min_consistent: int = Field(1, ge=0, description="least consistent partners per pixel")
+    min_consistent: int = Field(2, ge=0, description="least consistent partners per pixel")
     voxel_m: float = Field(
         0.0, ge=0, description="fusion and TSDF voxel (m); 0 = voxel_px pixel footprints")
     voxel_px: float = Field(
@@ -52,13 +52,10 @@ class ReconstructConfig(Section):
     exhaustive_max_images: int = Field(60, ge=2, description="largest set matched exhaustively")
     spatial_neighbors: int = Field(30, ge=2, description="spatial matching: neighbours per image")
     pair_neighbors: int = Field(
-        20, ge=1, description="viewgraph matching: best co-visible partners per photo")
+        20, ge=1, description="viewgraph matching: heaviest view-graph links per photo "
+                             "(link rule: viewpoints.graph_*)")
     pair_bridge_neighbors: int = Field(
         8, ge=0, description="viewgraph matching: best partners in other view groups per photo")
-    pair_min_overlap: float = Field(
-        0.2, ge=0, le=1, description="viewgraph matching: least shared-surface fraction")
-    pair_max_axis_angle_deg: float = Field(
-        60.0, gt=0, le=90, description="viewgraph matching: largest angle between the axes")
     pair_samples: int = Field(
         20000, ge=100, description="viewgraph matching: surface samples of the co-visibility")
     use_pose_priors: bool = Field(
@@ -68,9 +65,14 @@ class ReconstructConfig(Section):
     merge_models: bool = Field(
         True, description="merge geo-registered sub-models into one (they share the frame)")
     sequential_overlap: int = Field(10, ge=1, description="sequential matching: images ahead")
-    max_num_features: int = Field(8192, ge=256, description="SIFT features per image")
+    max_num_features: int = Field(
+        0, ge=0, description="SIFT features per image; 0 = sized to the photos: one per "
+                             "features_px pixels (of the SfM-scale photo), 1024 to 4096")
+    features_px: float = Field(
+        300.0, gt=0, description="auto feature count: photo pixels per SIFT feature")
     max_image_size: int = Field(
-        -1, description="downscale images larger than this for features (-1 = no limit)")
+        1600, description="downscale photos larger than this for the sparse stage (-1 = no "
+                          "limit): poses need far fewer pixels than the dense stage")
     camera_model: Literal["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"] = (
         Field("SIMPLE_RADIAL", description="COLMAP camera model"))
     refine_intrinsics: bool = Field(True, description="let bundle adjustment refine intrinsics")

@@ -80,10 +80,16 @@ class ViewpointsConfig(Section):
         2, ge=1, le=4, description="the selection covers points this many times denser than "
         "the view targets (spacing / this)"
     )
-    selection: Literal["reconstruct", "multicover", "none"] = Field(
+    selection: Literal["reconstruct", "multicover", "paper", "none"] = Field(
         "reconstruct", description="reconstruct: greedy on k-cover + reconstructability h(s) "
         "(Smith et al. 2018) then a removal pass; multicover: minimal set with >= k views and "
-        "a parallax fix; none: keep all"
+        "a parallax fix; paper: §3.2 as written (one tangent-circle pose per sample at the "
+        "overlap interval, A from the local structure, no repair, no pool, no selection); "
+        "none: keep the whole pool"
+    )
+    centroid_radius_m: float = Field(
+        0.0, ge=0, description="section centroid A over the points within this radius of P; "
+        "0 = the whole slab (selection paper: the stand-off distance)"
     )
     h_target: float = Field(
         3.5, gt=0, description="reconstruct: h(s) wanted per sample (gains above it count 0)"
@@ -94,6 +100,10 @@ class ViewpointsConfig(Section):
     )
     coverage_weight: float = Field(
         10.0, ge=0, description="reconstruct: gain of one missing view of a k-cover (λ)"
+    )
+    probe_views: int = Field(
+        8, ge=0, le=64, description="cover points seen by fewer than k pool views get up to "
+        "this many candidates from a dense probe of valid poses (undersides; 0 = off)"
     )
     pool_distance_factors: list[float] = Field(
         [0.7], description="extra candidate per sample on its base ray at these multiples of "
@@ -111,4 +121,24 @@ class ViewpointsConfig(Section):
     )
     reconstructability_dmax_factor: float = Field(
         0.0, ge=0, description="d_max of h(s) as a multiple of the stand-off; 0 = GSD limit range"
+    )
+    # view graph (skyplan.geometry.viewgraph): when SfM can match two photos
+    graph_min_shared_m2: float = Field(
+        2.0, ge=0, description="a view-graph link needs at least this much co-visible surface"
+    )
+    graph_min_overlap: float = Field(
+        0.2, ge=0, le=1, description="... and this fraction of the samples the smaller view sees"
+    )
+    graph_max_axis_deg: float = Field(
+        45.0, gt=0, le=180, description="... and optical axes at most this far apart"
+    )
+    graph_max_baseline_ratio: float = Field(
+        1.0, gt=0, description="... and a baseline at most this x the mean range to the surface"
+    )
+    graph_min_baseline_ratio: float = Field(
+        0.02, ge=0, description="... and at least this x the mean range (0 = any)"
+    )
+    bridge_views: int = Field(
+        200, ge=0, description="at most this many views added to join the view graph into one "
+        "component (0 = off)"
     )

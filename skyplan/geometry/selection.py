@@ -32,6 +32,15 @@ SMITH_A1, SMITH_K1 = math.pi / 16.0, 32.0
 SMITH_A3, SMITH_K3 = math.pi / 4.0, 8.0
 
 
+@nb.njit(cache=True)
+def _pair_q(cos_alpha, d_far, cos_theta_min, d_max):
+    a = math.acos(min(1.0, max(-1.0, cos_alpha)))
+    w1 = 1.0 / (1.0 + math.exp(-SMITH_K1 * (a - SMITH_A1)))
+    w3 = 1.0 - 1.0 / (1.0 + math.exp(-SMITH_K3 * (a - SMITH_A3)))
+    w2 = 1.0 - d_far / d_max
+    return w1 * w2 * w3 * cos_theta_min
+
+
 @nb.vectorize(["float64(float64, float64, float64, float64)"], cache=True)
 def pair_quality(cos_alpha, d_far, cos_theta_min, d_max):
     """q = w1(α) w2(d) w3(α) cos θ of one view pair at a sample (vectorised ufunc).
@@ -39,11 +48,7 @@ def pair_quality(cos_alpha, d_far, cos_theta_min, d_max):
     ``cos_alpha``: cosine of the angle between the two rays, ``d_far``: the larger range,
     ``cos_theta_min``: the smaller cosine of incidence, ``d_max``: range where w2 reaches 0.
     """
-    a = math.acos(min(1.0, max(-1.0, cos_alpha)))
-    w1 = 1.0 / (1.0 + math.exp(-SMITH_K1 * (a - SMITH_A1)))
-    w3 = 1.0 - 1.0 / (1.0 + math.exp(-SMITH_K3 * (a - SMITH_A3)))
-    w2 = 1.0 - d_far / d_max
-    return w1 * w2 * w3 * cos_theta_min
+    return _pair_q(cos_alpha, d_far, cos_theta_min, d_max)
 
 
 # --- frustum pairs ---------------------------------------------------------------------------
@@ -284,14 +289,9 @@ def _q(o1, o2, cam, view, smp, pts, nrm, d_max):
     rb = math.sqrt(bx * bx + by * by + bz * bz)
     ca = (ax * nrm[s, 0] + ay * nrm[s, 1] + az * nrm[s, 2]) / ra
     cb = (bx * nrm[s, 0] + by * nrm[s, 1] + bz * nrm[s, 2]) / rb
-    calpha = (ax * bx + ay * by + az * bz) / (ra * rb)
-    al = math.acos(min(1.0, max(-1.0, calpha)))
-    w1 = 1.0 / (1.0 + math.exp(-SMITH_K1 * (al - SMITH_A1)))
-    w3 = 1.0 - 1.0 / (1.0 + math.exp(-SMITH_K3 * (al - SMITH_A3)))
-    w2 = 1.0 - max(ra, rb) / d_max
-    if w2 <= 0.0:
+    if max(ra, rb) >= d_max:
         return 0.0
-    return w1 * w2 * w3 * min(ca, cb)
+    return _pair_q((ax * bx + ay * by + az * bz) / (ra * rb), max(ra, rb), min(ca, cb), d_max)
 
 
 @nb.njit(cache=True)
@@ -309,20 +309,33 @@ def _term(o, cnt, hh, acc, smp, dem, wgt, lam, H):
 @nb.njit(cache=True)
 def _apply(v, sign, voff, sptr, sobs, view, smp, cam, pts, nrm, d_max, cnt, hh, acc, gain,
            chosen, dem, wgt, lam, H, stamp, touched, nt, tick):
-    """Add (sign=+1) or remove (-1) view v; keep acc, h, counts and unchosen gains exact."""
+    """Add (sign=+1) or remove (-1) view v; keep h, counts, unchosen gains and the acc of
+    chosen views exact. At a *saturated* point (c ≥ k_s and h ≥ H: every unchosen term is 0
+    and stays 0, since the greedy only adds and the removal keeps saturated points
+    saturated) the acc of unchosen views is not maintained; it is recomputed from the chosen
+    views when one of them is picked there."""
     for ov in range(voff[v], voff[v + 1]):
         s = smp[ov]
-        for t in range(sptr[s], sptr[s + 1]):
-            o = sobs[t]
-            u = view[o]
-            if not chosen[u] and u != v:
-                gain[u] -= _term(o, cnt, hh, acc, smp, dem, wgt, lam, H)
+        sat = cnt[s] >= dem[s] and hh[s] >= H
+        if sat and sign > 0:
+            a = 0.0
+            for t in range(sptr[s], sptr[s + 1]):
+                o = sobs[t]
+                if chosen[view[o]] and view[o] != v:
+                    a += _q(o, ov, cam, view, smp, pts, nrm, d_max)
+            acc[ov] = a
+        if not sat:
+            for t in range(sptr[s], sptr[s + 1]):
+                o = sobs[t]
+                u = view[o]
+                if not chosen[u] and u != v:
+                    gain[u] -= _term(o, cnt, hh, acc, smp, dem, wgt, lam, H)
         hh[s] += sign * acc[ov]
         cnt[s] += sign
         for t in range(sptr[s], sptr[s + 1]):
             o = sobs[t]
             u = view[o]
-            if u == v:
+            if u == v or (sat and not chosen[u]):
                 continue
             acc[o] += sign * _q(o, ov, cam, view, smp, pts, nrm, d_max)
             if not chosen[u]:

@@ -24,10 +24,9 @@ from skyplan.geometry import stereo
 from skyplan.geometry.flight import resolve_fleet
 from skyplan.geometry.frontier import ExplorationResult, Frames, SenseFn, explore
 from skyplan.geometry.raycast import DepthRenderer, cube_face_K, cube_face_poses
+from skyplan.pipeline import record as record_step
 from skyplan.sites import check_one_workspace
 from skyplan.workspace import Workspace, atomic_dir, atomic_path
-
-SECTIONS = ("seed", "scanner", "drone", "fleet", "explore", "fuse", "planning", "routing")
 
 
 @dataclass
@@ -180,7 +179,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ExploreResult:
                         observed_surface_m2=res.final["observed_surface_m2"],
                         unknown_fraction=res.final["unknown_fraction"],
                         stops={d["id"]: d["stop"] for d in data["drones"]})
-    ws.write_manifest("explore", cfg, SECTIONS, [ws.gt_mesh], [ws.scan_dir], started,
-                      extra={"frames": out.frames, "senses": out.senses, "legs": out.legs,
+    record_step(ws, "explore", cfg, started,
+                extra={"frames": out.frames, "senses": out.senses, "legs": out.legs,
                              "length_m": out.length_m, "makespan_s": out.makespan_s})
     return out

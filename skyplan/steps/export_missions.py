@@ -25,26 +25,21 @@ from skyplan.errors import InputError, SafetyError
 from skyplan.formats.routes import Routes, routes_from_dict
 from skyplan.missions import (
     EXTENSIONS,
-    dji_wpml,
+    FLYABLE,
+    WRITERS,
     flight_card,
     geojson,
     kml,
-    litchi_csv,
-    mavlink_wpl,
-    qgc_plan,
 )
 from skyplan.missions.geodesy import GeoFrame
 from skyplan.missions.model import MissionPlan
 from skyplan.missions.payloads import check_payload
 from skyplan.missions.plan import build_plans, check_altitudes, merged_segments
+from skyplan.pipeline import record
 from skyplan.steps.validate import require_validated
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json, write_text
 
 STEP = "export-missions"
-SECTIONS = ("drone", "fleet", "geo", "export", "camera")
-FLYABLE = ("dji-wpml", "litchi-csv", "qgc-plan", "mavlink-wpl")
-WRITERS = {"dji-wpml": dji_wpml.write, "qgc-plan": qgc_plan.write,
-           "mavlink-wpl": mavlink_wpl.write, "litchi-csv": litchi_csv.write}
 
 
 @dataclass
@@ -83,8 +78,28 @@ def _guard_out(out: Path) -> None:
                          str(out), "choose an empty or new folder for --out")
 
 
+class ClearanceTest:
+    """Segments a, b -> bool per segment: keeps the safety distance from occupied or unknown
+    space in ``WS/voxels/occupancy.npz`` (read on first use)."""
+
+    def __init__(self, ws: Workspace, cfg: SkyplanConfig):
+        self.path, self.cfg, self._vm = ws.occupancy, cfg, None
+
+    def clearance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        if self._vm is None:
+            from skyplan.formats.voxels import read_voxel_map
+
+            self._vm = read_voxel_map(self.path)
+        step = self.cfg.routing.check_step_m or 0.25 * self._vm.voxel_size
+        return self._vm.segment_clearance(a, b, step)
+
+    def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return self.clearance(a, b) >= self.cfg.drone.safety_distance_m - 1e-3
+
+
 def check_merged_clearance(ws: Workspace, cfg: SkyplanConfig, routes: Routes,
-                           plans: dict[str, list[MissionPlan]]) -> None:
+                           plans: dict[str, list[MissionPlan]],
+                           clear: ClearanceTest | None) -> None:
     """Refuse (SafetyError) when a chord flown instead of merged waypoints comes closer to
     occupied or unknown space than the safety distance (or cannot be checked)."""
     by_key = {(d.id, k + 1): s for d in routes.drones for k, s in enumerate(d.sorties)}
@@ -97,16 +112,12 @@ def check_merged_clearance(ws: Workspace, cfg: SkyplanConfig, routes: Routes,
             where += [f"{fmt} {p.name}"] * len(sa)
     if not where:
         return
-    if not ws.occupancy.exists():
+    if clear is None:
         raise SafetyError(f"merged waypoints change {len(where)} segment(s) of the validated "
                           "routes and there is no occupancy map to re-check them",
                           str(ws.occupancy), "run `skyplan fuse` (or export only formats "
                           "without a minimum spacing)")
-    from skyplan.formats.voxels import read_voxel_map
-
-    vm = read_voxel_map(ws.occupancy)
-    step = cfg.routing.check_step_m or 0.25 * vm.voxel_size
-    cl = vm.segment_clearance(np.concatenate(a), np.concatenate(b), step)
+    cl = clear.clearance(np.concatenate(a), np.concatenate(b))
     safety = cfg.drone.safety_distance_m
     if cl.size and cl.min() < safety - 1e-3:
         i = int(cl.argmin())
@@ -116,11 +127,23 @@ def check_merged_clearance(ws: Workspace, cfg: SkyplanConfig, routes: Routes,
                           "allows it, or drop the format")
 
 
+def heights_note(frame: GeoFrame, cfg: SkyplanConfig) -> str:
+    """What datum the files' heights are in (index.json, flight card)."""
+    rel = ("waypoint heights relative to the take-off point" if cfg.export.height_mode ==
+           "relative" else "absolute waypoint heights (DJI WGS84 ellipsoid, MAVLink/KML AMSL)")
+    n = frame.undulation_m
+    home = (f"home/KML heights AMSL (EGM96 undulation {n:g} m)" if n is not None else
+            "AMSL" if frame.ref == "amsl" else
+            "home/KML heights ellipsoidal: no geoid model, AMSL unknown")
+    return f"{rel}; {home}"
+
+
 def _write_card(out: Path, plans: dict[str, list[MissionPlan]], routes: Routes,
                 cfg: SkyplanConfig, files: list[dict], title: str) -> None:
     fly = {f: ps for f, ps in plans.items() if f in FLYABLE} or plans
     names = {(r["format"], Path(r["path"]).stem): r["path"] for r in files if r["drone"]}
-    blocks = flight_card.card_blocks(fly, routes, cfg, names, title)
+    blocks = flight_card.card_blocks(fly, routes, cfg, names, title,
+                                     heights_note(fly[next(iter(fly))][0].frame, cfg))
     write_text(Workspace.flight_card(out, ".md"), flight_card.to_markdown(blocks))
     write_text(Workspace.flight_card(out, ".html"), flight_card.to_html(blocks))
 
@@ -140,8 +163,8 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
     res = write_missions(ws, routes, raw, cfg, formats, out_dir)
     inside = out_dir.resolve().is_relative_to(ws.root.resolve())
     outputs = [ws.root / out_dir.resolve().relative_to(ws.root.resolve())] if inside else []
-    ws.write_manifest(STEP, cfg, SECTIONS, [ws.routes, ws.validation], outputs, started,
-                      extra=None if inside else {"out_dir": str(out_dir)})
+    record(ws, STEP, cfg, started, outputs=outputs,
+           extra=None if inside else {"out_dir": str(out_dir)})
     return res
 
 
@@ -152,8 +175,9 @@ def write_missions(ws: Workspace, routes: Routes, raw: bytes, cfg: SkyplanConfig
     frame = GeoFrame(cfg.geo, cfg.export.geoid_undulation_m)
     # build everything in memory first: any refusal happens before a byte is written
     check_payload(cfg)
-    plans = {fmt: build_plans(routes, cfg, fmt, frame) for fmt in formats}
-    check_merged_clearance(ws, cfg, routes, plans)
+    clear = ClearanceTest(ws, cfg) if ws.occupancy.exists() else None
+    plans = {fmt: build_plans(routes, cfg, fmt, frame, clear) for fmt in formats}
+    check_merged_clearance(ws, cfg, routes, plans, clear)
     res = ExportResult(out_dir=out_dir)
     with atomic_dir(out_dir) as tmp:
         for fmt in formats:
@@ -197,6 +221,7 @@ def write_missions(ws: Workspace, routes: Routes, raw: bytes, cfg: SkyplanConfig
             "format": "skyplan-missions", "version": 1,
             "routes_sha256": hashlib.sha256(raw).hexdigest(),
             "height_mode": cfg.export.height_mode, "formats": formats,
+            "heights": heights_note(frame, cfg),
             "rth_height_m": round(res.rth_height_m, 2),
             "waypoints": res.n_waypoints, "photos": res.n_photos, "files": res.files})
     return res

@@ -19,7 +19,7 @@ import open3d as o3d
 from scipy import ndimage
 
 from skyplan.config import SkyplanConfig
-from skyplan.errors import InputError
+from skyplan.errors import InputError, ResourceError
 from skyplan.formats.scan import ScanSet, read_scan
 from skyplan.formats.voxels import (
     FREE,
@@ -38,6 +38,7 @@ from skyplan.geometry.tsdf import (
     observation_weights,
     shared_pool,
 )
+from skyplan.pipeline import record
 from skyplan.resources import check_disk, check_grid, grid_voxels
 from skyplan.sites import check_one_workspace
 from skyplan.ui import track
@@ -226,11 +227,11 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
         hi = np.maximum(hi, surface_pts.max(axis=0))
     grid = OccupancyGrid(lo, hi, ovs, fu.border_voxels)
     if grid.size > fu.max_grid_voxels:
-        raise InputError(
+        raise ResourceError(
             f"occupancy grid of {grid.shape} voxels exceeds fuse.max_grid_voxels "
             f"({fu.max_grid_voxels})", "config planning.occupancy_voxel_m",
             "use a coarser planning.occupancy_voxel_m, a shorter fuse.no_return_carve_m, "
-            "or raise fuse.max_grid_voxels")
+            "raise fuse.max_grid_voxels, or split the site with `skyplan blocks`")
     tol = fu.occupied_margin_voxels * pl.voxel_size_m
     grid.mark_occupied(surface_pts, margin=tol)
     far_pts = np.concatenate(far) if far else np.zeros((0, 3))
@@ -334,8 +335,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
         "frames", "valid_pixels", "tsdf_blocks", "tsdf_voxels", "surface_points",
         "mesh_triangles", "surface_area_m2", "bounds_min", "bounds_max", "grid_shape",
         "unknown_fraction", "timings_s")}
-    ws.write_manifest("fuse", cfg, ("planning", "fuse", "scanner"), inputs=[ws.scan_dir],
-                      outputs=names, started=started, extra={"summary": summary})
+    record(ws, "fuse", cfg, started, extra={"summary": summary})
     return res
 
 

@@ -33,12 +33,12 @@ from skyplan.formats.blocks import read_blocks
 from skyplan.formats.routes import DroneRoute, Routes, Sortie, routes_from_dict, write_routes
 from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints, write_viewpoints
 from skyplan.missions.plan import check_altitudes
+from skyplan.pipeline import record
 from skyplan.steps.export_missions import write_missions
 from skyplan.steps.validate import require_validated
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
 STEP = "gather"
-SECTIONS = ("export", "geo", "drone", "fleet")
 
 
 @dataclass
@@ -114,8 +114,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> GatherResult:
                          "sortie": f["sortie"], "photos": f["photos"]})
         index["photos"] = photos
         write_json(Workspace.missions_index(tmp), index)
-    ws.write_manifest(STEP, cfg, SECTIONS, inputs,
-                      [ws.viewpoints, ws.routes, ws.missions_dir], started,
-                      extra={"viewpoints": len(site_vps), "planned_in_blocks": planned})
+    record(ws, STEP, cfg, started, inputs=inputs,
+           extra={"viewpoints": len(site_vps), "planned_in_blocks": planned})
     return GatherResult(blocks=len(sb.blocks), viewpoints=len(site_vps), planned=planned,
                         photos=photos)
