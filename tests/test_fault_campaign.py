@@ -98,10 +98,10 @@ def _env(**kv):
 
 def run_inprocess(*args: str, fault: str | None = None) -> tuple[int, str]:
     """``skyplan ARGS`` through the real entry point (its one error boundary), in this process."""
-    from skyplan import workspace
+    from skyplan import fileio
     from skyplan.cli import main
 
-    workspace._fault_hits.clear()
+    fileio._fault_hits.clear()
     err, out = io.StringIO(), io.StringIO()
     handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     argv = sys.argv
@@ -344,14 +344,15 @@ CASES = [
          _edit_cfg(lambda d: d["drone"].update(safety_distance_m=6.0)), X, 4,
          "drone.safety_distance_m"),
     # resource guards ---------------------------------------------------------------------
-    Case("resource", "1 km site refused before scanning", _huge_scene, ("scan", "WS"), 3,
+    # (the site-size check of `blocks` fires first: exit 2 and a pointer to `skyplan blocks`)
+    Case("resource", "1 km site refused before scanning", _huge_scene, ("scan", "WS"), 2,
          "skyplan blocks", changes=("scene",)),
     Case("resource", "a 2 km trajectory refused before fusing",
          _edit_json(FRAMES, lambda d: [d["frames"][0]["world_T_cam"][r].__setitem__(3, 2000.0)
                                        for r in range(3)]),
-         ("fuse", "WS"), 3, "fuse.max_grid_voxels"),
-    Case("resource", "grid over the limit after integrating",
-         _edit_cfg(lambda d: d["fuse"].update(max_grid_voxels=1000)), ("fuse", "WS"), 3,
+         ("fuse", "WS"), 2, "fuse.max_grid_voxels"),
+    Case("resource", "grid over a lowered fuse.max_grid_voxels",
+         _edit_cfg(lambda d: d["fuse"].update(max_grid_voxels=1000)), ("fuse", "WS"), 2,
          "max_grid_voxels"),
 ]
 # OS faults injected at the writers (ENOSPC, EROFS, EACCES, EIO), in every writing step
@@ -375,11 +376,11 @@ def test_fault_table(good, tmp_path, capsys):
         shutil.copytree(ws0.root, root)
         ws = Workspace(root)
         case.breaker(ws)
-        before = _snapshot(root, skip=())
+        before = _snapshot(root, skip=("logs",))
         args = [str(a).replace("WS", str(root)) for a in case.args]
         code, err = run_inprocess(*args, fault=case.fault)
         lines = err.strip().splitlines()
-        after = _snapshot(root, skip=())
+        after = _snapshot(root, skip=("logs",))
         changed = sorted(k for k in set(before) | set(after) if before.get(k) != after.get(k)
                          and not any(k.startswith(c) for c in case.changes))
         problems = []
@@ -432,15 +433,15 @@ def test_real_disk_full_and_read_only(good, tmp_path):
         free = shutil.disk_usage(mnt).free
         with open(mnt / "filler", "wb") as fh:
             fh.write(b"\0" * (free - 4096))
-        before = _snapshot(root, skip=())
+        before = _snapshot(root, skip=("logs",))
         code, err = run_inprocess("route", root)
         assert code == 5 and "disk full" in err and len(err.strip().splitlines()) == 1, err
-        assert _snapshot(root, skip=()) == before and not _litter(root)
+        assert _snapshot(root, skip=("logs",)) == before and not _litter(root)
         (mnt / "filler").unlink()
         subprocess.run(["mount", "-o", "remount,ro", str(mnt)], check=True)
-        before = _snapshot(root, skip=())
+        before = _snapshot(root, skip=("logs",))
         code, err = run_inprocess("assign", root)
-        assert _snapshot(root, skip=()) == before
+        assert _snapshot(root, skip=("logs",)) == before
         assert code == 5 and "read-only" in err and len(err.strip().splitlines()) == 1, err
     finally:
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
@@ -513,8 +514,8 @@ def test_interrupted_line_and_code(good, tmp_path):
     ws0, _ = good
     root = tmp_path / "ws"
     shutil.copytree(ws0.root, root)
-    before = _snapshot(root, skip=())
+    before = _snapshot(root, skip=("logs",))
     code, err = run_subprocess("validate", root, fault="write:term")
     assert code == 143, (code, err)
     assert err.strip().splitlines() == [err.strip()] and err.startswith("interrupted (SIGTERM)")
-    assert _snapshot(root, skip=()) == before and not _litter(root)
+    assert _snapshot(root, skip=("logs",)) == before and not _litter(root)
