@@ -118,7 +118,22 @@ def run_inprocess(*args: str, fault: str | None = None) -> tuple[int, str]:
             for s, h in handlers.items():
                 signal.signal(s, h)
             os.environ.pop("SKYPLAN_FAULT", None)
+            _close_log_files()
     return code, err.getvalue()
+
+
+def _close_log_files() -> None:
+    """A CLI process closes its run log when it exits; in-process runs close it here (an open
+    log file would keep a tmpfs from being remounted read-only)."""
+    import logging
+
+    for name in list(logging.Logger.manager.loggerDict):
+        if name == "skyplan" or name.startswith("skyplan."):
+            lg = logging.getLogger(name)
+            for h in list(lg.handlers):
+                if isinstance(h, logging.FileHandler):
+                    h.close()
+                    lg.removeHandler(h)
 
 
 def run_subprocess(*args: str, fault: str | None = None, kill_after: float | None = None,
