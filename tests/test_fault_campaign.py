@@ -512,8 +512,10 @@ def test_kill_at_every_rename_and_at_random(good, tmp_path, capsys):
             now = _snapshot(root / "voxels")
             assert now == old_vox or _complete_fuse(root, now, fused), (cmd, fault, now)
         elif cmd == "export-missions":
-            now = _snapshot(root / "missions")
-            assert now == old_ms, (cmd, fault)  # same inputs: the new export is identical
+            # same inputs: the new export is identical (the flight card names its workspace)
+            card = ("flight-card.md", "flight-card.html")
+            now = {k: v for k, v in _snapshot(root / "missions").items() if k not in card}
+            assert now == {k: v for k, v in old_ms.items() if k not in card}, (cmd, fault)
         else:
             assert _snapshot(root, skip=("manifests",)) == {
                 k: v for k, v in old_all.items()}, (cmd, fault)
