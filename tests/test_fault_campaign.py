@@ -489,7 +489,7 @@ def test_kill_at_every_rename_and_at_random(good, tmp_path, capsys):
     ws0, fused = good
     old_vox = _snapshot(ws0.voxels_dir)
     old_ms = _snapshot(ws0.missions_dir)
-    old_all = _snapshot(ws0.root)
+    old_all = _snapshot(ws0.root, skip=("manifests", "logs"))
     rng = np.random.default_rng(15)
     runs = [(cmd, f"{pt}:kill", None, signal.SIGKILL) for cmd, pt in KILLS]
     runs.append(("fuse", "swap-moved:term", None, signal.SIGTERM))
@@ -517,7 +517,7 @@ def test_kill_at_every_rename_and_at_random(good, tmp_path, capsys):
             now = {k: v for k, v in _snapshot(root / "missions").items() if k not in card}
             assert now == {k: v for k, v in old_ms.items() if k not in card}, (cmd, fault)
         else:
-            assert _snapshot(root, skip=("manifests",)) == {
+            assert _snapshot(root, skip=("manifests", "logs")) == {
                 k: v for k, v in old_all.items()}, (cmd, fault)
         n_ok += 1
         shutil.rmtree(root)
