@@ -503,6 +503,8 @@ def test_kill_at_every_rename_and_at_random(good, tmp_path, capsys):
         code, err = run_subprocess(cmd, root, *extra, fault=fault, kill_after=after_s, sig=sig)
         if sig == signal.SIGKILL:
             assert code in (-9, 0), (cmd, fault, code, err)
+        elif code == -sig:  # arrived during interpreter shutdown: the step had finished
+            assert "Traceback" not in err, err
         elif code != 0:  # the signal arrived while the step ran
             assert code == 128 + sig and "interrupted" in err, (code, err)
             assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
