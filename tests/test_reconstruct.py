@@ -144,10 +144,12 @@ def test_reconstruct_user_folder_with_exif_only(photos, tmp_path):
 
 def _one_line_failure(proc, *words):
     assert proc.returncode != 0
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
+    lines = proc.stderr.strip().splitlines()      # progress/info lines come first (stderr)
+    errors = [ln for ln in lines if ln.startswith("error:")]
+    assert len(errors) == 1 and lines[-1] == errors[0], proc.stderr
+    assert "Traceback" not in proc.stderr
     for w in words:
-        assert w in lines[0], lines[0]
+        assert w in errors[0], errors[0]
 
 
 def test_reconstruct_bad_inputs(tmp_path):
