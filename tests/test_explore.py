@@ -145,7 +145,7 @@ def test_explore_step_cli_scan_artifacts_and_rerun(direct, tmp_path):
     sc = read_scan(ws.scan_dir)
     assert len(sc.frames) == 6 * rec["senses"] == 6 * len(rig.positions)
     # `run` sees explore as the scan stage's provider and keeps it; fuse reads it unchanged
-    assert STEPS[0].provider(ws)[0] == "explore"
+    assert STEPS[0].provider(ws)[0].name == "explore"
     out = fuse.run(ws, cfg, progress=False)
     assert out.surface_points > 1000
     before = file_digest(ws.scan_dir)
