@@ -488,7 +488,10 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     if bad_airports:
         fstats["unusable_airports"] = bad_airports
     # no usable airport: nothing to connect to (route refuses such a fleet anyway)
-    reach = fs.reachable(sources, pool_c) if len(sources) else np.ones(len(pool_c), bool)
+    def reachable(c: np.ndarray) -> np.ndarray:
+        return fs.reachable(sources, c) if len(sources) else np.ones(len(c), bool)
+
+    reach = reachable(pool_c)
     n_base_pool = len(base)
     fstats["unreachable_candidates"] = int((~reach).sum())
     lost = np.unique(pool_s[:n_base_pool][~reach[:n_base_pool]])
@@ -515,7 +518,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     if vc.probe_views > 0 and vc.selection not in ("none", "paper"):
         pool_c, pool_d, pool_t, pool_n, heading, pitch, obs, cap, n_probe = probe_candidates(
             Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch, cfg, geo, vm,
-            scene, tol)
+            scene, tol, reachable)
         fstats["probe_candidates"] = n_probe
     demand = np.minimum(cap, pl.min_views)
     d_max = h_dmax(cfg, geo)
@@ -606,14 +609,16 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
 
 
 def probe_candidates(Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch,
-                     cfg: SkyplanConfig, geo: dict[str, float], vm: VoxelMap, scene, tol):
+                     cfg: SkyplanConfig, geo: dict[str, float], vm: VoxelMap, scene, tol,
+                     reachable):
     """Undersides: candidates where only they can see.
 
     Cover points seen by fewer than k pool views (below eaves, in arcades and courtyards)
     get poses from the dense probe of :func:`skyplan.geometry.visibility.probe_poses`
     (every safe, gimbal-reachable, unoccluded camera in their incidence cone, from the
     safety distance to the GSD range), up to ``probe_views`` spread over each point's valid
-    probes; their observations join the pool's.
+    probes, kept only where ``reachable`` (connected to the airports, like the pool); their
+    observations join the pool's.
     """
     vc, pl = cfg.viewpoints, cfg.planning
     low = np.flatnonzero(cap < pl.min_views)
@@ -623,6 +628,8 @@ def probe_candidates(Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, p
     dr = cfg.drone
     ax = clamp_pitch(pr, dr.gimbal_pitch_min_deg, dr.gimbal_pitch_max_deg)
     ok = in_frame(ax, pr, cfg) if vc.offaxis_aim else np.einsum("nc,nc->n", ax, pr) > 1 - 1e-9
+    pi, pc, ax = pi[ok], pc[ok], ax[ok]
+    ok = reachable(pc)
     pi, pc, ax = pi[ok], pc[ok], ax[ok]
     # up to probe_views per point, evenly over its valid probes (pi is sorted per chunk)
     order = np.argsort(pi, kind="stable")
