@@ -172,3 +172,5 @@ def test_cityjson_import(tmp_path):
     (tmp_path / "bad2.json").write_text(json.dumps(dict(doc, type="FeatureCollection")))
     with pytest.raises(InputError, match="not 'CityJSON'"):
         init.run(tmp_path / "ws3", scene=tmp_path / "bad2.json")
+    # importing cjio must not change how this process writes JSON (cjio patches the encoder)
+    assert json.dumps(0.123456789012) == "0.123456789012"

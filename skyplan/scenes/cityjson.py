@@ -94,7 +94,7 @@ def read_cityjson(path: str | Path) -> tuple[np.ndarray, np.ndarray, str | None]
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise _fail(f"not readable JSON ({err})", path) from err
     check_structure(data, path)
-    from cjio import cityjson
+    cityjson = _cjio()
 
     with contextlib.redirect_stdout(io.StringIO()) as out, open(path) as fh:
         cm = cityjson.CityJSON(file=fh)
@@ -120,3 +120,21 @@ def read_cityjson(path: str | Path) -> tuple[np.ndarray, np.ndarray, str | None]
         raise _fail("no surface geometry (MultiSurface, Solid, ...) in any city object", path)
     v = np.asarray(cm.j["vertices"], float)
     return v, np.asarray(tris, np.int64).reshape(-1, 3), (f"EPSG:{epsg}" if epsg else None)
+
+
+def _cjio():
+    """cjio's ``cityjson`` module, imported without its side effect: on import cjio replaces
+    the stdlib JSON encoder's float formatting process-wide (``json.encoder.float``, no C
+    encoder), which would round every JSON file skyplan writes later in the same process."""
+    import json.encoder as enc
+
+    saved = dict(vars(enc))
+    try:
+        from cjio import cityjson
+    finally:
+        for name in set(vars(enc)) - set(saved):
+            delattr(enc, name)           # cjio adds a module-level ``float`` shadowing the type
+        for name, value in saved.items():
+            setattr(enc, name, value)
+    return cityjson
+
