@@ -109,7 +109,7 @@ def test_site_on_dask_scheduler_and_two_workers(tmp_path, cluster):
     shutil.copytree(ws.root, copy)
     r = run_cli("run", ws.root, "--blocks", "--scheduler", addr, "--to", "export-missions")
     assert r.returncode == 0, r.stderr
-    assert "2 done, 0 running, 0 failed, of 2" in r.stdout
+    assert "2 done, 0 running, 0 failed, of 2" in r.stderr  # progress lines are on stderr
     _check_site(ws)
     first = _outputs(ws)
     manifests = {p: p.read_bytes() for p in sorted(ws.blocks_dir.glob("*/manifests/*.json"))}
@@ -129,15 +129,15 @@ def test_site_on_dask_scheduler_and_two_workers(tmp_path, cluster):
                            env=dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1"),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     seen = []
-    for line in run.stdout:
+    for line in run.stderr:  # progress lines are on stderr
         seen.append(line)
         if "2 running" in line:
             os.killpg(procs[1].pid, signal.SIGKILL)
             break
-    out, err = run.communicate(timeout=900)
+    _, err = run.communicate(timeout=900)
     assert run.returncode == 0, err
     assert any("2 running" in s for s in seen) and procs[1].poll() is not None
-    assert "2 done, 0 running, 0 failed, of 2" in out
+    assert "2 done, 0 running, 0 failed, of 2" in err
     again = _outputs(Workspace(copy))
     assert again.keys() == first.keys()
     assert [k for k in first if first[k] != again[k]] == []

@@ -30,7 +30,7 @@ def test_failed_block_reported_others_finish(tmp_path):
     assert "1 of 2 blocks failed (first: b01: explore:" in r.stderr
     assert "gt_labels.npy" in r.stderr
     assert ws.block("b00").scan_frames.exists() and not ws.block("b01").scan_dir.exists()
-    assert "1 done, 0 running, 1 failed, of 2" in r.stdout
+    assert "1 done, 0 running, 1 failed, of 2" in r.stderr  # progress lines are on stderr
     assert not ws.viewpoints.exists()  # nothing gathered from a partial site
     r = run_cli("run", ws.root, "--workers", "2")
     assert r.returncode != 0 and "need --blocks" in r.stderr
