@@ -107,7 +107,7 @@ _ALL: list[Step] = [
     Step("assign", "skyplan.steps.assign", ("drone", "fleet", "routing", "planning", "seed"),
          ("viewpoints",), ("assignment",)),
     # validation.json records the digests of what a safety verdict rests on (_SAFETY*)
-    Step("route", "skyplan.steps.route", (*_SAFETY, "seed", "camera"),
+    Step("route", "skyplan.steps.route", (*_SAFETY, "seed", "camera", "export"),
          ("viewpoints", *_SAFETY_FILES), ("routes", "validation", "plan_model")),
     Step("validate", "skyplan.steps.validate", _SAFETY, _SAFETY_FILES, ("validation",)),
     Step("export-missions", "skyplan.steps.export_missions",

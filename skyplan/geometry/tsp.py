@@ -98,14 +98,16 @@ class Split:
 
 
 def split_sorties(to_depot: np.ndarray, step: np.ndarray, service: np.ndarray, fixed_s: float,
-                  budget_first: float, budget: float, swap_s: float, ids=None) -> Split:
+                  budget_first: float, budget: float, swap_s: float, ids=None,
+                  max_nodes: int | None = None) -> Split:
     """Optimal partition of a fixed visiting order into consecutive sorties from the depot.
 
     ``to_depot[i]``: time depot -> node i (= node i -> depot); ``step[i]``: time node i ->
     node i+1 (len n−1); ``service[i]``: time spent at node i; ``fixed_s``: per-sortie overhead.
     Sortie i..j takes ``fixed + to_depot[i] + sum(step[i:j]) + sum(service[i..j]) +
     to_depot[j]``; it must fit ``budget_first`` when it is the first one (or ``budget`` after an
-    initial battery swap), ``budget`` otherwise. Minimises total time including swaps.
+    initial battery swap), ``budget`` otherwise, and hold at most ``max_nodes`` nodes (a mission
+    app's waypoint limit). Minimises total time including swaps.
     """
     n = len(to_depot)
     S = np.concatenate([[0.0], np.cumsum(step)])  # S[k] = time node 0 -> node k along order
@@ -127,8 +129,11 @@ def split_sorties(to_depot: np.ndarray, step: np.ndarray, service: np.ndarray, f
         t = fixed_s + to_depot[i] + (S[j] - S[i]) + (R[j + 1] - R[i]) + to_depot[j]
         tot = best[i] + t + np.where(i > 0, swap_s, 0.0)
         ok = t <= np.where(i > 0, budget, budget_first) + 1e-9
+        if max_nodes is not None:
+            ok &= (j + 1 - i) <= max_nodes
         # first sortie after an initial swap
-        alt = t[0] + swap_s if t[0] <= budget + 1e-9 else np.inf
+        alt = (t[0] + swap_s if t[0] <= budget + 1e-9
+               and (max_nodes is None or j + 1 <= max_nodes) else np.inf)
         tot = np.where(ok, tot, np.inf)
         k = int(np.argmin(tot))
         if alt < tot[k]:

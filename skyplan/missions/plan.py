@@ -110,8 +110,9 @@ def merge_close(points: list[PlanPoint], spacing: float,
     """Merge consecutive waypoints closer than ``spacing`` (see the module docstring).
 
     With ``clear`` (segments a, b -> bool per segment: keeps the safety distance), each merged
-    group sits at the first of its photo points whose chord from the previous waypoint is clear,
-    so a merge never swaps a validated segment for an unsafe chord where a safe choice exists.
+    group sits at one of its photo points chosen so that every chord between consecutive
+    waypoints is clear (:func:`_choose_bases`), so a merge never swaps a validated segment for
+    an unsafe chord where a safe choice exists.
     """
     if spacing <= 0 or len(points) < 2:
         return points
@@ -126,15 +127,33 @@ def merge_close(points: list[PlanPoint], spacing: float,
                 groups.append([p])
         if len(groups) == len(points):
             return points
-        merged = [_merged(groups[0], _bases(groups[0])[0])]
-        for g in groups[1:]:
-            bases = _bases(g)
-            if clear is not None and len(bases) > 1:
-                prev = np.repeat(merged[-1].enu[None], len(bases), axis=0)
-                ok = np.asarray(clear(prev, np.array([b.enu for b in bases])), bool)
-                bases = [bases[int(np.argmax(ok))]] if ok.any() else bases
-            merged.append(_merged(g, bases[0]))
-        points = merged
+        bases = _choose_bases([_bases(g) for g in groups], clear)
+        points = [_merged(g, b) for g, b in zip(groups, bases, strict=True)]
+
+
+def _choose_bases(cands: list[list[PlanPoint]], clear: Clearance | None) -> list[PlanPoint]:
+    """One point per group, in order of preference, such that every chord between consecutive
+    chosen points is clear (dynamic programming over the groups' candidates); the first
+    candidates when ``clear`` is None or no such choice exists (export's re-check refuses)."""
+    first = [c[0] for c in cands]
+    if clear is None or all(len(c) == 1 for c in cands):
+        return first
+    ok_prev = np.ones(len(cands[0]), bool)
+    back: list[np.ndarray] = []
+    for prev, cur in zip(cands[:-1], cands[1:], strict=True):
+        a = np.repeat([p.enu for p in prev], len(cur), axis=0)
+        b = np.tile([q.enu for q in cur], (len(prev), 1))
+        link = np.asarray(clear(a, b), bool).reshape(len(prev), len(cur)) & ok_prev[:, None]
+        ok_prev = link.any(axis=0)
+        back.append(np.argmax(link, axis=0))        # the most preferred feasible predecessor
+        if not ok_prev.any():
+            return first
+    k = int(np.argmax(ok_prev))
+    out = [cands[-1][k]]
+    for g in range(len(cands) - 2, -1, -1):
+        k = int(back[g][k])
+        out.append(cands[g][k])
+    return out[::-1]
 
 
 def _bases(group: list[PlanPoint]) -> list[PlanPoint]:

@@ -141,6 +141,21 @@ class _Edges:
         return p if i <= j else p[::-1]
 
 
+def sortie_cap(cfg: SkyplanConfig) -> int | None:
+    """Most viewpoints one sortie may hold so its mission file fits every configured app's
+    waypoint limit (one file per battery sortie): the smallest limit, less the take-off column's
+    two waypoints and a 10 % reserve for the transit waypoints of detours (export checks the
+    real count and refuses a file over its limit)."""
+    from skyplan.missions import FLYABLE
+    from skyplan.missions.plan import format_limits
+
+    fly = [f for f in cfg.export.formats if f in FLYABLE]
+    if not fly:
+        return None
+    lim = min(format_limits(cfg, f).max_waypoints for f in fly)
+    return max(int(0.9 * lim) - 2, 1)
+
+
 def plan_drone(task: DroneTask, vm: VoxelMap, cfg: SkyplanConfig, fs: FreeSpace) -> DroneRoute:
     """Tour, collision-free legs and sorties of one drone."""
     dc, rc = cfg.drone, cfg.routing
@@ -172,7 +187,7 @@ def plan_drone(task: DroneTask, vm: VoxelMap, cfg: SkyplanConfig, fs: FreeSpace)
         to_dep = (np.array([edges.length(0, b) for b in seq]) + h) / v
         return split_sorties(to_dep, step, service, dc.takeoff_landing_s, spec.budget_first_s,
                              spec.budget_full_s, rc.battery_swap_s,
-                             ids=[task.ids[i - 1] for i in seq])
+                             ids=[task.ids[i - 1] for i in seq], max_nodes=sortie_cap(cfg))
 
     seq = None
     for _ in range(rc.lazy_iters):
