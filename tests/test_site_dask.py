@@ -67,9 +67,9 @@ def cluster():
 
 
 def _outputs(ws: Workspace) -> dict[str, bytes]:
-    """Every artifact of the site and its blocks (manifests hold wall times: left out)."""
+    """Every artifact of the site and its blocks (manifests and run logs hold wall times)."""
     return {str(p.relative_to(ws.root)): p.read_bytes() for p in sorted(ws.root.rglob("*"))
-            if p.is_file() and "manifests" not in p.parts}
+            if p.is_file() and "manifests" not in p.parts and "logs" not in p.parts}
 
 
 def _check_site(ws: Workspace) -> None:
