@@ -24,11 +24,11 @@ sys.path.insert(0, str(ROOT))
 
 from skyplan.config import SkyplanConfig  # noqa: E402
 from skyplan.formats.routes import DroneRoute, Routes, Sortie, Waypoint, write_routes  # noqa: E402
-from skyplan.missions import EXTENSIONS, geojson, kml  # noqa: E402
+from skyplan.missions import EXTENSIONS, WRITERS, geojson, kml  # noqa: E402
 from skyplan.missions.geodesy import GeoFrame  # noqa: E402
 from skyplan.missions.plan import build_plans  # noqa: E402
 from skyplan.steps import export_missions  # noqa: E402
-from skyplan.steps.validate import write_validation  # noqa: E402
+from skyplan.verdict import write_validation  # noqa: E402
 from skyplan.workspace import Workspace  # noqa: E402
 
 
@@ -66,7 +66,7 @@ def main() -> None:
         write_routes(ws.routes, routes)
         write_validation(ws, cfg, routes, [])
         frame = GeoFrame(cfg.geo)
-        writers = {**export_missions.WRITERS,
+        writers = {**WRITERS,
                    "kml": lambda plan, _cfg, path: kml.write([plan], path, plan.title),
                    "geojson": lambda plan, _cfg, path: geojson.write([plan], path)}
         for fmt in cfg.export.formats:  # plan building + writing only, per format

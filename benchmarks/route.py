@@ -237,8 +237,8 @@ def bench_makespan(quick: bool) -> dict:
 def bench_route_step(quick: bool) -> dict:
     """Collision-free routes on a courtyard building map (70 x 70 x 26 m at 0.25 m voxels)."""
     import skyplan.geometry.paths as paths
+    from skyplan.geometry.safety import check_routes
     from skyplan.steps.route import DroneTask, plan_routes
-    from skyplan.steps.validate import check_routes
     from tests.routing_scenes import box_map, config
 
     calls = []

@@ -115,7 +115,7 @@ def test_compare_error_line_for_non_workspace_and_stale_coverage(tmp_path):
 
 
 def test_compare_function_api(tmp_path):
-    from skyplan.steps.compare import compare
+    from skyplan.compare import compare
 
     a = _evaluated_ws(tmp_path)
     res = compare([a, tmp_path / "missing"])

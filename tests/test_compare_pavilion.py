@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import yaml
 
+from skyplan.compare import compare
 from skyplan.formats.viewpoints import read_viewpoints
 from skyplan.geometry.sampling import sample_mesh_area
 from skyplan.geometry.viewcount import view_counts
 from skyplan.geometry.visibility import raycasting_scene
 from skyplan.scenes import get_scene
-from skyplan.steps.compare import compare
 from skyplan.workspace import Workspace
 from tests import voxel_fixtures as vf
 from tests.util import run_cli

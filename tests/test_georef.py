@@ -20,7 +20,7 @@ from skyplan.formats.routes import DroneRoute, Routes, Sortie, Waypoint, write_r
 from skyplan.scenes import load_scene
 from skyplan.scenes.georef import enu_to_source, undulation
 from skyplan.steps import export_missions, init
-from skyplan.steps.validate import write_validation
+from skyplan.verdict import write_validation
 from skyplan.workspace import Workspace
 from tests.mission_checks import check_plan
 from tests.util import run_cli

@@ -25,7 +25,7 @@ from skyplan.formats.voxels import (
 from skyplan.missions import read_mission
 from skyplan.missions.geodesy import GeoFrame
 from skyplan.steps import export_missions
-from skyplan.steps.validate import write_validation
+from skyplan.verdict import write_validation
 from tests.mission_checks import check_plan, check_wpl_text, check_wpml
 from tests.test_missions import AIR_A, make_ws
 

@@ -25,7 +25,7 @@ from skyplan.manifest import read_manifest
 from skyplan.missions import read_mission
 from skyplan.missions.geodesy import GeoFrame
 from skyplan.steps import export_missions
-from skyplan.steps.validate import write_validation
+from skyplan.verdict import write_validation
 from skyplan.workspace import Workspace
 from tests.mission_checks import check_plan, check_wpl_text, check_wpml
 from tests.util import run_cli

@@ -12,9 +12,9 @@ from skyplan.formats.routes import Assignment, DroneAssignment, write_assignment
 from skyplan.formats.viewpoints import write_viewpoints
 from skyplan.formats.voxels import write_voxel_map
 from skyplan.geometry.flight import resolve_fleet
+from skyplan.geometry.safety import check_routes
 from skyplan.geometry.tsp import cycle_cost, split_sorties, tour_coords, tour_matrix
 from skyplan.steps.route import DroneTask, plan_routes
-from skyplan.steps.validate import check_routes
 from skyplan.workspace import Workspace
 from tests.routing_scenes import box_map, config, viewpoint_set
 from tests.util import run_cli

@@ -7,10 +7,10 @@ import open3d as o3d
 
 from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN, VoxelMap, esdf_from_state
 from skyplan.geometry.flight import resolve_fleet
+from skyplan.geometry.safety import check_routes
 from skyplan.scenes import get_scene
 from skyplan.steps.assign import AllocationInput, allocate, viewpoint_masses
 from skyplan.steps.route import DroneTask, plan_routes
-from skyplan.steps.validate import check_routes
 from tests.routing_scenes import config
 
 VOXEL = 0.5

@@ -11,8 +11,8 @@ import pytest
 
 from skyplan.formats.routes import routes_from_dict, routes_to_dict, write_routes
 from skyplan.geometry.flight import resolve_fleet
+from skyplan.geometry.safety import check_routes
 from skyplan.steps.route import DroneTask, plan_routes
-from skyplan.steps.validate import check_routes
 from tests.routing_scenes import box_map, config
 from tests.test_route import _asg, _workspace
 from tests.util import run_cli

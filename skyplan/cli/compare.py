@@ -36,7 +36,7 @@ def register(app: typer.Typer) -> None:
         plots: Path = typer.Option(None, "--plots", help="folder for the side-by-side plots"),
     ) -> None:
         """Side-by-side table of workspaces: images, flight, coverage, reconstruction error."""
-        from skyplan.steps import compare as step
+        from skyplan import compare as step
         from skyplan.ui import emit, is_quiet
 
         res = step.compare(workspaces)

@@ -26,7 +26,7 @@ def register(app: typer.Typer) -> None:
         as_json: bool = json_option(),
     ) -> None:
         """Plan, fly (simulated), reconstruct and evaluate skyplan against baselines."""
-        from skyplan.steps import demo as step
+        from skyplan import demo as step
 
         patterns = tuple(p.strip() for p in baselines.split(",") if p.strip())
         res = step.run(folder, scene, patterns, config, max_photos)

@@ -13,7 +13,7 @@ estimated stage-1 (exploration) flight and stage-2 (capture) flight per drone bo
 drone's usable endurance, or when it is narrower than twice ``blocks.min_block_m``.
 
 Stage times are estimated before any planning, from the region's buildings alone:
-stage 1 from the scan's own pose estimate (:func:`skyplan.steps.scan.estimate_poses`) times
+stage 1 from the scan's own pose estimate (:func:`skyplan.geometry.explore.estimate_poses`) times
 its spacing; stage 2 from the surface area over the area one photo adds at the working
 distance with the planned overlaps. Every array is at raster resolution (metres), never at
 the blocks' voxel resolution.
@@ -106,7 +106,7 @@ def buildings_in(r: SiteRaster, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndar
 def estimate_stages(r: SiteRaster, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig
                     ) -> tuple[float, float]:
     """(stage-1 flight s, stage-2 flight s per capture drone) of the block [lo, hi)."""
-    from skyplan.steps.scan import estimate_poses
+    from skyplan.geometry.explore import estimate_poses
 
     dr, sc, pl = cfg.drone, cfg.scan, cfg.planning
     sx, sy = r.cells(lo, hi)

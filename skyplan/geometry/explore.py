@@ -25,6 +25,18 @@ from skyplan.geometry.angles import heading_from_atan2
 from skyplan.geometry.raycast import DepthRenderer
 
 
+def estimate_poses(lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig, scale: float) -> float:
+    """Rough number of scan poses (without descents) at a given spacing scale."""
+    sc = cfg.scan
+    sp, step, d = sc.spacing_m * scale, sc.ring_step_m * scale, sc.standoff_m
+    w, h, top = (hi - lo)[0], (hi - lo)[1], hi[2]
+    ring = 2 * (w + h) + 2 * np.pi * d
+    n_rings = np.ceil(max(0.0, top + d / 2) / step) + 2
+    outer = sc.outer_rings * (2 * (w + h) + 2 * np.pi * sc.outer_offset_m) / (2 * sp)
+    over = ((w + d) / sp + 1) * ((h + d) / max(d, sp) + 1) if sc.overhead else 0.0
+    return float(n_rings * ring / sp + outer + over)
+
+
 @dataclass
 class ExplorationPath:
     """Waypoints in flight order; frames are rendered at waypoints with ``render`` set."""

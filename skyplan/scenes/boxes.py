@@ -15,6 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+GROUND_THICKNESS_M = 0.5  # the ground slab of the built-in scenes
+UP_EPS = 0.01  # m: a downward face above this height is an underside (eave, overhang)
+
 
 @dataclass(frozen=True)
 class Box:

@@ -19,12 +19,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from skyplan.scenes.boxes import Box, FaceInfo, mesh_boxes
+from skyplan.scenes.boxes import GROUND_THICKNESS_M, UP_EPS, Box, FaceInfo, mesh_boxes
 
 GROUND_MARGIN_M = 15.0
-GROUND_THICKNESS_M = 0.5
 MAX_CELL_M = 2.0
-UP_EPS = 0.01
 
 
 def _ground(lo: tuple[float, float], hi: tuple[float, float]) -> Box:

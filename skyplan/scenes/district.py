@@ -20,8 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skyplan.scenes.boxes import Box, FaceInfo, mesh_boxes
-from skyplan.scenes.builtin import GROUND_THICKNESS_M, UP_EPS
+from skyplan.scenes.boxes import GROUND_THICKNESS_M, UP_EPS, Box, FaceInfo, mesh_boxes
 
 LAYOUT_SEED = 2026
 TILE_M = (100.0, 95.0)

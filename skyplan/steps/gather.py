@@ -32,10 +32,10 @@ from skyplan.errors import InputError
 from skyplan.formats.blocks import read_blocks
 from skyplan.formats.routes import DroneRoute, Routes, Sortie, routes_from_dict, write_routes
 from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints, write_viewpoints
+from skyplan.missions.export import write_missions
 from skyplan.missions.plan import check_altitudes
 from skyplan.pipeline import record
-from skyplan.steps.export_missions import write_missions
-from skyplan.steps.validate import require_validated
+from skyplan.verdict import require_validated
 from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
 
 STEP = "gather"

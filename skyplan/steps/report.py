@@ -181,7 +181,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, others: list[Path] | None = None) -> 
                     str(sum(w.viewpoint_id is not None for w in s.waypoints)),
                     f"{s.length_m:.1f}", f"{s.duration_s / 60:.1f}"]
                    for d in routes.drones for k, s in enumerate(d.sorties)]
-    from skyplan.steps import compare as cmp
+    from skyplan import compare as cmp
 
     res = cmp.compare([ws.root, *(others or [])])
     head = ["", *[Path(h).name if h else h for h in res.headers()[1:]]]

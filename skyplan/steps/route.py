@@ -10,7 +10,7 @@ then split optimally into sorties (:func:`skyplan.geometry.tsp.split_sorties`), 
 direction is faster. Transit points (path corners, airport, take-off column top) have
 ``viewpoint_id`` null and keep the previous waypoint's heading and pitch (the airport takes the
 first viewpoint's), so the drone turns only on arriving at a viewpoint. The plan is checked by
-:func:`skyplan.steps.validate.check_routes` before anything is written; with the routes,
+:func:`skyplan.geometry.safety.check_routes` before anything is written; with the routes,
 ``WS/planned/`` gets the planned photos as a COLMAP text model (flight order, full resolution).
 """
 
@@ -37,24 +37,17 @@ from skyplan.formats.voxels import VoxelMap, read_voxel_map
 from skyplan.geometry.flight import (
     DroneSpec,
     climb_height,
-    ground_zone_m,
     resolve_fleet,
     sortie_time,
     turn_time,
 )
 from skyplan.geometry.paths import FreeSpace, polyline_length
 from skyplan.geometry.pinhole import Pinhole
+from skyplan.geometry.safety import check_airport, check_routes, make_freespace, violation_summary
 from skyplan.geometry.tsp import split_sorties, tour_coords, tour_matrix
 from skyplan.pipeline import record
-from skyplan.steps.validate import (
-    check_routes,
-    column_ok,
-    violation_summary,
-    write_routes_validated,
-)
+from skyplan.verdict import write_routes_validated
 from skyplan.workspace import Workspace, atomic_dir
-
-PLAN_MARGIN_M = 0.0  # planning clearance margin over the safety distance (validate has 1 mm)
 
 
 @dataclass
@@ -64,26 +57,6 @@ class DroneTask:
     yaw: np.ndarray
     pitch: np.ndarray
     ids: list[int]
-
-
-def make_freespace(vm: VoxelMap, cfg: SkyplanConfig) -> FreeSpace:
-    dc, rc = cfg.drone, cfg.routing
-    return FreeSpace(vm, dc.safety_distance_m + PLAN_MARGIN_M, dc.min_altitude_m,
-                     dc.max_altitude_m, rc.path_stride_voxels, rc.path_max_nodes,
-                     rc.check_step_m)
-
-
-def check_airport(spec: DroneSpec, vm: VoxelMap, cfg: SkyplanConfig, fs: FreeSpace) -> float:
-    """Height of the take-off column; raises when the airport or its column is not safe."""
-    h = climb_height(spec.airport, cfg, vm.voxel_size)
-    a = spec.airport
-    ok, why = column_ok(vm, a, a[2] + h, fs.safety, ground_zone_m(cfg.drone, vm.voxel_size),
-                        fs.step)
-    if not ok or not fs.point_ok(a + [0.0, 0.0, h])[0]:
-        raise InputError(f"airport of drone {spec.id} at ({a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f}) is "
-                         f"inside an obstacle or unknown space ({why or 'column top not safe'})",
-                         "config: fleet.drones", "move the airport to open, scanned ground")
-    return h
 
 
 class _Edges:

@@ -19,7 +19,7 @@ from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.scan import NO_RETURN, DepthFrame, ScanSet, write_depth_png, write_scan_index
 from skyplan.geometry import stereo
-from skyplan.geometry.explore import ExplorationPath, plan_path
+from skyplan.geometry.explore import ExplorationPath, estimate_poses, plan_path
 from skyplan.geometry.raycast import CUBE_FACES, DepthRenderer, cube_face_K, cube_face_poses
 from skyplan.pipeline import record
 from skyplan.resources import check_scan
@@ -37,18 +37,6 @@ class ScanResult:
     path_length_m: float
     min_clearance_m: float
     kinds: dict[str, int] = field(default_factory=dict)
-
-
-def estimate_poses(lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig, scale: float) -> float:
-    """Rough number of scan poses (without descents) at a given spacing scale."""
-    sc = cfg.scan
-    sp, step, d = sc.spacing_m * scale, sc.ring_step_m * scale, sc.standoff_m
-    w, h, top = (hi - lo)[0], (hi - lo)[1], hi[2]
-    ring = 2 * (w + h) + 2 * np.pi * d
-    n_rings = np.ceil(max(0.0, top + d / 2) / step) + 2
-    outer = sc.outer_rings * (2 * (w + h) + 2 * np.pi * sc.outer_offset_m) / (2 * sp)
-    over = ((w + d) / sp + 1) * ((h + d) / max(d, sp) + 1) if sc.overhead else 0.0
-    return float(n_rings * ring / sp + outer + over)
 
 
 def exploration_path(renderer: DepthRenderer, lo: np.ndarray, hi: np.ndarray,

@@ -394,7 +394,7 @@ def airport_space(vm: VoxelMap, cfg: SkyplanConfig):
     """Route's safe-space roadmap, the take-off column tops of the fleet's usable airports,
     and the refusal lines of the others (`route` refuses those airports itself)."""
     from skyplan.geometry.flight import resolve_fleet
-    from skyplan.steps.route import check_airport, make_freespace
+    from skyplan.geometry.safety import check_airport, make_freespace
 
     fs = make_freespace(vm, cfg)
     tops, bad = [], []

@@ -13,6 +13,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from skyplan.compare import compare
+from skyplan.config import PRESET_DIR
 from skyplan.errors import InputError, SkyplanError
 from skyplan.formats.viewpoints import read_viewpoints
 from skyplan.pipeline import execute, run_chain
@@ -20,7 +22,7 @@ from skyplan.steps import init
 from skyplan.ui import console, info, is_quiet
 from skyplan.workspace import Workspace, write_text
 
-DEMO_CONFIG = Path(__file__).resolve().parents[1] / "presets" / "demo.yaml"
+DEMO_CONFIG = PRESET_DIR / "demo.yaml"
 SHARED_STEPS = ("scan", "fuse")
 
 
@@ -104,8 +106,6 @@ def run(root: str | Path, scene: str = "pavilion", patterns: tuple[str, ...] = (
             info(f"  [red]{name} failed at {step[0]}[/red]: {err.line()}")
         result.seconds[name] = round(time.time() - t0, 1)
         result.workspaces.append(ws.root)
-    from skyplan.steps.compare import compare
-
     cmp = compare(result.workspaces)
     cmp.status = {Workspace(p).root.name: result.failed.get(Workspace(p).root.name, "ok")
                   for p in result.workspaces}
