@@ -416,7 +416,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     t0 = time.perf_counter()
     geo = standoff(cfg)
     idx = even_subsample(dense, geo["spacing_m"], seed=cfg.seed, normals=dense_n)
-    P, Pn = dense[idx], dense_n[idx]
+    n_base = len(idx)
     timings["sampling"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -426,90 +426,21 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
 
     t0 = time.perf_counter()
     tol = vc.occlusion_tol_m or 0.5 * pl.voxel_size_m
-    cams, rays, dirs, ok, fstats = place_poses(P, Pn, u, cfg, geo, vm, scene, tol)
-    n_base = len(idx)
-    paper = vc.selection == "paper"
-    idx2 = (np.zeros(0, np.int64) if paper
-            else densify_targets(dense, dense_n, idx, cams, ok, cfg, geo))
-    fstats["densified_targets"] = int(len(idx2))
-    if len(idx2):
-        u2, _ = shooting_directions(dense, dense_n, idx2, cfg, scene, vm)
-        c2, r2, a2, ok2, _ = place_poses(dense[idx2], dense_n[idx2], u2, cfg, geo, vm, scene,
-                                         tol)
-        fstats["densified_feasible"] = int(ok2.sum())
-        idx = np.concatenate([idx, idx2])
-        P, Pn = dense[idx], dense_n[idx]
-        cams, rays, dirs = (np.concatenate(x) for x in ((cams, c2), (rays, r2), (dirs, a2)))
-        ok = np.concatenate([ok, ok2])
-    # candidate pool: the base pose plus tilted extras (rays tilted, axes re-aimed)
-    base = np.flatnonzero(ok)
-    pool_c, pool_d, pool_s = [cams[base]], [dirs[base]], [base]
-    if vc.pool_cone_views and vc.pool_cone_deg > 0 and len(base) and not paper:
-        rng = np.random.default_rng(cfg.seed)
-        off = rng.random(len(base)) * 2 * np.pi
-        dist = np.linalg.norm(P[base] - cams[base], axis=1)
-        for a in range(vc.pool_cone_views):
-            w = rotate_in_cone(rays[base], vc.pool_cone_deg,
-                               off + 2 * np.pi * a / vc.pool_cone_views)
-            c, ax = aim(w, P[base], dist, cfg, vm)
-            ray = w if vc.offaxis_aim else ax
-            good = feasible(c, P[base], ax, vm, scene, cfg, tol, Pn[base], None, ray)
-            pool_c.append(c[good])
-            pool_d.append(ax[good])
-            pool_s.append(base[good])
-        # the base ray swung about the surface normal: same incidence, other azimuth (the
-        # only useful extras of a pose at the incidence limit, e.g. under an eave)
-        for sgn in (1.0, -1.0)[:vc.pool_normal_views]:
-            w = rotate_about(rays[base], Pn[base], sgn * vc.pool_cone_deg)
-            c, ax = aim(w, P[base], dist, cfg, vm)
-            ray = w if vc.offaxis_aim else ax
-            good = feasible(c, P[base], ax, vm, scene, cfg, tol, Pn[base], None, ray)
-            pool_c.append(c[good])
-            pool_d.append(ax[good])
-            pool_s.append(base[good])
-    # the base ray at closer ranges: h(s)'s distance term w2 = 1 - d/d_max grows closer in
-    if len(base) and vc.selection == "reconstruct":
-        dist = np.linalg.norm(P[base] - cams[base], axis=1)
-        for f in vc.pool_distance_factors:
-            r = np.maximum(f * dist, cfg.drone.safety_distance_m)
-            c, ax = aim(rays[base], P[base], r, cfg, vm)
-            ray = rays[base] if vc.offaxis_aim else ax
-            good = feasible(c, P[base], ax, vm, scene, cfg, tol, Pn[base], None, ray)
-            good &= r < dist - 1e-6
-            pool_c.append(c[good])
-            pool_d.append(ax[good])
-            pool_s.append(base[good])
-    pool_c, pool_d, pool_s = (np.concatenate(x) for x in (pool_c, pool_d, pool_s))
+    idx, idx2, cams, rays, dirs, ok, fstats = base_poses(dense, dense_n, idx, u, cfg, geo, vm,
+                                                         scene, tol)
+    P, Pn = dense[idx], dense_n[idx]
+    pool_c, pool_d, pool_s, n_base_pool = candidate_pool(P, Pn, cams, rays, dirs, ok, cfg, vm,
+                                                         scene, tol)
     timings["feasibility"] = time.perf_counter() - t0
 
-    # reachability: only candidates connected to every airport through safe space
     t0 = time.perf_counter()
-    fs, sources, bad_airports = airport_space(vm, cfg)
-    if bad_airports:
-        fstats["unusable_airports"] = bad_airports
-    # no usable airport: nothing to connect to (route refuses such a fleet anyway)
-    def reachable(c: np.ndarray) -> np.ndarray:
-        return fs.reachable(sources, c) if len(sources) else np.ones(len(c), bool)
-
-    reach = reachable(pool_c)
-    n_base_pool = len(base)
-    fstats["unreachable_candidates"] = int((~reach).sum())
-    lost = np.unique(pool_s[:n_base_pool][~reach[:n_base_pool]])
-    fstats["unreachable_base_poses"] = int(len(lost))
-    fstats["unreachable_replaced"] = int(np.isin(lost, pool_s[reach]).sum())
-    pool_c, pool_d, pool_s = pool_c[reach], pool_d[reach], pool_s[reach]
+    pool_c, pool_d, pool_s, reachable = reachable_pool(pool_c, pool_d, pool_s, n_base_pool, vm,
+                                                       cfg, fstats)
     timings["reachability"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    Q, Qn = cover_points(dense, dense_n, idx, idx2, cfg, geo)
     heading, pitch = angles_from_direction(pool_d)
-    # the selection covers a finer even set of surface points than the view targets
-    if vc.cover_density > 1:
-        cidx = even_subsample(dense, geo["spacing_m"] / vc.cover_density, seed=cfg.seed + 1,
-                              normals=dense_n)
-    else:
-        cidx = idx
-    cidx = np.union1d(cidx, idx2)                # densified targets are cover points too
-    Q, Qn = dense[cidx], dense_n[cidx]
     obs = observations(pool_c, heading, pitch, cfg.camera, Q, Qn, geo["range_limit_m"],
                        pl.incidence_max_deg, scene, tol,
                        geometry=vc.selection == "multicover")
@@ -520,56 +451,14 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
             Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch, cfg, geo, vm,
             scene, tol, reachable)
         fstats["probe_candidates"] = n_probe
-    demand = np.minimum(cap, pl.min_views)
-    d_max = h_dmax(cfg, geo)
-    n_par = 0
-    h_pred = None
-    if vc.selection == "multicover":
-        sel = greedy_multicover(obs.view, obs.sample, len(pool_c), len(Q), demand)
-        sel, n_par = _parallax_fix(obs, sel, len(pool_c), len(Q), vc.min_parallax_deg)
-    elif vc.selection == "reconstruct":
-        voff = np.searchsorted(obs.view, np.arange(len(pool_c) + 1))
-        sel, _, h_pred = reconstruct_greedy(voff, obs.sample, pool_c, Q, Qn, d_max, demand,
-                                            np.ones(len(Q)), vc.coverage_weight, vc.h_target,
-                                            vc.h_min_gain)
-        sel = np.sort(sel)
-    else:                                        # none, paper: every pose of the pool
-        sel = np.arange(len(pool_c))
+    sel, n_par, h_pred = select_views(obs, pool_c, Q, Qn, cap, cfg, geo)
     timings["selection"] = time.perf_counter() - t0
 
-    # view graph: bridge views from the pool until the selection is one component
     t0 = time.perf_counter()
-    if len(mesh[1]):                               # fused mesh area, else samples x s²
-        v, t = mesh
-        cover_area = 0.5 * float(np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]],
-                                                         v[t[:, 2]] - v[t[:, 0]]), axis=1).sum())
-    else:
-        cover_area = float(len(P)) * geo["spacing_m"] ** 2
-    gstats = {}
-    if vc.selection != "none" and len(sel):
-        rng_m = np.linalg.norm(Q[obs.sample] - pool_c[obs.view], axis=1)
-        pool_graph = build_view_graph(pool_c, pool_d, obs.view, obs.sample, rng_m, len(Q),
-                                      LinkRule.from_config(cfg), cover_area / len(Q))
-        n0 = len(sel)
-        comps0 = len(induced(pool_graph, np.isin(np.arange(len(pool_c)), sel))
-                     .components()[1])
-        sel = np.sort(sel)                 # viewpoint ids follow the pool order
-        if vc.bridge_views > 0:
-            sel, _ = bridge_views(pool_graph, sel, vc.bridge_views)
-        chosen_g = induced(pool_graph, np.isin(np.arange(len(pool_c)), sel))
-        gstats = {"view_graph_components_before_bridging": comps0,
-                  "bridge_views_added": int(len(sel) - n0),
-                  "view_graph": chosen_g.summary()}
+    area = cover_area(mesh, len(P), geo)
+    sel, gstats = connect_views(sel, pool_c, pool_d, obs, Q, area, cfg)
     timings["view_graph"] = time.perf_counter() - t0
 
-    # report
-    chosen = np.zeros(len(pool_c), bool)
-    chosen[sel] = True
-    m = chosen[obs.view]
-    got = np.bincount(obs.sample[m], minlength=len(Q))
-    area = cover_area
-    fp = geo["footprint_w_m"] * geo["footprint_h_m"]
-    k = pl.min_views
     vps = []
     for new_id, j in enumerate(sel):
         dist = float(np.linalg.norm(pool_t[j] - pool_c[j]))
@@ -590,6 +479,167 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
             "predicted_h_mean": round(float(h_pred.mean()), 4),
             "predicted_h_ge_3_frac": round(float((h_pred >= 3.0).mean()), 4),
             "predicted_h_ge_target_frac": round(float((h_pred >= vc.h_target).mean()), 4)}),
+        **coverage_stats(obs, sel, len(pool_c), cap, area, cfg, geo),
+        "timings_s": {k_: round(v, 4) for k_, v in timings.items()},
+    }
+    meta = {k_: v for k_, v in stats.items() if k_ != "timings_s"}
+    vs = ViewpointSet(camera=cfg.camera, viewpoints=vps, source="skyplan", meta=meta)
+    return ViewpointsResult(viewpoints=vs, stats=stats)
+
+
+def base_poses(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, u: np.ndarray,
+               cfg: SkyplanConfig, geo: dict[str, float], vm: VoxelMap, scene, tol: float):
+    """Base pose per sample (:func:`place_poses`), then per densified target
+    (:func:`densify_targets`): ``idx`` extended by the densified ``idx2``, and per target
+    cams, rays, axes, ok, with the feasibility counts."""
+    cams, rays, dirs, ok, fstats = place_poses(dense[idx], dense_n[idx], u, cfg, geo, vm, scene,
+                                               tol)
+    idx2 = (np.zeros(0, np.int64) if cfg.viewpoints.selection == "paper"
+            else densify_targets(dense, dense_n, idx, cams, ok, cfg, geo))
+    fstats["densified_targets"] = int(len(idx2))
+    if len(idx2):
+        u2, _ = shooting_directions(dense, dense_n, idx2, cfg, scene, vm)
+        c2, r2, a2, ok2, _ = place_poses(dense[idx2], dense_n[idx2], u2, cfg, geo, vm, scene,
+                                         tol)
+        fstats["densified_feasible"] = int(ok2.sum())
+        idx = np.concatenate([idx, idx2])
+        cams, rays, dirs = (np.concatenate(x) for x in ((cams, c2), (rays, r2), (dirs, a2)))
+        ok = np.concatenate([ok, ok2])
+    return idx, idx2, cams, rays, dirs, ok, fstats
+
+
+def candidate_pool(P: np.ndarray, Pn: np.ndarray, cams: np.ndarray, rays: np.ndarray,
+                   dirs: np.ndarray, ok: np.ndarray, cfg: SkyplanConfig, vm: VoxelMap, scene,
+                   tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Candidate cameras, axes and target index: the feasible base poses (first, their count
+    returned) plus tilted extras (rays tilted in a cone or about the normal, axes re-aimed)
+    and, for ``selection: reconstruct``, the base rays at closer ranges."""
+    vc = cfg.viewpoints
+    base = np.flatnonzero(ok)
+    pool_c, pool_d, pool_s = [cams[base]], [dirs[base]], [base]
+    dist = np.linalg.norm(P[base] - cams[base], axis=1)
+
+    def add(w: np.ndarray, r: np.ndarray, keep: np.ndarray | bool = True) -> None:
+        c, ax = aim(w, P[base], r, cfg, vm)
+        ray = w if vc.offaxis_aim else ax
+        good = feasible(c, P[base], ax, vm, scene, cfg, tol, Pn[base], None, ray) & keep
+        pool_c.append(c[good])
+        pool_d.append(ax[good])
+        pool_s.append(base[good])
+
+    if vc.pool_cone_views and vc.pool_cone_deg > 0 and len(base) and vc.selection != "paper":
+        rng = np.random.default_rng(cfg.seed)
+        off = rng.random(len(base)) * 2 * np.pi
+        for a in range(vc.pool_cone_views):
+            add(rotate_in_cone(rays[base], vc.pool_cone_deg,
+                               off + 2 * np.pi * a / vc.pool_cone_views), dist)
+        # the base ray swung about the surface normal: same incidence, other azimuth (the
+        # only useful extras of a pose at the incidence limit, e.g. under an eave)
+        for sgn in (1.0, -1.0)[:vc.pool_normal_views]:
+            add(rotate_about(rays[base], Pn[base], sgn * vc.pool_cone_deg), dist)
+    # the base ray at closer ranges: h(s)'s distance term w2 = 1 - d/d_max grows closer in
+    if len(base) and vc.selection == "reconstruct":
+        for f in vc.pool_distance_factors:
+            r = np.maximum(f * dist, cfg.drone.safety_distance_m)
+            add(rays[base], r, r < dist - 1e-6)
+    pool_c, pool_d, pool_s = (np.concatenate(x) for x in (pool_c, pool_d, pool_s))
+    return pool_c, pool_d, pool_s, len(base)
+
+
+def reachable_pool(pool_c: np.ndarray, pool_d: np.ndarray, pool_s: np.ndarray, n_base: int,
+                   vm: VoxelMap, cfg: SkyplanConfig, fstats: dict):
+    """Only candidates connected to every airport through safe space (counts into ``fstats``);
+    also returns the reachability test (cameras -> bool) for later candidates."""
+    fs, sources, bad_airports = airport_space(vm, cfg)
+    if bad_airports:
+        fstats["unusable_airports"] = bad_airports
+
+    # no usable airport: nothing to connect to (route refuses such a fleet anyway)
+    def reachable(c: np.ndarray) -> np.ndarray:
+        return fs.reachable(sources, c) if len(sources) else np.ones(len(c), bool)
+
+    reach = reachable(pool_c)
+    fstats["unreachable_candidates"] = int((~reach).sum())
+    lost = np.unique(pool_s[:n_base][~reach[:n_base]])
+    fstats["unreachable_base_poses"] = int(len(lost))
+    fstats["unreachable_replaced"] = int(np.isin(lost, pool_s[reach]).sum())
+    return pool_c[reach], pool_d[reach], pool_s[reach], reachable
+
+
+def cover_points(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, idx2: np.ndarray,
+                 cfg: SkyplanConfig, geo: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The surface points the selection covers: a finer even set than the view targets
+    (``cover_density``), the densified targets included."""
+    vc = cfg.viewpoints
+    if vc.cover_density > 1:
+        cidx = even_subsample(dense, geo["spacing_m"] / vc.cover_density, seed=cfg.seed + 1,
+                              normals=dense_n)
+    else:
+        cidx = idx
+    cidx = np.union1d(cidx, idx2)                # densified targets are cover points too
+    return dense[cidx], dense_n[cidx]
+
+
+def select_views(obs, pool_c: np.ndarray, Q: np.ndarray, Qn: np.ndarray, cap: np.ndarray,
+                 cfg: SkyplanConfig, geo: dict[str, float]):
+    """Selected pool indices, views added for parallax, and the predicted h(s) (reconstruct)."""
+    vc, pl = cfg.viewpoints, cfg.planning
+    demand = np.minimum(cap, pl.min_views)
+    n_par, h_pred = 0, None
+    if vc.selection == "multicover":
+        sel = greedy_multicover(obs.view, obs.sample, len(pool_c), len(Q), demand)
+        sel, n_par = _parallax_fix(obs, sel, len(pool_c), len(Q), vc.min_parallax_deg)
+    elif vc.selection == "reconstruct":
+        voff = np.searchsorted(obs.view, np.arange(len(pool_c) + 1))
+        sel, _, h_pred = reconstruct_greedy(voff, obs.sample, pool_c, Q, Qn, h_dmax(cfg, geo),
+                                            demand, np.ones(len(Q)), vc.coverage_weight,
+                                            vc.h_target, vc.h_min_gain)
+        sel = np.sort(sel)
+    else:                                        # none, paper: every pose of the pool
+        sel = np.arange(len(pool_c))
+    return sel, n_par, h_pred
+
+
+def cover_area(mesh: tuple[np.ndarray, np.ndarray], n_targets: int,
+               geo: dict[str, float]) -> float:
+    """Area of the fused mesh, else targets x spacing²."""
+    v, t = mesh
+    if len(t):
+        return 0.5 * float(np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]],
+                                                   v[t[:, 2]] - v[t[:, 0]]), axis=1).sum())
+    return float(n_targets) * geo["spacing_m"] ** 2
+
+
+def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray, obs, Q: np.ndarray,
+                  area: float, cfg: SkyplanConfig) -> tuple[np.ndarray, dict[str, Any]]:
+    """Bridge views from the pool until the selection's view graph is one component."""
+    vc = cfg.viewpoints
+    if vc.selection == "none" or not len(sel):
+        return sel, {}
+    rng_m = np.linalg.norm(Q[obs.sample] - pool_c[obs.view], axis=1)
+    pool_graph = build_view_graph(pool_c, pool_d, obs.view, obs.sample, rng_m, len(Q),
+                                  LinkRule.from_config(cfg), area / len(Q))
+    n0 = len(sel)
+    comps0 = len(induced(pool_graph, np.isin(np.arange(len(pool_c)), sel)).components()[1])
+    sel = np.sort(sel)                 # viewpoint ids follow the pool order
+    if vc.bridge_views > 0:
+        sel, _ = bridge_views(pool_graph, sel, vc.bridge_views)
+    chosen_g = induced(pool_graph, np.isin(np.arange(len(pool_c)), sel))
+    return sel, {"view_graph_components_before_bridging": comps0,
+                 "bridge_views_added": int(len(sel) - n0),
+                 "view_graph": chosen_g.summary()}
+
+
+def coverage_stats(obs, sel: np.ndarray, n_pool: int, cap: np.ndarray, area: float,
+                   cfg: SkyplanConfig, geo: dict[str, float]) -> dict[str, Any]:
+    """How well the selection covers the cover points, beside the paper's lower bounds."""
+    pl = cfg.planning
+    chosen = np.zeros(n_pool, bool)
+    chosen[sel] = True
+    got = np.bincount(obs.sample[chosen[obs.view]], minlength=len(cap))
+    fp = geo["footprint_w_m"] * geo["footprint_h_m"]
+    k = pl.min_views
+    return {
         "views_over_k_cover_bound": round(len(sel) / max(k * area / fp, 1e-9), 3),
         "coverable_points": int((cap > 0).sum()),
         "uncovered_points": int((cap == 0).sum()),
@@ -601,11 +651,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         "lower_bound_views_issue": round(area / (fp * (1 - pl.overlap_front)
                                                  * (1 - pl.overlap_side)) * k, 1),
         "lower_bound_views_k_cover": round(k * area / fp, 1),
-        "timings_s": {k_: round(v, 4) for k_, v in timings.items()},
     }
-    meta = {k_: v for k_, v in stats.items() if k_ != "timings_s"}
-    vs = ViewpointSet(camera=cfg.camera, viewpoints=vps, source="skyplan", meta=meta)
-    return ViewpointsResult(viewpoints=vs, stats=stats)
 
 
 def probe_candidates(Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch,
