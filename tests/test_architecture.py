@@ -121,3 +121,16 @@ def test_import_reader_resolves_imports(tmp_path):
         assert imports("skyplan.sub.b") == {"skyplan.sub", "skyplan.sub.a"}
     finally:
         MODULES = saved
+
+
+def test_step_functions_are_short():
+    long = []
+    for m, p in MODULES.items():
+        if not _is_step(m):
+            continue
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_STEP_FUNCTION_LINES:
+                    long.append(f"{m}.{node.name}: {n} lines")
+    assert not long, long

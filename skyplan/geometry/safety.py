@@ -27,7 +27,7 @@ import numpy as np
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
-from skyplan.formats.routes import Routes
+from skyplan.formats.routes import Routes, Sortie
 from skyplan.formats.voxels import FREE, VoxelMap
 from skyplan.geometry.flight import (
     DroneSpec,
@@ -89,10 +89,7 @@ def check_routes(routes: Routes, vm: VoxelMap, cfg: SkyplanConfig,
                  viewpoint_ids=None) -> list[dict]:
     """All violations of ``routes`` (empty list when safe). ``viewpoint_ids``: ids that must each
     be visited exactly once (None: only duplicates are checked)."""
-    dc = cfg.drone
-    safety = dc.safety_distance_m
     step = cfg.routing.check_step_m or 0.25 * vm.voxel_size
-    gz = ground_zone_m(dc, vm.voxel_size)
     specs = {s.id: s for s in resolve_fleet(cfg, max(1, len(routes.drones)))}
     out: list[dict] = []
     seen: Counter = Counter()
@@ -111,62 +108,85 @@ def check_routes(routes: Routes, vm: VoxelMap, cfg: SkyplanConfig,
                              f"airport {ap.tolist()} differs from the fleet's "
                              f"{spec.airport.tolist()}"))
         for k, s in enumerate(d.sorties):
-            wps = s.waypoints
-            P = np.array([w.position for w in wps], float).reshape(-1, 3)
-            yaw = np.array([w.yaw_deg for w in wps], float)
-            pitch = np.array([w.pitch_deg for w in wps], float)
-            bad = ~(np.isfinite(P).all(axis=1) & np.isfinite(yaw) & np.isfinite(pitch))
-            if bad.any() or not (np.isfinite(s.length_m) and np.isfinite(s.duration_s)):
-                i = int(np.nonzero(bad)[0][0]) if bad.any() else None
-                out.append(_viol("nan", d.id, k, "non-finite number in sortie", waypoint=i))
+            viol, complete = sortie_violations(s, d.id, k, ap, spec, vm, cfg, step,
+                                               k > 0 or d.initial_swap)
+            out += viol
+            if not complete:
                 continue
-            if len(P) < 2:
-                out.append(_viol("endpoint", d.id, k, "sortie has fewer than 2 waypoints"))
-                continue
-            for i in (0, len(P) - 1):
-                if np.linalg.norm(P[i] - ap) > POS_TOL:
-                    out.append(_viol("endpoint", d.id, k, f"waypoint {i} at {P[i].tolist()} is "
-                                     "not the airport; sorties start and end there", waypoint=i))
-            at_ap = np.linalg.norm(P[:, :2] - ap[:2], axis=1) <= POS_TOL
-            in_col = at_ap & (P[:, 2] >= ap[2] - POS_TOL)
-            # segments
-            a, b = P[:-1], P[1:]
-            col_seg = in_col[:-1] & in_col[1:]
-            other = np.nonzero(~col_seg)[0]
-            if len(other):
-                cl = vm.segment_clearance(a[other], b[other], step)
-                for j in np.nonzero(cl < safety - CLEAR_TOL)[0]:
-                    out.append(_viol("clearance", d.id, k, f"segment clearance {cl[j]:.3f} m < "
-                                     f"safety {safety} m", segment=other[j]))
-            for j in np.nonzero(col_seg)[0]:
-                ok, why = column_ok(vm, ap, float(max(a[j, 2], b[j, 2])), safety, gz, step)
-                if not ok:
-                    out.append(_viol("clearance", d.id, k, why, segment=j))
-            # altitudes and gimbal
-            z = P[:, 2]
-            low = (z < dc.min_altitude_m - 1e-6) & ~in_col
-            high = z > dc.max_altitude_m + 1e-6
-            for i in np.nonzero(low | high)[0]:
-                out.append(_viol("altitude", d.id, k, f"altitude {z[i]:.2f} m outside "
-                                 f"[{dc.min_altitude_m}, {dc.max_altitude_m}]", waypoint=i))
-            gb = (pitch < dc.gimbal_pitch_min_deg - 1e-6) | (pitch > dc.gimbal_pitch_max_deg + 1e-6)
-            for i in np.nonzero(gb)[0]:
-                out.append(_viol("gimbal", d.id, k, f"pitch {pitch[i]:.1f}° outside the gimbal "
-                                 "limits", waypoint=i))
-            # battery
-            photos = [w.viewpoint_id for w in wps if w.viewpoint_id is not None]
-            length, dur = sortie_time(P, yaw, pitch, len(photos), spec.speed_mps, dc)
-            budget = spec.budget_full_s if (k > 0 or d.initial_swap) else spec.budget_first_s
-            if dur > budget + 1e-6:
-                out.append(_viol("battery", d.id, k, f"flight time {dur:.1f} s exceeds the "
-                                 f"battery minus reserve ({budget:.1f} s)"))
-            if abs(dur - s.duration_s) > 0.5 or abs(length - s.length_m) > 0.05:
-                out.append(_viol("battery", d.id, k, f"declared {s.duration_s:.1f} s / "
-                                 f"{s.length_m:.1f} m, recomputed {dur:.1f} s / {length:.1f} m"))
-            for i, w in enumerate(wps):
+            for i, w in enumerate(s.waypoints):
                 if w.viewpoint_id is not None:
                     seen[w.viewpoint_id] += 1
                     where.setdefault(w.viewpoint_id, (d.id, k, i))
+    return out + coverage_violations(seen, where, viewpoint_ids)
+
+
+def sortie_violations(s: Sortie, drone: str, k: int, ap: np.ndarray, spec: DroneSpec,
+                      vm: VoxelMap, cfg: SkyplanConfig, step: float, full_battery: bool
+                      ) -> tuple[list[dict], bool]:
+    """Violations of sortie ``k`` of ``drone``, and whether it was checked to the end (a
+    sortie with a non-finite number or under two waypoints is not)."""
+    dc = cfg.drone
+    safety = dc.safety_distance_m
+    wps = s.waypoints
+    P = np.array([w.position for w in wps], float).reshape(-1, 3)
+    yaw = np.array([w.yaw_deg for w in wps], float)
+    pitch = np.array([w.pitch_deg for w in wps], float)
+    bad = ~(np.isfinite(P).all(axis=1) & np.isfinite(yaw) & np.isfinite(pitch))
+    if bad.any() or not (np.isfinite(s.length_m) and np.isfinite(s.duration_s)):
+        i = int(np.nonzero(bad)[0][0]) if bad.any() else None
+        return [_viol("nan", drone, k, "non-finite number in sortie", waypoint=i)], False
+    if len(P) < 2:
+        return [_viol("endpoint", drone, k, "sortie has fewer than 2 waypoints")], False
+    out = []
+    for i in (0, len(P) - 1):
+        if np.linalg.norm(P[i] - ap) > POS_TOL:
+            out.append(_viol("endpoint", drone, k, f"waypoint {i} at {P[i].tolist()} is "
+                             "not the airport; sorties start and end there", waypoint=i))
+    at_ap = np.linalg.norm(P[:, :2] - ap[:2], axis=1) <= POS_TOL
+    in_col = at_ap & (P[:, 2] >= ap[2] - POS_TOL)
+    # segments
+    a, b = P[:-1], P[1:]
+    col_seg = in_col[:-1] & in_col[1:]
+    other = np.nonzero(~col_seg)[0]
+    if len(other):
+        cl = vm.segment_clearance(a[other], b[other], step)
+        for j in np.nonzero(cl < safety - CLEAR_TOL)[0]:
+            out.append(_viol("clearance", drone, k, f"segment clearance {cl[j]:.3f} m < "
+                             f"safety {safety} m", segment=other[j]))
+    gz = ground_zone_m(dc, vm.voxel_size)
+    for j in np.nonzero(col_seg)[0]:
+        ok, why = column_ok(vm, ap, float(max(a[j, 2], b[j, 2])), safety, gz, step)
+        if not ok:
+            out.append(_viol("clearance", drone, k, why, segment=j))
+    # altitudes and gimbal
+    z = P[:, 2]
+    low = (z < dc.min_altitude_m - 1e-6) & ~in_col
+    high = z > dc.max_altitude_m + 1e-6
+    for i in np.nonzero(low | high)[0]:
+        out.append(_viol("altitude", drone, k, f"altitude {z[i]:.2f} m outside "
+                         f"[{dc.min_altitude_m}, {dc.max_altitude_m}]", waypoint=i))
+    gb = (pitch < dc.gimbal_pitch_min_deg - 1e-6) | (pitch > dc.gimbal_pitch_max_deg + 1e-6)
+    for i in np.nonzero(gb)[0]:
+        out.append(_viol("gimbal", drone, k, f"pitch {pitch[i]:.1f}° outside the gimbal "
+                         "limits", waypoint=i))
+    # battery
+    photos = [w.viewpoint_id for w in wps if w.viewpoint_id is not None]
+    length, dur = sortie_time(P, yaw, pitch, len(photos), spec.speed_mps, dc)
+    budget = spec.budget_full_s if full_battery else spec.budget_first_s
+    if dur > budget + 1e-6:
+        out.append(_viol("battery", drone, k, f"flight time {dur:.1f} s exceeds the "
+                         f"battery minus reserve ({budget:.1f} s)"))
+    if abs(dur - s.duration_s) > 0.5 or abs(length - s.length_m) > 0.05:
+        out.append(_viol("battery", drone, k, f"declared {s.duration_s:.1f} s / "
+                         f"{s.length_m:.1f} m, recomputed {dur:.1f} s / {length:.1f} m"))
+    return out, True
+
+
+def coverage_violations(seen: Counter, where: dict[int, tuple[str, int, int]],
+                        viewpoint_ids=None) -> list[dict]:
+    """Viewpoints visited more than once, never, or not in ``viewpoint_ids`` (when given);
+    ``seen``: visits per viewpoint id, ``where``: its first (drone, sortie, waypoint)."""
+    out = []
     for vid, c in sorted(seen.items()):
         if c > 1:
             dr, k, i = where[vid]

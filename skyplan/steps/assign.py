@@ -145,40 +145,15 @@ def _boundary_move(inp: AllocationInput, m: np.ndarray, labels: np.ndarray, time
     return new, {u, w}
 
 
-def allocate(inp: AllocationInput, cfg: SkyplanConfig, voxel: float = 0.25, ids=None,
-             method: str | None = None, rebalance: int | None = None) -> Allocation:
-    """The whole allocation (steps 2–4 of the module docstring)."""
+def rebalance_times(inp: AllocationInput, cfg: SkyplanConfig, voxel: float, method: str,
+                    rounds: int, cost: np.ndarray, m: np.ndarray, allowed: np.ndarray,
+                    A: np.ndarray, labels: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, list[float], int]:
+    """Step 4: re-balance ``labels`` towards equal flight times (estimated from real tours);
+    the best labels, their times, the makespan after every estimate and the boundary moves."""
     rc = cfg.routing
-    method = method or rc.allocation
-    rebalance = rc.rebalance_iters if rebalance is None else rebalance
-    ids = list(range(len(inp.points))) if ids is None else ids
-    specs = inp.specs
-    U = len(specs)
-    allowed = reach_mask(inp, cfg, voxel, ids)
-    m = np.maximum(1, np.rint(inp.mass_s / MASS_UNIT_S)).astype(np.int64)
-    E = np.array([s.nominal_s for s in specs])
-    e = np.array([s.current_s for s in specs])
-    A = np.stack([s.airport for s in specs])
-    D = np.linalg.norm(inp.points[None, :, :] - A[:, None, :], axis=2)
-    cost = D + ((E - e) * rc.endurance_scale)[:, None]
-    if method == "eq10":  # as the paper writes it: each viewpoint to its cheapest drone
-        labels = np.where(allowed, cost, np.inf).argmin(axis=0)
-        return Allocation(labels=labels, method="eq10-as-written",
-                          times_s=estimate_times(inp, labels, cfg, voxel),
-                          meta={"objective": float((cost[labels, np.arange(len(labels))]
-                                                    * m).sum() * MASS_UNIT_S)})
-    t0 = time.perf_counter()
-    cap = capacities(m, e, rc.capacity_slack)
+    U = len(inp.specs)
     allowed_arg = None if allowed.all() else allowed
-    res = solve_transport(cost, cap, m, allowed_arg)
-    meta = {"ot_wall_s": round(time.perf_counter() - t0, 4),
-            "transport_objective": res.objective * MASS_UNIT_S, "n_split": res.n_split}
-    labels = res.labels
-    if method == "compact" and rc.compact_iters > 0:
-        load = np.bincount(labels, weights=m, minlength=U).astype(np.int64)
-        labels, it = compact_territories(inp.points, m, labels, load + 1, allowed_arg,
-                                         rc.compact_iters, A)
-        meta["compact_iters"] = it
     best_labels = labels
     times = estimate_times(inp, labels, cfg, voxel)
     best_times = times
@@ -186,7 +161,7 @@ def allocate(inp: AllocationInput, cfg: SkyplanConfig, voxel: float = 0.25, ids=
     alpha = 0.5  # step towards the equal-time target; halved after a round that did not help
     moves = 0
     tried = {hash(best_labels.tobytes())}  # allocations already estimated: never twice
-    for _ in range(rebalance):
+    for _ in range(rounds):
         load = np.bincount(best_labels, weights=m, minlength=U)
         rate = np.where(best_times > 0, load / np.maximum(best_times, 1e-9), np.nan)
         fill = np.nanmedian(rate) if np.isfinite(rate).any() else 1.0
@@ -221,6 +196,45 @@ def allocate(inp: AllocationInput, cfg: SkyplanConfig, voxel: float = 0.25, ids=
                     moves += 1
         if not improved and alpha <= 1e-3:
             break
+    return best_labels, best_times, history, moves
+
+
+def allocate(inp: AllocationInput, cfg: SkyplanConfig, voxel: float = 0.25, ids=None,
+             method: str | None = None, rebalance: int | None = None) -> Allocation:
+    """The whole allocation (steps 2–4 of the module docstring)."""
+    rc = cfg.routing
+    method = method or rc.allocation
+    rebalance = rc.rebalance_iters if rebalance is None else rebalance
+    ids = list(range(len(inp.points))) if ids is None else ids
+    specs = inp.specs
+    U = len(specs)
+    allowed = reach_mask(inp, cfg, voxel, ids)
+    m = np.maximum(1, np.rint(inp.mass_s / MASS_UNIT_S)).astype(np.int64)
+    E = np.array([s.nominal_s for s in specs])
+    e = np.array([s.current_s for s in specs])
+    A = np.stack([s.airport for s in specs])
+    D = np.linalg.norm(inp.points[None, :, :] - A[:, None, :], axis=2)
+    cost = D + ((E - e) * rc.endurance_scale)[:, None]
+    if method == "eq10":  # as the paper writes it: each viewpoint to its cheapest drone
+        labels = np.where(allowed, cost, np.inf).argmin(axis=0)
+        return Allocation(labels=labels, method="eq10-as-written",
+                          times_s=estimate_times(inp, labels, cfg, voxel),
+                          meta={"objective": float((cost[labels, np.arange(len(labels))]
+                                                    * m).sum() * MASS_UNIT_S)})
+    t0 = time.perf_counter()
+    cap = capacities(m, e, rc.capacity_slack)
+    allowed_arg = None if allowed.all() else allowed
+    res = solve_transport(cost, cap, m, allowed_arg)
+    meta = {"ot_wall_s": round(time.perf_counter() - t0, 4),
+            "transport_objective": res.objective * MASS_UNIT_S, "n_split": res.n_split}
+    labels = res.labels
+    if method == "compact" and rc.compact_iters > 0:
+        load = np.bincount(labels, weights=m, minlength=U).astype(np.int64)
+        labels, it = compact_territories(inp.points, m, labels, load + 1, allowed_arg,
+                                         rc.compact_iters, A)
+        meta["compact_iters"] = it
+    best_labels, best_times, history, moves = rebalance_times(
+        inp, cfg, voxel, method, rebalance, cost, m, allowed, A, labels)
     meta["boundary_moves"] = moves
     meta["makespan_history_s"] = history
     name = {"ot": "omt-eq10", "compact": "omt-eq10+compact"}[method]

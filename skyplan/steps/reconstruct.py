@@ -233,16 +233,14 @@ def _plan_poses(ws: Workspace, entries: list[ImageEntry]) -> list[PoseRecord]:
     return [by_name[e.name] for e in entries]
 
 
-def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[ImageEntry],
-            positions: dict[str, np.ndarray], pos_source: str, plan_poses: list[PoseRecord],
-            matching: str, opts: dict[str, Any], tmp: Path, timings: dict[str, float]
-            ) -> tuple[Any, dict[str, Any]]:
-    """Extraction -> priors -> pairing + matching -> mapping -> geo-registration -> merge."""
+def _extract(cfg: SkyplanConfig, folder: Path, entries: list[ImageEntry],
+             positions: dict[str, np.ndarray], opts: dict[str, Any], db_path: Path,
+             timings: dict[str, float]) -> tuple[list[dict], list[int]]:
+    """SIFT features per camera group into the database, and the pose priors: the cameras
+    (size, focal and its source) and the keypoint count per image."""
     import pycolmap
 
     rc = cfg.reconstruct
-    n = len(entries)
-    db_path = tmp / ws.sfm_database.name
     t = time.time()
     cameras = []
     for (w, h, f), names in camera_groups(entries):
@@ -263,25 +261,19 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
         sparse.write_pose_priors(db, positions, rc.prior_position_std_m)
     info(f"  features: {np.mean(n_kp):.0f} per image (at most "
          f"{opts['extraction'].sift.max_num_features}; {timings['extraction_s']:.1f} s)")
+    return cameras, n_kp
+
+
+def _map(cfg: SkyplanConfig, db_path: Path, folder: Path, out: Path, tmp: Path,
+         positions: dict[str, np.ndarray], pos_source: str, opts: dict[str, Any],
+         timings: dict[str, float]):
+    """Mapping, geo-registration of every model and (``merge_models``) merging of the
+    geo-registered ones: the models, their sizes, and the chosen model with its
+    geo-registration and how many models it merges."""
+    import pycolmap
+
+    rc = cfg.reconstruct
     t = time.time()
-    pair_plan = None
-    if matching == "viewgraph":
-        pair_plan = _pair_plan(ws, cfg, plan_poses)
-        st = pair_plan.stats
-        info(f"  view graph: {st['pairs']} pairs ({st['bridge_pairs']} across "
-             f"{st['candidate_groups']} view groups of sizes {st['candidate_group_sizes']})")
-    timings["pairing_s"] = time.time() - t
-    t = time.time()
-    sparse.match(db_path, matching, opts, pair_plan.name_pairs() if pair_plan else None)
-    timings["matching_s"] = time.time() - t
-    min_inl = opts["verification"].min_num_inliers
-    with pycolmap.Database.open(db_path) as db:
-        groups, verified_pairs = sparse.view_groups(db, min_inl)
-    info(f"  matching: {verified_pairs} verified image pairs, {len(groups)} view group(s) "
-         f"({timings['matching_s']:.1f} s)")
-    t = time.time()
-    out = tmp / "mapper"
-    out.mkdir()
     if rc.mapper == "global":
         recs = pycolmap.global_mapping(db_path, folder, out, opts["global"])
     else:
@@ -305,6 +297,40 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
         timings["merge_s"] = time.time() - t
         info(f"  merged {merged} geo-registered models: {rec.num_reg_images()} images "
              f"({timings['merge_s']:.1f} s)")
+    return models, sizes, rec, geo, merged
+
+
+def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[ImageEntry],
+            positions: dict[str, np.ndarray], pos_source: str, plan_poses: list[PoseRecord],
+            matching: str, opts: dict[str, Any], tmp: Path, timings: dict[str, float]
+            ) -> tuple[Any, dict[str, Any]]:
+    """Extraction -> priors -> pairing + matching -> mapping -> geo-registration -> merge."""
+    import pycolmap
+
+    rc = cfg.reconstruct
+    n = len(entries)
+    db_path = tmp / ws.sfm_database.name
+    cameras, n_kp = _extract(cfg, folder, entries, positions, opts, db_path, timings)
+    t = time.time()
+    pair_plan = None
+    if matching == "viewgraph":
+        pair_plan = _pair_plan(ws, cfg, plan_poses)
+        st = pair_plan.stats
+        info(f"  view graph: {st['pairs']} pairs ({st['bridge_pairs']} across "
+             f"{st['candidate_groups']} view groups of sizes {st['candidate_group_sizes']})")
+    timings["pairing_s"] = time.time() - t
+    t = time.time()
+    sparse.match(db_path, matching, opts, pair_plan.name_pairs() if pair_plan else None)
+    timings["matching_s"] = time.time() - t
+    min_inl = opts["verification"].min_num_inliers
+    with pycolmap.Database.open(db_path) as db:
+        groups, verified_pairs = sparse.view_groups(db, min_inl)
+    info(f"  matching: {verified_pairs} verified image pairs, {len(groups)} view group(s) "
+         f"({timings['matching_s']:.1f} s)")
+    out = tmp / "mapper"
+    out.mkdir()
+    models, sizes, rec, geo, merged = _map(cfg, db_path, folder, out, tmp, positions, pos_source,
+                                           opts, timings)
     registered = rec.num_reg_images() if rec is not None else 0
     _check_registered(cfg, registered, n, n_kp, verified_pairs, groups, sizes, folder)
     shutil.rmtree(out, ignore_errors=True)

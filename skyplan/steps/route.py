@@ -129,6 +129,31 @@ def sortie_cap(cfg: SkyplanConfig) -> int | None:
     return max(int(0.9 * lim) - 2, 1)
 
 
+def build_sortie(task: DroneTask, edges: _Edges, nodes: list[int], top: np.ndarray,
+                 cfg: SkyplanConfig) -> Sortie:
+    """Waypoints of one sortie through ``nodes`` (0: the take-off column top), from the
+    airport and back; transit points keep the previous viewpoint's attitude."""
+    ap, P = task.spec.airport, edges.P
+    first = nodes[1] - 1
+    att = (float(task.yaw[first]), float(task.pitch[first]))
+    wps = [Waypoint(tuple(ap), None, *att), Waypoint(tuple(top), None, *att)]
+    for a, b in zip(nodes[:-1], nodes[1:], strict=False):
+        poly = edges.poly(a, b)
+        for q in poly[1:-1]:
+            wps.append(Waypoint(tuple(q), None, *att))
+        if b == 0:
+            wps.append(Waypoint(tuple(top), None, *att))
+        else:
+            att = (float(task.yaw[b - 1]), float(task.pitch[b - 1]))
+            wps.append(Waypoint(tuple(P[b]), int(task.ids[b - 1]), *att))
+    wps.append(Waypoint(tuple(ap), None, *att))
+    pos = np.array([w.position for w in wps])
+    length, dur = sortie_time(pos, np.array([w.yaw_deg for w in wps]),
+                              np.array([w.pitch_deg for w in wps]), len(nodes) - 2,
+                              task.spec.speed_mps, cfg.drone)
+    return Sortie(waypoints=wps, length_m=length, duration_s=dur)
+
+
 def plan_drone(task: DroneTask, vm: VoxelMap, cfg: SkyplanConfig, fs: FreeSpace) -> DroneRoute:
     """Tour, collision-free legs and sorties of one drone."""
     dc, rc = cfg.drone, cfg.routing
@@ -188,26 +213,8 @@ def plan_drone(task: DroneTask, vm: VoxelMap, cfg: SkyplanConfig, fs: FreeSpace)
     # every leg of the chosen tour and every depot leg of its split has been checked in the
     # last round (also when the loop stopped on its iteration limit)
     seq, sp = best
-    sorties = []
-    for i0, i1 in sp.ranges:
-        nodes = [0, *seq[i0:i1 + 1].tolist(), 0]
-        first = nodes[1] - 1
-        att = (float(task.yaw[first]), float(task.pitch[first]))
-        wps = [Waypoint(tuple(ap), None, *att), Waypoint(tuple(top), None, *att)]
-        for a, b in zip(nodes[:-1], nodes[1:], strict=False):
-            poly = edges.poly(a, b)
-            for q in poly[1:-1]:
-                wps.append(Waypoint(tuple(q), None, *att))
-            if b == 0:
-                wps.append(Waypoint(tuple(top), None, *att))
-            else:
-                att = (float(task.yaw[b - 1]), float(task.pitch[b - 1]))
-                wps.append(Waypoint(tuple(P[b]), int(task.ids[b - 1]), *att))
-        wps.append(Waypoint(tuple(ap), None, *att))
-        pos = np.array([w.position for w in wps])
-        length, dur = sortie_time(pos, np.array([w.yaw_deg for w in wps]),
-                                  np.array([w.pitch_deg for w in wps]), len(nodes) - 2, v, dc)
-        sorties.append(Sortie(waypoints=wps, length_m=length, duration_s=dur))
+    sorties = [build_sortie(task, edges, [0, *seq[i0:i1 + 1].tolist(), 0], top, cfg)
+               for i0, i1 in sp.ranges]
     route = DroneRoute(id=spec.id, airport=tuple(float(x) for x in ap), sorties=sorties,
                        battery_swap_s=rc.battery_swap_s, initial_swap=sp.initial_swap)
     route._stats = {"blocked_edges": edges.n_blocked}  # type: ignore[attr-defined]
