@@ -12,12 +12,11 @@ take-off column is exempt from the clearance to the ground only, as validate doc
 every viewpoint must be flown exactly once, where it was planned.
 
 What the map model guarantees, and what is asserted: the clearance of planner and validator is
-the ESDF between occupied voxel *centres* minus half a voxel. Along a face normal that is
-conservative; next to an edge or corner of a solid the nearest occupied centre can sit up to
-sqrt(3)/2 voxel inside it, so the true clearance can fall short of the safety distance by up to
-(sqrt(3)/2 - 1/2) voxel (0.18 m at 0.5 m voxels). The campaign asserts no segment comes closer
-than that bound and prints how many come closer than the safety distance itself (a finding,
-reported in docs/algorithms.md).
+the ESDF between non-free voxel *centres* minus half a voxel's diagonal (sqrt(3)/2 voxel): a
+solid's edge or corner may sit anywhere inside the voxel it marks, up to that far from its
+centre. So no segment may come closer than the safety distance itself to the true surface.
+(With half a voxel taken off, an earlier version of this campaign found 2 of 3578 segments at
+0.967 and 0.980 m with 1.0 m safety, next to box corners.)
 """
 
 from __future__ import annotations
@@ -40,7 +39,6 @@ N_SCENES = 200
 VOXEL = 0.5
 SAFETY = 1.0
 STEP = 0.05  # m between the checker's samples along a segment
-MODEL_BOUND = (np.sqrt(3) / 2 - 0.5) * VOXEL  # worst shortfall of the map's clearance model
 LO, HI = (-12.0, -12.0, -1.0), (12.0, 12.0, 10.0)
 FLEET = [{"id": "A", "airport": (-10.5, -10.5, 0.0)}, {"id": "B", "airport": (10.5, -10.5, 0.0)}]
 
@@ -125,7 +123,7 @@ def gt_scenes(boxes):
 def check_plan(routes, boxes, vps: np.ndarray) -> dict:
     """Independent check: true clearance along every segment, each viewpoint flown once."""
     full, objects = gt_scenes(boxes)
-    out = {"segments": 0, "samples": 0, "violations": 0, "under_safety": 0,
+    out = {"segments": 0, "samples": 0, "violations": 0,
            "min_margin": np.inf}
     seen: Counter = Counter()
     for d in routes.drones:
@@ -150,8 +148,7 @@ def check_plan(routes, boxes, vps: np.ndarray) -> dict:
                 dist = dist.numpy()
                 out["samples"] += dist.size
                 low = dist.reshape(len(q), m).min(axis=1)
-                out["violations"] += int(np.count_nonzero(low < SAFETY - MODEL_BOUND - 1e-3))
-                out["under_safety"] += int(np.count_nonzero(low < SAFETY - 1e-3))
+                out["violations"] += int(np.count_nonzero(low < SAFETY - 1e-3))
                 out["min_margin"] = min(out["min_margin"], float(dist.min()) - SAFETY)
             out["segments"] += len(a)
     out["lost"] = len(set(range(len(vps))) - set(seen))
@@ -187,7 +184,7 @@ def test_random_scene_safety_campaign(tmp_path, capsys):
         res = check_plan(read_routes(ws.routes), boxes, pts)
         totals["planned"] += 1
         totals["viewpoints"] += len(pts)
-        for k in ("segments", "samples", "violations", "under_safety", "lost", "duplicated"):
+        for k in ("segments", "samples", "violations", "lost", "duplicated"):
             totals[k] += res[k]
         min_margin = min(min_margin, res["min_margin"])
         shutil.rmtree(root)
@@ -196,9 +193,8 @@ def test_random_scene_safety_campaign(tmp_path, capsys):
               f"planned {totals['planned']}, refused {totals['refused as infeasible']}, "
               f"no viewpoint {totals['no viewpoint']}; {totals['viewpoints']} viewpoints, "
               f"{totals['segments']} segments, {totals['samples']} ground-truth distance "
-              f"samples; clearance violations {totals['violations']} (closer than safety - "
-              f"{MODEL_BOUND:.3f} m, the map model's bound), segments under the safety distance "
-              f"itself {totals['under_safety']}; viewpoints lost {totals['lost']}, duplicated "
+              f"samples; clearance violations {totals['violations']} (segments closer than the "
+              f"safety distance to the true surface); viewpoints lost {totals['lost']}, duplicated "
               f"{totals['duplicated']}; smallest true clearance {SAFETY + min_margin:.3f} m "
               f"(safety {SAFETY} m)")
     assert totals["planned"] >= 0.9 * N_SCENES

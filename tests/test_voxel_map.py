@@ -37,7 +37,7 @@ def test_queries_and_roundtrip(tmp_path):
     # a segment through the block has no clearance; one beside it keeps ~1 m
     assert vm.segment_clearance([[1.0, 5, 1.0]], [[9.0, 5, 1.0]])[0] < 0
     c = vm.segment_clearance([[2.0, 2.9, 2.0]], [[8.0, 2.9, 2.0]])[0]
-    assert c == pytest.approx(1.1 - 0.1, abs=0.05)
+    assert c == pytest.approx(1.1 - np.sqrt(3) / 2 * 0.2, abs=0.05)
     write_voxel_map(tmp_path / "o.npz", vm)
     back = read_voxel_map(tmp_path / "o.npz")
     assert np.array_equal(back.state, vm.state) and back.voxel_size == vm.voxel_size

@@ -23,6 +23,9 @@ from skyplan.errors import InputError
 from skyplan.formats.fields import describe
 
 UNKNOWN, FREE, OCCUPIED = 0, 1, 2
+#: Voxels of the ESDF's distance to a point anywhere inside the nearest non-free voxel, at
+#: worst: its corner lies half the voxel's diagonal from its centre.
+CORNER = float(np.sqrt(3.0) / 2.0)
 
 
 @dataclass
@@ -70,13 +73,23 @@ class VoxelMap:
         d = ndimage.map_coordinates(self.esdf, coords, order=1, mode="constant", cval=0.0)
         return d
 
+    @property
+    def margin(self) -> float:
+        """Metres taken off the centre-to-centre ESDF so clearance bounds the distance to any
+        point of a non-free voxel: half its diagonal."""
+        return CORNER * self.voxel_size
+
     def clearance(self, points: np.ndarray) -> np.ndarray:
-        """Conservative clearance (m) from occupied/unknown space: ESDF minus half a voxel."""
-        return self.distance_at(points) - 0.5 * self.voxel_size
+        """Conservative clearance (m) from occupied/unknown space: ESDF minus half a voxel's
+        diagonal (a surface may pass through the corner of its voxel)."""
+        return self.distance_at(points) - self.margin
 
     def segment_clearance(self, a: np.ndarray, b: np.ndarray, step: float | None = None
                           ) -> np.ndarray:
-        """Minimum clearance along each segment a[i]→b[i], sampled densely (≤ step apart)."""
+        """Minimum clearance along each segment a[i]→b[i], sampled densely (≤ step apart).
+
+        Each segment's samples depend on its own ends and length only (never on the other
+        segments of the call), so the planner and the validator measure the same number."""
         a = np.atleast_2d(np.asarray(a, float))
         b = np.atleast_2d(np.asarray(b, float))
         step = step or 0.25 * self.voxel_size
@@ -87,8 +100,8 @@ class VoxelMap:
             if len(chunk) == 0:
                 continue
             m = int(n[chunk].max())
-            t = np.linspace(0.0, 1.0, m)
-            pts = a[chunk, None, :] + t[None, :, None] * (b[chunk] - a[chunk])[:, None, :]
+            t = np.minimum(np.arange(m)[None, :] / (n[chunk, None] - 1.0), 1.0)
+            pts = a[chunk, None, :] + t[:, :, None] * (b[chunk] - a[chunk])[:, None, :]
             c = self.clearance(pts.reshape(-1, 3)).reshape(len(chunk), m)
             out[chunk] = c.min(axis=1)
         return out

@@ -167,13 +167,6 @@ class ExplorationMap:
                 "unknown_fraction": round(float(((st == UNKNOWN) & b).sum()) / nb, 5)}
 
 
-def planning_safety(safety_m: float, voxel_m: float) -> float:
-    """Clearance the map must show for ``safety_m`` from the true surface: a hit marks the
-    voxel it falls in, anywhere in the cube, up to half a diagonal from its centre, while
-    :meth:`VoxelMap.clearance` takes off only half a voxel."""
-    return float(safety_m + (np.sqrt(3.0) / 2.0 - 0.5) * voxel_m)
-
-
 @dataclass
 class Tasks:
     """View tasks: cell key, target (what is to be seen), view point, kind and gain."""
@@ -255,7 +248,7 @@ def _snap_views(vm: VoxelMap, fs: FreeSpace, want: np.ndarray, targets: np.ndarr
     views = np.zeros_like(want)
     if not len(want):
         return views, np.zeros(0, bool)
-    safe = (vm.state == FREE) & (vm.esdf - 0.5 * vm.voxel_size >= clear)
+    safe = (vm.state == FREE) & (vm.esdf - vm.margin >= clear)
     cand = vm.centers(np.argwhere(safe))
     cand = cand[(cand[:, 2] >= fs.z_min) & (cand[:, 2] <= fs.z_max)]
     if not len(cand):
@@ -383,7 +376,7 @@ def explore(sense: SenseFn, specs: list[DroneSpec], block: tuple[np.ndarray, np.
     record(vm.state, 0)
     while any(r.active for r in runs):
         vm = emap.voxel_map()
-        fs = FreeSpace(vm, planning_safety(dr.safety_distance_m, vm.voxel_size),
+        fs = FreeSpace(vm, dr.safety_distance_m,
                        dr.min_altitude_m, dr.max_altitude_m,
                        stride=rc.path_stride_voxels, max_nodes=rc.path_max_nodes,
                        step_m=rc.check_step_m)

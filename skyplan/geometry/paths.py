@@ -3,7 +3,7 @@ around obstacles on a lattice roadmap of the free grid (``scipy.sparse.csgraph.d
 shortcut smoothing with the same clearance test.
 
 Safe space: clearance from occupied *and unknown* space (``VoxelMap.clearance``: ESDF minus
-half a voxel, trilinear) ≥ the safety distance, and altitude within the drone's limits. A
+half a voxel's diagonal, trilinear) ≥ the safety distance, and altitude within the drone's limits. A
 lattice node is admissible when its own clearance passes; a lattice edge when both ends are
 admissible and — unless the 1-Lipschitz bound ``min(end clearance) − length/2`` already
 proves it — the dense segment test passes.
@@ -63,7 +63,7 @@ class FreeSpace:
         s = self.stride
         while np.prod(np.ceil(shape / s)) > self.max_nodes:
             s += 1
-        sub = vm.esdf[::s, ::s, ::s] - 0.5 * vm.voxel_size
+        sub = vm.esdf[::s, ::s, ::s] - vm.margin
         lshape = np.asarray(sub.shape)
         h = s * vm.voxel_size
         zc = vm.origin[2] + np.arange(lshape[2]) * h
