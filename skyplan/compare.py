@@ -272,22 +272,20 @@ def _num(d: dict, key: str) -> float | None:
 
 # collecting ---------------------------------------------------------------------------
 def _viewpoints_part(ws: Workspace, s: WorkspaceSummary):
-    from skyplan.formats.viewpoints import read_viewpoints
 
     if not ws.viewpoints.exists():
         return None
-    vs = read_viewpoints(ws.viewpoints)
+    vs = ws.load_viewpoints()
     s.source = vs.source
     s.n_images = len(vs.viewpoints)
     return vs
 
 
 def _routes_part(ws: Workspace, s: WorkspaceSummary) -> None:
-    from skyplan.formats.routes import read_routes
 
     if not ws.routes.exists():
         return
-    r = read_routes(ws.routes)
+    r = ws.load_routes()
     s.flight_length_m = float(sum(d.length_m for d in r.drones))
     s.makespan_s = float(r.makespan_s)
     s.n_sorties = int(sum(len(d.sorties) for d in r.drones))

@@ -16,7 +16,6 @@ from pathlib import Path
 from skyplan.compare import compare
 from skyplan.config import PRESET_DIR
 from skyplan.errors import InputError, SkyplanError
-from skyplan.formats.viewpoints import read_viewpoints
 from skyplan.pipeline import execute, run_chain
 from skyplan.steps import init
 from skyplan.ui import console, info, is_quiet
@@ -63,7 +62,7 @@ def _run_plan(ws: Workspace, name: str, main_ws: Workspace, config: Path, scene:
         say("baseline")
         execute("baseline", ws, ws.load_config(), pattern=name)
         run_chain(ws, start="coverage", stop="export-missions", on_step=say)
-    n_views = len(read_viewpoints(ws.viewpoints).viewpoints)
+    n_views = len(ws.load_viewpoints().viewpoints)
     if n_views <= max_photos:
         run_chain(ws, start="capture", on_step=say)
     else:

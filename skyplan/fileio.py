@@ -220,11 +220,19 @@ def write_json(path: str | Path, data: Any) -> None:
 def read_json(path: str | Path, what: str = "file", kind: type = dict) -> Any:
     """Read JSON whose top level is a ``kind`` (object or list), turning a missing, broken or
     wrongly shaped file into one clear error."""
+    return read_json_bytes(path, what, kind)[0]
+
+
+def read_json_bytes(path: str | Path, what: str = "file", kind: type = dict,
+                    fix: str = "run the step that writes it first") -> tuple[Any, bytes]:
+    """:func:`read_json`, with the exact bytes the data was parsed from (one read: a digest
+    of those bytes names what was parsed). ``fix``: what to do when the file is missing."""
     path = Path(path)
     if not path.exists():
-        raise InputError(f"missing {what}", str(path), "run the step that writes it first")
+        raise InputError(f"missing {what}", str(path), fix)
     try:
-        data = json.loads(path.read_bytes())
+        raw = path.read_bytes()
+        data = json.loads(raw)
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise InputError(f"unreadable {what} ({err})", str(path),
                          "rerun the step that writes it") from err
@@ -233,7 +241,7 @@ def read_json(path: str | Path, what: str = "file", kind: type = dict) -> Any:
         raise InputError(f"damaged {what}: the JSON holds {_json_kind(data)} where "
                          f"{names.get(kind, kind.__name__)} belongs", str(path),
                          "rerun the step that writes it")
-    return data
+    return data, raw
 
 
 def _json_kind(data: Any) -> str:

@@ -53,7 +53,6 @@ def heat_data(summary, n: int = HEAT_SAMPLES) -> dict | None:
     every workspace of the scene (seeded by ``cfg.seed``)."""
     if summary.heat is not None:
         return summary.heat
-    from skyplan.formats.viewpoints import read_viewpoints
     from skyplan.geometry.sampling import sample_mesh_area
     from skyplan.geometry.viewcount import view_counts
     from skyplan.geometry.visibility import raycasting_scene
@@ -72,7 +71,7 @@ def heat_data(summary, n: int = HEAT_SAMPLES) -> dict | None:
     if "ground" not in names:
         mask &= v[t].max(axis=1)[:, 2] > cfg.baseline.ground_threshold_m
     pts, _, nrm, _ = sample_mesh_area(v, t[mask], n, cfg.seed)
-    vs = read_viewpoints(ws.viewpoints)
+    vs = ws.load_viewpoints()
     cam = vs.camera
     pl = cfg.planning
     counts = view_counts(pts, nrm, vs.positions, np.array([x.yaw_deg for x in vs.viewpoints]),

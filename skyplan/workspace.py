@@ -36,7 +36,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from skyplan.config import SkyplanConfig, load_config, save_config, with_overrides
 from skyplan.errors import InputError
@@ -46,11 +46,17 @@ from skyplan.fileio import (  # re-exported: the writers most modules use with a
     file_digest,
     json_text,
     read_json,
+    read_json_bytes,
     recover_dir,
     remove_stale,
     write_json,
     write_text,
 )
+
+if TYPE_CHECKING:
+    from skyplan.formats.routes import Assignment, Routes
+    from skyplan.formats.viewpoints import ViewpointSet
+    from skyplan.formats.voxels import VoxelMap
 
 __all__ = ["Workspace", "atomic_dir", "atomic_path", "file_digest", "json_text", "read_json",
            "recover_dir", "remove_stale", "write_json", "write_text"]
@@ -351,3 +357,41 @@ class Workspace:
     def log_path(self, step: str) -> Path:
         """The log of the last run of ``step`` (also COLMAP's: ``log_path("colmap")``)."""
         return self.logs_dir / f"{step}.log"
+
+    # typed artifacts (OpenSfM's DataSet): the reader/writer of each file, at its path ------
+    def load_viewpoints(self) -> ViewpointSet:
+        from skyplan.formats.viewpoints import read_viewpoints
+
+        return read_viewpoints(self.viewpoints)
+
+    def save_viewpoints(self, vs: ViewpointSet) -> None:
+        """``viewpoints.json`` and its CSV twin."""
+        from skyplan.formats.viewpoints import write_viewpoints
+
+        write_viewpoints(self.viewpoints, vs, self.viewpoints_csv)
+
+    def load_assignment(self) -> Assignment:
+        from skyplan.formats.routes import read_assignment
+
+        return read_assignment(self.assignment)
+
+    def load_routes(self) -> Routes:
+        return self.load_routes_bytes()[0]
+
+    def load_routes_bytes(self) -> tuple[Routes, bytes]:
+        """The routes and the exact bytes they were parsed from (what a verdict's digest names)."""
+        from skyplan.formats.routes import routes_from_dict
+
+        data, raw = read_json_bytes(self.routes, "routes file", fix="run `skyplan route` first")
+        return routes_from_dict(data, str(self.routes)), raw
+
+    def save_routes(self, routes: Routes) -> None:
+        from skyplan.formats.routes import write_routes
+
+        write_routes(self.routes, routes)
+
+    def load_voxel_map(self) -> VoxelMap:
+        """The occupancy map of ``fuse`` (states and clearance)."""
+        from skyplan.formats.voxels import read_voxel_map
+
+        return read_voxel_map(self.occupancy)

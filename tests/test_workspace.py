@@ -52,3 +52,32 @@ def test_atomic_outputs_are_readable(tmp_path):
     with atomic_dir(tmp_path / "d") as tmp:
         (tmp / "y").write_text("y")
     assert p.stat().st_mode & 0o044 and (tmp_path / "d").stat().st_mode & 0o055
+
+
+def test_typed_artifacts_round_trip(tmp_path):
+    """save_X then load_X gives X back, at the path the layout names; routes come with the
+    exact bytes they were parsed from (what a verdict's digest is taken of)."""
+
+    from skyplan.errors import InputError
+    from skyplan.formats.routes import DroneRoute, Routes, Sortie, Waypoint
+    from skyplan.formats.viewpoints import Viewpoint, ViewpointSet
+
+    ws = Workspace(tmp_path / "ws")
+    ws.root.mkdir()
+    with pytest.raises(InputError, match="missing routes file") as err:
+        ws.load_routes()
+    assert "skyplan route" in err.value.line()
+    wps = [Waypoint((0.0, 0.0, 0.0), None, 90.0, 0.0), Waypoint((3.0, 4.0, 5.0), 7, 180.0, -30.0),
+           Waypoint((0.0, 0.0, 0.0), None, 180.0, -30.0)]
+    routes = Routes(drones=[DroneRoute("A", (0.0, 0.0, 0.0),
+                                       [Sortie(wps, length_m=14.14, duration_s=60.0)])])
+    ws.save_routes(routes)
+    back, raw = ws.load_routes_bytes()
+    assert back == routes
+    assert raw == ws.routes.read_bytes()
+    vs = ViewpointSet(camera=SkyplanConfig().camera, viewpoints=[
+        Viewpoint(7, (3.0, 4.0, 5.0), 180.0, -30.0, (3.0, 6.0, 5.0), 2.0, 0.001, (0.0, -1.0, 0.0))])
+    ws.save_viewpoints(vs)
+    assert ws.viewpoints.exists() and ws.viewpoints_csv.exists()
+    got = ws.load_viewpoints()
+    assert got.viewpoints == vs.viewpoints and got.ids == [7]

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from skyplan.errors import InputError
-from skyplan.workspace import read_json, write_json
+from skyplan.fileio import read_json, write_json
 
 FORMAT = "skyplan-exploration"
 

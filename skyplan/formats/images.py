@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 import piexif
 
+from skyplan.fileio import read_json, write_json, write_text
 from skyplan.formats.fields import parsing
-from skyplan.workspace import read_json, write_json, write_text
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff")
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from skyplan.errors import InputError
-from skyplan.workspace import write_text
+from skyplan.fileio import write_text
 
 
 def write_plan_ply(path: str | Path, points: np.ndarray, colors: np.ndarray) -> None:

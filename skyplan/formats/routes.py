@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from skyplan.fileio import read_json, write_json
 from skyplan.formats.fields import parsing, vec
-from skyplan.workspace import read_json, write_json
 
 
 @dataclass

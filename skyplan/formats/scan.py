@@ -23,8 +23,8 @@ import numpy as np
 from PIL import Image
 
 from skyplan.errors import InputError
+from skyplan.fileio import read_json, write_json
 from skyplan.formats.fields import describe, parsing
-from skyplan.workspace import read_json, write_json
 
 FORMAT = "skyplan-scan"
 NO_RETURN = 65535  # raw value: no surface within max_depth_m along this pixel's ray

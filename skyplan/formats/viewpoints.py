@@ -21,8 +21,8 @@ import numpy as np
 
 from skyplan.config import CameraConfig
 from skyplan.errors import InputError
+from skyplan.fileio import read_json, write_json, write_text
 from skyplan.formats.fields import parsing, vec
-from skyplan.workspace import read_json, write_json, write_text
 
 FORMAT = "skyplan-viewpoints"
 CSV_FIELDS = ["id", "x", "y", "z", "yaw_deg", "pitch_deg", "target_x", "target_y", "target_z",

@@ -136,7 +136,7 @@ def esdf_from_state(state: np.ndarray, voxel_size: float) -> np.ndarray:
 
 def write_voxel_map(path: str | Path, vm: VoxelMap) -> None:
     """Write ``occupancy.npz`` (atomically)."""
-    from skyplan.workspace import atomic_path
+    from skyplan.fileio import atomic_path
 
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(fh, state=vm.state.astype(np.uint8), esdf=vm.esdf.astype(np.float32),

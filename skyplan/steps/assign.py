@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InfeasibleError, InputError
 from skyplan.formats.routes import Assignment, DroneAssignment, write_assignment
-from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints
+from skyplan.formats.viewpoints import ViewpointSet
 from skyplan.geometry.flight import DroneSpec, climb_height, resolve_fleet, turn_time
 from skyplan.geometry.transport import capacities, centroids, compact_territories, solve_transport
 from skyplan.geometry.tsp import morton_order, split_sorties, tour_coords
@@ -256,7 +256,7 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> AssignResult:
     """Read ``viewpoints.json``, write ``assignment.json`` for ``routing.drones`` drones."""
     started = time.time()
     specs = resolve_fleet(cfg, cfg.routing.drones)
-    vs: ViewpointSet = read_viewpoints(ws.viewpoints)
+    vs: ViewpointSet = ws.load_viewpoints()
     if not vs.viewpoints:
         raise InputError("no viewpoints to assign", str(ws.viewpoints),
                          "rerun `skyplan viewpoints`")

@@ -25,7 +25,7 @@ import numpy as np
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InfeasibleError, InputError
 from skyplan.formats.meshes import read_mesh as read_checked_mesh
-from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, write_viewpoints
+from skyplan.formats.viewpoints import Viewpoint, ViewpointSet
 from skyplan.geometry import patterns as pat
 from skyplan.geometry.angles import direction_from_angles
 from skyplan.geometry.visibility import first_hit, raycasting_scene, surface_distance
@@ -98,9 +98,9 @@ def _structure_voxels(vm, occ_mask: np.ndarray, thr: float) -> tuple[np.ndarray,
 def _voxel_geometry(ws: Workspace, thr: float) -> SceneGeometry:
     from scipy.spatial import cKDTree
 
-    from skyplan.formats.voxels import OCCUPIED, read_voxel_map
+    from skyplan.formats.voxels import OCCUPIED
 
-    vm = read_voxel_map(ws.occupancy)
+    vm = ws.load_voxel_map()
     occ_mask = vm.state == OCCUPIED
     occ = vm.centers(np.argwhere(occ_mask))
     if len(occ) == 0:
@@ -318,7 +318,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, pattern: str | None = None) -> Baseli
         meta["outside_map"] = int(np.any((kp < glo) | (kp > ghi), axis=1).sum())
         meta["stray_voxels_ignored"] = geo.notes["stray_voxels_ignored"]
     vs = to_viewpoints(poses, keep, geo, cfg, pattern, meta)
-    write_viewpoints(ws.viewpoints, vs, ws.viewpoints_csv)
+    ws.save_viewpoints(vs)
     record(ws, "baseline", cfg, started, inputs=geo.inputs,
            extra={"pattern": pattern, "n_viewpoints": len(vs.viewpoints),
                              "dropped": dropped})

@@ -28,7 +28,6 @@ from skyplan.formats.images import (
     write_poses,
 )
 from skyplan.formats.meshes import read_mesh
-from skyplan.formats.routes import read_routes
 from skyplan.geometry.angles import world_T_cam
 from skyplan.geometry.pinhole import Pinhole
 from skyplan.geometry.render import Renderer
@@ -60,7 +59,7 @@ class Shot:
 
 def flight_shots(ws: Workspace) -> list[Shot]:
     """Photo positions in flight order: drones -> sorties -> waypoints with a viewpoint id."""
-    routes = read_routes(ws.routes)
+    routes = ws.load_routes()
     return [Shot(drone=d.id, sortie=k, viewpoint_id=int(w.viewpoint_id),
                  position=np.asarray(w.position, dtype=float), yaw_deg=w.yaw_deg,
                  pitch_deg=w.pitch_deg)

@@ -14,8 +14,6 @@ import numpy as np
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.meshes import read_mesh
-from skyplan.formats.viewpoints import read_viewpoints
-from skyplan.formats.voxels import read_voxel_map
 from skyplan.geometry.coverage import coverage_on_mesh
 from skyplan.pipeline import record
 from skyplan.scenes import read_gt_labels
@@ -57,7 +55,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> CoverageResult:
     """Write ``WS/coverage/report.json`` and heat-maps for the fused (and GT) surface."""
     started = time.time()
     cfg = cfg or ws.load_config()
-    vs = read_viewpoints(ws.viewpoints)
+    vs = ws.load_viewpoints()
     if not ws.voxel_mesh.exists():
         raise InputError("missing fused mesh", str(ws.voxel_mesh), "run `skyplan fuse` first")
     surfaces: dict[str, Any] = {}
@@ -78,7 +76,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> CoverageResult:
             inputs.append(ws.scene_info)
         vm = None
         if ws.occupancy.exists():
-            vm = read_voxel_map(ws.occupancy)
+            vm = ws.load_voxel_map()
             inputs.append(ws.occupancy)
         s = coverage_on_mesh(gv, gt, labels, names, vs, cfg, return_samples=True, vm=vm)
         pngs["gt"] = s.pop("_samples")

@@ -18,12 +18,11 @@ from pathlib import Path
 from skyplan.config import SkyplanConfig
 from skyplan.config.export import ALL_FORMATS
 from skyplan.errors import InputError
-from skyplan.formats.routes import Routes, routes_from_dict
 from skyplan.missions.export import ExportResult, write_missions
 from skyplan.missions.plan import check_altitudes
 from skyplan.pipeline import record
 from skyplan.verdict import require_validated
-from skyplan.workspace import Workspace, read_json
+from skyplan.workspace import Workspace
 
 STEP = "export-missions"
 
@@ -40,13 +39,6 @@ def parse_formats(text: str | None, default: list[str]) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-def _load_routes(ws: Workspace) -> tuple[Routes, bytes]:
-    if not ws.routes.exists():
-        raise InputError("missing routes file", str(ws.routes), "run `skyplan route` first")
-    raw = ws.routes.read_bytes()
-    return routes_from_dict(read_json(ws.routes, "routes file"), str(ws.routes)), raw
-
-
 def _guard_out(out: Path) -> None:
     if out.exists() and (not out.is_dir() or (any(out.iterdir())
                                               and not Workspace.missions_index(out).exists())):
@@ -59,7 +51,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, formats: list[str] | None = None,
     """Export every sortie of every drone in each format; returns what was written."""
     started = time.time()
     formats = list(formats) if formats is not None else list(cfg.export.formats)
-    routes, raw = _load_routes(ws)
+    routes, raw = ws.load_routes_bytes()
     require_validated(ws, cfg)  # the gate: verdict ok, and nothing it depended on changed
     check_altitudes(routes, cfg)
     if not routes.drones or not any(d.sorties for d in routes.drones):

@@ -30,13 +30,13 @@ import numpy as np
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.blocks import read_blocks
-from skyplan.formats.routes import DroneRoute, Routes, Sortie, routes_from_dict, write_routes
-from skyplan.formats.viewpoints import ViewpointSet, read_viewpoints, write_viewpoints
+from skyplan.formats.routes import DroneRoute, Routes, Sortie
+from skyplan.formats.viewpoints import ViewpointSet
 from skyplan.missions.export import write_missions
 from skyplan.missions.plan import check_altitudes
 from skyplan.pipeline import record
 from skyplan.verdict import require_validated
-from skyplan.workspace import Workspace, atomic_dir, read_json, write_json
+from skyplan.workspace import Workspace, atomic_dir, write_json
 
 STEP = "gather"
 
@@ -63,12 +63,11 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> GatherResult:
         if not bws.routes.exists() or not bws.viewpoints.exists():
             raise InputError(f"block {b.id} is not planned yet", str(bws.routes),
                              "run `skyplan run WS --blocks --to export-missions` first")
-        raw = bws.routes.read_bytes()
         bcfg = bws.load_config()
         require_validated(bws, bcfg)
-        routes = routes_from_dict(read_json(bws.routes, "routes file"), str(bws.routes))
+        routes, raw = bws.load_routes_bytes()
         check_altitudes(routes, bcfg)
-        vs = read_viewpoints(bws.viewpoints)
+        vs = bws.load_viewpoints()
         planned += len(vs.viewpoints)
         targets = np.array([v.target[:2] for v in vs.viewpoints], float).reshape(-1, 2)
         own = sb.owner(targets) == k if len(targets) else np.zeros(0, bool)
@@ -95,8 +94,8 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> GatherResult:
     vs_site = ViewpointSet(camera=cam, viewpoints=site_vps, source="skyplan-site",
                            meta={"per_block": per_block, "origin": origin,
                                  "planned_in_blocks": planned})
-    write_viewpoints(ws.viewpoints, vs_site, ws.viewpoints_csv)
-    write_routes(ws.routes, Routes(drones=entries, meta={
+    ws.save_viewpoints(vs_site)
+    ws.save_routes(Routes(drones=entries, meta={
         "blocks": [b.id for b in sb.blocks], "per_drone": per_drone,
         "site_viewpoints": len(site_vps)}))
     photos = 0

@@ -25,7 +25,7 @@ from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.images import planned_poses
 from skyplan.formats.plan3d import write_plan_ply
-from skyplan.formats.routes import Routes, read_routes
+from skyplan.formats.routes import Routes
 from skyplan.geometry.pinhole import Pinhole
 from skyplan.pipeline import record
 from skyplan.workspace import Workspace, write_text
@@ -96,10 +96,9 @@ def coverage_colors(v: np.ndarray, t: np.ndarray, ws: Workspace, cfg: SkyplanCon
         return np.full((len(v), 3), 0.75), "grey: no viewpoints yet"
     from scipy.spatial import cKDTree
 
-    from skyplan.formats.viewpoints import read_viewpoints
     from skyplan.geometry.coverage import coverage_on_mesh
 
-    res = coverage_on_mesh(v, t, None, None, read_viewpoints(ws.viewpoints), cfg,
+    res = coverage_on_mesh(v, t, None, None, ws.load_viewpoints(), cfg,
                            return_samples=True)
     smp = res["_samples"]
     _, nearest = cKDTree(smp["points"]).query(v)
@@ -150,7 +149,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, others: list[Path] | None = None) -> 
     started = time.time()
     if not ws.routes.exists():
         raise InputError("no routes to report", str(ws.routes), "run `skyplan route` first")
-    routes = read_routes(ws.routes)
+    routes = ws.load_routes()
     colors = drone_colors(routes)
     v, t, mesh_name = _mesh(ws)
     vcol, legend = coverage_colors(v, t, ws, cfg)

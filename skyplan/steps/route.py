@@ -30,10 +30,8 @@ from skyplan.formats.routes import (
     Routes,
     Sortie,
     Waypoint,
-    read_assignment,
 )
-from skyplan.formats.viewpoints import read_viewpoints
-from skyplan.formats.voxels import VoxelMap, read_voxel_map
+from skyplan.formats.voxels import VoxelMap
 from skyplan.geometry.flight import (
     DroneSpec,
     climb_height,
@@ -271,8 +269,8 @@ class RouteResult:
 
 def tasks_from_workspace(ws: Workspace, cfg: SkyplanConfig) -> tuple[list[DroneTask], list[int]]:
     """Drone tasks from ``assignment.json`` + ``viewpoints.json``, with consistency checks."""
-    vs = read_viewpoints(ws.viewpoints)
-    asg = read_assignment(ws.assignment)
+    vs = ws.load_viewpoints()
+    asg = ws.load_assignment()
     specs = resolve_fleet(cfg, len(asg.drones))
     by_spec = {s.id: s for s in specs}
     byid = vs.by_id()
@@ -308,7 +306,7 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> RouteResult:
     ``validation.json``) only when the independent check passes."""
     started = time.time()
     tasks, ids = tasks_from_workspace(ws, cfg)
-    vm = read_voxel_map(ws.occupancy)
+    vm = ws.load_voxel_map()
     routes = plan_routes(tasks, vm, cfg)
     viol = check_routes(routes, vm, cfg, ids)
     if viol:

@@ -29,7 +29,6 @@ from skyplan import timeline
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.blocks import read_blocks
-from skyplan.formats.routes import read_routes
 from skyplan.manifest import read_manifest
 from skyplan.pipeline import record
 from skyplan.workspace import Workspace, atomic_path, read_json, write_json
@@ -68,7 +67,7 @@ def block_times(ws: Workspace, cfg: SkyplanConfig, gathered: dict[str, int] | No
             t1 = b.stage1_s
             src["explore"] = "estimate"
         if bws.routes.exists():
-            routes = read_routes(bws.routes)
+            routes = bws.load_routes()
             totals = [d.total_time_s for d in routes.drones if d.sorties]
             work = float(sum(totals))
             imb = max(totals) / (work / len(totals)) if work > 0 else 1.0

@@ -8,19 +8,16 @@ of everything it rests on, is written by :mod:`skyplan.verdict`, whose
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import SafetyError
-from skyplan.formats.routes import read_assignment, routes_from_dict
-from skyplan.formats.voxels import read_voxel_map
 from skyplan.geometry.safety import check_routes, violation_summary
 from skyplan.pipeline import record
 from skyplan.verdict import write_validation
-from skyplan.workspace import Workspace, read_json
+from skyplan.workspace import Workspace
 
 
 @dataclass
@@ -35,14 +32,12 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> ValidateResult:
     """Check ``WS/routes.json`` and write ``WS/validation.json`` (also when violations exist);
     a plan with violations then raises :class:`SafetyError` (which stops `skyplan run`)."""
     started = time.time()
-    vm = read_voxel_map(ws.occupancy)
-    read_json(ws.routes, "routes file")  # clear error when missing or not JSON
-    raw = ws.routes.read_bytes()
-    routes = routes_from_dict(json.loads(raw), str(ws.routes))
+    vm = ws.load_voxel_map()
+    routes = ws.load_routes()
     ids = None
     inputs = [ws.routes, ws.occupancy]
     if ws.assignment.exists():
-        asg = read_assignment(ws.assignment)
+        asg = ws.load_assignment()
         ids = [i for d in asg.drones for i in d.viewpoint_ids]
         inputs.append(ws.assignment)
     viol = check_routes(routes, vm, cfg, ids)

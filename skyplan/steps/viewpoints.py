@@ -31,8 +31,8 @@ import numpy as np
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InfeasibleError, InputError
 from skyplan.formats.meshes import native_quiet
-from skyplan.formats.viewpoints import Viewpoint, ViewpointSet, write_viewpoints
-from skyplan.formats.voxels import FREE, VoxelMap, read_voxel_map
+from skyplan.formats.viewpoints import Viewpoint, ViewpointSet
+from skyplan.formats.voxels import FREE, VoxelMap
 from skyplan.geometry.angles import angles_from_direction, direction_from_angles
 from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_subsample
@@ -746,13 +746,13 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ViewpointsResult:
     check_fuse_outputs(ws)
     standoff(cfg)                      # infeasible GSD fails before any heavy work
     dense, dense_n = read_surface(ws)
-    vm = read_voxel_map(ws.occupancy)
+    vm = ws.load_voxel_map()
     mesh = read_mesh(ws.voxel_mesh)
     res = plan(dense, dense_n, vm, mesh, cfg)
     if not res.viewpoints.viewpoints:
         raise InfeasibleError("no feasible viewpoint for any surface sample", str(ws.occupancy),
                               "check the safety distance, altitude and gimbal limits")
-    write_viewpoints(ws.viewpoints, res.viewpoints, ws.viewpoints_csv)
+    ws.save_viewpoints(res.viewpoints)
     record(ws, "viewpoints", cfg, started, extra={"timings_s": res.stats["timings_s"]})
     s = res.stats
     info(f"{s['selected']} viewpoints (pool {s['pool']}, {s['samples']} samples, "
