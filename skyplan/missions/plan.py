@@ -4,13 +4,15 @@ Per sortie: a leading / trailing transit waypoint on the ground at the airport (
 ``export.airport_tolerance_m`` horizontally, lower than ``drone.min_altitude_m`` above it) is the
 take-off / landing point itself: the file's take-off and landing carry it. Every other waypoint
 becomes a mission waypoint, in order, except that consecutive waypoints closer than the app's
-minimum spacing are *merged* into one: the merged waypoint sits at the first viewpoint of the
-group (else its first point) and carries every photo of the group, each with its own heading and
-gimbal pitch (several yaw/gimbal/photo actions at one waypoint). Merging repeats until every
-pair of consecutive waypoints is at least the spacing apart. No photo is dropped; a photo moves
-by its recorded ``Shot.offset_m`` (< the spacing), and the chords that replace merged stretches
-are re-checked for clearance at export (``merged_segments``). A sortie that still breaks the
-app's limits (waypoint count, actions per waypoint, speed) is refused, never split or cut.
+minimum spacing are *merged* into one: the merged waypoint sits at one point of the group (its
+first viewpoint if every chord from and to it stays clear, else the first that does: a later
+viewpoint, then a transit point) and carries every photo of the group, each with its own
+heading and gimbal pitch (several yaw/gimbal/photo actions at one waypoint). Merging repeats
+until every pair of consecutive waypoints is at least the spacing apart. No photo is dropped;
+a photo moves by its recorded ``Shot.offset_m`` (< twice the spacing), and the chords that
+replace merged stretches are re-checked for clearance at export (``merged_segments``). A
+sortie that still breaks the app's limits (waypoint count, actions per waypoint, speed) is
+refused, never split or cut.
 The return-home height is the highest waypoint of the whole plan above the take-off point
 (every structure viewed from above lies below it).
 """
@@ -157,8 +159,10 @@ def _choose_bases(cands: list[list[PlanPoint]], clear: Clearance | None) -> list
 
 
 def _bases(group: list[PlanPoint]) -> list[PlanPoint]:
-    """The points a merged group may sit at, in order of preference: its photo points."""
-    return [q for q in group if q.photo] or group[:1]
+    """The points a merged group may sit at, in order of preference: its photo points, then
+    its other (transit) points — a bend of the path around an obstacle may be the one place
+    from which both chords clear it."""
+    return [q for q in group if q.photo] + [q for q in group if not q.photo]
 
 
 def _merged(group: list[PlanPoint], base: PlanPoint) -> PlanPoint:
