@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from skyplan.errors import InputError, SkyplanError
+from skyplan.formats.images import read_poses
 from skyplan.geometry.coverage import coverage_on_mesh
 from skyplan.manifest import read_manifest
 from skyplan.scenes import load_scene
@@ -293,10 +294,8 @@ def _routes_part(ws: Workspace, s: WorkspaceSummary) -> None:
 
 
 def _captured_part(ws: Workspace, s: WorkspaceSummary) -> None:
-    poses = ws.poses
-    if poses.exists():
-        data = read_json(poses, "photo poses")
-        s.n_captured = len(data) if isinstance(data, list) else len(data.get("images", []))
+    if ws.poses.exists():
+        s.n_captured = len(read_poses(ws.poses))
 
 
 def _coverage_report_is_current(ws: Workspace) -> bool | None:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from skyplan.formats.images import PoseRecord, write_poses
 from skyplan.formats.routes import DroneRoute, Routes, Sortie, Waypoint, write_routes
 from skyplan.workspace import Workspace, file_digest, write_json
 from tests.box_scene import write_box_scene
@@ -33,6 +34,9 @@ def _evaluated_ws(tmp: Path) -> Path:
     run_cli("baseline", root, "-p", "lawnmower", check=True)
     ws = Workspace(root)
     write_routes(ws.routes, _routes())
+    ws.poses.parent.mkdir(parents=True, exist_ok=True)
+    write_poses(ws.poses, [PoseRecord(f"{i:05d}.jpg", i, "A", 0, np.eye(4), np.eye(3), 64, 48)
+                           for i in range(5)])
     region = {"area_m2": 50.0, "frac_ge1": 0.6, "frac_ge3": 0.25, "frac_h_ge3": 0.2}
     write_json(ws.coverage_report, {"surfaces": {"gt": {
         "area_m2": 300.0, "n_samples": 5000, "frac_ge1": 0.9, "frac_ge3": 0.71,
@@ -130,5 +134,6 @@ def test_compare_function_api(tmp_path):
     assert table.row_count == len(res.rows())
     assert res.to_dict()["table"]["headers"] == ["metric", "lawn"]
     assert json.loads(res.render("json"))["workspaces"][0]["n_sorties"] == 3
+    assert res.valid[0].n_captured == 5   # capture's poses.json (a list) read by its reader
     assert res.render("markdown") == md
     assert np.isclose(res.valid[0].evaluation["accuracy"], 0.93)

@@ -18,7 +18,7 @@ import pycolmap
 import pytest
 from PIL import Image
 
-from skyplan.formats.images import read_poses
+from skyplan.formats.images import PoseRecord, read_poses
 from skyplan.steps import capture
 from skyplan.workspace import Workspace
 from tests.photo_scene import install_test_scene, orbit_routes, small_config
@@ -226,3 +226,38 @@ def test_matching_rule_and_colmap_options():
     assert feature_count(cfg, 9504, 6336) == 4096
     cfg.reconstruct.max_num_features = 2048
     assert feature_count(cfg, 9504, 6336) == 2048
+
+
+def _pose(axis) -> PoseRecord:
+    z = np.asarray(axis, float) / np.linalg.norm(axis)
+    x = np.cross([0.0, 1.0, 0.0], z) if abs(z[1]) < 0.9 else np.cross([1.0, 0.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    return PoseRecord("a.jpg", 0, "A", 0, T, np.eye(3), 64, 48)
+
+
+def test_focal_fixed_only_for_parallel_views():
+    """A nadir block (all optical axes parallel) keeps its known focal length: bundle adjustment
+    cannot tell focal length from depth there; axes 20° either side of the mean refine it."""
+    from skyplan.config import SkyplanConfig
+    from skyplan.recon.sparse import colmap_options, view_spread_deg
+    from skyplan.steps.reconstruct import ImageEntry, _focal_policy
+
+    nadir = [_pose([0, 0, -1])] * 5
+    a = np.radians(20.0)
+    tilted = [_pose([np.sin(a), 0, -np.cos(a)]), _pose([-np.sin(a), 0, -np.cos(a)])]
+    assert view_spread_deg(np.stack([p.world_T_cam for p in nadir])) == pytest.approx(0, abs=1e-6)
+    assert view_spread_deg(np.stack([p.world_T_cam for p in tilted])) == pytest.approx(20.0)
+    known = [ImageEntry("a.jpg", 64, 48, 60.0, None)]
+    unknown = [ImageEntry("a.jpg", 64, 48, None, None)]
+    cfg = SkyplanConfig()
+    for poses, entries, refined in ((nadir, known, False), (tilted, known, True),
+                                    (nadir, unknown, True), ([], known, True)):
+        o = colmap_options(cfg, 5)
+        got = _focal_policy(cfg, entries, poses, o)
+        assert got["refined"] is refined
+        assert o["incremental"].ba_refine_focal_length is refined
+        assert o["global"].mapper.bundle_adjustment.refine_focal_length is refined
+    cfg.reconstruct.fixed_focal_spread_deg = 0.0
+    assert _focal_policy(cfg, known, nadir, colmap_options(cfg, 5))["refined"] is True

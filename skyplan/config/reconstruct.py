@@ -70,12 +70,21 @@ class ReconstructConfig(Section):
                              "features_px pixels (of the SfM-scale photo), 1024 to 4096")
     features_px: float = Field(
         300.0, gt=0, description="auto feature count: photo pixels per SIFT feature")
+    sift_first_octave: int = Field(
+        -1, ge=-1, le=2, description="SIFT's first octave: -1 doubles the photo first (COLMAP's "
+                                     "default; finds more features in small photos, ~4x "
+                                     "slower), 0 starts at the photo's own size")
     max_image_size: int = Field(
         1600, description="downscale photos larger than this for the sparse stage (-1 = no "
                           "limit): poses need far fewer pixels than the dense stage")
     camera_model: Literal["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"] = (
         Field("SIMPLE_RADIAL", description="COLMAP camera model"))
     refine_intrinsics: bool = Field(True, description="let bundle adjustment refine intrinsics")
+    fixed_focal_spread_deg: float = Field(
+        15.0, ge=0, le=180, description="keep the photos' known focal length fixed when every "
+                                        "planned optical axis lies within this angle of their "
+                                        "mean (a nadir block: focal length and depth are "
+                                        "ambiguous); 0 = never")
     num_threads: int = Field(2, ge=1, description="COLMAP threads")
     min_registered_frac: float = Field(
         0.5, ge=0, le=1, description="fail when fewer of the images register")

@@ -239,10 +239,12 @@ reconstruct:
   merge_models: true
   sequential_overlap: 10
   max_num_features: 0
+  sift_first_octave: -1
   features_px: 300.0
   max_image_size: 1600
   camera_model: SIMPLE_RADIAL
   refine_intrinsics: true
+  fixed_focal_spread_deg: 15.0
   num_threads: 2
   min_registered_frac: 0.5
   min_registered: 3

@@ -47,6 +47,7 @@ def colmap_options(cfg: SkyplanConfig, n_images: int, size: tuple[int, int] = (1
     ext.use_gpu = False
     ext.max_image_size = rc.max_image_size
     ext.sift.max_num_features = feature_count(cfg, *size)
+    ext.sift.first_octave = rc.sift_first_octave
     match = pycolmap.FeatureMatchingOptions()
     match.num_threads = threads
     match.use_gpu = False
@@ -90,6 +91,25 @@ def colmap_options(cfg: SkyplanConfig, n_images: int, size: tuple[int, int] = (1
     return {"extraction": ext, "matching": match, "verification": verify,
             "exhaustive": exhaustive, "spatial": spatial, "sequential": sequential,
             "imported": imported, "incremental": inc, "global": glob, "ransac": ransac}
+
+
+def view_spread_deg(world_T_cam: np.ndarray) -> float:
+    """Largest angle (degrees) between a photo's optical axis (camera +z) and their mean: near
+    0 for a nadir block, where bundle adjustment cannot tell focal length from depth."""
+    axes = np.asarray(world_T_cam, float)[:, :3, 2]
+    axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+    mean = axes.sum(axis=0)
+    norm = np.linalg.norm(mean)
+    if norm < 1e-9:
+        return 180.0
+    cos = np.clip(axes @ (mean / norm), -1.0, 1.0)
+    return float(np.degrees(np.arccos(cos.min())))
+
+
+def fix_focal(opts: dict[str, Any]) -> None:
+    """Keep the focal length out of both mappers' bundle adjustments."""
+    opts["incremental"].ba_refine_focal_length = False
+    opts["global"].mapper.bundle_adjustment.refine_focal_length = False
 
 
 def camera_params(model: str, w: int, h: int, f: float) -> str:

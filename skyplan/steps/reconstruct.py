@@ -171,6 +171,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
     pycolmap.set_random_seed(int(cfg.seed))
     info(f"reconstruct: {n} images from {folder}; positions: {pos_source}; "
          f"{matching} matching, {cfg.reconstruct.mapper} mapping")
+    focal = _focal_policy(cfg, entries, plan_poses, opts)
     timings: dict[str, float] = {}
     rc = cfg.reconstruct
     with atomic_dir(ws.sfm_dir) as tmp:
@@ -178,6 +179,7 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
         try:
             rec, report = _sparse(ws, cfg, folder, entries, positions, pos_source, plan_poses,
                                   matching, opts, tmp, timings)
+            report["focal_length"] = focal
         except (InputError, RuntimeError, ValueError) as err:
             log.close()
             _keep_failed(ws, tmp, log)
@@ -220,6 +222,24 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
                              georegistered=geo["georegistered"], dense=dense_info["ok"],
                              matching=matching,
                              mapper=rc.mapper, report=report)
+
+
+def _focal_policy(cfg: SkyplanConfig, entries: list[ImageEntry], plan_poses: list[PoseRecord],
+                  opts: dict[str, Any]) -> dict[str, Any]:
+    """Fix the known (EXIF) focal length when the planned optical axes are nearly parallel
+    (``reconstruct.fixed_focal_spread_deg``): there bundle adjustment trades focal length for
+    depth (a nadir block came out 1.4x too deep). Returns what was decided, for the report."""
+    rc = cfg.reconstruct
+    spread = sparse.view_spread_deg([p.world_T_cam for p in plan_poses]) if plan_poses else None
+    known = all(e.focal_px is not None for e in entries)
+    fixed = bool(rc.refine_intrinsics and known and spread is not None
+                 and spread < rc.fixed_focal_spread_deg)
+    if fixed:
+        sparse.fix_focal(opts)
+        info(f"  focal length fixed at the photos' own: the optical axes spread only "
+             f"{spread:.1f}° (< {rc.fixed_focal_spread_deg:g}°), too little to refine it")
+    return {"refined": bool(rc.refine_intrinsics and not fixed),
+            "view_spread_deg": None if spread is None else round(spread, 2)}
 
 
 def _plan_poses(ws: Workspace, entries: list[ImageEntry]) -> list[PoseRecord]:
