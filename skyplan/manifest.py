@@ -53,14 +53,10 @@ def read_manifest(ws: Workspace, step: str) -> dict[str, Any] | None:
     return man if isinstance(man, dict) else None
 
 
-def is_fresh(ws: Workspace, step: str, cfg: SkyplanConfig,
-             sections: Iterable[str] | None = None) -> bool:
-    """True when the step's outputs exist and its inputs and config are unchanged.
-
-    ``sections`` are the ones the step reads now (from the step table); a manifest written
-    when the step read other sections is stale.
-    """
-    man = read_manifest(ws, step)
+def settings_match(man: dict[str, Any] | None, cfg: SkyplanConfig,
+                   sections: Iterable[str] | None = None) -> bool:
+    """True when a manifest was written by this skyplan version, for the config sections
+    ``sections`` (from the step table) and with the settings ``cfg`` has in them now."""
     if man is None or man.get("version") != __version__:
         return False
     recorded = man.get("config_sections", [])
@@ -69,14 +65,28 @@ def is_fresh(ws: Workspace, step: str, cfg: SkyplanConfig,
         return False
     if sections is not None and sorted(sections) != sorted(recorded):
         return False
-    if man.get("config_digest") != cfg.digest(*recorded):
+    return man.get("config_digest") == cfg.digest(*recorded)
+
+
+def files_match(ws: Workspace, man: dict[str, Any], group: str) -> bool:
+    """True when every file the manifest records in ``group`` (inputs, outputs) is unchanged."""
+    files = man.get(group, {})
+    if not isinstance(files, dict):
         return False
-    for group in ("inputs", "outputs"):
-        files = man.get(group, {})
-        if not isinstance(files, dict):
+    for rel, digest in files.items():
+        p = ws.root / rel
+        if not p.exists() or file_digest(p) != digest:
             return False
-        for rel, digest in files.items():
-            p = ws.root / rel
-            if not p.exists() or file_digest(p) != digest:
-                return False
     return True
+
+
+def is_fresh(ws: Workspace, step: str, cfg: SkyplanConfig,
+             sections: Iterable[str] | None = None) -> bool:
+    """True when the step's outputs exist and its inputs and config are unchanged.
+
+    ``sections`` are the ones the step reads now (from the step table); a manifest written
+    when the step read other sections is stale.
+    """
+    man = read_manifest(ws, step)
+    return (settings_match(man, cfg, sections) and files_match(ws, man, "inputs")
+            and files_match(ws, man, "outputs"))

@@ -8,6 +8,8 @@ A workspace is a plain folder::
                                exploration.json, exploration.png)
     WS/voxels/                 tsdf.npz, surface.ply, mesh.ply, occupancy.npz
     WS/viewpoints.json/.csv    best-coverage viewpoints
+    WS/viewpoints_map.npz      the occupancy map they were planned from, and
+    WS/viewpoints_roadmap.npz  the roadmap edge tests of that map (incremental replan)
     WS/coverage/               coverage report, heat-map
     WS/assignment.json         drone -> viewpoints
     WS/routes.json             per-drone sorties and waypoints
@@ -57,6 +59,7 @@ if TYPE_CHECKING:
     from skyplan.formats.routes import Assignment, Routes
     from skyplan.formats.viewpoints import ViewpointSet
     from skyplan.formats.voxels import VoxelMap
+    from skyplan.geometry.paths import EdgeTests
 
 __all__ = ["Workspace", "atomic_dir", "atomic_path", "file_digest", "json_text", "read_json",
            "recover_dir", "remove_stale", "write_json", "write_text"]
@@ -176,6 +179,17 @@ class Workspace:
     @property
     def viewpoints_csv(self) -> Path:
         return self.root / "viewpoints.csv"
+
+    @property
+    def plan_map(self) -> Path:
+        """Copy of the ``occupancy.npz`` the viewpoints were planned from: an incremental
+        replan compares the new map with it."""
+        return self.root / "viewpoints_map.npz"
+
+    @property
+    def plan_roadmap(self) -> Path:
+        """The safe-space roadmap's edge tests on :attr:`plan_map` (reused by a replan)."""
+        return self.root / "viewpoints_roadmap.npz"
 
     @property
     def coverage_dir(self) -> Path:
@@ -389,6 +403,30 @@ class Workspace:
         from skyplan.formats.routes import write_routes
 
         write_routes(self.routes, routes)
+
+    def load_plan_map(self) -> VoxelMap:
+        """The occupancy map the current viewpoints were planned from."""
+        from skyplan.formats.voxels import read_voxel_map
+
+        return read_voxel_map(self.plan_map)
+
+    def save_plan_map(self) -> None:
+        """Keep a byte copy of the current ``occupancy.npz`` as the plan's map."""
+        import shutil
+
+        with atomic_path(self.plan_map) as tmp:
+            shutil.copyfile(self.occupancy, tmp)
+
+    def load_plan_roadmap(self, grid: VoxelMap) -> EdgeTests | None:
+        """The roadmap edge tests run on ``grid`` (the plan map); None when unreadable."""
+        from skyplan.geometry.paths import read_edge_tests
+
+        return read_edge_tests(self.plan_roadmap, grid) if self.plan_roadmap.exists() else None
+
+    def save_plan_roadmap(self, tests: EdgeTests | None) -> None:
+        from skyplan.geometry.paths import EdgeTests, write_edge_tests
+
+        write_edge_tests(self.plan_roadmap, tests or EdgeTests(None, 0, []))
 
     def load_voxel_map(self) -> VoxelMap:
         """The occupancy map of ``fuse`` (states and clearance)."""

@@ -20,11 +20,15 @@ def register(app: typer.Typer) -> None:
         method: str = typer.Option(None, "--method",
                                    help="tangent (paper §3.2) or normal (TSDF gradient); saved "
                                    "as planning.method in WS/skyplan.yaml"),
+        full: bool = typer.Option(False, "--full",
+                                  help="plan from scratch even when the earlier plan could be "
+                                  "updated incrementally (viewpoints.incremental)"),
         as_json: bool = json_option(),
     ) -> None:
-        """Best-coverage viewpoints from the fused voxel map -> WS/viewpoints.json (+ .csv)."""
+        """Best-coverage viewpoints from the fused voxel map -> WS/viewpoints.json (+ .csv);
+        after a map change, an update of the earlier plan (kept/removed/added reported)."""
         _, ws = run_step("viewpoints", workspace, as_json, {"planning.method": method},
-                         f"--method {method}")
+                         f"--method {method}", full=full)
         info(f"wrote {ws.viewpoints} and {ws.viewpoints_csv}")
 
     @app.command()

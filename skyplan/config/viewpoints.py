@@ -138,6 +138,17 @@ class ViewpointsConfig(Section):
     graph_min_baseline_ratio: float = Field(
         0.02, ge=0, description="... and at least this x the mean range (0 = any)"
     )
+    # replanning as the map grows (docs/algorithms.md, "Incremental replanning")
+    incremental: bool = Field(
+        True, description="when WS/viewpoints.json was planned by this step, with these "
+        "settings, from an earlier map: keep the views the map change did not touch and plan "
+        "only the surface around the change (`skyplan viewpoints --full`: a full plan)"
+    )
+    change_tolerance_voxels: int = Field(
+        1, ge=0, le=4, description="an occupied voxel counts as changed when no voxel of the "
+        "other map within this many voxels is occupied (a surface shifted by fusion noise or "
+        "a lattice offset is not a change)"
+    )
     bridge_views: int = Field(
         0, ge=0, description="at most this many views added to join the view graph into one "
         "component (0 = off: bridge views can sit closer than a mission format's waypoint "

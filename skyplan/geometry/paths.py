@@ -11,21 +11,60 @@ proves it — the dense segment test passes.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from skyplan.formats.voxels import VoxelMap
+from skyplan.geometry.change import dilate
 
 _OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
                      if (i, j, k) > (0, 0, 0)], int)  # 13 half-neighbourhood offsets
 
 
+@dataclass
+class EdgeTests:
+    """The dense segment tests a roadmap ran, to reuse on a changed map (incremental
+    replanning): the map they read, the lattice stride, and the sorted keys ``a * n + b``
+    (lattice flat indices, ``n`` lattice nodes) of the edges that passed."""
+
+    grid: VoxelMap
+    stride: int
+    passed: np.ndarray
+
+
+def write_edge_tests(path, tests: EdgeTests) -> None:
+    """The stride and passed keys of ``tests`` as .npz (atomically; the map is kept apart)."""
+    from skyplan.fileio import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, stride=np.int64(tests.stride),
+                            passed=np.asarray(tests.passed, np.int64))
+
+
+def read_edge_tests(path, grid: VoxelMap) -> EdgeTests | None:
+    """The tests :func:`write_edge_tests` wrote, run on ``grid``; None when unreadable."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return EdgeTests(grid, int(z["stride"]), np.asarray(z["passed"], np.int64))
+    except (OSError, KeyError, ValueError, EOFError):
+        return None
+
+
 class FreeSpace:
-    """Clearance tests and lazily built shortest paths in one voxel map."""
+    """Clearance tests and lazily built shortest paths in one voxel map.
+
+    With ``reuse`` (the :class:`EdgeTests` of a roadmap of an earlier map with the same grid
+    and limits), an edge whose ends lie farther than the edge's half length (plus the
+    trilinear stencil) from every voxel whose ESDF changed keeps its earlier outcome
+    instead of being tested again; :attr:`tests` holds this roadmap's outcomes.
+    """
 
     def __init__(self, vm: VoxelMap, safety_m: float, z_min: float, z_max: float,
-                 stride: int = 2, max_nodes: int = 1_000_000, step_m: float = 0.0):
+                 stride: int = 2, max_nodes: int = 1_000_000, step_m: float = 0.0,
+                 reuse: EdgeTests | None = None):
         self.vm = vm
         self.safety = float(safety_m)
         self.z_min, self.z_max = float(z_min), float(z_max)
@@ -35,6 +74,9 @@ class FreeSpace:
         self._graph = None
         self._labels = None
         self.n_queries = 0
+        self.reuse = reuse
+        self.tests: EdgeTests | None = None
+        self.edges_reused = 0
 
     # straight segments ------------------------------------------------------------------
     def point_ok(self, p: np.ndarray) -> np.ndarray:
@@ -77,7 +119,10 @@ class FreeSpace:
         self._lat_shape = lshape
         self._node_id = node_id
         self._h = h
-        rows, cols, w = [], [], []
+        flat = np.ravel_multi_index(lat.T, lshape) if len(lat) else np.zeros(0, np.int64)
+        n_lat = int(np.prod(lshape))
+        known = self._reusable(s, lshape, lat)
+        rows, cols, w, passed = [], [], [], []
         for off in _OFFSETS:
             lo = np.maximum(0, -off)
             hi = lshape - np.maximum(0, off)
@@ -89,21 +134,49 @@ class FreeSpace:
             length = h * float(np.linalg.norm(off))
             proven = np.minimum(self._cl[ia], self._cl[ib]) - 0.5 * length >= self.safety
             if (~proven).any():
-                chk = ~proven
-                okc = self.vm.segment_clearance(self._pts[ia[chk]], self._pts[ib[chk]],
-                                                self.step) >= self.safety
+                chk = np.flatnonzero(~proven)
+                key = flat[ia[chk]] * n_lat + flat[ib[chk]]
+                okc = np.zeros(len(chk), bool)
+                old = np.zeros(len(chk), bool) if known is None else known[ia[chk]] & known[
+                    ib[chk]]
+                if old.any():
+                    pas = self.reuse.passed
+                    at = np.minimum(np.searchsorted(pas, key[old]), max(len(pas) - 1, 0))
+                    okc[old] = (pas[at] == key[old]) if len(pas) else False
+                    self.edges_reused += int(old.sum())
+                new = ~old
+                okc[new] = self.vm.segment_clearance(self._pts[ia[chk[new]]],
+                                                     self._pts[ib[chk[new]]],
+                                                     self.step) >= self.safety
+                passed.append(key[okc])
                 keep = proven.copy()
-                keep[np.nonzero(chk)[0][okc]] = True
+                keep[chk[okc]] = True
                 ia, ib = ia[keep], ib[keep]
             rows.append(ia)
             cols.append(ib)
             w.append(np.full(len(ia), length))
+        self.tests = EdgeTests(vm, s, np.sort(np.concatenate(passed)) if passed
+                               else np.zeros(0, np.int64))
         n = len(self._pts)
         r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
         # both directions stored, so Dijkstra runs directed (no per-query transpose)
         self._graph = coo_matrix((np.concatenate([ww, ww]), (np.concatenate([r, c]),
                                                             np.concatenate([c, r]))),
                                  shape=(n, n)).tocsr()
+
+    def _reusable(self, s: int, lshape: np.ndarray, lat: np.ndarray) -> np.ndarray | None:
+        """Per lattice node: True where earlier tests of its edges still hold (None: none)."""
+        r, vm = self.reuse, self.vm
+        if r is None or r.stride != s or r.grid.shape != vm.shape or \
+                r.grid.voxel_size != vm.voxel_size or not np.array_equal(r.grid.origin,
+                                                                          vm.origin):
+            return None
+        moved = r.grid.esdf != vm.esdf
+        # an edge's points lie within half its length (<= s·√3/2 voxels) of one end, and the
+        # trilinear ESDF reads one voxel beyond a point
+        reach = int(np.ceil(s * np.sqrt(3) / 2)) + 1
+        near = dilate(moved, reach)
+        return ~near[::s, ::s, ::s][tuple(lat.T)] if len(lat) else np.zeros(0, bool)
 
     def _attach_many(self, pts: np.ndarray, chunk: int = 4096
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -148,21 +221,41 @@ class FreeSpace:
     def reachable(self, sources: np.ndarray, points: np.ndarray) -> np.ndarray:
         """True where a point is connected through safe space to *every* source (each point
         and source attached to the roadmap by a safe straight segment, or joined to a source
-        by one). Sources that reach nothing make every point unreachable."""
+        by one). Sources that reach nothing make every point unreachable.
+
+        A point whose nearest lattice node is attached and in every source's component is
+        decided by that one segment test; only the others try all their nearby nodes."""
         src = np.atleast_2d(np.asarray(sources, float))
         pts = np.atleast_2d(np.asarray(points, float))
         if len(pts) == 0:
             return np.zeros(0, bool)
         lab = self.node_components()
         spi, sids, _ = self._attach_many(src)
+        comps = [np.unique(lab[sids[spi == k]]) for k in range(len(src))]
+        near = np.rint((pts - self.vm.origin) / self._h).astype(int)
+        inside = np.all((near >= 0) & (near < self._lat_shape), axis=1)
+        node = np.full(len(pts), -1, np.int64)
+        node[inside] = self._node_id[tuple(near[inside].T)]
+        ok = node >= 0
+        for c in comps:
+            ok[ok] = np.isin(lab[node[ok]], c)
+        ok[ok] = self.segments_ok(pts[ok], self._pts[node[ok]])
+        rest = np.flatnonzero(~ok)
+        if len(rest):
+            ok[rest] = self._reachable_all(src, comps, pts[rest])
+        return ok
+
+    def _reachable_all(self, src: np.ndarray, comps: list[np.ndarray], pts: np.ndarray
+                       ) -> np.ndarray:
+        """:meth:`reachable` trying every nearby lattice node of each point."""
+        lab = self.node_components()
         ok = np.ones(len(pts), bool)
         pi, ids, _ = self._attach_many(pts)
         attached = np.zeros(len(pts), bool)
         attached[pi] = True
         for k in range(len(src)):
-            comps = np.unique(lab[sids[spi == k]])
             hit = np.zeros(len(pts), bool)
-            hit[pi[np.isin(lab[ids], comps)]] = True
+            hit[pi[np.isin(lab[ids], comps[k])]] = True
             # a point on no lattice node may still see this source directly
             lone = np.flatnonzero(~attached)
             if len(lone):

@@ -36,7 +36,7 @@ from skyplan.geometry.flight import (
     resolve_fleet,
     sortie_time,
 )
-from skyplan.geometry.paths import FreeSpace
+from skyplan.geometry.paths import EdgeTests, FreeSpace
 
 POS_TOL = 2e-3  # m: positions are stored to 0.1 mm
 CLEAR_TOL = 1e-3  # m: clearance tolerance for that rounding (planned clearance ≥ safety exactly)
@@ -212,11 +212,12 @@ def checked_counts(routes: Routes) -> dict:
             "waypoints": n_wp, "segments": n_seg, "viewpoints": n_vp}
 
 
-def make_freespace(vm: VoxelMap, cfg: SkyplanConfig) -> FreeSpace:
+def make_freespace(vm: VoxelMap, cfg: SkyplanConfig, reuse: EdgeTests | None = None
+                   ) -> FreeSpace:
     dc, rc = cfg.drone, cfg.routing
     return FreeSpace(vm, dc.safety_distance_m + PLAN_MARGIN_M, dc.min_altitude_m,
                      dc.max_altitude_m, rc.path_stride_voxels, rc.path_max_nodes,
-                     rc.check_step_m)
+                     rc.check_step_m, reuse)
 
 
 def check_airport(spec: DroneSpec, vm: VoxelMap, cfg: SkyplanConfig, fs: FreeSpace) -> float:

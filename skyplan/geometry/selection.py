@@ -349,7 +349,7 @@ def _apply(v, sign, voff, sptr, sobs, view, smp, cam, pts, nrm, d_max, cnt, hh, 
 
 @nb.njit(cache=True)
 def _reconstruct_greedy(voff, view, smp, sptr, sobs, cam, pts, nrm, d_max, dem, wgt, lam, H,
-                        min_gain, max_views, prune):
+                        min_gain, max_views, prune, fixed):
     V = len(voff) - 1
     S = len(sptr) - 1
     cnt = np.zeros(S, np.int64)
@@ -380,8 +380,9 @@ def _reconstruct_greedy(voff, view, smp, sptr, sobs, cam, pts, nrm, d_max, dem, 
     n = 0
     stamp = np.full(V, -1, np.int64)
     touched = np.empty(V, np.int64)
-    while n < max_views and tv[1] >= min_gain and tv[1] > 0.0:
-        v = ti[1]
+    n_fixed = len(fixed)
+    while n < n_fixed or (n < max_views and tv[1] >= min_gain and tv[1] > 0.0):
+        v = fixed[n] if n < n_fixed else ti[1]
         chosen[v] = True
         _seg_update(tv, ti, size, v, -np.inf)
         order[n] = v
@@ -395,7 +396,7 @@ def _reconstruct_greedy(voff, view, smp, sptr, sobs, cam, pts, nrm, d_max, dem, 
     removed = np.zeros(n, np.bool_)
     if prune:
         # drop views (latest pick first) whose loss keeps k-covers and h targets
-        for q in range(n - 1, -1, -1):
+        for q in range(n - 1, n_fixed - 1, -1):   # fixed views stay
             v = order[q]
             ok = True
             for ov in range(voff[v], voff[v + 1]):
@@ -423,11 +424,13 @@ def reconstruct_greedy(voff: np.ndarray, smp: np.ndarray, cam_pos: np.ndarray,
                        points: np.ndarray, normals: np.ndarray, d_max: float,
                        demand: np.ndarray, weight: np.ndarray, coverage_weight: float,
                        h_target: float, min_gain: float, max_views: int | None = None,
-                       prune: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                       prune: bool = True, fixed: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Views (pick order) maximising Σ_s w_s [λ min(c_s, demand_s) + min(H, h_s)].
 
     ``voff``/``smp``: CSR of each candidate view's observed points (occlusion already
-    removed). Picks stop when the best marginal gain drops below ``min_gain``. Returns the
+    removed). ``fixed`` views (an incremental replan's kept ones) are chosen first and never
+    pruned. Picks stop when the best marginal gain drops below ``min_gain``. Returns the
     selected views, and each point's view count and predicted h(s).
     """
     V, S = len(voff) - 1, len(points)
@@ -440,4 +443,5 @@ def reconstruct_greedy(voff: np.ndarray, smp: np.ndarray, cam_pos: np.ndarray,
         np.ascontiguousarray(points, float), np.ascontiguousarray(normals, float),
         float(d_max), np.asarray(demand, np.int64), np.asarray(weight, float),
         float(coverage_weight), float(h_target), float(min_gain),
-        int(V if max_views is None else max_views), bool(prune))
+        int(V if max_views is None else max_views), bool(prune),
+        np.zeros(0, np.int64) if fixed is None else np.asarray(fixed, np.int64))

@@ -34,6 +34,7 @@ from skyplan.formats.meshes import native_quiet
 from skyplan.formats.viewpoints import Viewpoint, ViewpointSet
 from skyplan.formats.voxels import FREE, VoxelMap
 from skyplan.geometry.angles import angles_from_direction, direction_from_angles
+from skyplan.geometry.change import changed_mask, dilate, points_in
 from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_subsample
 from skyplan.geometry.selection import reconstruct_greedy
@@ -48,12 +49,15 @@ from skyplan.geometry.visibility import (
     probe_poses,
     raycasting_scene,
 )
-from skyplan.manifest import read_manifest
-from skyplan.pipeline import record
+from skyplan.manifest import files_match, read_manifest, settings_match
+from skyplan.pipeline import TABLE, record
 from skyplan.ui import info, track
 from skyplan.workspace import Workspace, file_digest
 
 EPS_DEG = 1e-6
+#: angle slack when a written pose is checked again (positions and normals are rounded to
+#: 1e-6, angles to 1e-4 deg in viewpoints.json: a pose at a limit must not fail by rounding)
+ROUNDING_DEG = 2e-3
 
 
 @dataclass
@@ -251,21 +255,21 @@ def in_frame(axes: np.ndarray, rays: np.ndarray, cfg: SkyplanConfig) -> np.ndarr
 def feasible(cams: np.ndarray, targets: np.ndarray, dirs: np.ndarray, vm: VoxelMap, scene,
              cfg: SkyplanConfig, tol: float, normals: np.ndarray | None = None,
              clearance_out: np.ndarray | None = None,
-             rays: np.ndarray | None = None) -> np.ndarray:
+             rays: np.ndarray | None = None, slack_deg: float = 0.0) -> np.ndarray:
     """Pose checks: altitude, gimbal (on the camera axis ``dirs``), own target in frame and
     below the incidence limit (on the ray ``rays`` camera -> target, default the axis), free
     known space, safety clearance, line of sight. ``clearance_out`` receives the clearance
-    where computed."""
+    where computed; ``slack_deg`` widens the angle limits (the rounding of a written pose)."""
     dr = cfg.drone
     rays = dirs if rays is None else rays
     _, pitch = angles_from_direction(dirs)
+    eps = EPS_DEG + slack_deg
     ok = ((cams[:, 2] >= dr.min_altitude_m) & (cams[:, 2] <= dr.max_altitude_m)
-          & (pitch >= dr.gimbal_pitch_min_deg - EPS_DEG)
-          & (pitch <= dr.gimbal_pitch_max_deg + EPS_DEG))
+          & (pitch >= dr.gimbal_pitch_min_deg - eps) & (pitch <= dr.gimbal_pitch_max_deg + eps))
     if rays is not dirs:
         ok &= in_frame(dirs, rays, cfg)
     if normals is not None:
-        cos_max = math.cos(math.radians(cfg.planning.incidence_max_deg)) - 1e-9
+        cos_max = math.cos(math.radians(cfg.planning.incidence_max_deg + slack_deg)) - 1e-9
         ok &= -np.einsum("nc,nc->n", rays, normals) >= cos_max
     i = np.flatnonzero(ok)
     clr = vm.clearance(cams[i])
@@ -356,7 +360,8 @@ def place_poses(P: np.ndarray, Pn: np.ndarray, u: np.ndarray, cfg: SkyplanConfig
 
 
 def densify_targets(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, cams: np.ndarray,
-                    ok: np.ndarray, cfg: SkyplanConfig, geo: dict[str, float]) -> np.ndarray:
+                    ok: np.ndarray, cfg: SkyplanConfig, geo: dict[str, float],
+                    within: np.ndarray | None = None) -> np.ndarray:
     """Extra view targets (dense indices) where the stand-off spacing is too coarse.
 
     The sample spacing comes from the footprint at the stand-off d. Where a sample has no
@@ -364,7 +369,8 @@ def densify_targets(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, cam
     under the eave to keep above the altitude floor), its footprint is far smaller and one
     target per spacing² leaves gaps, or misses the narrow coverable strip altogether. The
     sample's territory (dense points whose nearest same-side sample it is) is then sampled
-    again at ``densify_factor`` x spacing.
+    again at ``densify_factor`` x spacing. ``within``: only these dense points (a replan's
+    region) form territories.
     """
     from scipy.spatial import cKDTree
 
@@ -377,11 +383,13 @@ def densify_targets(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, cam
     if not flag.any():
         return np.zeros(0, np.int64)
     k = min(4, len(idx))
-    _, nn = cKDTree(P).query(dense, k=k)
-    nn = nn.reshape(len(dense), k)
-    same = np.einsum("nkc,nc->nk", dense_n[idx][nn], dense_n) > 0.5
-    first = np.where(same.any(axis=1), nn[np.arange(len(dense)), same.argmax(axis=1)], -1)
-    terr = np.flatnonzero((first >= 0) & flag[np.maximum(first, 0)])
+    pts = np.arange(len(dense)) if within is None else within
+    D, Dn = _part(dense, within), _part(dense_n, within)
+    _, nn = cKDTree(P).query(D, k=k)
+    nn = nn.reshape(len(D), k)
+    same = np.einsum("nkc,nc->nk", dense_n[idx][nn], Dn) > 0.5
+    first = np.where(same.any(axis=1), nn[np.arange(len(D)), same.argmax(axis=1)], -1)
+    terr = pts[np.flatnonzero((first >= 0) & flag[np.maximum(first, 0)])]
     if len(terr) == 0:
         return np.zeros(0, np.int64)
     sub = even_subsample(dense[terr], f * geo["spacing_m"], seed=cfg.seed + 2,
@@ -390,13 +398,23 @@ def densify_targets(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, cam
 
 
 # --- reachability --------------------------------------------------------------------------
-def airport_space(vm: VoxelMap, cfg: SkyplanConfig):
-    """Route's safe-space roadmap, the take-off column tops of the fleet's usable airports,
-    and the refusal lines of the others (`route` refuses those airports itself)."""
+def reachability(fs, sources: np.ndarray):
+    """The test cameras -> connected to every airport (no usable airport: nothing to connect
+    to, every camera passes; route refuses such a fleet anyway)."""
+    def reachable(c: np.ndarray) -> np.ndarray:
+        return fs.reachable(sources, c) if len(sources) else np.ones(len(c), bool)
+
+    return reachable
+
+
+def airport_space(vm: VoxelMap, cfg: SkyplanConfig, reuse=None):
+    """Route's safe-space roadmap (reusing the edge tests ``reuse`` of an earlier map), the
+    take-off column tops of the fleet's usable airports, and the refusal lines of the others
+    (`route` refuses those airports itself)."""
     from skyplan.geometry.flight import resolve_fleet
     from skyplan.geometry.safety import check_airport, make_freespace
 
-    fs = make_freespace(vm, cfg)
+    fs = make_freespace(vm, cfg, reuse)
     tops, bad = [], []
     for s in resolve_fleet(cfg):
         try:
@@ -408,14 +426,41 @@ def airport_space(vm: VoxelMap, cfg: SkyplanConfig):
 
 
 # --- the step ------------------------------------------------------------------------------
+@dataclass
+class Fixed:
+    """Views chosen before the selection (an incremental replan's kept views): they join
+    the pool first and stay selected; the plan's result holds only the views it adds."""
+
+    cams: np.ndarray
+    axes: np.ndarray
+    targets: np.ndarray
+    normals: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.cams)
+
+
+def _part(a: np.ndarray, within: np.ndarray | None) -> np.ndarray:
+    return a if within is None else a[within]
+
+
 def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
-         mesh: tuple[np.ndarray, np.ndarray], cfg: SkyplanConfig) -> ViewpointsResult:
-    """Plan viewpoints from in-memory inputs (used by the step and the benchmark)."""
+         mesh: tuple[np.ndarray, np.ndarray], cfg: SkyplanConfig,
+         region: np.ndarray | None = None, fixed: Fixed | None = None, first_id: int = 0,
+         space=None) -> ViewpointsResult:
+    """Plan viewpoints from in-memory inputs (used by the step and the benchmark).
+
+    ``region`` (indices of ``dense``): targets and cover points only there (a replan);
+    ``fixed``: views already chosen, which the selection builds on; new ids from
+    ``first_id``; ``space``: :func:`airport_space` of ``vm`` when already built.
+    """
     vc, pl = cfg.viewpoints, cfg.planning
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     geo = standoff(cfg)
-    idx = even_subsample(dense, geo["spacing_m"], seed=cfg.seed, normals=dense_n)
+    idx = even_subsample(_part(dense, region), geo["spacing_m"], seed=cfg.seed,
+                         normals=_part(dense_n, region))
+    idx = idx if region is None else region[idx]
     n_base = len(idx)
     timings["sampling"] = time.perf_counter() - t0
 
@@ -427,7 +472,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     t0 = time.perf_counter()
     tol = vc.occlusion_tol_m or 0.5 * pl.voxel_size_m
     idx, idx2, cams, rays, dirs, ok, fstats = base_poses(dense, dense_n, idx, u, cfg, geo, vm,
-                                                         scene, tol)
+                                                         scene, tol, region)
     P, Pn = dense[idx], dense_n[idx]
     pool_c, pool_d, pool_s, n_base_pool = candidate_pool(P, Pn, cams, rays, dirs, ok, cfg, vm,
                                                          scene, tol)
@@ -435,51 +480,62 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
 
     t0 = time.perf_counter()
     pool_c, pool_d, pool_s, reachable = reachable_pool(pool_c, pool_d, pool_s, n_base_pool, vm,
-                                                       cfg, fstats)
+                                                       cfg, fstats, space)
     timings["reachability"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    Q, Qn = cover_points(dense, dense_n, idx, idx2, cfg, geo)
+    Q, Qn = cover_points(dense, dense_n, idx, idx2, cfg, geo, region)
+    pool_t, pool_n = P[pool_s], Pn[pool_s]
+    n_fix = 0 if fixed is None else len(fixed)
+    if n_fix:
+        pool_c, pool_d, pool_t, pool_n = (np.concatenate([f, x]) for f, x in (
+            (fixed.cams, pool_c), (fixed.axes, pool_d), (fixed.targets, pool_t),
+            (fixed.normals, pool_n)))
     heading, pitch = angles_from_direction(pool_d)
     obs = observations(pool_c, heading, pitch, cfg.camera, Q, Qn, geo["range_limit_m"],
                        pl.incidence_max_deg, scene, tol,
                        geometry=vc.selection == "multicover")
     cap = np.bincount(obs.sample, minlength=len(Q))
-    pool_t, pool_n = P[pool_s], Pn[pool_s]
     if vc.probe_views > 0 and vc.selection not in ("none", "paper"):
         pool_c, pool_d, pool_t, pool_n, heading, pitch, obs, cap, n_probe = probe_candidates(
             Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch, cfg, geo, vm,
             scene, tol, reachable)
         fstats["probe_candidates"] = n_probe
-    sel, n_par, h_pred = select_views(obs, pool_c, Q, Qn, cap, cfg, geo)
+    sel, n_par, h_pred = select_views(obs, pool_c, Q, Qn, cap, cfg, geo, n_fix)
     timings["selection"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    area = cover_area(mesh, len(P), geo)
+    area = cover_area(mesh, len(P), geo) * (1.0 if region is None
+                                            else len(region) / max(len(dense), 1))
     sel, gstats = connect_views(sel, pool_c, pool_d, obs, Q, area, cfg)
     timings["view_graph"] = time.perf_counter() - t0
 
-    vps = []
-    for new_id, j in enumerate(sel):
-        dist = float(np.linalg.norm(pool_t[j] - pool_c[j]))
-        vps.append(Viewpoint(id=new_id, position=tuple(pool_c[j]), yaw_deg=float(heading[j]),
-                             pitch_deg=float(pitch[j]), target=tuple(pool_t[j]),
-                             distance_m=dist, gsd_m=cfg.camera.gsd_at(dist),
-                             normal=tuple(pool_n[j])))
+    counts = {"dense_points": int(len(dense)), "samples": int(n_base), **dstats, **fstats,
+              **gstats, "pool": int(len(pool_c)), "selected": int(len(sel)),
+              "parallax_added": int(n_par), "cover_points": int(len(Q)),
+              "observation_pairs": int(len(obs.view)), "selection": vc.selection,
+              **coverage_stats(obs, sel, len(pool_c), cap, area, cfg, geo)}
+    return _result(cfg, geo, sel[sel >= n_fix], first_id,
+                   (pool_c, pool_t, pool_n, heading, pitch), counts, h_pred, timings)
+
+
+def _result(cfg: SkyplanConfig, geo: dict[str, float], sel: np.ndarray, first_id: int, pool,
+            counts: dict[str, Any], h_pred: np.ndarray | None,
+            timings: dict[str, float]) -> ViewpointsResult:
+    """The selected pool views as viewpoints (ids from ``first_id``) with the plan's stats."""
+    pool_c, pool_t, pool_n, heading, pitch = pool
+    dist = np.linalg.norm(pool_t[sel] - pool_c[sel], axis=1)
+    vps = [Viewpoint(id=first_id + k, position=tuple(pool_c[j]), yaw_deg=float(heading[j]),
+                     pitch_deg=float(pitch[j]), target=tuple(pool_t[j]),
+                     distance_m=float(dist[k]), gsd_m=cfg.camera.gsd_at(float(dist[k])),
+                     normal=tuple(pool_n[j])) for k, j in enumerate(sel)]
+    vc = cfg.viewpoints
     stats = {
-        **{k_: round(v, 6) for k_, v in geo.items()},
-        "dense_points": int(len(dense)), "samples": int(n_base),
-        **dstats, **fstats,
-        **gstats,
-        "pool": int(len(pool_c)), "selected": int(len(sel)), "parallax_added": int(n_par),
-        "cover_points": int(len(Q)),
-        "observation_pairs": int(len(obs.view)),
-        "selection": vc.selection,
+        **{k_: round(v, 6) for k_, v in geo.items()}, **counts,
         **({} if h_pred is None else {
             "predicted_h_mean": round(float(h_pred.mean()), 4),
             "predicted_h_ge_3_frac": round(float((h_pred >= 3.0).mean()), 4),
             "predicted_h_ge_target_frac": round(float((h_pred >= vc.h_target).mean()), 4)}),
-        **coverage_stats(obs, sel, len(pool_c), cap, area, cfg, geo),
         "timings_s": {k_: round(v, 4) for k_, v in timings.items()},
     }
     meta = {k_: v for k_, v in stats.items() if k_ != "timings_s"}
@@ -488,14 +544,15 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
 
 
 def base_poses(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, u: np.ndarray,
-               cfg: SkyplanConfig, geo: dict[str, float], vm: VoxelMap, scene, tol: float):
+               cfg: SkyplanConfig, geo: dict[str, float], vm: VoxelMap, scene, tol: float,
+               within: np.ndarray | None = None):
     """Base pose per sample (:func:`place_poses`), then per densified target
     (:func:`densify_targets`): ``idx`` extended by the densified ``idx2``, and per target
     cams, rays, axes, ok, with the feasibility counts."""
     cams, rays, dirs, ok, fstats = place_poses(dense[idx], dense_n[idx], u, cfg, geo, vm, scene,
                                                tol)
     idx2 = (np.zeros(0, np.int64) if cfg.viewpoints.selection == "paper"
-            else densify_targets(dense, dense_n, idx, cams, ok, cfg, geo))
+            else densify_targets(dense, dense_n, idx, cams, ok, cfg, geo, within))
     fstats["densified_targets"] = int(len(idx2))
     if len(idx2):
         u2, _ = shooting_directions(dense, dense_n, idx2, cfg, scene, vm)
@@ -547,17 +604,14 @@ def candidate_pool(P: np.ndarray, Pn: np.ndarray, cams: np.ndarray, rays: np.nda
 
 
 def reachable_pool(pool_c: np.ndarray, pool_d: np.ndarray, pool_s: np.ndarray, n_base: int,
-                   vm: VoxelMap, cfg: SkyplanConfig, fstats: dict):
+                   vm: VoxelMap, cfg: SkyplanConfig, fstats: dict, space=None):
     """Only candidates connected to every airport through safe space (counts into ``fstats``);
-    also returns the reachability test (cameras -> bool) for later candidates."""
-    fs, sources, bad_airports = airport_space(vm, cfg)
+    also returns the reachability test (cameras -> bool) for later candidates. ``space``:
+    :func:`airport_space` of ``vm`` when already built."""
+    fs, sources, bad_airports = space or airport_space(vm, cfg)
     if bad_airports:
         fstats["unusable_airports"] = bad_airports
-
-    # no usable airport: nothing to connect to (route refuses such a fleet anyway)
-    def reachable(c: np.ndarray) -> np.ndarray:
-        return fs.reachable(sources, c) if len(sources) else np.ones(len(c), bool)
-
+    reachable = reachability(fs, sources)
     reach = reachable(pool_c)
     fstats["unreachable_candidates"] = int((~reach).sum())
     lost = np.unique(pool_s[:n_base][~reach[:n_base]])
@@ -567,13 +621,15 @@ def reachable_pool(pool_c: np.ndarray, pool_d: np.ndarray, pool_s: np.ndarray, n
 
 
 def cover_points(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, idx2: np.ndarray,
-                 cfg: SkyplanConfig, geo: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
+                 cfg: SkyplanConfig, geo: dict[str, float], within: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """The surface points the selection covers: a finer even set than the view targets
-    (``cover_density``), the densified targets included."""
+    (``cover_density``), the densified targets included; ``within``: only these points."""
     vc = cfg.viewpoints
     if vc.cover_density > 1:
-        cidx = even_subsample(dense, geo["spacing_m"] / vc.cover_density, seed=cfg.seed + 1,
-                              normals=dense_n)
+        cidx = even_subsample(_part(dense, within), geo["spacing_m"] / vc.cover_density,
+                              seed=cfg.seed + 1, normals=_part(dense_n, within))
+        cidx = cidx if within is None else within[cidx]
     else:
         cidx = idx
     cidx = np.union1d(cidx, idx2)                # densified targets are cover points too
@@ -581,19 +637,26 @@ def cover_points(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, idx2: 
 
 
 def select_views(obs, pool_c: np.ndarray, Q: np.ndarray, Qn: np.ndarray, cap: np.ndarray,
-                 cfg: SkyplanConfig, geo: dict[str, float]):
-    """Selected pool indices, views added for parallax, and the predicted h(s) (reconstruct)."""
+                 cfg: SkyplanConfig, geo: dict[str, float], n_fixed: int = 0):
+    """Selected pool indices, views added for parallax, and the predicted h(s) (reconstruct).
+
+    The first ``n_fixed`` pool views are chosen already (a replan's kept views): the
+    selection adds to them and never drops one."""
     vc, pl = cfg.viewpoints, cfg.planning
     demand = np.minimum(cap, pl.min_views)
     n_par, h_pred = 0, None
+    fixed = np.arange(n_fixed)
     if vc.selection == "multicover":
-        sel = greedy_multicover(obs.view, obs.sample, len(pool_c), len(Q), demand)
+        free = obs.view >= n_fixed
+        got = np.bincount(obs.sample[~free], minlength=len(Q))
+        sel = np.union1d(fixed, greedy_multicover(obs.view[free], obs.sample[free], len(pool_c),
+                                                  len(Q), np.maximum(demand - got, 0)))
         sel, n_par = _parallax_fix(obs, sel, len(pool_c), len(Q), vc.min_parallax_deg)
     elif vc.selection == "reconstruct":
         voff = np.searchsorted(obs.view, np.arange(len(pool_c) + 1))
         sel, _, h_pred = reconstruct_greedy(voff, obs.sample, pool_c, Q, Qn, h_dmax(cfg, geo),
                                             demand, np.ones(len(Q)), vc.coverage_weight,
-                                            vc.h_target, vc.h_min_gain)
+                                            vc.h_target, vc.h_min_gain, fixed=fixed)
         sel = np.sort(sel)
     else:                                        # none, paper: every pose of the pool
         sel = np.arange(len(pool_c))
@@ -739,8 +802,126 @@ def _parallax_fix(obs, sel: np.ndarray, n_views: int, n_samples: int, min_deg: f
     return np.union1d(sel, add), int(len(add))
 
 
-def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ViewpointsResult:
-    """Plan ``WS/viewpoints.json`` (+ CSV) from ``WS/voxels/``."""
+# --- incremental replanning (docs/algorithms.md, "Incremental replanning") ----------------
+def previous_plan(ws: Workspace, cfg: SkyplanConfig, full: bool = False
+                  ) -> tuple[ViewpointSet | None, str]:
+    """The plan an incremental replan updates, or None and why a full plan is made."""
+    if full:
+        return None, "--full"
+    if not cfg.viewpoints.incremental:
+        return None, "viewpoints.incremental is off"
+    man = read_manifest(ws, "viewpoints")
+    if man is None or not ws.viewpoints.exists() or not ws.plan_map.exists():
+        return None, "no earlier plan"
+    if not settings_match(man, cfg, TABLE["viewpoints"].sections):
+        return None, "settings or skyplan version changed since the earlier plan"
+    if ws.rel(ws.plan_map) not in man.get("outputs", {}) or not files_match(ws, man, "outputs"):
+        return None, "viewpoints.json or its map differ from what this step wrote"
+    prev = ws.load_viewpoints()
+    if prev.source != "skyplan" or any(v.normal is None for v in prev.viewpoints):
+        return None, f"the earlier plan came from '{prev.source}'"
+    return prev, ""
+
+
+def _seen(cams: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, points: np.ndarray,
+          cfg: SkyplanConfig, geo: dict[str, float], scene, voxel: float):
+    """(view, point) pairs: ``points`` (voxel centres) in frame, within the GSD range and in
+    sight (a hit within 1.5 voxels before the centre counts: the voxel's own surface)."""
+    return observations(cams, yaw, pitch, cfg.camera, points, np.zeros_like(points),
+                        geo["range_limit_m"], 180.0, scene, 1.5 * voxel, geometry=False)
+
+
+def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
+           mesh: tuple[np.ndarray, np.ndarray], cfg: SkyplanConfig, prev: ViewpointSet,
+           old_vm: VoxelMap, space=None) -> ViewpointsResult:
+    """Update ``prev``, planned on ``old_vm``, to the map ``vm``.
+
+    A view is kept when no changed voxel (:func:`skyplan.geometry.change.changed_mask`) is
+    in its frame, within the GSD range and in sight, and it still passes the pose checks
+    and reachability on the new map. The surface to plan again is the changed voxels and
+    what the dropped views saw (one voxel around); :func:`plan` covers it around the kept
+    views (fixed in the selection). Kept views keep their ids, new ones follow the largest.
+    """
+    t0 = time.perf_counter()
+    geo = standoff(cfg)
+    scene = raycasting_scene(*mesh) if len(mesh[1]) else None
+    tol = cfg.viewpoints.occlusion_tol_m or 0.5 * cfg.planning.voxel_size_m
+    changed = changed_mask(old_vm, vm, cfg.viewpoints.change_tolerance_voxels)
+    old = prev.viewpoints
+    cams = prev.positions
+    yaw = np.array([v.yaw_deg for v in old], float)
+    pitch = np.array([v.pitch_deg for v in old], float)
+    targets = np.array([v.target for v in old], float).reshape(-1, 3)
+    normals = np.array([v.normal for v in old], float).reshape(-1, 3)
+    axes = direction_from_angles(yaw, pitch)
+    rays = targets - cams
+    rays /= np.maximum(np.linalg.norm(rays, axis=1), 1e-12)[:, None]
+    saw = np.zeros(len(old), bool)
+    saw[_seen(cams, yaw, pitch, vm.centers(np.argwhere(changed)), cfg, geo, scene,
+              vm.voxel_size).view] = True
+    ok = feasible(cams, targets, axes, vm, scene, cfg, tol, normals, None, rays, ROUNDING_DEG)
+    space = space or airport_space(vm, cfg)
+    reach = reachability(space[0], space[1])(cams)
+    keep = ~saw & ok & reach
+    drop = np.flatnonzero(~keep)
+    # the surface within the tolerance band of a change belongs to it (and one voxel more:
+    # a surface point's nearest voxel centre may be the free one in front of it)
+    band = cfg.viewpoints.change_tolerance_voxels + 1
+    near = points_in(dilate(changed, band), vm, dense)
+    lost = observations(cams[drop], yaw[drop], pitch[drop], cfg.camera, dense, dense_n,
+                        geo["range_limit_m"], cfg.planning.incidence_max_deg, scene, tol,
+                        geometry=False).sample
+    near[lost] = True
+    region = np.flatnonzero(near)
+    t_change = time.perf_counter() - t0
+    kept = [old[i] for i in np.flatnonzero(keep)]
+    first = max((v.id for v in old), default=-1) + 1
+    if len(region):
+        res = plan(dense, dense_n, vm, mesh, cfg, region,
+                   Fixed(cams[keep], axes[keep], targets[keep], normals[keep]), first, space)
+        new, stats = res.viewpoints.viewpoints, res.stats
+    else:
+        new, stats = [], {"selected": len(kept), "timings_s": {}}
+    stats["timings_s"] = {"change": round(t_change, 4), **stats["timings_s"]}
+    stats["replan"] = {
+        "mode": "incremental", "previous": len(old), "kept": len(kept),
+        "removed": int(len(drop)), "added": len(new), "changed_voxels": int(changed.sum()),
+        "removed_saw_change": int(saw.sum()), "removed_failed_checks": int((~ok).sum()),
+        "removed_unreachable": int((ok & ~reach).sum()), "replanned_points": int(len(region)),
+        "replanned_frac": round(len(region) / max(len(dense), 1), 4),
+        "removed_ids": [old[i].id for i in drop], "added_ids": [v.id for v in new]}
+    meta = {k: v for k, v in stats.items() if k != "timings_s"}
+    vs = ViewpointSet(camera=cfg.camera, viewpoints=kept + new, source="skyplan", meta=meta)
+    return ViewpointsResult(viewpoints=vs, stats=stats)
+
+
+def plan_diff(prev: ViewpointSet | None, vs: ViewpointSet, reason: str) -> dict[str, Any]:
+    """A full plan's diff to the earlier one: views with an identical pose count as kept."""
+    if prev is None:
+        return {"mode": "full", "reason": reason, "previous": 0, "kept": 0, "removed": 0,
+                "added": len(vs.viewpoints)}
+
+    def key(v: Viewpoint) -> tuple:
+        return (*np.round(v.position, 6), round(v.yaw_deg, 4), round(v.pitch_deg, 4))
+
+    before = {key(v) for v in prev.viewpoints}
+    kept = sum(key(v) in before for v in vs.viewpoints)
+    return {"mode": "full", "reason": reason, "previous": len(prev.viewpoints), "kept": kept,
+            "removed": len(prev.viewpoints) - kept, "added": len(vs.viewpoints) - kept}
+
+
+def _earlier(ws: Workspace) -> ViewpointSet | None:
+    """The viewpoints a full plan replaces (None: none, or unreadable)."""
+    try:
+        return ws.load_viewpoints() if ws.viewpoints.exists() else None
+    except InputError:
+        return None
+
+
+def run(ws: Workspace, cfg: SkyplanConfig | None = None, full: bool = False
+        ) -> ViewpointsResult:
+    """Plan ``WS/viewpoints.json`` (+ CSV) from ``WS/voxels/``: an incremental replan of the
+    earlier plan when it qualifies (:func:`previous_plan`), else a full plan."""
     started = time.time()
     cfg = cfg or ws.load_config()
     check_fuse_outputs(ws)
@@ -748,16 +929,35 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> ViewpointsResult:
     dense, dense_n = read_surface(ws)
     vm = ws.load_voxel_map()
     mesh = read_mesh(ws.voxel_mesh)
-    res = plan(dense, dense_n, vm, mesh, cfg)
+    prev, why = previous_plan(ws, cfg, full)
+    if prev is not None:
+        old_vm = ws.load_plan_map()
+        space = airport_space(vm, cfg, ws.load_plan_roadmap(old_vm))
+        res = replan(dense, dense_n, vm, mesh, cfg, prev, old_vm, space)
+    else:
+        space = airport_space(vm, cfg)
+        res = plan(dense, dense_n, vm, mesh, cfg, space=space)
+        res.stats["replan"] = plan_diff(_earlier(ws), res.viewpoints, why)
+        res.viewpoints.meta["replan"] = res.stats["replan"]
     if not res.viewpoints.viewpoints:
         raise InfeasibleError("no feasible viewpoint for any surface sample", str(ws.occupancy),
                               "check the safety distance, altitude and gimbal limits")
     ws.save_viewpoints(res.viewpoints)
+    ws.save_plan_map()
+    ws.save_plan_roadmap(space[0].tests)
+    res.stats["roadmap_edges_reused"] = space[0].edges_reused
     record(ws, "viewpoints", cfg, started, extra={"timings_s": res.stats["timings_s"]})
-    s = res.stats
+    s, d = res.stats, res.stats["replan"]
+    diff = (f"{d['mode']} plan: {d['kept']} kept, {d['removed']} removed, {d['added']} added"
+            + (f" ({d['reason']})" if d.get("reason") else
+               f"; {d['changed_voxels']} voxels changed, {d['replanned_frac']:.0%} of the "
+               "surface replanned"))
+    if d["mode"] == "incremental":
+        info(f"{len(res.viewpoints.viewpoints)} viewpoints, {diff}")
+        return res
     info(f"{s['selected']} viewpoints (pool {s['pool']}, {s['samples']} samples, "
          f"{s['no_feasible_pose']} without a feasible pose, "
          f"{s['uncovered_points']} of {s['cover_points']} surface points unseen) "
          f"at d = {s['distance_m']:.2f} m, "
-         f"GSD {s['gsd_m'] * 1000:.2f} mm, spacing {s['spacing_m']:.2f} m")
+         f"GSD {s['gsd_m'] * 1000:.2f} mm, spacing {s['spacing_m']:.2f} m; {diff}")
     return res

@@ -1,0 +1,55 @@
+"""What changed between two occupancy maps, and which views saw it (incremental replanning).
+
+A voxel of the new map is *changed* when its occupied state differs from the old map's and
+the difference is more than a tolerance: a newly occupied voxel with no occupied voxel of
+the old map within ``tol`` voxels (Chebyshev), or a formerly occupied one with no occupied
+voxel of the new map within ``tol``. A surface that moved by a voxel (fusion noise, a
+shifted lattice) is therefore no change, while a new or removed structure thicker than the
+tolerance is. Unknown → free (space explored by a new sortie) is no change of the surface;
+views it affects are caught by the feasibility recheck instead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from skyplan.formats.voxels import OCCUPIED, VoxelMap
+
+
+def changed_mask(old: VoxelMap, new: VoxelMap, tol: int) -> np.ndarray:
+    """Boolean mask on ``new``'s grid of the voxels whose occupancy changed (see module)."""
+    if old.shape == new.shape and old.voxel_size == new.voxel_size and \
+            np.array_equal(old.origin, new.origin):
+        old_occ = old.state == OCCUPIED
+    else:                                      # another grid: the old state at new centres
+        idx = np.indices(new.shape).reshape(3, -1).T
+        old_occ = (old.state_at(new.centers(idx)) == OCCUPIED).reshape(new.shape)
+    new_occ = new.state == OCCUPIED
+    # old occupied voxels outside the new grid are out of the new map's reach: ignored
+    diff = new_occ ^ old_occ
+    return diff & ~np.where(new_occ, dilate(old_occ, tol, diff), dilate(new_occ, tol, diff))
+
+
+def dilate(mask: np.ndarray, n: int, where: np.ndarray | None = None) -> np.ndarray:
+    """``mask`` dilated by ``n`` voxels (Chebyshev). Exact at the voxels of ``where``
+    (default ``mask``: exact everywhere) and near them; elsewhere ``mask`` as it was."""
+    where = mask if where is None else where
+    if n <= 0 or not where.any():
+        return mask.copy()
+    ijk = np.argwhere(where)
+    lo = np.maximum(ijk.min(0) - 2 * n, 0)
+    hi = np.minimum(ijk.max(0) + 2 * n + 1, mask.shape)
+    box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    out = mask.copy()
+    out[box] = ndimage.binary_dilation(mask[box], np.ones((3, 3, 3), bool), iterations=n)
+    return out
+
+
+def points_in(mask: np.ndarray, vm: VoxelMap, points: np.ndarray) -> np.ndarray:
+    """True where a point lies in a voxel of ``mask`` (a mask on ``vm``'s grid)."""
+    ijk, inside = vm.to_index(points)
+    out = np.zeros(len(points), bool)
+    i = ijk[inside]
+    out[inside] = mask[i[:, 0], i[:, 1], i[:, 2]]
+    return out
