@@ -45,10 +45,10 @@ class DepthRenderer:
     def __init__(self, vertices: np.ndarray, triangles: np.ndarray):
         import open3d as o3d
 
+        from skyplan.geometry.visibility import raycasting_scene
+
         self._o3c = o3d.core
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
-                                 o3d.core.Tensor(np.asarray(triangles, np.uint32)))
+        self.scene = raycasting_scene(vertices, triangles)
 
     def render(self, K: np.ndarray, world_T_cam: np.ndarray, width: int, height: int
                ) -> tuple[np.ndarray, np.ndarray]:

@@ -13,6 +13,7 @@ import open3d as o3d
 
 from skyplan.geometry.angles import direction_from_angles
 from skyplan.geometry.pinhole import Pinhole
+from skyplan.geometry.visibility import raycasting_scene
 from skyplan.scenes.texture import albedo
 
 
@@ -24,9 +25,7 @@ class Renderer:
                  sun_elevation_deg: float = 50.0, ambient: float = 0.35,
                  sky_rgb: tuple[float, float, float] = (0.62, 0.74, 0.90),
                  supersample: int = 1):
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, dtype=np.float32)),
-                                 o3d.core.Tensor(np.asarray(triangles, dtype=np.uint32)))
+        self.scene = raycasting_scene(vertices, triangles)
         self.seed = int(texture_seed)
         self.camera = camera
         self.ss = int(supersample)

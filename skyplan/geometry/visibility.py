@@ -28,6 +28,7 @@ def camera_rotations(heading_deg: np.ndarray, pitch_deg: np.ndarray) -> np.ndarr
 
 def raycasting_scene(vertices: np.ndarray, triangles: np.ndarray
                      ) -> o3d.t.geometry.RaycastingScene:
+    """Open3D ray-casting scene of one triangle mesh (the one builder every caster uses)."""
     sc = o3d.t.geometry.RaycastingScene()
     sc.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
                      o3d.core.Tensor(np.asarray(triangles, np.uint32)))
