@@ -86,6 +86,8 @@ def test_reconstruct_and_evaluate_end_to_end(photos):
     assert rep["matching"] == "exhaustive" and rep["mapper"] == "incremental"
     assert rep["mean_reprojection_error_px"] < 1.5
     assert (ws.sfm_database).exists() and (ws.sfm_model / "images.bin").exists()
+    colmap_log = ws.log_path("colmap")   # COLMAP's own log is kept, beside the step's
+    assert "Registering image" in colmap_log.read_text() and ws.log_path("reconstruct").exists()
     # independent checks against the plan and the ground truth
     err = _centre_errors(ws.sfm_model, read_poses(ws.poses))
     assert len(err) == rep["registered_images"] and err.max() < 0.05

@@ -29,6 +29,7 @@ from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
 from skyplan.formats.images import IMAGE_SUFFIXES, PoseRecord, read_exif, read_poses
 from skyplan.geometry.viewgraph import LinkRule
+from skyplan.logs import colmap_logging, tool_log_path
 from skyplan.pipeline import record
 from skyplan.recon import dense, pairs, sparse
 from skyplan.ui import info
@@ -175,19 +176,17 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
     timings: dict[str, float] = {}
     rc = cfg.reconstruct
     with atomic_dir(ws.sfm_dir) as tmp:
-        log = _ColmapLog(tmp)
         try:
-            rec, report = _sparse(ws, cfg, folder, entries, positions, pos_source, plan_poses,
-                                  matching, opts, tmp, timings)
+            with colmap_logging(ws):
+                rec, report = _sparse(ws, cfg, folder, entries, positions, pos_source,
+                                      plan_poses, matching, opts, tmp, timings)
             report["focal_length"] = focal
         except (InputError, RuntimeError, ValueError) as err:
-            log.close()
-            _keep_failed(ws, tmp, log)
+            _keep_failed(ws, tmp)
             if isinstance(err, InputError):
                 raise
             raise InputError(f"COLMAP failed ({err})", str(folder),
                              f"see {ws.sfm_failed_dir} (database.db, colmap.log)") from err
-        log.close()
         model_dir = tmp / ws.sfm_model.name
         model_dir.mkdir()
         rec.write(model_dir)
@@ -195,7 +194,6 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
         t = time.time()
         dense_info = _dense(ws, cfg, rec, folder, tmp)
         timings["dense_s"] = time.time() - t
-        log.remove()
         report.update({
             "enu_origin": origin, "dense": dense_info, "points_ply": ws.sfm_points.name,
             "colmap_version": str(getattr(pycolmap, "COLMAP_version", "")),
@@ -389,44 +387,15 @@ def _pair_plan(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord]) -> pa
                             pl.incidence_max_deg, int(cfg.seed))
 
 
-class _ColmapLog:
-    """COLMAP's own log (glog) into ``folder/colmap.log.*`` while the step runs."""
-
-    def __init__(self, folder: Path):
-        import pycolmap
-
-        self.lg = pycolmap.logging
-        self.prefix = folder / "colmap.log."
-        self.lg.logtostderr = False
-        self.lg.alsologtostderr = False
-        self.lg.stderrthreshold = 3
-        self.lg.set_log_destination(self.lg.INFO, str(self.prefix))
-        for lv in (self.lg.WARNING, self.lg.ERROR, self.lg.FATAL):
-            self.lg.set_log_destination(lv, "")
-        self.lg.minloglevel = 0
-
-    def close(self) -> None:
-        """Stop logging (closing the file flushes it)."""
-        self.lg.minloglevel = 3
-        self.lg.set_log_destination(self.lg.INFO, "")
-
-    def files(self) -> list[Path]:
-        return sorted(self.prefix.parent.glob(self.prefix.name + "*"))
-
-    def remove(self) -> None:
-        for f in self.files():
-            f.unlink()
-
-
-def _keep_failed(ws: Workspace, tmp: Path, log: _ColmapLog) -> None:
+def _keep_failed(ws: Workspace, tmp: Path) -> None:
     """Database, pair list and COLMAP's log of a failed run -> ``WS/sfm.failed/``."""
     with atomic_dir(ws.sfm_failed_dir) as keep:
         for name in (ws.sfm_database.name, "pairs.txt"):
             if (tmp / name).exists():
                 shutil.copy2(tmp / name, keep / name)
-        with open(keep / "colmap.log", "w") as dst:
-            for f in log.files():
-                dst.write(f.read_text(errors="replace"))
+        log = tool_log_path(ws, "colmap")
+        if log.exists():
+            shutil.copy2(log, keep / "colmap.log")
 
 
 def _check_registered(cfg: SkyplanConfig, registered: int, n: int, n_kp: list[int],
