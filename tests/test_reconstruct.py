@@ -263,3 +263,29 @@ def test_focal_fixed_only_for_parallel_views():
         assert o["global"].mapper.bundle_adjustment.refine_focal_length is refined
     cfg.reconstruct.fixed_focal_spread_deg = 0.0
     assert _focal_policy(cfg, known, nadir, colmap_options(cfg, 5))["refined"] is True
+
+
+_SIGTERM_PROBE = """
+import os, signal, sys, time
+signal.signal(signal.SIGTERM, lambda s, f: sys.exit(7))
+{load}
+os.kill(os.getpid(), signal.SIGTERM)
+time.sleep(5)
+"""
+
+
+@pytest.mark.parametrize("load, code", [("from skyplan.recon import load_pycolmap; "
+                                          "load_pycolmap()", 7),
+                                         ("import pycolmap", -15)])
+def test_pycolmap_import_keeps_our_sigterm_handler(load, code):
+    """Importing pycolmap installs glog's failure-signal handler (a SIGTERM then aborts with a
+    stack trace and no cleanup); `load_pycolmap` puts skyplan's handler back."""
+    import subprocess
+    import sys
+
+    from tests.util import ROOT
+
+    proc = subprocess.run([sys.executable, "-c", _SIGTERM_PROBE.format(load=load)], cwd=ROOT,
+                          capture_output=True, timeout=120)
+    assert proc.returncode == code, proc.stderr[-500:]
+    assert (b"stack trace" in proc.stderr) is (code != 7)   # glog's handler, not ours

@@ -31,7 +31,7 @@ from skyplan.formats.images import IMAGE_SUFFIXES, PoseRecord, read_exif, read_p
 from skyplan.geometry.viewgraph import LinkRule
 from skyplan.logs import colmap_logging, tool_log_path
 from skyplan.pipeline import record
-from skyplan.recon import dense, pairs, sparse
+from skyplan.recon import dense, load_pycolmap, pairs, sparse
 from skyplan.ui import info
 from skyplan.workspace import Workspace, atomic_dir, file_digest, write_json
 
@@ -156,7 +156,7 @@ def choose_matching(cfg: SkyplanConfig, n_images: int, has_positions: bool,
 # --- the step ----------------------------------------------------------------------------------
 def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> ReconstructResult:
     """Reconstruct ``images`` (default ``WS/images``) into ``WS/sfm``."""
-    import pycolmap
+    pycolmap = load_pycolmap()
 
     started = time.time()
     own = images is None
