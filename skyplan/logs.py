@@ -116,8 +116,8 @@ def colmap_logging(ws: Workspace, level: int = 0) -> Iterator[Path]:
     path = tool_log_path(ws, "colmap")
     prefix = path.with_name(".colmap.glog.")
     lg = pycolmap.logging
-    saved = (lg.minloglevel, lg.logtostderr, lg.stderrthreshold)
-    lg.logtostderr, lg.stderrthreshold, lg.minloglevel = False, 3, level
+    saved = (lg.minloglevel, lg.logtostderr, lg.alsologtostderr, lg.stderrthreshold)
+    lg.logtostderr, lg.alsologtostderr, lg.stderrthreshold, lg.minloglevel = False, False, 3, level
     lg.set_log_destination(lg.INFO, str(prefix))  # the INFO file holds every severity
     lg.set_log_destination(lg.WARNING, "")
     lg.set_log_destination(lg.ERROR, "")
@@ -125,7 +125,7 @@ def colmap_logging(ws: Workspace, level: int = 0) -> Iterator[Path]:
         yield path
     finally:
         lg.set_log_destination(lg.INFO, "")  # closes (and flushes) the file
-        lg.minloglevel, lg.logtostderr, lg.stderrthreshold = saved
+        lg.minloglevel, lg.logtostderr, lg.alsologtostderr, lg.stderrthreshold = saved
         made = sorted(prefix.parent.glob(prefix.name + "*"), key=lambda p: p.stat().st_mtime)
         if made:
             made[-1].replace(path)
