@@ -37,3 +37,18 @@ def test_merge_keeps_first_choice_when_nothing_is_clear():
     pts = [_pt(0, [0, 1, 10]), _pt(1, [1.0, -0.2, 10]), _pt(2, [1.3, -0.2, 10])]
     out = merge_close(pts, 0.6, _wall_clear)
     assert np.allclose(out[1].enu, [1.0, -0.2, 10])  # export's clearance gate then refuses
+
+
+def test_merge_may_sit_at_a_transit_point_of_the_group():
+    # the path bends round the wall's end at (4.5, 0.3): the view (4.5, -0.2) and that bend are
+    # 0.5 m apart; from (0, 1) only the bend clears the wall, and from the bend the next point
+    pts = [_pt(0, [0, 1, 10]), _pt(1, [4.5, 0.3, 10], photo=False), _pt(2, [4.5, -0.2, 10]),
+           _pt(3, [5, -1, 10])]
+    assert not _wall_clear(pts[0].enu[None], pts[2].enu[None])[0]
+    out = merge_close(pts, 0.6, _wall_clear)
+    assert len(out) == 3 and np.allclose(out[1].enu, [4.5, 0.3, 10])
+    assert [s.viewpoint_id for s in out[1].shots] == [2] and np.isclose(out[1].shots[0].offset_m,
+                                                                        0.5)
+    a = np.array([p.enu for p in out[:-1]])
+    b = np.array([p.enu for p in out[1:]])
+    assert _wall_clear(a, b).all()
