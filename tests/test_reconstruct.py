@@ -256,13 +256,13 @@ def test_focal_fixed_only_for_parallel_views():
     cfg = SkyplanConfig()
     for poses, entries, refined in ((nadir, known, False), (tilted, known, True),
                                     (nadir, unknown, True), ([], known, True)):
-        o = colmap_options(cfg, 5)
-        got = _focal_policy(cfg, entries, poses, o)
+        got = _focal_policy(cfg, entries, poses)
+        o = colmap_options(cfg, 5, fixed_focal=got["fixed"])
         assert got["refined"] is refined
         assert o["incremental"].ba_refine_focal_length is refined
         assert o["global"].mapper.bundle_adjustment.refine_focal_length is refined
     cfg.reconstruct.fixed_focal_spread_deg = 0.0
-    assert _focal_policy(cfg, known, nadir, colmap_options(cfg, 5))["refined"] is True
+    assert _focal_policy(cfg, known, nadir)["refined"] is True
 
 
 _SIGTERM_PROBE = """

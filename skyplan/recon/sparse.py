@@ -33,10 +33,11 @@ def feature_count(cfg: SkyplanConfig, width: int, height: int) -> int:
     return int(np.clip(round(width * height * s * s / rc.features_px), 1024, 4096))
 
 
-def colmap_options(cfg: SkyplanConfig, n_images: int, size: tuple[int, int] = (1600, 1067)
-                   ) -> dict[str, Any]:
+def colmap_options(cfg: SkyplanConfig, n_images: int, size: tuple[int, int] = (1600, 1067),
+                   fixed_focal: bool = False) -> dict[str, Any]:
     """Every pycolmap option object of the step, from ``cfg.reconstruct`` and ``cfg.seed``
-    (``size``: the largest photo, for the feature count)."""
+    (``size``: the largest photo, for the feature count; ``fixed_focal``: keep the focal
+    length out of both mappers' bundle adjustments)."""
     import pycolmap
 
     rc = cfg.reconstruct
@@ -71,7 +72,7 @@ def colmap_options(cfg: SkyplanConfig, n_images: int, size: tuple[int, int] = (1
     inc.mapper.num_threads = threads
     inc.triangulation.random_seed = seed
     inc.min_model_size = min(inc.min_model_size, max(3, n_images // 20))
-    inc.ba_refine_focal_length = rc.refine_intrinsics
+    inc.ba_refine_focal_length = rc.refine_intrinsics and not fixed_focal
     inc.ba_refine_extra_params = rc.refine_intrinsics
     inc.use_prior_position = rc.use_pose_priors
     inc.use_robust_loss_on_prior_position = True
@@ -84,7 +85,7 @@ def colmap_options(cfg: SkyplanConfig, n_images: int, size: tuple[int, int] = (1
     glob.mapper.global_positioning.random_seed = seed
     glob.mapper.global_positioning.use_gpu = False
     glob.mapper.bundle_adjustment.ceres.use_gpu = False
-    glob.mapper.bundle_adjustment.refine_focal_length = rc.refine_intrinsics
+    glob.mapper.bundle_adjustment.refine_focal_length = rc.refine_intrinsics and not fixed_focal
     glob.mapper.bundle_adjustment.refine_extra_params = rc.refine_intrinsics
     ransac = pycolmap.RANSACOptions()
     ransac.random_seed = seed
@@ -104,12 +105,6 @@ def view_spread_deg(world_T_cam: np.ndarray) -> float:
         return 180.0
     cos = np.clip(axes @ (mean / norm), -1.0, 1.0)
     return float(np.degrees(np.arccos(cos.min())))
-
-
-def fix_focal(opts: dict[str, Any]) -> None:
-    """Keep the focal length out of both mappers' bundle adjustments."""
-    opts["incremental"].ba_refine_focal_length = False
-    opts["global"].mapper.bundle_adjustment.refine_focal_length = False
 
 
 def camera_params(model: str, w: int, h: int, f: float) -> str:

@@ -166,13 +166,16 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
     positions, pos_source, origin = known_positions(ws, cfg, entries, own)
     plan_poses = _plan_poses(ws, entries) if own else []
     matching = choose_matching(cfg, n, bool(positions), bool(plan_poses))
+    focal = _focal_policy(cfg, entries, plan_poses)
     opts = sparse.colmap_options(cfg, n, max(((e.width, e.height) for e in entries),
-                                             key=lambda wh: wh[0] * wh[1]))
+                                             key=lambda wh: wh[0] * wh[1]), focal["fixed"])
     opts["incremental"].use_prior_position = cfg.reconstruct.use_pose_priors and bool(positions)
     pycolmap.set_random_seed(int(cfg.seed))
     info(f"reconstruct: {n} images from {folder}; positions: {pos_source}; "
          f"{matching} matching, {cfg.reconstruct.mapper} mapping")
-    focal = _focal_policy(cfg, entries, plan_poses, opts)
+    if focal.pop("fixed"):
+        info(f"  focal length fixed at the photos' own: the optical axes spread only "
+             f"{focal['view_spread_deg']:.1f}° (< {cfg.reconstruct.fixed_focal_spread_deg:g}°)")
     timings: dict[str, float] = {}
     rc = cfg.reconstruct
     with atomic_dir(ws.sfm_dir) as tmp:
@@ -222,21 +225,17 @@ def run(ws: Workspace, cfg: SkyplanConfig, images: Path | None = None) -> Recons
                              mapper=rc.mapper, report=report)
 
 
-def _focal_policy(cfg: SkyplanConfig, entries: list[ImageEntry], plan_poses: list[PoseRecord],
-                  opts: dict[str, Any]) -> dict[str, Any]:
-    """Fix the known (EXIF) focal length when the planned optical axes are nearly parallel
-    (``reconstruct.fixed_focal_spread_deg``): there bundle adjustment trades focal length for
-    depth (a nadir block came out 1.4x too deep). Returns what was decided, for the report."""
+def _focal_policy(cfg: SkyplanConfig, entries: list[ImageEntry], plan_poses: list[PoseRecord]
+                  ) -> dict[str, Any]:
+    """Whether to keep the known (EXIF) focal length fixed: when the planned optical axes are
+    nearly parallel (``reconstruct.fixed_focal_spread_deg``), bundle adjustment trades focal
+    length for depth (a nadir block came out 1.4x too deep). For the options and the report."""
     rc = cfg.reconstruct
     spread = sparse.view_spread_deg([p.world_T_cam for p in plan_poses]) if plan_poses else None
     known = all(e.focal_px is not None for e in entries)
     fixed = bool(rc.refine_intrinsics and known and spread is not None
                  and spread < rc.fixed_focal_spread_deg)
-    if fixed:
-        sparse.fix_focal(opts)
-        info(f"  focal length fixed at the photos' own: the optical axes spread only "
-             f"{spread:.1f}° (< {rc.fixed_focal_spread_deg:g}°), too little to refine it")
-    return {"refined": bool(rc.refine_intrinsics and not fixed),
+    return {"fixed": fixed, "refined": bool(rc.refine_intrinsics and not fixed),
             "view_spread_deg": None if spread is None else round(spread, 2)}
 
 
