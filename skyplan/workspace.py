@@ -56,10 +56,10 @@ from skyplan.fileio import (  # re-exported: the writers most modules use with a
 )
 
 if TYPE_CHECKING:
+    from skyplan.formats.roadmap import EdgeTests
     from skyplan.formats.routes import Assignment, Routes
     from skyplan.formats.viewpoints import ViewpointSet
     from skyplan.formats.voxels import VoxelMap
-    from skyplan.geometry.paths import EdgeTests
 
 __all__ = ["Workspace", "atomic_dir", "atomic_path", "file_digest", "json_text", "read_json",
            "recover_dir", "remove_stale", "write_json", "write_text"]
@@ -419,12 +419,12 @@ class Workspace:
 
     def load_plan_roadmap(self, grid: VoxelMap) -> EdgeTests | None:
         """The roadmap edge tests run on ``grid`` (the plan map); None when unreadable."""
-        from skyplan.geometry.paths import read_edge_tests
+        from skyplan.formats.roadmap import read_edge_tests
 
         return read_edge_tests(self.plan_roadmap, grid) if self.plan_roadmap.exists() else None
 
     def save_plan_roadmap(self, tests: EdgeTests | None) -> None:
-        from skyplan.geometry.paths import EdgeTests, write_edge_tests
+        from skyplan.formats.roadmap import EdgeTests, write_edge_tests
 
         write_edge_tests(self.plan_roadmap, tests or EdgeTests(None, 0, []))
 

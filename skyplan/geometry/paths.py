@@ -3,54 +3,24 @@ around obstacles on a lattice roadmap of the free grid (``scipy.sparse.csgraph.d
 shortcut smoothing with the same clearance test.
 
 Safe space: clearance from occupied *and unknown* space (``VoxelMap.clearance``: ESDF minus
-half a voxel's diagonal, trilinear) ≥ the safety distance, and altitude within the drone's limits. A
-lattice node is admissible when its own clearance passes; a lattice edge when both ends are
-admissible and — unless the 1-Lipschitz bound ``min(end clearance) − length/2`` already
-proves it — the dense segment test passes.
+half a voxel's diagonal, trilinear) ≥ the safety distance, and altitude within the drone's
+limits. A lattice node is admissible when its own clearance passes; a lattice edge when both
+ends are admissible and — unless the 1-Lipschitz bound ``min(end clearance) − length/2``
+already proves it — the dense segment test passes.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
+from skyplan.formats.roadmap import EdgeTests
 from skyplan.formats.voxels import VoxelMap
 from skyplan.geometry.change import dilate
 
 _OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
                      if (i, j, k) > (0, 0, 0)], int)  # 13 half-neighbourhood offsets
-
-
-@dataclass
-class EdgeTests:
-    """The dense segment tests a roadmap ran, to reuse on a changed map (incremental
-    replanning): the map they read, the lattice stride, and the sorted keys ``a * n + b``
-    (lattice flat indices, ``n`` lattice nodes) of the edges that passed."""
-
-    grid: VoxelMap
-    stride: int
-    passed: np.ndarray
-
-
-def write_edge_tests(path, tests: EdgeTests) -> None:
-    """The stride and passed keys of ``tests`` as .npz (atomically; the map is kept apart)."""
-    from skyplan.fileio import atomic_path
-
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, stride=np.int64(tests.stride),
-                            passed=np.asarray(tests.passed, np.int64))
-
-
-def read_edge_tests(path, grid: VoxelMap) -> EdgeTests | None:
-    """The tests :func:`write_edge_tests` wrote, run on ``grid``; None when unreadable."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return EdgeTests(grid, int(z["stride"]), np.asarray(z["passed"], np.int64))
-    except (OSError, KeyError, ValueError, EOFError):
-        return None
 
 
 class FreeSpace:

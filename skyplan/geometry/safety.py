@@ -27,6 +27,7 @@ import numpy as np
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
+from skyplan.formats.roadmap import EdgeTests
 from skyplan.formats.routes import Routes, Sortie
 from skyplan.formats.voxels import FREE, VoxelMap
 from skyplan.geometry.flight import (
@@ -36,7 +37,7 @@ from skyplan.geometry.flight import (
     resolve_fleet,
     sortie_time,
 )
-from skyplan.geometry.paths import EdgeTests, FreeSpace
+from skyplan.geometry.paths import FreeSpace
 
 POS_TOL = 2e-3  # m: positions are stored to 0.1 mm
 CLEAR_TOL = 1e-3  # m: clearance tolerance for that rounding (planned clearance ≥ safety exactly)
