@@ -36,12 +36,18 @@ def register(app: typer.Typer) -> None:
                                           help="depth units per metre (TUM 5000, Open3D 1000)"),
         max_dt: float = typer.Option(0.02, "--max-dt",
                                      help="TUM: largest depth-to-pose time difference (s)"),
+        append: bool = typer.Option(False, "--append",
+                                    help="add the frames to the earlier import (another sortie, "
+                                    "same world frame) instead of replacing scan/"),
         as_json: bool = json_option(),
     ) -> None:
         """Convert a TUM RGB-D or Open3D depth sequence into scan/."""
         res, _ = run_step("import-depth", workspace, as_json, src=src, layout=layout,
-                          intrinsics=intrinsics, depth_scale=depth_scale, max_dt=max_dt)
+                          intrinsics=intrinsics, depth_scale=depth_scale, max_dt=max_dt,
+                          append=append)
         info(f"import-depth ({res.layout}): {res.frames} frames"
+             + (f" appended to {res.appended_to} ({res.frames + res.appended_to} in scan/)"
+                if append else "")
              + (f", {res.skipped} without a pose skipped" if res.skipped else "")
              + f", valid pixels {100 * res.valid_fraction:.1f}%"
              + (f", beyond range {100 * res.beyond_range_fraction:.1f}%"

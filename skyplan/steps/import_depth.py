@@ -16,11 +16,19 @@ Both camera frames are OpenCV already, so poses are stored unchanged as ``world_
 Depths are converted to millimetre PNGs and cut to the scanner's range. Any bad input raises
 one :class:`InputError` naming the file or frame, and ``WS/scan/`` is only replaced once every
 frame has been converted.
+
+``append=True`` adds the sequence to an earlier import (a second sortie, in the same world
+frame): frame indices and file names continue after the last frame, the earlier frames are
+kept byte for byte, and the manifest lists every sortie. Refused (:func:`check_appendable`)
+when ``WS/scan/`` is not an unchanged import at the current scanner range, or when the
+sequence is in it already.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,8 +38,16 @@ from PIL import Image
 
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InputError
-from skyplan.formats.scan import DepthFrame, ScanSet, check_pose, write_depth_png, write_scan_index
-from skyplan.pipeline import record
+from skyplan.formats.scan import (
+    DepthFrame,
+    ScanSet,
+    check_pose,
+    read_scan,
+    write_depth_png,
+    write_scan_index,
+)
+from skyplan.manifest import files_match
+from skyplan.pipeline import TABLE, record
 from skyplan.ui import track
 from skyplan.workspace import Workspace, atomic_dir, file_digest
 
@@ -57,6 +73,7 @@ class ImportResult:
     skipped: int
     valid_fraction: float
     beyond_range_fraction: float
+    appended_to: int = 0  # frames already in scan/ (append)
 
 
 def detect_layout(src: Path) -> str:
@@ -243,10 +260,53 @@ def _read_depth_png(path: Path, intr: Intrinsics) -> np.ndarray:
     return raw
 
 
+def check_appendable(ws: Workspace, cfg: SkyplanConfig, traj_digest: str) -> tuple[ScanSet, dict]:
+    """The earlier import ``--append`` adds to, and its manifest; else one InputError."""
+    where = str(ws.scan_frames)
+    if not ws.scan_frames.exists():
+        raise InputError("--append: there is no scan to add to", where,
+                         "import the first sequence without --append")
+    owner, man = TABLE["scan"].provider(ws)
+    if owner.name != "import-depth" or man is None:
+        made = f"`skyplan {owner.name}`" if man is not None else "an unknown step"
+        raise InputError(f"--append: scan/ was made by {made}, not imported; a simulated scan "
+                         "is replaced whenever it is rerun and has its own world frame", where,
+                         "import every sortie with import-depth (the first without --append)")
+    if not files_match(ws, man, "outputs"):
+        raise InputError("--append: scan/ differs from what import-depth wrote", where,
+                         "import the first sequence again without --append")
+    scan = read_scan(ws.scan_dir)
+    if scan.depth_scale != 1000.0 or scan.max_depth_m != cfg.scanner.max_range_m:
+        raise InputError(f"--append: scan/ was cut to {scan.max_depth_m:g} m, the scanner "
+                         f"range is now {cfg.scanner.max_range_m:g} m", where,
+                         "import the first sequence again without --append")
+    for k, sortie in enumerate(_sorties(man)):
+        if sortie.get("trajectory_sha256") == traj_digest:
+            raise InputError(f"--append: this trajectory is in scan/ already (sortie {k + 1}, "
+                             f"{sortie.get('source')})", where,
+                             "append another sortie, or import without --append to start over")
+    return scan, man
+
+
+def _sorties(man: dict) -> list[dict]:
+    keys = ("source", "layout", "trajectory_sha256", "frames", "skipped")
+    return man.get("sorties") or [{k: man.get(k) for k in keys}]
+
+
+def _keep(src: Path, dst: Path) -> None:
+    """An earlier frame's PNG into the new scan folder (a hard link where the disk allows)."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copyfile(src, dst)
+
+
 def run(ws: Workspace, src: str | Path, layout: str = "auto", intrinsics: str | Path | None = None,
-        depth_scale: float | None = None, max_dt: float = 0.02,
+        depth_scale: float | None = None, max_dt: float = 0.02, append: bool = False,
         cfg: SkyplanConfig | None = None) -> ImportResult:
-    """Convert the depth sequence in ``src`` into ``WS/scan/``."""
+    """Convert the depth sequence in ``src`` into ``WS/scan/`` (``append``: add it to the
+    frames imported before)."""
     started = time.time()
     cfg = cfg or ws.load_config()
     src = Path(src)
@@ -275,11 +335,25 @@ def run(ws: Workspace, src: str | Path, layout: str = "auto", intrinsics: str | 
         intr = (read_intrinsics(Path(intrinsics)) if intrinsics is not None
                 else find_open3d_intrinsics(src))
         scale = depth_scale or OPEN3D_DEPTH_SCALE
+    traj_file = src / "groundtruth.txt" if layout == "tum" else sorted(src.glob("*.log"))[0]
+    traj_digest = file_digest(traj_file)
+    earlier: list[DepthFrame] = []
+    rig0 = np.zeros((0, 3))
+    sorties: list[dict] = []
+    if append:
+        old, man = check_appendable(ws, cfg, traj_digest)
+        earlier, sorties = old.frames, _sorties(man)
+        rig0 = (old.rig_poses if old.rig_poses is not None
+                else np.array([f.world_T_cam[:3, 3] for f in earlier]))
+    first = max((f.index for f in earlier), default=-1) + 1
+    taken = {f.depth_file for f in earlier}
     lo_r, hi_r = cfg.scanner.min_range_m, cfg.scanner.max_range_m
     frames: list[DepthFrame] = []
     n_valid = n_beyond = n_nonzero = 0
     with atomic_dir(ws.scan_dir) as tmp:
         (tmp / "depth").mkdir()
+        for f in earlier:
+            _keep(ws.scan_dir / f.depth_file, tmp / f.depth_file)
         for i, (path, T, _where) in enumerate(track(seq, "importing depth", total=len(seq))):
             raw = _read_depth_png(path, intr)
             d = raw.astype(np.float64) / scale
@@ -288,26 +362,32 @@ def run(ws: Workspace, src: str | Path, layout: str = "auto", intrinsics: str | 
             n_nonzero += int(nz.sum())
             n_valid += int(keep.sum())
             n_beyond += int((nz & (d > hi_r)).sum())
-            name = f"depth/{i:06d}.png"
+            name = f"depth/{first + i:06d}.png"
+            if name in taken:  # an earlier frame under a name out of sequence
+                raise InputError(f"--append: {name} is taken by an earlier frame",
+                                 str(ws.scan_frames), "import the first sequence again")
             write_depth_png(tmp / name, np.where(keep, d, 0.0), 1000.0)
-            frames.append(DepthFrame(index=i, depth_file=name, width=intr.width,
-                                     height=intr.height, K=intr.K, world_T_cam=T, rig_pose=i))
+            frames.append(DepthFrame(index=first + i, depth_file=name, width=intr.width,
+                                     height=intr.height, K=intr.K, world_T_cam=T,
+                                     rig_pose=len(rig0) + i))
         if n_nonzero == 0:
             raise InputError("zero valid pixels in every frame", str(src),
                              "check that these are depth images (16-bit, 0 = no depth)")
         if n_valid == 0:
-            first = seq[0][0]
+            first_file = seq[0][0]
             how = "beyond" if n_beyond else "outside"
             raise InputError(f"all depths are {how} the scanner range {lo_r}-{hi_r} m at depth "
-                             f"scale {scale:g} units/m (first frame {first})", str(src),
+                             f"scale {scale:g} units/m (first frame {first_file})", str(src),
                              "wrong depth scale? pass --depth-scale")
-        write_scan_index(ScanSet(root=tmp, frames=frames, depth_scale=1000.0, max_depth_m=hi_r,
-                                 rig_poses=np.array([f.world_T_cam[:3, 3] for f in frames])))
+        rig = np.concatenate([rig0, [f.world_T_cam[:3, 3] for f in frames]])
+        write_scan_index(ScanSet(root=tmp, frames=earlier + frames, depth_scale=1000.0,
+                                 max_depth_m=hi_r, rig_poses=rig))
     total = len(frames) * intr.width * intr.height
-    traj_file = src / "groundtruth.txt" if layout == "tum" else sorted(src.glob("*.log"))[0]
+    sortie = {"source": str(src.resolve()), "layout": layout, "trajectory_sha256": traj_digest,
+              "frames": len(frames), "skipped": skipped, "first_index": first}
     record(ws, "import-depth", cfg, started,
-           extra={"source": str(src.resolve()), "layout": layout,
-                             "trajectory_sha256": file_digest(traj_file),
-                             "frames": len(frames), "skipped": skipped})
+           extra={**sortie, "frames": len(earlier) + len(frames),
+                  "sorties": [*sorties, sortie]})
     return ImportResult(layout=layout, frames=len(frames), skipped=skipped,
-                        valid_fraction=n_valid / total, beyond_range_fraction=n_beyond / total)
+                        valid_fraction=n_valid / total, beyond_range_fraction=n_beyond / total,
+                        appended_to=len(earlier))
