@@ -128,6 +128,29 @@ def test_cylinder_is_inscribed_and_views_face_the_axis():
     assert np.abs(res["direction"][:, 2]).max() < 0.1            # vertical wall: pitch ~ 0
 
 
+def test_directions_of_a_few_samples_equal_those_among_all(monkeypatch):
+    """The sections of a few samples read only the cloud near them: the directions are the
+    ones computed with every dense point in the trees (and near_points keeps all points
+    within reach)."""
+    from skyplan.geometry import tangent
+
+    mesh = vf.merge(*PAVILION, vf.box((9, -2, 0), (12, 2, 3)), vf.ground(15.0))
+    pts, _, nrm, _ = sample_mesh_area(*mesh, 60_000, seed=4)
+    few = np.flatnonzero(pts[:, 0] > 8.5)[::25]                 # around the shed only
+    keep = tangent.near_points(pts, pts[few], 1.5)
+    d = cKDTree(pts[few]).query(pts)[0]
+    assert np.isin(np.flatnonzero(d <= 1.5), keep).all() and len(keep) < 0.3 * len(pts)
+    args = (pts, pts[few], 1.0, 0.1, 24, 6, 5, 2.0, 25.0)
+    kw = {"dense_normals": nrm, "sample_normals": nrm[few]}
+    for radius in (0.0, 3.0):
+        near = tangent_directions(*args, **kw, centroid_radius=radius)
+        with monkeypatch.context() as m:
+            m.setattr(tangent, "near_points", lambda p, q, r: np.arange(len(p)))
+            every = tangent_directions(*args, **kw, centroid_radius=radius)
+        for k in ("direction", "yaw_case", "pitch_case"):
+            assert np.array_equal(near[k], every[k]), (radius, k)
+
+
 def test_concave_arc_is_circumscribed():
     """Inside of a half-ring courtyard wall: O lies beyond P from the centroid (AO > AP)."""
     a = np.linspace(np.pi * 0.1, np.pi * 0.9, 4000)

@@ -43,6 +43,8 @@ class FreeSpace:
         self.step = float(step_m) or 0.25 * vm.voxel_size
         self._graph = None
         self._labels = None
+        self._node_id = None
+        self._known = None
         self.n_queries = 0
         self.reuse = reuse
         self.tests: EdgeTests | None = None
@@ -69,7 +71,11 @@ class FreeSpace:
         return out
 
     # roadmap ------------------------------------------------------------------------------
-    def _build(self) -> None:
+    def _lattice(self) -> None:
+        """The roadmap's nodes: admissible lattice points (cached); with ``reuse``, which of
+        them keep their earlier edges (:meth:`_reusable`)."""
+        if self._node_id is not None:
+            return
         vm = self.vm
         shape = np.asarray(vm.shape)
         s = self.stride
@@ -84,28 +90,40 @@ class FreeSpace:
         node_id = np.full(lshape, -1, np.int64)
         node_id[adm] = np.arange(int(adm.sum()))
         lat = np.argwhere(adm)
+        self._s = s
+        self._lat = lat
         self._pts = vm.origin + lat * h
         self._cl = sub[adm]
         self._lat_shape = lshape
         self._node_id = node_id
         self._h = h
-        flat = np.ravel_multi_index(lat.T, lshape) if len(lat) else np.zeros(0, np.int64)
-        n_lat = int(np.prod(lshape))
-        known = self._reusable(s, lshape, lat)
+        self._flat = np.ravel_multi_index(lat.T, lshape) if len(lat) else np.zeros(0, np.int64)
+        self._known = self._reusable(s, lshape, lat)
+
+    def _edges(self, lo: np.ndarray, hi: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Edges (node ids a, b, length) with both ends in the lattice box [lo, hi), and the
+        sorted keys of those among them whose dense segment test passed."""
+        node_id, h, known = self._node_id, self._h, self._known
+        n_lat = int(np.prod(self._lat_shape))
+        box = node_id[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+        bshape = np.asarray(box.shape)
         rows, cols, w, passed = [], [], [], []
         for off in _OFFSETS:
-            lo = np.maximum(0, -off)
-            hi = lshape - np.maximum(0, off)
-            a = node_id[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
-            b = node_id[lo[0] + off[0]:hi[0] + off[0], lo[1] + off[1]:hi[1] + off[1],
-                        lo[2] + off[2]:hi[2] + off[2]]
+            lo_ = np.maximum(0, -off)
+            hi_ = bshape - np.maximum(0, off)
+            if np.any(hi_ <= lo_):
+                continue
+            a = box[lo_[0]:hi_[0], lo_[1]:hi_[1], lo_[2]:hi_[2]]
+            b = box[lo_[0] + off[0]:hi_[0] + off[0], lo_[1] + off[1]:hi_[1] + off[1],
+                    lo_[2] + off[2]:hi_[2] + off[2]]
             m = (a >= 0) & (b >= 0)
             ia, ib = a[m], b[m]
             length = h * float(np.linalg.norm(off))
             proven = np.minimum(self._cl[ia], self._cl[ib]) - 0.5 * length >= self.safety
             if (~proven).any():
                 chk = np.flatnonzero(~proven)
-                key = flat[ia[chk]] * n_lat + flat[ib[chk]]
+                key = self._flat[ia[chk]] * n_lat + self._flat[ib[chk]]
                 okc = np.zeros(len(chk), bool)
                 old = np.zeros(len(chk), bool) if known is None else known[ia[chk]] & known[
                     ib[chk]]
@@ -125,35 +143,117 @@ class FreeSpace:
             rows.append(ia)
             cols.append(ib)
             w.append(np.full(len(ia), length))
-        self.tests = EdgeTests(vm, s, np.sort(np.concatenate(passed)) if passed
-                               else np.zeros(0, np.int64))
+        cat = [np.concatenate(x) if x else np.zeros(0, t)
+               for x, t in ((rows, np.int64), (cols, np.int64), (w, float))]
+        keys = np.sort(np.concatenate(passed)) if passed else np.zeros(0, np.int64)
+        return cat[0], cat[1], cat[2], keys
+
+    def _build(self) -> None:
+        """The whole roadmap graph (shortest paths need it; components may not)."""
+        self._lattice()
+        zero = np.zeros(3, int)
+        r, c, ww, keys = self._edges(zero, self._lat_shape)
+        if self.tests is None:
+            self.tests = EdgeTests(self.vm, self._s, keys)
         n = len(self._pts)
-        r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
         # both directions stored, so Dijkstra runs directed (no per-query transpose)
         self._graph = coo_matrix((np.concatenate([ww, ww]), (np.concatenate([r, c]),
                                                             np.concatenate([c, r]))),
                                  shape=(n, n)).tocsr()
 
     def _reusable(self, s: int, lshape: np.ndarray, lat: np.ndarray) -> np.ndarray | None:
-        """Per lattice node: True where earlier tests of its edges still hold (None: none)."""
+        """Per lattice node: True where earlier tests of its edges still hold (None: none).
+
+        An ESDF change matters only where the smaller of the two values is below
+        ``safety + margin + max(half the longest edge, a voxel diagonal)``: above it, every
+        node reading it is admissible and proven on either map, and every trilinear sample
+        it enters clears the safety distance on either map (the ESDF is 1-Lipschitz), so no
+        test it takes part in can change.
+        """
         r, vm = self.reuse, self.vm
         if r is None or r.stride != s or r.grid.shape != vm.shape or \
                 r.grid.voxel_size != vm.voxel_size or not np.array_equal(r.grid.origin,
                                                                           vm.origin):
             return None
-        moved = r.grid.esdf != vm.esdf
+        high = self.safety + vm.margin + vm.voxel_size * np.sqrt(3) * max(1.0, 0.5 * s) + 1e-3
+        moved = (r.grid.esdf != vm.esdf) & (np.minimum(r.grid.esdf, vm.esdf) < high)
+        for ax in range(3):             # beyond the grid the ESDF reads 0 (not Lipschitz)
+            for end in (0, -1):
+                sl = tuple(end if i == ax else slice(None) for i in range(3))
+                moved[sl] |= r.grid.esdf[sl] != vm.esdf[sl]
         # an edge's points lie within half its length (<= s·√3/2 voxels) of one end, and the
         # trilinear ESDF reads one voxel beyond a point
         reach = int(np.ceil(s * np.sqrt(3) / 2)) + 1
         near = dilate(moved, reach)
         return ~near[::s, ::s, ::s][tuple(lat.T)] if len(lat) else np.zeros(0, bool)
 
+    def _labels_from_reuse(self) -> np.ndarray | None:
+        """Components of this roadmap from the earlier one's, rebuilding only a box around
+        the nodes whose edges may have changed (None: no earlier components, or the change
+        may split a component beyond any box up to half the lattice: build it all).
+
+        Exact: outside the box every edge is the earlier one. When each earlier component
+        meets the box's border in a single component of the box's new graph, every earlier
+        path that crossed the box can be rerouted through it, so earlier components stay
+        connected outside the box; box components join the earlier components they touch
+        (merges) or are components of their own (enclosed pockets).
+        """
+        r, known = self.reuse, self._known
+        lshape = self._lat_shape
+        n_lat = int(np.prod(lshape))
+        if known is None or r.labels is None or len(r.labels) != n_lat:
+            return None
+        old = np.asarray(r.labels, np.int64)
+        node_old = old[self._flat]
+        if len(node_old) and node_old[known].min(initial=0) < 0:
+            return None                     # an unchanged node that was none before: stale
+        if known.all():
+            self.tests = EdgeTests(self.vm, self._s, r.passed)
+            return node_old
+        lat = self._lat
+        lo_r, hi_r = lat[~known].min(0), lat[~known].max(0) + 1
+        margin = 2
+        while True:
+            lo, hi = np.maximum(lo_r - margin, 0), np.minimum(hi_r + margin, lshape)
+            if np.prod(hi - lo) > 0.5 * n_lat:
+                return None
+            lo1, hi1 = np.maximum(lo - 1, 0), np.minimum(hi + 1, lshape)
+            a, b, _, keys = self._edges(lo1, hi1)
+            in_box = np.all((lat >= lo) & (lat < hi), axis=1)
+            both = in_box[a] & in_box[b]
+            cross = in_box[a] ^ in_box[b]
+            ids = np.flatnonzero(in_box)
+            local = np.full(len(lat), -1, np.int64)
+            local[ids] = np.arange(len(ids))
+            g = coo_matrix((np.ones(int(both.sum())), (local[a[both]], local[b[both]])),
+                           shape=(len(ids), len(ids)))
+            n_box, comp = connected_components(g, directed=False)
+            inner = np.where(in_box[a[cross]], a[cross], b[cross])
+            outer = np.where(in_box[a[cross]], b[cross], a[cross])
+            pairs = np.unique(np.stack([node_old[outer], comp[local[inner]]], 1), axis=0)
+            if len(pairs) == 0 or np.all(np.diff(pairs[:, 0]) > 0):
+                break                       # each earlier component meets one box component
+            margin *= 2
+        n_old = int(old.max(initial=-1)) + 1
+        join = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], n_old + pairs[:, 1])),
+                          shape=(n_old + n_box, n_old + n_box))
+        final = connected_components(join, directed=False)[1]
+        lab = final[np.maximum(node_old, 0)]
+        lab[ids] = final[n_old + comp]
+        # the earlier tests outside the (one-node larger) box, the new ones inside it
+        pas = r.passed
+        ka = np.stack(np.unravel_index(pas // n_lat, tuple(lshape)), 1)
+        kb = np.stack(np.unravel_index(pas % n_lat, tuple(lshape)), 1)
+        inside = np.all((ka >= lo1) & (ka < hi1) & (kb >= lo1) & (kb < hi1), axis=1)
+        merged = np.sort(np.concatenate([pas[~inside], keys]), kind="stable")  # disjoint
+        self.tests = EdgeTests(self.vm, self._s, merged)
+        return lab
+
     def _attach_many(self, pts: np.ndarray, chunk: int = 4096
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Lattice nodes near each of ``pts`` reachable in a straight safe segment: flat
         (point index, node id, length) triples, in candidate order per point."""
-        if self._graph is None:
-            self._build()
+        self._lattice()
         pts = np.atleast_2d(np.asarray(pts, float))
         rad = 2
         rng = np.arange(-rad, rad + 1)
@@ -181,11 +281,19 @@ class FreeSpace:
         return ids, length
 
     def node_components(self) -> np.ndarray:
-        """Connected-component label of every lattice node (cached)."""
+        """Connected-component label of every lattice node, numbered in order of each
+        component's first node (cached; kept in :attr:`tests` for a later replan)."""
         if self._labels is None:
-            if self._graph is None:
-                self._build()
-            self._labels = connected_components(self._graph, directed=False)[1]
+            self._lattice()
+            lab = self._labels_from_reuse()
+            if lab is None:
+                if self._graph is None:
+                    self._build()
+                lab = connected_components(self._graph, directed=False)[1]
+            self._labels = canonical_labels(lab)
+            full = np.full(int(np.prod(self._lat_shape)), -1, np.int32)
+            full[self._flat] = self._labels
+            self.tests.labels = full
         return self._labels
 
     def reachable(self, sources: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -326,6 +434,17 @@ class FreeSpace:
             i = int(js[np.nonzero(ok)[0].max()])
             keep.append(i)
         return poly[keep]
+
+
+def canonical_labels(lab: np.ndarray) -> np.ndarray:
+    """Component labels renumbered 0, 1, ... in order of each component's first element (the
+    same numbers for the same partition, however it was computed)."""
+    if len(lab) == 0:
+        return np.zeros(0, np.int64)
+    _, first, inv = np.unique(lab, return_index=True, return_inverse=True)
+    rank = np.empty(len(first), np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    return rank[inv.ravel()]
 
 
 def polyline_length(poly: np.ndarray) -> float:

@@ -262,6 +262,23 @@ def _section_neighbours(tree: cKDTree, frame_pts: np.ndarray, frame_q: np.ndarra
     return T, ok
 
 
+def near_points(points: np.ndarray, queries: np.ndarray, reach: float) -> np.ndarray:
+    """Indices (sorted) of ``points`` that may lie within ``reach`` of some query: those in
+    a query's cell of a ``reach`` grid or in one of its 26 neighbours (all that do, and some
+    more)."""
+    if len(queries) == 0 or len(points) == 0 or reach <= 0:
+        return np.arange(len(points)) if reach <= 0 else np.zeros(0, np.int64)
+    lo = np.minimum(points.min(0), queries.min(0))
+    cp = np.floor((points - lo) / reach).astype(np.int64)
+    cq = np.floor((queries - lo) / reach).astype(np.int64)
+    dims = np.maximum(cp.max(0), cq.max(0)) + 3
+    off = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    keys = np.unique(np.ravel_multi_index((cq[:, None, :] + 1 + off[None]).reshape(-1, 3).T,
+                                          tuple(dims)))
+    mine = np.ravel_multi_index((cp + 1).T, tuple(dims))
+    return np.flatnonzero(np.isin(mine, keys))
+
+
 def tree_scale(r: float, half: float) -> np.ndarray:
     return np.array([1.0, 1.0, max(1.0, r / max(half, 1e-9))])
 
@@ -284,9 +301,15 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     of a thin slab) are left out of T. ``centroid_radius`` > 0 takes A over the section
     points within that radius of P (the local structure) instead of the whole slab.
     """
-    dense = np.asarray(dense, float)
+    full = np.asarray(dense, float)
     P = np.asarray(samples, float)
     M = len(P)
+    # the sections read only dense points near the samples: the trees hold just those
+    reach = max(1.5 * r, float(np.hypot(centroid_radius, half)) if centroid_radius > 0 else 0)
+    local = near_points(full, P, reach)
+    dense = full[local]
+    if dense_normals is not None:
+        dense_normals = np.asarray(dense_normals)[local]
     # --- horizontal section: yaw ---------------------------------------------------------
     sc = tree_scale(r, half)
     htree = cKDTree(dense * sc)
@@ -294,8 +317,8 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
                                   sample_normals)
     if centroid_radius > 0:
         Ah = local_centroids(dense, P, half, centroid_radius)
-    else:
-        Ah = slab_centroids(dense[:, 2], dense[:, :2], P[:, 2], half)
+    else:                                     # the whole slab: all of the cloud
+        Ah = slab_centroids(full[:, 2], full[:, :2], P[:, 2], half)
     uh, yaw_case, _ = tangent_directions_2d(P[:, :2], Th, okh, Ah, r, k_fit, min_points,
                                             parallel_deg, straight_factor)
     has_yaw = np.linalg.norm(uh, axis=1) > 0.5
@@ -309,8 +332,8 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     noyaw = np.flatnonzero(~has_yaw)
     gtree = cKDTree(dense)
     # section centroids of vertical slabs from a fixed random subset (an unbiased estimate)
-    cen = dense if len(dense) <= CENTROID_POINTS else dense[
-        np.random.default_rng(0).choice(len(dense), CENTROID_POINTS, replace=False)]
+    cen = full if len(full) <= CENTROID_POINTS else full[
+        np.random.default_rng(0).choice(len(full), CENTROID_POINTS, replace=False)]
     jobs = [(int(b), np.flatnonzero(has_yaw & (b_yaw == b)), "yaw")
             for b in np.unique(b_yaw[has_yaw])]
     if len(noyaw):

@@ -1,0 +1,81 @@
+"""The safe-space roadmap rebuilt from an earlier one (incremental replanning) equals a roadmap
+built from scratch: the same components, the same passed edge tests, the same reachability,
+whether the change adds a free-standing block, walls off a pocket, cuts the space in two
+(beyond any box around the change) or removes a separating wall."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN, VoxelMap, esdf_from_state
+from skyplan.geometry.paths import FreeSpace, canonical_labels
+
+VOX = 0.5
+SHAPE = (100, 80, 20)
+SAFETY = 1.0
+
+
+def _map(*solids) -> VoxelMap:
+    """Free air over an occupied ground, occupied boxes (voxel index corners), unknown border."""
+    s = np.full(SHAPE, FREE, np.uint8)
+    s[:, :, :2] = OCCUPIED
+    for lo, hi in solids:
+        s[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = OCCUPIED
+    s[[0, -1], :, :] = UNKNOWN
+    s[:, [0, -1], :] = UNKNOWN
+    s[:, :, -1] = UNKNOWN
+    return VoxelMap(state=s, esdf=esdf_from_state(s, VOX), origin=np.zeros(3), voxel_size=VOX)
+
+
+def _space(vm, reuse=None) -> FreeSpace:
+    return FreeSpace(vm, SAFETY, 1.0, 8.0, stride=2, reuse=reuse)
+
+
+BLOCK = ((10, 10, 0), (18, 16, 12))            # stands in the west, both maps
+NEW_BLOCK = ((40, 4, 0), (48, 10, 10))
+# a closed ring of walls (a courtyard) in the east: its inside is cut off from the rest
+RING = [((36, 14, 0), (54, 16, 20)), ((36, 32, 0), (54, 34, 20)),
+        ((36, 14, 0), (38, 34, 20)), ((52, 14, 0), (54, 34, 20))]
+WALL = ((30, 0, 0), (32, 80, 20))              # from side to side, floor to ceiling
+
+CASES = {
+    "new block": ([BLOCK], [BLOCK, NEW_BLOCK]),
+    "walled pocket": ([BLOCK], [BLOCK, *RING]),
+    "cut in two": ([BLOCK], [BLOCK, WALL]),
+    "wall removed": ([BLOCK, WALL], [BLOCK]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_reused_roadmap_equals_a_fresh_one(case):
+    before, after = CASES[case]
+    old = _space(_map(*before))
+    old.node_components()
+    vm = _map(*after)
+    inc, full = _space(vm, old.tests), _space(vm)
+    lab_inc, lab_full = inc.node_components(), full.node_components()
+    assert np.array_equal(lab_inc, lab_full)
+    assert np.array_equal(inc.tests.passed, full.tests.passed)
+    assert np.array_equal(inc.tests.labels, full.tests.labels)
+    # only a change that may split the space beyond a box around it builds the whole graph
+    assert (inc._graph is None) == (case != "cut in two"), case
+    # reachability from a point in the west, for points all over the grid
+    rng = np.random.default_rng(3)
+    pts = rng.uniform([1, 1, 1.5], [31, 23, 7.5], (400, 3))
+    src = np.array([[3.0, 3.0, 4.0]])
+    assert np.array_equal(inc.reachable(src, pts), full.reachable(src, pts))
+    # and the components are what the geometry says
+    east, west, court = np.array([29.0, 12.0, 4.0]), np.array([3.0, 3.0, 4.0]), \
+        np.array([22.5, 12.0, 4.0])
+
+    def label(p):
+        i = tuple(np.rint(p / inc._h).astype(int))
+        return lab_inc[inc._node_id[i]]
+
+    assert (label(east) == label(west)) == (case != "cut in two")
+    assert (label(court) == label(west)) == (case not in ("walled pocket", "cut in two"))
+
+
+def test_canonical_labels_number_by_first_element():
+    assert canonical_labels(np.array([5, 5, 2, 7, 2, 5])).tolist() == [0, 0, 1, 2, 1, 0]
