@@ -302,14 +302,10 @@ def _keep(src: Path, dst: Path) -> None:
         shutil.copyfile(src, dst)
 
 
-def run(ws: Workspace, src: str | Path, layout: str = "auto", intrinsics: str | Path | None = None,
-        depth_scale: float | None = None, max_dt: float = 0.02, append: bool = False,
-        cfg: SkyplanConfig | None = None) -> ImportResult:
-    """Convert the depth sequence in ``src`` into ``WS/scan/`` (``append``: add it to the
-    frames imported before)."""
-    started = time.time()
-    cfg = cfg or ws.load_config()
-    src = Path(src)
+def read_source(src: Path, layout: str, intrinsics: str | Path | None,
+                depth_scale: float | None, max_dt: float):
+    """The sequence in ``src``: (layout, [(depth path, world_T_cam, where)], frames skipped,
+    intrinsics, depth units per metre); bad arguments -> InputError."""
     if not src.is_dir():
         raise InputError("depth sequence folder not found", str(src), "check the path")
     if layout not in LAYOUTS:
@@ -335,6 +331,18 @@ def run(ws: Workspace, src: str | Path, layout: str = "auto", intrinsics: str | 
         intr = (read_intrinsics(Path(intrinsics)) if intrinsics is not None
                 else find_open3d_intrinsics(src))
         scale = depth_scale or OPEN3D_DEPTH_SCALE
+    return layout, seq, skipped, intr, scale
+
+
+def run(ws: Workspace, src: str | Path, layout: str = "auto", intrinsics: str | Path | None = None,
+        depth_scale: float | None = None, max_dt: float = 0.02, append: bool = False,
+        cfg: SkyplanConfig | None = None) -> ImportResult:
+    """Convert the depth sequence in ``src`` into ``WS/scan/`` (``append``: add it to the
+    frames imported before)."""
+    started = time.time()
+    cfg = cfg or ws.load_config()
+    src = Path(src)
+    layout, seq, skipped, intr, scale = read_source(src, layout, intrinsics, depth_scale, max_dt)
     traj_file = src / "groundtruth.txt" if layout == "tum" else sorted(src.glob("*.log"))[0]
     traj_digest = file_digest(traj_file)
     earlier: list[DepthFrame] = []
