@@ -101,6 +101,12 @@ class ViewpointsConfig(Section):
     coverage_weight: float = Field(
         10.0, ge=0, description="reconstruct: gain of one missing view of a k-cover (λ)"
     )
+    incidence_margin_deg: float = Field(
+        10.0, ge=0, lt=80, description="the planner aims for views within "
+        "planning.incidence_max_deg minus this margin of the fused normals, so that they stay "
+        "valid on the true surface (the fused normals' error: median 12°, p90 32° under thin "
+        "eaves); coverage and evaluation count views at planning.incidence_max_deg"
+    )
     probe_views: int = Field(
         8, ge=0, le=64, description="cover points seen by fewer than k pool views get up to "
         "this many candidates from a dense probe of valid poses (undersides; 0 = off)"

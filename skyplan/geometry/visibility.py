@@ -144,59 +144,72 @@ def cone_directions(normals: np.ndarray, half_angle_deg: float, n: int) -> np.nd
             + local[None, :, 2, None] * nz[:, None])
 
 
-def probe_poses(points: np.ndarray, normals: np.ndarray, vm, scene, cfg, n_dirs: int = 48,
-                ranges: np.ndarray | None = None, chunk: int = 4096
+def probe_poses(points: np.ndarray, normals: np.ndarray, vm, scene, cfg, n_dirs: int = 128,
+                n_ranges: int = 8, chunk: int = 2048
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every *valid pose* of a dense probe set around each point (the geometric ceiling).
 
-    Probes: ``n_dirs`` directions in the incidence cone around the normal times ``ranges``
-    (default 3 from the safety distance + one voxel to the GSD-limit range). A probe camera
-    is valid when it is in known-free space with the safety clearance, within the altitude
+    Probes: ``n_dirs`` directions in the incidence cone around the normal, and along each
+    direction ``n_ranges`` ranges spread geometrically over the part of [safety distance +
+    one voxel, GSD-limit range] that the altitude limits leave (so an underside's probes
+    crowd the short ranges where a camera can still be above the floor). A probe camera is
+    valid when it is in known-free space with the safety clearance, within the altitude
     limits, its ray to the point rises or falls within the gimbal range widened by the
     off-axis margin of ``aim_frame_frac`` (``offaxis_aim``), and nothing on ``scene``
     blocks the ray. Returns (point index, camera position, unit ray camera -> point) of the
-    valid probes.
+    valid probes, ordered by point.
     """
     from skyplan.geometry.angles import angles_from_direction
 
     pl, dr, vc, cam = cfg.planning, cfg.drone, cfg.viewpoints, cfg.camera
     d_lim = pl.gsd_max_factor * cam.distance_for_gsd(pl.gsd_m)
-    if ranges is None:
-        # one voxel beyond the safety distance: the ESDF's interpolated clearance is only
-        # voxel-accurate, and a probe at exactly the safety distance from its own target
-        # would sit on that error
-        lo = dr.safety_distance_m + vm.voxel_size
-        ranges = np.geomspace(lo, max(0.999 * d_lim, lo), 3)     # (just inside the GSD)
+    # one voxel beyond the safety distance: the ESDF's interpolated clearance is only
+    # voxel-accurate, and a probe at exactly the safety distance from its own target would
+    # sit on that error
+    lo = dr.safety_distance_m + vm.voxel_size
+    hi = max(0.999 * d_lim, lo)                                   # (just inside the GSD)
+    frac = (np.arange(n_ranges) + 0.5) / n_ranges if n_ranges > 1 else np.array([0.0])
     margin = (np.degrees(np.arctan(vc.aim_frame_frac * np.tan(0.5 * cam.vfov_rad)))
               if vc.offaxis_aim else 0.0)
     out_i, out_c, out_r = [], [], []
     pts = np.asarray(points, float)
     for s in range(0, len(pts), chunk):
         p, n = pts[s:s + chunk], np.asarray(normals[s:s + chunk], float)
-        dirs = cone_directions(n, pl.incidence_max_deg - 1e-6, n_dirs)         # (m, nd, 3)
-        m = len(p)
-        for r in ranges:
-            c = (p[:, None] + r * dirs).reshape(-1, 3)
-            d = dirs.reshape(-1, 3)
-            idx = np.repeat(np.arange(s, s + m), n_dirs)
-            _, pitch = angles_from_direction(-d)
-            ok = ((c[:, 2] >= dr.min_altitude_m) & (c[:, 2] <= dr.max_altitude_m)
-                  & (pitch >= dr.gimbal_pitch_min_deg - margin)
+        dirs = cone_directions(n, pl.incidence_max_deg - 1e-6, n_dirs).reshape(-1, 3)
+        idx = np.repeat(np.arange(s, s + len(p)), n_dirs)
+        _, pitch = angles_from_direction(-dirs)
+        dz = dirs[:, 2]
+        pz = pts[idx, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r_alt = np.where(dz < 0, (pz - dr.min_altitude_m) / -dz,
+                             np.where(dz > 0, (dr.max_altitude_m - pz) / dz, np.inf))
+        r_hi = np.minimum(hi, r_alt)
+        ok_dir = ((r_hi >= lo) & (pitch >= dr.gimbal_pitch_min_deg - margin)
                   & (pitch <= dr.gimbal_pitch_max_deg + margin))
-            k = np.flatnonzero(ok)
-            # half a voxel of margin on the interpolated ESDF: a dense probe finds exactly the
-            # places where its error decides (measured: 1.45 m true for 1.5 m in the ESDF)
-            ok[k] = ((vm.state_at(c[k]) == FREE)
-                     & (vm.clearance(c[k]) >= dr.safety_distance_m + 0.5 * vm.voxel_size))
-            k = np.flatnonzero(ok)
-            if scene is not None and len(k):
-                eps = 1e-3 * r + 1e-3
-                hit = first_hit(scene, pts[idx[k]] + eps * d[k], d[k])
-                ok[k] = hit >= r - eps - 1e-3
-            k = np.flatnonzero(ok)
-            out_i.append(idx[k])
-            out_c.append(c[k])
-            out_r.append(-d[k])
+        j = np.flatnonzero(ok_dir)
+        if len(j) == 0:
+            continue
+        # (len(j), n_ranges) ranges, geometric over each direction's own interval
+        r = lo * (r_hi[j, None] / lo) ** frac[None, :]
+        jj = np.repeat(j, n_ranges)
+        rr = r.ravel()
+        d = dirs[jj]
+        c = pts[idx[jj]] + rr[:, None] * d
+        # half a voxel of margin on the interpolated ESDF: a dense probe finds exactly the
+        # places where its error decides (measured: 1.45 m true for 1.5 m in the ESDF)
+        ok = ((c[:, 2] >= dr.min_altitude_m) & (c[:, 2] <= dr.max_altitude_m))
+        k = np.flatnonzero(ok)
+        ok[k] = ((vm.state_at(c[k]) == FREE)
+                 & (vm.clearance(c[k]) >= dr.safety_distance_m + 0.5 * vm.voxel_size))
+        k = np.flatnonzero(ok)
+        if scene is not None and len(k):
+            eps = 1e-3 * rr[k] + 1e-3
+            hit = first_hit(scene, pts[idx[jj[k]]] + eps[:, None] * d[k], d[k])
+            ok[k] = hit >= rr[k] - eps - 1e-3
+        k = np.flatnonzero(ok)
+        out_i.append(idx[jj[k]])
+        out_c.append(c[k])
+        out_r.append(-d[k])
     if not out_i:
         return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3))
     return np.concatenate(out_i), np.concatenate(out_c), np.concatenate(out_r)

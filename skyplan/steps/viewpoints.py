@@ -444,6 +444,22 @@ def _part(a: np.ndarray, within: np.ndarray | None) -> np.ndarray:
     return a if within is None else a[within]
 
 
+def planning_config(cfg: SkyplanConfig) -> SkyplanConfig:
+    """``cfg`` with the planner's incidence limit: ``planning.incidence_max_deg`` less
+    ``viewpoints.incidence_margin_deg`` (the margin then 0, so applying it twice is a no-op)."""
+    m = cfg.viewpoints.incidence_margin_deg
+    if m <= 0:
+        return cfg
+    lim = cfg.planning.incidence_max_deg - m
+    if lim < 10.0:
+        raise InputError("viewpoints.incidence_margin_deg leaves an incidence limit under 10°",
+                         f"{cfg.planning.incidence_max_deg} - {m}",
+                         "lower viewpoints.incidence_margin_deg")
+    return cfg.model_copy(update={
+        "planning": cfg.planning.model_copy(update={"incidence_max_deg": lim}),
+        "viewpoints": cfg.viewpoints.model_copy(update={"incidence_margin_deg": 0.0})})
+
+
 def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
          mesh: tuple[np.ndarray, np.ndarray], cfg: SkyplanConfig,
          region: np.ndarray | None = None, fixed: Fixed | None = None, first_id: int = 0,
@@ -452,8 +468,10 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
 
     ``region`` (indices of ``dense``): targets and cover points only there (a replan);
     ``fixed``: views already chosen, which the selection builds on; new ids from
-    ``first_id``; ``space``: :func:`airport_space` of ``vm`` when already built.
+    ``first_id``; ``space``: :func:`airport_space` of ``vm`` when already built. Plans
+    with :func:`planning_config`'s incidence limit.
     """
+    cfg = planning_config(cfg)
     vc, pl = cfg.viewpoints, cfg.planning
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -842,6 +860,7 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     what the dropped views saw (one voxel around); :func:`plan` covers it around the kept
     views (fixed in the selection). Kept views keep their ids, new ones follow the largest.
     """
+    cfg = planning_config(cfg)
     t0 = time.perf_counter()
     geo = standoff(cfg)
     scene = raycasting_scene(*mesh) if len(mesh[1]) else None
