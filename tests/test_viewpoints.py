@@ -11,6 +11,7 @@ from scipy.spatial import cKDTree
 
 import tests.voxel_fixtures as vf
 from skyplan.config import SkyplanConfig
+from skyplan.errors import InputError
 from skyplan.formats.viewpoints import read_viewpoints
 from skyplan.geometry.angles import angles_from_direction, camera_rotation
 from skyplan.geometry.sampling import even_subsample, sample_mesh_area
@@ -32,7 +33,8 @@ from skyplan.workspace import Workspace
 # coarse settings: d = 8 m, spacing 2.2 m -> hundreds of samples on a pavilion-sized scene
 COARSE = {"planning": {"gsd_m": 0.00086, "voxel_size_m": 0.2, "overlap_front": 0.6,
                        "overlap_side": 0.6, "occupancy_voxel_m": 0.5},
-          "viewpoints": {"coverage_samples": 4000}}
+          # perfect voxels have exact normals: no margin for the fused normals' error
+          "viewpoints": {"coverage_samples": 4000, "incidence_margin_deg": 0.0}}
 
 
 def coarse_cfg(**over) -> SkyplanConfig:
@@ -367,3 +369,13 @@ def test_uncovered_samples_are_counted(pavilion):
     assert m2["no_feasible_pose"] >= 0.8 * flat and m2["uncovered_points"] > 0
     assert m2["primary_feasible"] + m2["repaired"] + m2["no_feasible_pose"] == m2["samples"]
     assert all(v.pitch_deg >= -10.0 - 1e-6 for v in res.viewpoints.viewpoints)
+
+
+def test_planning_config_takes_the_incidence_margin_once():
+    cfg = coarse_cfg(viewpoints={"incidence_margin_deg": 12.0})
+    pc = vp.planning_config(cfg)
+    assert pc.planning.incidence_max_deg == pytest.approx(cfg.planning.incidence_max_deg - 12)
+    assert vp.planning_config(pc).planning.incidence_max_deg == pc.planning.incidence_max_deg
+    assert cfg.planning.incidence_max_deg == 60.0                       # the input is kept
+    with pytest.raises(InputError, match="incidence_margin_deg"):
+        vp.planning_config(coarse_cfg(viewpoints={"incidence_margin_deg": 55.0}))
