@@ -2,7 +2,7 @@
 imported mesh: observed surface (GT samples within 2 TSDF voxels of the fused mesh), flight
 length, makespan in batteries, clearance to the ground truth, coverage over time.
 
-Usage: python benchmarks/explore.py [--res 64]
+Usage: python benchmarks/explore.py [--res 64] [--drones 2|4]
        [--scenes pavilion,complex,sculpture,data/samples/gabled_house.obj]
 Writes benchmarks/results/explore.json.
 """
@@ -76,7 +76,20 @@ def load() -> str:
     return "load {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
 
 
-def one(name: str, res: int, tmp: Path) -> dict:
+def corner_fleet(cfg, scene, n: int):
+    """``n`` drones (2 or 4) with airports at the structure's corners, 8 m out: init's two
+    south corners, then the two north ones."""
+    from skyplan.config.core import FleetConfig, FleetDrone
+    from skyplan.steps.init import AIRPORT_MARGIN_M
+
+    (x0, y0, _), (x1, _, _) = (d.airport for d in cfg.fleet.drones[:2])
+    yn = float(scene.object_bounds()[1][1]) + AIRPORT_MARGIN_M
+    spots = [(x0, y0), (x1, y0), (x1, yn), (x0, yn)][:n]
+    return FleetConfig(drones=[FleetDrone(id="ABCD"[i], airport=(round(x, 2), round(y, 2), 0.0))
+                               for i, (x, y) in enumerate(spots)])
+
+
+def one(name: str, res: int, tmp: Path, drones: int = 2) -> dict:
     cfg_file = tmp / "cfg.yaml"
     over = dict(SETTINGS, scanner={"face_resolution_px": res})
     cfg_file.write_text(yaml.safe_dump(over))
@@ -87,6 +100,9 @@ def one(name: str, res: int, tmp: Path) -> dict:
         ws = Workspace(tmp / mode)
         init.run(ws.root, cfg_file, scene=scene.source if scene.source != "builtin" else name)
         cfg = ws.load_config()
+        if drones != 2:
+            ws.save_config(cfg.model_copy(update={"fleet": corner_fleet(cfg, scene, drones)}))
+            cfg = ws.load_config()
         t0 = time.perf_counter()
         if mode == "scan":
             r = scan.run(ws, cfg)
@@ -129,14 +145,16 @@ def main() -> None:
     ap.add_argument("--scenes",
                     default="pavilion,complex,sculpture,data/samples/gabled_house.obj")
     ap.add_argument("--res", type=int, default=64)
+    ap.add_argument("--drones", type=int, default=2, choices=(2, 4),
+                    help="fleet size (4: airports at the four corners)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "explore.json"))
     args = ap.parse_args()
     out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                        "python": platform.python_version()}, "face_resolution_px": args.res,
-           "settings": SETTINGS, "scenes": {}}
+           "settings": SETTINGS, "drones": args.drones, "scenes": {}}
     for name in args.scenes.split(","):
         with tempfile.TemporaryDirectory() as tmp:
-            row = one(name, args.res, Path(tmp))
+            row = one(name, args.res, Path(tmp), args.drones)
         out["scenes"][name] = row
         brief = {k: v for k, v in row.items() if k not in ("scan", "explore")}
         brief.update({f"{m}_{k}": row[m][k] for m in ("scan", "explore")
