@@ -13,17 +13,49 @@
   were carved too (a voxel grazed over an unfused surface keeps the solid below it unknown);
 - unknown: everything else — never observed, the inside of solids, and the grid's border.
 
-Carving is vectorised: per frame, a subsampled ray set is sampled at fixed steps in one
-(rays, samples) array, the first blocking sample of each ray is found with ``argmax``, and the
-free samples' flat voxel indices are scattered into a boolean grid.
+Carving is compiled (numba, parallel over rays): each ray of a subsampled ray set is marched
+at fixed steps from its origin, stops at its first blocking sample, and marks its samples'
+voxels in a boolean grid.
 """
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 from scipy import ndimage
 
 from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN
+
+# numba's own threading layer, as skyplan/geometry/selection.py (the TBB one wants a newer TBB)
+nb.config.THREADING_LAYER = "workqueue"
+
+
+@nb.njit(parallel=True, cache=True)
+def _carve_rays(o, dv, i0, i1, step, sx, sy, blocker, free):
+    """March every ray (in parallel over rays) from sample 0: stop at its first blocking
+    sample or at sample ``i1``; mark the samples from ``i0`` on free.
+
+    Sample k of ray r is at voxel coordinates ``o[r] + k step dv[r]`` (float32, grid units,
+    +0.5 so truncation rounds), truncated per axis as numpy's ``astype`` and clipped to the
+    grid as a flat index. Rays only ever set ``free`` to True, so the result is the same in
+    any order and on any number of threads.
+    """
+    last = blocker.shape[0] - 1
+    per_ray = np.int64(o.shape[0] > 1)
+    for r in nb.prange(dv.shape[0]):
+        q = np.int64(r) * per_ray
+        o0, o1, o2 = o[q, 0], o[q, 1], o[q, 2]
+        d0, d1, d2 = dv[r, 0], dv[r, 1], dv[r, 2]
+        a = i0[r]
+        for k in range(i1[r]):
+            t = np.float32(k) * step
+            f = (np.int64(np.int32(o0 + t * d0)) * sx + np.int64(np.int32(o1 + t * d1)) * sy
+                 + np.int64(np.int32(o2 + t * d2)))
+            f = min(max(f, 0), last)
+            if blocker[f]:
+                break
+            if k >= a:
+                free[f] = True
 
 
 class OccupancyGrid:
@@ -74,7 +106,7 @@ class OccupancyGrid:
         self._blocker = self._blocker_wide = None
 
     def prepare(self) -> None:
-        """Build the blocker masks now (before carving from several threads)."""
+        """Build the blocker masks now (before carving)."""
         self._blockers()
 
     def _blockers(self) -> tuple[np.ndarray, np.ndarray]:
@@ -86,13 +118,13 @@ class OccupancyGrid:
         return self._blocker, self._blocker_wide  # type: ignore[return-value]
 
     def carve(self, origin: np.ndarray, dirs: np.ndarray, t0: np.ndarray, t1: np.ndarray,
-              step: float, no_return: bool, max_samples: int = 1_000_000) -> None:
+              step: float, no_return: bool) -> None:
         """Mark free the voxels of samples origin + t*dir, t0 <= t <= t1, before any blocker.
 
-        ``dirs`` are unit vectors (R, 3); samples up to ``t1`` must lie inside the grid (it is
-        built around every ray's carve end), those beyond are ignored. The first blocking
-        sample of a ray (an occupied voxel; for ``no_return`` rays, one next to an occupied
-        voxel) stops it.
+        ``origin``: one point (3,) or one per ray (R, 3); ``dirs`` are unit vectors (R, 3);
+        samples up to ``t1`` must lie inside the grid (it is built around every ray's carve
+        end). The first blocking sample of a ray (an occupied voxel; for ``no_return`` rays,
+        one next to an occupied voxel) stops it.
         """
         keep = t1 > t0
         dirs, t0, t1 = dirs[keep], t0[keep], t1[keep]
@@ -102,32 +134,14 @@ class OccupancyGrid:
         free = (self.free_nr if no_return else self.free).reshape(-1)
         vs = self.voxel_size
         n = np.asarray(self.shape)
-        o = ((np.asarray(origin, float) - self.origin) / vs + 0.5).astype(np.float32)
-        dv = (dirs / vs).astype(np.float32)
-        idt = np.int32 if self.size < 2**31 else np.int64
-        stride = [idt(n[1] * n[2]), idt(n[2]), idt(1)]
-        order = np.argsort(t1)  # similar lengths per chunk: fewer wasted samples
-        dv, t0, t1 = dv[order], t0[order], t1[order]
+        org = np.asarray(origin, float)
+        o = ((org - self.origin) / vs + 0.5).astype(np.float32)
+        o = np.ascontiguousarray(o[keep] if o.ndim == 2 else o[None])
+        dv = np.ascontiguousarray(dirs / vs, np.float32)
         i0 = np.ceil(t0 / step).astype(np.int64)  # first and last sample index of each ray
         i1 = np.floor(t1 / step).astype(np.int64) + 1
-        a = 0
-        while a < len(dv):
-            m = int(i1[min(len(dv) - 1, a + 255)])
-            b = min(len(dv), a + max(256, max_samples // max(m, 1)))
-            m = int(i1[b - 1])
-            t = np.arange(m, dtype=np.float32) * np.float32(step)
-            flat = (o[0] + t[None, :] * dv[a:b, 0:1]).astype(idt) * stride[0]
-            for ax in (1, 2):
-                flat += (o[ax] + t[None, :] * dv[a:b, ax:ax + 1]).astype(idt) * stride[ax]
-            # samples past a ray's end may leave the grid: clip (they are never carved, and
-            # a blocker seen there cannot stop an earlier sample)
-            np.clip(flat, 0, self.size - 1, out=flat)
-            blocked = block_flat[flat]
-            first = np.where(blocked.any(axis=1), blocked.argmax(axis=1), m)
-            k = np.arange(m)[None, :]
-            ok = (k >= i0[a:b, None]) & (k < np.minimum(i1[a:b], first)[:, None])
-            free[flat[ok]] = True
-            a = b
+        _carve_rays(o, dv, i0, i1, np.float32(step), np.int64(n[1] * n[2]), np.int64(n[2]),
+                    block_flat, free)
 
     def state(self) -> np.ndarray:
         """uint8 states; occupied wins over free; the outer ``border`` shell stays unknown."""

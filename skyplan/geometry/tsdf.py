@@ -14,14 +14,17 @@ kernel is multi-threaded too. Chunks never share a block, so their updates never
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 import open3d as o3d
 import open3d.core as o3c
 
 from skyplan.geometry.sampling import canonical_order
+
+# numba's own threading layer, as skyplan/geometry/selection.py (the TBB one wants a newer TBB)
+nb.config.THREADING_LAYER = "workqueue"
 
 
 def _box_sum(a: np.ndarray, k: int) -> np.ndarray:
@@ -144,17 +147,50 @@ def default_threads() -> int:
     return max(1, n or (os.cpu_count() or 1))
 
 
-_POOLS: dict[int, ThreadPoolExecutor] = {}
+def numba_threads(n: int) -> int:
+    """``n`` capped at the threads numba started with (``NUMBA_NUM_THREADS``)."""
+    return max(1, min(int(n), nb.config.NUMBA_NUM_THREADS))
 
 
-def shared_pool(n: int) -> ThreadPoolExecutor:
-    """One process-wide pool per thread count (grids come and go; their threads need not).
+@nb.njit(parallel=True, cache=True)
+def _weighted_update(dflat, wflat, w, h, borig, loc, bidx, tsdf, wsum, trunc, inv_trunc):
+    """Weighted running-average update of every voxel of the blocks ``bidx`` (in parallel
+    over blocks; a block is one thread's, so the result does not depend on the threads).
 
-    Work on it must not wait on the pool itself (nothing here nests).
+    Voxel j of block m projects to ``borig[m] + loc[j]`` (homogeneous pixel coordinates);
+    ``dflat`` / ``wflat`` are the one-pixel padded depth and weight images, row length w + 2.
+    All arithmetic is float32, in the order of the numpy formulation it replaced (no
+    fast-math), so it rounds the same.
     """
-    if n not in _POOLS:
-        _POOLS[n] = ThreadPoolExecutor(n, thread_name_prefix="skyplan-tsdf")
-    return _POOLS[n]
+    one = np.float32(1.0)
+    lo = np.float32(-1.0)
+    eps = np.float32(1e-6)
+    fw = np.float32(w)
+    fh = np.float32(h)
+    ntr = -trunc
+    r3 = loc.shape[0]
+    for m in nb.prange(borig.shape[0]):
+        b0, b1, b2 = borig[m, 0], borig[m, 1], borig[m, 2]
+        row = bidx[m]
+        for j in range(r3):
+            z = b2 + loc[j, 2]
+            if not z > 0:
+                continue
+            iz = one / max(z, eps)
+            u = (b0 + loc[j, 0]) * iz
+            v = (b1 + loc[j, 1]) * iz
+            # pixel (u, v) covers [u, u+1): padded index floor(x) + 1 = int(x + 1), x >= -1
+            u = min(max(u, lo), fw) + one
+            v = min(max(v, lo), fh) + one
+            lin = np.int64(np.int32(v)) * (w + 2) + np.int64(np.int32(u))
+            sdf = dflat[lin] - z
+            if sdf >= ntr:
+                wp = wflat[lin]
+                s = min(sdf, trunc) * inv_trunc
+                w0 = wsum[row, j]
+                w1 = w0 + wp
+                tsdf[row, j] = (tsdf[row, j] * w0 + s * wp) / w1
+                wsum[row, j] = w1
 
 
 def canonical_mesh(m: o3d.geometry.TriangleMesh) -> o3d.geometry.TriangleMesh:
@@ -177,8 +213,7 @@ class WeightedTSDF:
     """A TSDF ``VoxelBlockGrid`` (attributes ``tsdf``, ``weight``, float32) on the CPU."""
 
     def __init__(self, voxel_size: float, trunc_voxels: float, block_resolution: int = 8,
-                 block_count: int = 20000, depth_max: float = 15.0, threads: int = 0,
-                 chunk_blocks: int = 48):
+                 block_count: int = 20000, depth_max: float = 15.0, threads: int = 0):
         self.voxel_size = float(voxel_size)
         self.trunc_voxels = float(trunc_voxels)
         self.trunc = self.voxel_size * self.trunc_voxels
@@ -194,10 +229,7 @@ class WeightedTSDF:
         self._local = (np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)
                        * self.voxel_size).astype(np.float32)
         self.frames = 0
-        # numpy releases the GIL in its loops: chunks of blocks run on a small thread pool
-        self.chunk_blocks = max(1, int(chunk_blocks))
-        n = threads or default_threads()
-        self._pool = shared_pool(n) if n > 1 else None
+        self.threads = numba_threads(threads or default_threads())
 
     # integration ------------------------------------------------------------------------
     def _blocks(self, depth: np.ndarray, K: np.ndarray, cam_T_world: np.ndarray):
@@ -257,53 +289,10 @@ class WeightedTSDF:
         dpad[1:-1, 1:-1] = np.where(depth > 0, depth, NO_DEPTH)
         wpad = np.zeros((h + 2, w + 2), np.float32)
         wpad[1:-1, 1:-1] = np.maximum(weight, np.float32(1e-12))
-        frame = (dpad.ravel(), wpad.ravel(), w, h, borig, loc, bidx, tsdf, wsum)
-        m = len(bidx)
-        spans = [(a, min(m, a + self.chunk_blocks)) for a in range(0, m, self.chunk_blocks)]
-        if self._pool is not None and len(spans) > 1:
-            list(self._pool.map(lambda ab: self._kernel(frame, *ab), spans))
-        else:
-            for a, b in spans:
-                self._kernel(frame, a, b)
-
-    def _kernel(self, frame, a: int, b: int) -> None:
-        """Weighted update of the voxels of blocks a..b (disjoint from other chunks)."""
-        dflat, wflat, w, h, borig, loc, bidx, tsdf, wsum = frame
-        bo = borig[a:b]
-        z = (bo[:, 2:3] + loc[None, :, 2]).ravel()
-        iz = np.float32(1.0) / np.maximum(z, np.float32(1e-6))  # z <= 0 is masked below
-        u = (bo[:, 0:1] + loc[None, :, 0]).ravel()
-        u *= iz
-        v = (bo[:, 1:2] + loc[None, :, 1]).ravel()
-        v *= iz
-        # pixel (u, v) covers [u, u+1) (Open3D's and the scan's convention): padded index
-        # floor(x) + 1 = int(x + 1) for x >= -1
-        np.clip(u, -1.0, w, out=u)
-        np.clip(v, -1.0, h, out=v)
-        u += np.float32(1.0)
-        v += np.float32(1.0)
-        lin = v.astype(np.int32)
-        lin *= w + 2
-        lin += u.astype(np.int32)
-        sdf = dflat[lin]
-        sdf -= z
-        sel = np.flatnonzero((sdf >= -self.trunc) & (z > 0))
-        if sel.size == 0:
-            return
-        wp = wflat[lin[sel]]
-        s = np.minimum(sdf[sel], self.trunc)
-        s *= np.float32(1.0 / self.trunc)
-        # whole blocks in and out (row copies), the update on the chunk's own contiguous copy
-        rows = bidx[a:b]
-        T = tsdf[rows]
-        W = wsum[rows]
-        Tf, Wf = T.reshape(-1), W.reshape(-1)
-        w0 = Wf[sel]
-        w1 = w0 + wp
-        Tf[sel] = (Tf[sel] * w0 + s * wp) / w1
-        Wf[sel] = w1
-        tsdf[rows] = T
-        wsum[rows] = W
+        if self.threads != nb.get_num_threads():
+            nb.set_num_threads(self.threads)
+        _weighted_update(dpad.ravel(), wpad.ravel(), w, h, borig, loc, bidx, tsdf, wsum,
+                         np.float32(self.trunc), np.float32(1.0 / self.trunc))
 
     # results ----------------------------------------------------------------------------
     @property

@@ -14,6 +14,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 import open3d as o3d
 from scipy import ndimage
@@ -35,8 +36,8 @@ from skyplan.geometry.tsdf import (
     WeightedTSDF,
     default_threads,
     incidence_cosine,
+    numba_threads,
     observation_weights,
-    shared_pool,
 )
 from skyplan.pipeline import record
 from skyplan.resources import check_disk, check_grid, grid_voxels
@@ -65,6 +66,7 @@ class FuseResult:
 
 
 MIN_CARVE_COS = 0.05  # grazing limit of the carving margin (margin / cos <= 20 margins)
+CARVE_BATCH_RAYS = 1 << 20  # rays per compiled carving call
 
 
 @dataclass
@@ -241,19 +243,21 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
     step = fu.carve_step_voxels * ovs
     grid.prepare()
 
-    def carve_frame(span):
-        o, dw, t0, t1, hit = span
-        grid.carve(o, dw[hit], t0[hit], t1[hit], step, no_return=False)
+    # frames in batches of ~1M rays, each batch one compiled call parallel over its rays (rays
+    # only ever set voxels to True: the result does not depend on the order or the threads)
+    nb.set_num_threads(numba_threads(default_threads()))
+    cut = 0
+    while cut < len(spans):
+        batch, rays = [], 0
+        while cut < len(spans) and (not batch or rays < CARVE_BATCH_RAYS):
+            batch.append(spans[cut])
+            rays += len(spans[cut][1])
+            cut += 1
+        o = np.concatenate([np.broadcast_to(sp[0], sp[1].shape) for sp in batch])
+        dw, t0, t1, hit = (np.concatenate([sp[i] for sp in batch]) for i in range(1, 5))
+        grid.carve(o[hit], dw[hit], t0[hit], t1[hit], step, no_return=False)
         if nr > 0:
-            grid.carve(o, dw[~hit], t0[~hit], t1[~hit], step, no_return=True)
-
-    # frames on a few threads (numpy releases the GIL); they only ever set voxels to True
-    threads = default_threads()
-    if threads > 1:
-        list(shared_pool(threads).map(carve_frame, spans))
-    else:
-        for span in spans:
-            carve_frame(span)
+            grid.carve(o[~hit], dw[~hit], t0[~hit], t1[~hit], step, no_return=True)
     return grid
 
 
