@@ -334,14 +334,14 @@ def test_unit_weight_kernel_matches_open3d_integrate():
 
 
 def test_threaded_kernel_is_deterministic():
-    """Chunks of blocks on several threads give bit-identical TSDF to one thread."""
+    """The compiled kernel on several threads gives bit-identical TSDF to one thread."""
     mesh = box_mesh()
     rig = Rig(res=48, sigma_per_z2=K_SIGMA, seed=1)
     sc = raycaster(mesh)
     from tests.synthetic_scan import render_depth
     grids = []
-    for threads, chunk in ((1, 10_000), (3, 7)):
-        t = WeightedTSDF(0.1, 4.0, 8, 1000, 15.0, threads=threads, chunk_blocks=chunk)
+    for threads in (1, 2):
+        t = WeightedTSDF(0.1, 4.0, 8, 1000, 15.0, threads=threads)
         for pos in ring_positions(n=3):
             T = np.eye(4)
             T[:3, :3] = rig.rotations[0]
@@ -357,3 +357,39 @@ def test_threaded_kernel_is_deterministic():
         grids.append((t.vbg.attribute("tsdf").numpy()[buf], t.vbg.attribute("weight").numpy()[buf]))
     assert np.array_equal(grids[0][0], grids[1][0]) and np.array_equal(grids[0][1], grids[1][1])
     assert grids[0][1].max() > 0
+
+
+def test_carving_stops_at_the_first_blocker_on_any_thread_count():
+    """Rays along x through a unit grid with an occupied wall at x = 6: free exactly the voxels
+    of the samples in [t0, t1] short of the wall, nothing else; the same grid on 1 and 2
+    threads, and with one origin per ray."""
+    import numba as nb
+
+    from skyplan.geometry.occupancy import OccupancyGrid
+
+    ys = np.arange(10.0)
+    t0 = np.where(ys < 5, 0.0, 2.0)  # rays y >= 5 start 2 m out
+    t1 = np.where(ys % 2 == 0, 9.0, 3.0)  # odd rays end before the wall
+    dirs = np.tile([1.0, 0.0, 0.0], (10, 1))
+    origins = np.stack([np.zeros(10), ys, np.zeros(10)], axis=1)
+    grids = []
+    for threads, per_ray in ((1, True), (2, True), (2, False)):
+        nb.set_num_threads(threads)
+        g = OccupancyGrid(np.zeros(3), np.full(3, 9.0), 1.0, 1)  # index i: centre at i - 1
+        g.mark_occupied(np.array([[6.0, y, z] for y in range(10) for z in range(10)]))
+        g.prepare()
+        if per_ray:
+            g.carve(origins, dirs, t0, t1, 0.25, no_return=False)
+        else:
+            for i in range(10):
+                g.carve(origins[i], dirs[i:i + 1], t0[i:i + 1], t1[i:i + 1], 0.25, False)
+        grids.append(g.free.copy())
+    nb.set_num_threads(nb.config.NUMBA_NUM_THREADS)
+    want = np.zeros_like(grids[0])
+    ts = np.arange(40) * 0.25
+    for i, y in enumerate(ys):
+        t = ts[(ts >= t0[i]) & (ts <= t1[i]) & (ts < 5.5)]  # the wall's voxel: [5.5, 6.5)
+        want[np.floor(t + 0.5).astype(int) + 1, int(y) + 1, 1] = True
+    assert want.sum() == 3 * 6 + 2 * 4 + 2 * 4 + 3 * 2  # centres 0-5, 0-3, 2-5, 2-3
+    for g in grids:
+        assert np.array_equal(g, want)
