@@ -21,6 +21,7 @@ from scipy import ndimage
 
 from skyplan.errors import InputError
 from skyplan.formats.fields import describe
+from skyplan.geometry.edt import distance_to_false
 
 UNKNOWN, FREE, OCCUPIED = 0, 1, 2
 #: Voxels of the ESDF's distance to a point anywhere inside the nearest non-free voxel, at
@@ -130,8 +131,7 @@ def esdf_from_state(state: np.ndarray, voxel_size: float) -> np.ndarray:
     if free.all():
         raise InputError("occupancy grid has no occupied or unknown voxel", None,
                          "the grid must include its unknown border")
-    d = ndimage.distance_transform_edt(free, sampling=voxel_size)
-    return d.astype(np.float32)
+    return distance_to_false(free, voxel_size)
 
 
 def write_voxel_map(path: str | Path, vm: VoxelMap) -> None:

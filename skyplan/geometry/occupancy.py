@@ -22,12 +22,37 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-from scipy import ndimage
 
 from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN
+from skyplan.geometry.edt import dilate26, erode6
 
 # numba's own threading layer, as skyplan/geometry/selection.py (the TBB one wants a newer TBB)
 nb.config.THREADING_LAYER = "workqueue"
+
+
+@nb.njit(cache=True)
+def _corner_index(x, o, vs, n):
+    """Nearest voxel index of coordinate x, or -1 outside the axis."""
+    c = np.int64(np.rint((x - o) / vs))
+    return c if 0 <= c < n else -1
+
+
+@nb.njit(parallel=True, cache=True)
+def _mark_cubes(pts, m, origin, vs, target):
+    """Set the voxels (nearest centre) of the 8 corners p +- m of every point's cube."""
+    n0, n1, n2 = target.shape
+    for i in nb.prange(pts.shape[0]):
+        x0 = _corner_index(pts[i, 0] + -m, origin[0], vs, n0)
+        x1 = _corner_index(pts[i, 0] + m, origin[0], vs, n0)
+        y0 = _corner_index(pts[i, 1] + -m, origin[1], vs, n1)
+        y1 = _corner_index(pts[i, 1] + m, origin[1], vs, n1)
+        z0 = _corner_index(pts[i, 2] + -m, origin[2], vs, n2)
+        z1 = _corner_index(pts[i, 2] + m, origin[2], vs, n2)
+        for x in (x0, x1):
+            for y in (y0, y1):
+                for z in (z0, z1):
+                    if x >= 0 and y >= 0 and z >= 0:
+                        target[x, y, z] = True
 
 
 @nb.njit(parallel=True, cache=True)
@@ -47,11 +72,15 @@ def _carve_rays(o, dv, i0, i1, step, sx, sy, blocker, free):
         o0, o1, o2 = o[q, 0], o[q, 1], o[q, 2]
         d0, d1, d2 = dv[r, 0], dv[r, 1], dv[r, 2]
         a = i0[r]
+        prev = -1
         for k in range(i1[r]):
             t = np.float32(k) * step
             f = (np.int64(np.int32(o0 + t * d0)) * sx + np.int64(np.int32(o1 + t * d1)) * sy
                  + np.int64(np.int32(o2 + t * d2)))
             f = min(max(f, 0), last)
+            if f == prev and k > a:  # the same voxel as the last sample: nothing new
+                continue
+            prev = f
             if blocker[f]:
                 break
             if k >= a:
@@ -95,14 +124,11 @@ class OccupancyGrid:
         ``margin`` (< half a voxel) absorbs the fused surface's own error: a voxel that the
         true surface only clips is marked even if the fused points fall just outside it.
         """
-        target = (self.weak if weak else self.occupied).reshape(-1)
-        pts = np.asarray(points, float)
-        m = min(float(margin), 0.49 * self.voxel_size)
-        offsets = (np.array(np.meshgrid([-m, m], [-m, m], [-m, m])).reshape(3, -1).T
-                   if m > 0 else np.zeros((1, 3)))
-        for off in offsets:  # the corners of the margin cube reach every voxel it touches
-            flat, inside = self.flat_index(pts + off)
-            target[flat[inside]] = True
+        target = self.weak if weak else self.occupied
+        pts = np.ascontiguousarray(points, float).reshape(-1, 3)
+        m = min(float(margin), 0.49 * self.voxel_size) if margin > 0 else 0.0
+        # the corners of the margin cube reach every voxel it touches
+        _mark_cubes(pts, m, self.origin.astype(float), self.voxel_size, target)
         self._blocker = self._blocker_wide = None
 
     def prepare(self) -> None:
@@ -113,7 +139,7 @@ class OccupancyGrid:
         if self._blocker is None:
             block = self.occupied | self.weak
             self._blocker = block.reshape(-1)
-            wide = ndimage.binary_dilation(block, np.ones((3, 3, 3), bool))
+            wide = dilate26(block)
             self._blocker_wide = wide.reshape(-1)
         return self._blocker, self._blocker_wide  # type: ignore[return-value]
 
@@ -147,8 +173,7 @@ class OccupancyGrid:
         """uint8 states; occupied wins over free; the outer ``border`` shell stays unknown."""
         st = np.full(self.shape, UNKNOWN, np.uint8)
         carved = self.free | self.free_nr
-        free = self.free | (self.free_nr & ndimage.binary_erosion(
-            carved, ndimage.generate_binary_structure(3, 1), border_value=0))
+        free = self.free | (self.free_nr & erode6(carved))
         st[free & ~self.weak] = FREE
         st[self.occupied] = OCCUPIED
         b = self.border

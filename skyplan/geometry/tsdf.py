@@ -318,6 +318,15 @@ class WeightedTSDF:
         b, v = np.nonzero((tsdf < 0) & (wt >= max(min_weight, 1e-12)))
         return keys[b] * (self.res * self.voxel_size) + self._local[v].astype(np.float64)
 
+    def zero_crossings(self, weight_threshold: float) -> np.ndarray:
+        """Zero-crossing points (N, 3) in Open3D's order (for order-free uses: marking)."""
+        if self.n_blocks == 0:
+            return np.zeros((0, 3))
+        pc = self.vbg.extract_point_cloud(float(weight_threshold))
+        if "positions" not in pc.point:
+            return np.zeros((0, 3))
+        return pc.point.positions.numpy().astype(np.float64)
+
     def surface(self, weight_threshold: float) -> tuple[np.ndarray, np.ndarray]:
         """Zero-crossing points (N, 3) and unit normals from the TSDF gradient (outward)."""
         if self.n_blocks == 0:

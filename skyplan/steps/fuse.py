@@ -303,7 +303,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
     spacing = 0.5 * pl.occupancy_voxel_m
     samples = np.concatenate([pts, triangle_samples(np.asarray(mesh.vertices),
                                                     np.asarray(mesh.triangles), spacing)])
-    weak = np.concatenate([tsdf.surface(fu.occupancy_weight_threshold)[0],
+    weak = np.concatenate([tsdf.zero_crossings(fu.occupancy_weight_threshold),
                            tsdf.behind_surface(fu.occupancy_weight_threshold)])
     grid = build_occupancy(cfg, carve, samples, dmax, weak)
     state = grid.state()
