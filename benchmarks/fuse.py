@@ -13,7 +13,9 @@ memory, then times, over the same frames and in the same run, for each voxel siz
 
 Reports frames/s, voxel visits/s (voxels of the blocks each frame touches), peak RSS of each
 loop, the ratio weighted/bare, and the accuracy of the weighted and unit-weight meshes
-against the ground truth. Optionally (``--full``) the whole `fuse` step. Writes
+against the ground truth, and the 1-minute load average before and after each figure.
+Optionally (``--full``) the whole `fuse` step over all the scan's frames, against a bare
+Open3D integration of all those frames (read from disk as the step reads them). Writes
 ``benchmarks/results/fuse.json``.
 
     python benchmarks/fuse.py [--scene pavilion] [--frames 400] [--voxels 0.1 0.05]
@@ -69,6 +71,14 @@ def rss_now_mib() -> float:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024.0
     return float("nan")
+
+
+def loadavg() -> float:
+    """The 1-minute load average (Linux); nan elsewhere."""
+    try:
+        return float(Path("/proc/loadavg").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return float("nan")
 
 
 def load_frames(ws: Workspace, n: int | None, dmax: float):
@@ -147,6 +157,34 @@ def loop_builtin_reweight(frames, vs, trunc_vox, res, dmax, cfg):
         flat = buf.numpy().astype(np.int64)[sel // r3] * r3 + sel % r3
         wsum[flat] += np.pad(w, 1).ravel()[lin[sel]] - 1.0
     return time.perf_counter() - t0
+
+
+def full_step(ws: Workspace, cfg, tv: float, res: int, dmax: float) -> dict:
+    """The whole `fuse` step against a bare Open3D integration of all its frames (the frames
+    read from disk as the step reads them, then integrated with unit weights)."""
+    vs = cfg.planning.voxel_size_m
+    load0 = loadavg()
+    t0 = time.perf_counter()
+    scan = read_scan(ws.scan_dir)
+    frames = []
+    for f in scan.frames:
+        d = scan.load_depth(f)
+        frames.append((np.where(d <= dmax, d, np.float32(0.0)), f.K, f.world_T_cam))
+    t_read = time.perf_counter() - t0
+    frames = [fr for fr in frames if (fr[0] > 0).any()]  # Open3D refuses empty frames
+    t_bare, _, vbg = loop_bare(frames, vs, tv, res, dmax)
+    del vbg, frames
+    load1 = loadavg()
+    t0 = time.perf_counter()
+    r = fuse_step.run(ws, cfg, progress=False)
+    t_step = time.perf_counter() - t0
+    load2 = loadavg()
+    return {"seconds": round(t_step, 2), "all_frames": r.frames, "timings_s": r.timings_s,
+            "grid_shape": r.grid_shape, "bare_all_frames_s": round(t_bare, 2),
+            "read_all_frames_s": round(t_read, 2),
+            "ratio_step_vs_bare": round(t_step / t_bare, 2),
+            "ratio_step_vs_read_and_bare": round(t_step / (t_read + t_bare), 2),
+            "load_before_bare": load0, "load_before_step": load1, "load_after_step": load2}
 
 
 def mesh_accuracy(mesh: o3d.geometry.TriangleMesh, gt_path: Path) -> dict:
@@ -231,8 +269,10 @@ def main() -> None:
         def reweight(vs=vs):
             return (loop_builtin_reweight(frames, vs, tv, res, dmax, cfg),)
 
+        load0 = loadavg()
         best = interleaved({"bare": bare, "weighted": weighted, "reweight": reweight},
                            args.repeat)
+        load1 = loadavg()
         bt, (_, visits), bpeak, bgrow = best["bare"]
         wt, (_, blocks), wpeak, wgrow = best["weighted"]
         rt, _, rpeak, rgrow = best["reweight"]
@@ -251,7 +291,8 @@ def main() -> None:
                     "rss_growth_mib": round(grow, 1)}
 
         run = {
-            "voxel_size_m": vs, "tsdf_blocks": blocks,
+            "voxel_size_m": vs, "load_before": load0, "load_after": load1,
+            "tsdf_blocks": blocks,
             "voxel_visits_per_frame": round(visits / n),
             "bare": entry(bt, bpeak, bgrow), "weighted": entry(wt, wpeak, wgrow),
             "builtin_reweight": entry(rt, rpeak, rgrow),
@@ -262,17 +303,21 @@ def main() -> None:
         if args.full:
             c = cfg.model_copy(deep=True)
             c.planning.voxel_size_m = vs
-            t0 = time.perf_counter()
-            r = fuse_step.run(ws, c, progress=False)
-            run["full_step"] = {"seconds": round(time.perf_counter() - t0, 2),
-                                "all_frames": r.frames, "timings_s": r.timings_s,
-                                "grid_shape": r.grid_shape}
+            run["full_step"] = full_step(ws, c, tv, res, dmax)
         result["runs"].append(run)
         print(f"voxel {vs:g} m, {n} frames {w}x{h}: bare {n / bt:.1f} fr/s, weighted "
               f"{n / wt:.1f} fr/s (ratio {bt / wt:.2f}), built-in+reweight {n / rt:.1f} fr/s "
               f"(ratio {bt / rt:.2f}); {visits / bt / 1e6:.1f} vs {visits / wt / 1e6:.1f} M "
               f"voxels/s; RSS growth {bgrow:.0f} / {wgrow:.0f} MiB; accuracy weighted "
-              f"{acc_w}, unit {acc_u}", flush=True)
+              f"{acc_w}, unit {acc_u}; load {load0:.2f} -> {load1:.2f}", flush=True)
+        if args.full:
+            fs = run["full_step"]
+            print(f"  whole step {fs['seconds']:.1f} s {fs['timings_s']} vs bare integration of "
+                  f"all {fs['all_frames']} frames {fs['bare_all_frames_s']:.1f} s (+ reading "
+                  f"{fs['read_all_frames_s']:.1f} s): {fs['ratio_step_vs_bare']:.2f}x "
+                  f"({fs['ratio_step_vs_read_and_bare']:.2f}x); load "
+                  f"{fs['load_before_bare']:.2f} / {fs['load_before_step']:.2f} / "
+                  f"{fs['load_after_step']:.2f}", flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {args.out}")

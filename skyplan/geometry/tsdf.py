@@ -27,51 +27,92 @@ from skyplan.geometry.sampling import canonical_order
 nb.config.THREADING_LAYER = "workqueue"
 
 
-def _box_sum(a: np.ndarray, k: int) -> np.ndarray:
-    """Sum over the k x k window centred on each pixel (zero outside), separably."""
-    r = k // 2
-    h, w = a.shape
-    p = np.zeros((h + 2 * r, w + 2 * r), np.float32)
-    p[r:r + h, r:r + w] = a
-    rows = p[:, 0:w].copy()
-    for i in range(1, k):
-        rows += p[:, i:i + w]
-    out = rows[0:h].copy()
-    for i in range(1, k):
-        out += rows[i:i + h]
-    return out
-
-
-def _box_mean(d: np.ndarray, valid: np.ndarray, k: int) -> np.ndarray:
-    """Mean of the valid depths in each k x k window; 0 at invalid pixels."""
-    num = _box_sum(np.where(valid, d, np.float32(0.0)), k)
-    den = _box_sum(valid.astype(np.float32), k)
-    out = np.where(valid, num / np.maximum(den, 1.0), 0.0)
-    return out.astype(np.float32)
-
-
 _BIG = np.float32(1e30)
 NO_DEPTH = np.float32(-1e6)  # depth read for pixels without depth, outside the image
 
 
-def _one_sided_gradient(z: np.ndarray, valid: np.ndarray, axis: int) -> np.ndarray:
-    """Per-pixel depth derivative along ``axis``: the central difference where the two
-    one-sided differences agree, else the one of smaller magnitude, so a depth edge on one side
-    does not tilt the normal; ``_BIG`` where neither neighbour is valid."""
-    h, w = z.shape
-    if axis == 1:
-        e = np.full((h, w + 1), _BIG, np.float32)
-        e[:, 1:-1] = np.where(valid[:, 1:] & valid[:, :-1], z[:, 1:] - z[:, :-1], _BIG)
-        fwd, bwd = e[:, 1:], e[:, :-1]
-    else:
-        e = np.full((h + 1, w), _BIG, np.float32)
-        e[1:-1] = np.where(valid[1:] & valid[:-1], z[1:] - z[:-1], _BIG)
-        fwd, bwd = e[1:], e[:-1]
-    af, ab = np.abs(fwd), np.abs(bwd)
-    g = np.where(af <= ab, fwd, bwd)
+@nb.njit(cache=True)
+def _box_sum(p, k):
+    """Sum over the k x k window centred on each pixel of the image that ``p`` holds with
+    k // 2 zero columns either side: rows, then columns, each window summed in order."""
+    r = k // 2
+    h, w = p.shape[0], p.shape[1] - 2 * r
+    rows = np.zeros((h + 2 * r, w), np.float32)
+    for y in range(h):
+        for x in range(w):
+            rows[y + r, x] = p[y, x]
+        for i in range(1, k):
+            for x in range(w):
+                rows[y + r, x] += p[y, x + i]
+    out = rows[0:h].copy()
+    for y in range(h):
+        for i in range(1, k):
+            for x in range(w):
+                out[y, x] += rows[y + i, x]
+    return out
+
+
+@nb.njit(cache=True)
+def _gradient(fwd, bwd):
+    """Depth derivative from the one-sided differences: the central difference where they
+    agree, else the one of smaller magnitude, so a depth edge on one side does not tilt the
+    normal; ``_BIG`` where neither neighbour is valid."""
+    half = np.float32(0.5)
+    af, ab = abs(fwd), abs(bwd)
+    g = fwd if af <= ab else bwd
     # both sides on one smooth surface (they agree): the central difference, exact to 2nd order
-    agree = np.abs(fwd - bwd) <= np.float32(0.5) * (af + ab)
-    return np.where(agree, np.float32(0.5) * (fwd + bwd), g)
+    return half * (fwd + bwd) if abs(fwd - bwd) <= half * (af + ab) else g
+
+
+@nb.njit(cache=True)
+def _incidence_cosine(d, fx, fy, cx, cy, window):
+    h, w = d.shape
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    big = np.float32(1e30)
+    valid = d > 0
+    z = d
+    if window > 1:  # mean of the valid depths in each window; 0 at invalid pixels
+        r = window // 2
+        pn = np.zeros((h, w + 2 * r), np.float32)
+        pd = np.zeros((h, w + 2 * r), np.float32)
+        for y in range(h):
+            for x in range(w):
+                if valid[y, x]:
+                    pn[y, x + r] = d[y, x]
+                    pd[y, x + r] = one
+        num = _box_sum(pn, window)
+        den = _box_sum(pd, window)
+        z = np.empty((h, w), np.float32)
+        for y in range(h):
+            for x in range(w):
+                z[y, x] = num[y, x] / max(den[y, x], one) if valid[y, x] else zero
+    # one-sided differences between valid neighbours, _BIG elsewhere and off the image
+    ex = np.full((h, w + 1), big, np.float32)
+    ey = np.full((h + 1, w), big, np.float32)
+    for y in range(h):
+        for x in range(w):
+            if x > 0 and valid[y, x] and valid[y, x - 1]:
+                ex[y, x] = z[y, x] - z[y, x - 1]
+            if y > 0 and valid[y, x] and valid[y - 1, x]:
+                ey[y, x] = z[y, x] - z[y - 1, x]
+    out = np.zeros((h, w), np.float32)
+    for y in range(h):
+        ry = (np.float32(y) + np.float32(0.5) - cy) / fy
+        for x in range(w):
+            if not valid[y, x]:
+                continue
+            zu = _gradient(ex[y, x + 1], ex[y, x])
+            zv = _gradient(ey[y + 1, x], ey[y, x])
+            if not (abs(zu) < big and abs(zv) < big):
+                continue
+            rx = (np.float32(x) + np.float32(0.5) - cx) / fx
+            a = fx * zu
+            b = fy * zv
+            c = a * rx + b * ry + z[y, x]
+            nn = np.sqrt((a * a + b * b + c * c) * (rx * rx + ry * ry + one))
+            out[y, x] = min(z[y, x] / max(nn, np.float32(1e-12)), one)
+    return out
 
 
 def incidence_cosine(depth: np.ndarray, K: np.ndarray, window: int = 5,
@@ -96,26 +137,13 @@ def incidence_cosine(depth: np.ndarray, K: np.ndarray, window: int = 5,
         Kd = np.array(K, float)
         Kd[:2] /= n
         Kd[:2, 2] = K[:2, 2] / n  # pixel (u, v) covers [u, u+1): block i covers [n i, n i + n)
-        small = incidence_cosine(dm.astype(np.float32), Kd, max(1, window // n + 1))
+        small = incidence_cosine(np.ascontiguousarray(dm, np.float32), Kd,
+                                 max(1, window // n + 1))
         full = np.zeros_like(d)
         full[:hc, :wc] = np.repeat(np.repeat(small, n, axis=0), n, axis=1)
         return np.where(d > 0, full, np.float32(0.0))
-    valid = d > 0
-    z = _box_mean(d, valid, window) if window > 1 else d
-    h, w = d.shape
-    fx, fy, cx, cy = (np.float32(K[0, 0]), np.float32(K[1, 1]), np.float32(K[0, 2]),
-                      np.float32(K[1, 2]))
-    rx = ((np.arange(w, dtype=np.float32) + np.float32(0.5) - cx) / fx)[None, :]  # centres
-    ry = ((np.arange(h, dtype=np.float32) + np.float32(0.5) - cy) / fy)[:, None]
-    zu = _one_sided_gradient(z, valid, 1)
-    zv = _one_sided_gradient(z, valid, 0)
-    usable = valid & (np.abs(zu) < _BIG) & (np.abs(zv) < _BIG)
-    a = np.where(usable, fx * zu, np.float32(0.0))
-    b = np.where(usable, fy * zv, np.float32(0.0))
-    c = a * rx + b * ry + z
-    nn = np.sqrt((a * a + b * b + c * c) * (rx * rx + ry * ry + np.float32(1.0)))
-    cos = np.where(usable, z / np.maximum(nn, np.float32(1e-12)), np.float32(0.0))
-    return np.minimum(cos, np.float32(1.0))
+    return _incidence_cosine(d, np.float32(K[0, 0]), np.float32(K[1, 1]), np.float32(K[0, 2]),
+                             np.float32(K[1, 2]), int(window))
 
 
 def observation_weights(depth: np.ndarray, K: np.ndarray, *, sigma_per_z2: float,
