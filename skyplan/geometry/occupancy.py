@@ -55,6 +55,10 @@ def _mark_cubes(pts, m, origin, vs, target):
                         target[x, y, z] = True
 
 
+_CARVE_RUN = 64  # samples whose voxels are computed at once (a vectorisable loop)
+_CARVE_RAYS = 256  # rays per parallel work item
+
+
 @nb.njit(parallel=True, cache=True)
 def _carve_rays(o, dv, i0, i1, step, sx, sy, blocker, free):
     """March every ray (in parallel over rays) from sample 0: stop at its first blocking
@@ -62,29 +66,41 @@ def _carve_rays(o, dv, i0, i1, step, sx, sy, blocker, free):
 
     Sample k of ray r is at voxel coordinates ``o[r] + k step dv[r]`` (float32, grid units,
     +0.5 so truncation rounds), truncated per axis as numpy's ``astype`` and clipped to the
-    grid as a flat index. Rays only ever set ``free`` to True, so the result is the same in
-    any order and on any number of threads.
+    grid as a flat index. The voxels of a run of samples are computed first (vectorised),
+    then scanned. Rays only ever set ``free`` to True, so the result is the same in any
+    order and on any number of threads.
     """
     last = blocker.shape[0] - 1
     per_ray = np.int64(o.shape[0] > 1)
-    for r in nb.prange(dv.shape[0]):
-        q = np.int64(r) * per_ray
-        o0, o1, o2 = o[q, 0], o[q, 1], o[q, 2]
-        d0, d1, d2 = dv[r, 0], dv[r, 1], dv[r, 2]
-        a = i0[r]
-        prev = -1
-        for k in range(i1[r]):
-            t = np.float32(k) * step
-            f = (np.int64(np.int32(o0 + t * d0)) * sx + np.int64(np.int32(o1 + t * d1)) * sy
-                 + np.int64(np.int32(o2 + t * d2)))
-            f = min(max(f, 0), last)
-            if f == prev and k > a:  # the same voxel as the last sample: nothing new
-                continue
-            prev = f
-            if blocker[f]:
-                break
-            if k >= a:
-                free[f] = True
+    n_rays = dv.shape[0]
+    for c in nb.prange((n_rays + _CARVE_RAYS - 1) // _CARVE_RAYS):
+        buf = np.empty(_CARVE_RUN, np.int64)
+        for r in range(c * _CARVE_RAYS, min(n_rays, (c + 1) * _CARVE_RAYS)):
+            q = np.int64(r) * per_ray
+            o0, o1, o2 = o[q, 0], o[q, 1], o[q, 2]
+            d0, d1, d2 = dv[r, 0], dv[r, 1], dv[r, 2]
+            a, n = i0[r], i1[r]
+            prev = -1
+            k0 = 0
+            while k0 < n:
+                m = min(_CARVE_RUN, n - k0)
+                for j in range(m):
+                    t = np.float32(k0 + j) * step
+                    f = (np.int64(np.int32(o0 + t * d0)) * sx
+                         + np.int64(np.int32(o1 + t * d1)) * sy + np.int64(np.int32(o2 + t * d2)))
+                    buf[j] = min(max(f, 0), last)
+                for j in range(m):
+                    f = buf[j]
+                    k = k0 + j
+                    if f == prev and k > a:  # the same voxel as the last sample: nothing new
+                        continue
+                    prev = f
+                    if blocker[f]:
+                        n = 0  # stop this ray
+                        break
+                    if k >= a and not free[f]:  # read first: no write to a shared line if set
+                        free[f] = True
+                k0 += m
 
 
 class OccupancyGrid:

@@ -66,7 +66,7 @@ class FuseResult:
 
 
 MIN_CARVE_COS = 0.05  # grazing limit of the carving margin (margin / cos <= 20 margins)
-CARVE_BATCH_RAYS = 1 << 20  # rays per compiled carving call
+CARVE_BATCH_RAYS = 1 << 16  # rays per batch of frames (cache-sized arrays)
 
 
 @dataclass
@@ -118,6 +118,7 @@ def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = Tru
     s = fu.carve_stride_px
     frames = track(scan.frames, "fusing frames") if progress else scan.frames
     explicit = scan.no_return_value is not None
+    pixels: dict[tuple[int, int], tuple] = {}
     for f in frames:
         depth, no_return = scan.load_depth_and_no_return(f)
         pos = depth > 0
@@ -143,8 +144,11 @@ def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = Tru
             if (d > 0).any():
                 tsdf.integrate(d, f.K, f.world_T_cam, w)
         if keep_carving:
-            vv, uu = np.meshgrid(np.arange(s // 2, f.height, s), np.arange(s // 2, f.width, s),
-                                 indexing="ij")
+            if (f.height, f.width) not in pixels:  # one pixel grid per frame size, shared
+                vv, uu = np.meshgrid(np.arange(s // 2, f.height, s),
+                                     np.arange(s // 2, f.width, s), indexing="ij")
+                pixels[f.height, f.width] = vv, uu, uu.ravel(), vv.ravel()
+            vv, uu, u_flat, v_flat = pixels[f.height, f.width]
             sub = depth[vv, uu]
             if explicit:  # the scan marks no-return pixels; any other 0 is no information
                 sub = np.where((sub == 0) & ~no_return[vv, uu], np.float32(-1.0), sub)
@@ -156,7 +160,7 @@ def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = Tru
             else:
                 sub = np.where(sub == 0, np.float32(-1.0), sub)
             sub_cos = cos[vv, uu] if cos is not None else np.zeros(sub.shape, np.float32)
-            carve.append(_CarveFrame(T=f.world_T_cam, K=f.K, u=uu.ravel(), v=vv.ravel(),
+            carve.append(_CarveFrame(T=f.world_T_cam, K=f.K, u=u_flat, v=v_flat,
                                      depth=sub.ravel(), cos=sub_cos.ravel(),
                                      marked=explicit))
     return tsdf, carve, stats
@@ -176,58 +180,77 @@ def _check_pixels(stats: dict, scan: ScanSet, dmax: float) -> None:
                      "check the depth images or rerun the scan")
 
 
-def _rays(cf: _CarveFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Unit world directions of a carve frame's pixels and the length of the pixel ray per z."""
-    K = cf.K
-    dc = np.stack([(cf.u + 0.5 - K[0, 2]) / K[0, 0], (cf.v + 0.5 - K[1, 2]) / K[1, 1],
-                   np.ones(len(cf.u))], axis=1)
-    scale = np.linalg.norm(dc, axis=1)
-    dw = (dc / scale[:, None]) @ cf.T[:3, :3].T
-    return cf.T[:3, 3], dw, scale
+def _batches(carve: list[_CarveFrame]):
+    """Runs of consecutive frames sharing one pixel set, ~CARVE_BATCH_RAYS rays each."""
+    i = 0
+    while i < len(carve):
+        j = i + 1
+        while (j < len(carve) and carve[j].u is carve[i].u and carve[j].v is carve[i].v
+               and (j - i + 1) * len(carve[i].u) <= CARVE_BATCH_RAYS):
+            j += 1
+        yield carve[i:j]
+        i = j
+
+
+def _spans(cfg: SkyplanConfig, batch: list[_CarveFrame], dmax: float) -> dict:
+    """Carve spans (metres along each ray) of a batch of frames with one pixel set, as
+    (frames, rays) arrays: origins, unit world directions, t0, t1, hit mask, ray ends."""
+    fu, sc = cfg.fuse, cfg.scanner
+    margin = fu.surface_margin_voxels * cfg.planning.occupancy_voxel_m
+    nr = no_return_range(cfg, dmax)
+    K = np.stack([cf.K for cf in batch])[:, :, :, None]
+    T = np.stack([cf.T for cf in batch])
+    u, v = batch[0].u, batch[0].v
+    dc = np.stack([(u + 0.5 - K[:, 0, 2]) / K[:, 0, 0], (v + 0.5 - K[:, 1, 2]) / K[:, 1, 1],
+                   np.ones((len(batch), len(u)))], axis=2)
+    scale = np.linalg.norm(dc, axis=2)  # the length of the pixel ray per unit z
+    dw = (dc / scale[..., None]) @ T[:, :3, :3].transpose(0, 2, 1)
+    o = T[:, None, :3, 3]
+    d = np.stack([cf.depth for cf in batch]).astype(float)
+    hit = (d > 0) & (d <= dmax)
+    sig = sigma_per_z2(cfg) * d * d
+    t_hit = d * scale
+    # stop where the sample's distance to the hit's tangent plane, (t_hit - t) cos, drops
+    # under the margin: at grazing incidence that is far before the hit
+    cos = np.maximum(np.stack([cf.cos for cf in batch]).astype(float), MIN_CARVE_COS)
+    t1 = np.where(hit, t_hit - margin / cos - fu.carve_sigma * sig * scale, 0.0)
+    t0 = np.zeros_like(t1)
+    # no return (0) or beyond range: carve up to the no-return range (never past the depth)
+    nret = ~hit & (d >= 0)
+    t1_nr = np.where(d > dmax, np.minimum(nr, t_hit - margin), nr)
+    t1 = np.where(nret, t1_nr, t1)
+    # a marked no-return saw nothing from the lens on; a guessed one (a 0 pixel) may hide
+    # something closer than the minimum range
+    marked = np.array([cf.marked for cf in batch])[:, None]
+    t0 = np.where(nret, np.where(marked, 0.0, sc.min_range_m), t0)
+    ends = o + dw * np.where(hit, t_hit, np.maximum(t1, 0.0))[..., None]
+    return {"o": o, "dw": dw, "t0": t0, "t1": t1, "hit": hit, "d": d, "ends": ends}
 
 
 def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: np.ndarray,
                     dmax: float, weak_pts: np.ndarray | None = None) -> OccupancyGrid:
-    """Occupied from the fused surface, free from carving rays, the rest unknown."""
-    pl, fu, sc = cfg.planning, cfg.fuse, cfg.scanner
-    ovs = pl.occupancy_voxel_m
+    """Occupied from the fused surface, free from carving rays, the rest unknown.
+
+    Two passes over the frames in batches: the grid's bounds and the far hits, then (the spans
+    computed again rather than held for every frame) the carving.
+    """
+    pl, fu = cfg.planning, cfg.fuse
     nr = no_return_range(cfg, dmax)
-    k_sigma = sigma_per_z2(cfg)
-    margin = fu.surface_margin_voxels * ovs
     # hits beyond the surface range are not fused, but something is there: weak obstacles
     srange = surface_range(cfg, dmax)
     far: list[np.ndarray] = []
-    # per frame carve spans (metres along the ray)
-    spans = []
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
-    for cf in carve:
-        o, dw, scale = _rays(cf)
-        d = cf.depth.astype(float)
-        hit = (d > 0) & (d <= dmax)
-        sig = k_sigma * d * d
-        t_hit = d * scale
-        # stop where the sample's distance to the hit's tangent plane, (t_hit - t) cos, drops
-        # under the margin: at grazing incidence that is far before the hit
-        cos = np.maximum(cf.cos.astype(float), MIN_CARVE_COS)
-        t1 = np.where(hit, t_hit - margin / cos - fu.carve_sigma * sig * scale, 0.0)
-        t0 = np.zeros_like(t1)
-        # no return (0) or beyond range: carve up to the no-return range (never past the depth)
-        nret = ~hit & (d >= 0)
-        t1_nr = np.where(d > dmax, np.minimum(nr, t_hit - margin), nr)
-        t1 = np.where(nret, t1_nr, t1)
-        # a marked no-return saw nothing from the lens on; a guessed one (a 0 pixel) may hide
-        # something closer than the minimum range
-        t0 = np.where(nret, 0.0 if cf.marked else sc.min_range_m, t0)
-        spans.append((o, dw, t0, t1, hit))
-        ends = o + dw * np.where(hit, t_hit, np.maximum(t1, 0.0))[:, None]
-        far.append(ends[hit & (d > srange)])
-        lo = np.minimum(lo, np.minimum(ends.min(axis=0), o))
-        hi = np.maximum(hi, np.maximum(ends.max(axis=0), o))
+    for batch in _batches(carve):
+        sp = _spans(cfg, batch, dmax)
+        ends, o = sp["ends"], sp["o"][:, 0]
+        far.append(ends[sp["hit"] & (sp["d"] > srange)])
+        lo = np.minimum(lo, np.minimum(ends.min(axis=(0, 1)), o.min(axis=0)))
+        hi = np.maximum(hi, np.maximum(ends.max(axis=(0, 1)), o.max(axis=0)))
     if len(surface_pts):
         lo = np.minimum(lo, surface_pts.min(axis=0))
         hi = np.maximum(hi, surface_pts.max(axis=0))
-    grid = OccupancyGrid(lo, hi, ovs, fu.border_voxels)
+    grid = OccupancyGrid(lo, hi, pl.occupancy_voxel_m, fu.border_voxels)
     if grid.size > fu.max_grid_voxels:
         raise ResourceError(
             f"occupancy grid of {grid.shape} voxels exceeds fuse.max_grid_voxels "
@@ -240,21 +263,16 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
     weak_pts = far_pts if weak_pts is None else np.concatenate([weak_pts, far_pts])
     if len(weak_pts):
         grid.mark_occupied(weak_pts, weak=True, margin=tol)
-    step = fu.carve_step_voxels * ovs
+    step = fu.carve_step_voxels * pl.occupancy_voxel_m
     grid.prepare()
-
-    # frames in batches of ~1M rays, each batch one compiled call parallel over its rays (rays
-    # only ever set voxels to True: the result does not depend on the order or the threads)
+    # each batch one compiled call parallel over its rays (rays only ever set voxels to True:
+    # the result does not depend on the order or the threads)
     nb.set_num_threads(numba_threads(default_threads()))
-    cut = 0
-    while cut < len(spans):
-        batch, rays = [], 0
-        while cut < len(spans) and (not batch or rays < CARVE_BATCH_RAYS):
-            batch.append(spans[cut])
-            rays += len(spans[cut][1])
-            cut += 1
-        o = np.concatenate([np.broadcast_to(sp[0], sp[1].shape) for sp in batch])
-        dw, t0, t1, hit = (np.concatenate([sp[i] for sp in batch]) for i in range(1, 5))
+    for batch in _batches(carve):
+        sp = _spans(cfg, batch, dmax)
+        hit = sp["hit"].ravel()
+        o = np.broadcast_to(sp["o"], sp["dw"].shape).reshape(-1, 3)
+        dw, t0, t1 = sp["dw"].reshape(-1, 3), sp["t0"].ravel(), sp["t1"].ravel()
         grid.carve(o[hit], dw[hit], t0[hit], t1[hit], step, no_return=False)
         if nr > 0:
             grid.carve(o[~hit], dw[~hit], t0[~hit], t1[~hit], step, no_return=True)
