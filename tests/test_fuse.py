@@ -393,3 +393,35 @@ def test_carving_stops_at_the_first_blocker_on_any_thread_count():
     assert want.sum() == 3 * 6 + 2 * 4 + 2 * 4 + 3 * 2  # centres 0-5, 0-3, 2-5, 2-3
     for g in grids:
         assert np.array_equal(g, want)
+
+
+def test_grid_growth_keeps_every_block():
+    """A grid that starts at 8 blocks and grows (its own copy, not Open3D's slow rehash) ends
+    with the same blocks and values as one that never grows, weighted and unit weights."""
+    mesh = box_mesh()
+    rig = Rig(res=48, sigma_per_z2=K_SIGMA, seed=2)
+    sc = raycaster(mesh)
+    from tests.synthetic_scan import render_depth
+    for weighted in (True, False):
+        grids = []
+        for capacity in (8, 5000):
+            t = WeightedTSDF(0.1, 4.0, 8, capacity, 15.0)
+            for pos in ring_positions(n=4):
+                T = np.eye(4)
+                T[:3, :3] = rig.rotations[0]
+                T[:3, 3] = pos
+                z = render_depth(sc, rig.K, T, 48, 48).astype(np.float32)
+                z[~np.isfinite(z)] = 0
+                w = observation_weights(z, rig.K, sigma_per_z2=K_SIGMA, noise_floor_m=0.05,
+                                        min_incidence=0.1) if weighted else None
+                t.integrate(z, rig.K, T, w)
+            hm = t.vbg.hashmap()
+            buf = hm.active_buf_indices().numpy()
+            keys = hm.key_tensor().numpy()[buf]
+            order = np.lexsort(keys.T)
+            grids.append((keys[order], t.vbg.attribute("tsdf").numpy()[buf[order]],
+                          t.vbg.attribute("weight").numpy()[buf[order]], hm.capacity()))
+        (k0, t0, w0, c0), (k1, t1, w1, _) = grids
+        assert c0 > 8 and len(k0) > 8  # it grew
+        assert np.array_equal(k0, k1) and np.array_equal(t0, t1) and np.array_equal(w0, w1)
+        assert w0.max() > 0

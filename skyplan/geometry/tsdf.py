@@ -259,6 +259,25 @@ class WeightedTSDF:
         self.frames = 0
         self.threads = numba_threads(threads or default_threads())
 
+    def _grow(self, capacity: int) -> None:
+        """Move the blocks into a grid of ``capacity`` blocks (Open3D's own rehash, when
+        ``activate`` overflows, copies block by block: ~0.3 ms per block on the CPU)."""
+        old = self.vbg
+        hm = old.hashmap()
+        buf = hm.active_buf_indices()
+        keys = hm.key_tensor()[buf]
+        new = o3d.t.geometry.VoxelBlockGrid(
+            ["tsdf", "weight"], [o3c.float32, o3c.float32], [[1], [1]], self.voxel_size,
+            self.res, int(capacity), self.device)
+        if keys.shape[0]:
+            nh = new.hashmap()
+            nh.activate(keys)
+            nbuf, _ = nh.find(keys)
+            src, dst = buf.numpy().astype(np.int64), nbuf.numpy().astype(np.int64)
+            for name in ("tsdf", "weight"):
+                new.attribute(name).numpy()[dst] = old.attribute(name).numpy()[src]
+        self.vbg = new
+
     # integration ------------------------------------------------------------------------
     def _blocks(self, depth: np.ndarray, K: np.ndarray, cam_T_world: np.ndarray):
         img = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(depth, np.float32)))
@@ -294,6 +313,9 @@ class WeightedTSDF:
         self.frames += 1
         if blocks.shape[0] == 0:
             return
+        hm = self.vbg.hashmap()
+        if hm.size() + blocks.shape[0] > hm.capacity():
+            self._grow(2 * (hm.size() + blocks.shape[0]))
         if weight is None:
             self.vbg.integrate(blocks, img, Kt, Et, 1.0, self.depth_max, self.trunc_voxels)
             return
