@@ -81,6 +81,11 @@ def loadavg() -> float:
         return float("nan")
 
 
+# initial block capacity of the timed grids: none of them grows (Open3D's own growth copies
+# block by block, ~0.3 ms per block, and would dominate the bare loop at 0.05 m)
+CAPACITY = 100_000
+
+
 def load_frames(ws: Workspace, n: int | None, dmax: float):
     scan = read_scan(ws.scan_dir)
     frames = []
@@ -97,7 +102,7 @@ def load_frames(ws: Workspace, n: int | None, dmax: float):
 
 def loop_bare(frames, vs, trunc_vox, res, dmax):
     vbg = o3d.t.geometry.VoxelBlockGrid(["tsdf", "weight"], [o3c.float32, o3c.float32],
-                                        [[1], [1]], vs, res, 20000, o3c.Device("CPU:0"))
+                                        [[1], [1]], vs, res, CAPACITY, o3c.Device("CPU:0"))
     visits = 0
     t0 = time.perf_counter()
     for d, K, T in frames:
@@ -112,7 +117,7 @@ def loop_bare(frames, vs, trunc_vox, res, dmax):
 
 def loop_weighted(frames, vs, trunc_vox, res, dmax, cfg, weighted=True):
     fu = cfg.fuse
-    t = WeightedTSDF(vs, trunc_vox, res, 20000, dmax)
+    t = WeightedTSDF(vs, trunc_vox, res, CAPACITY, dmax)
     k = fuse_step.sigma_per_z2(cfg)
     t0 = time.perf_counter()
     for d, K, T in frames:
@@ -128,7 +133,7 @@ def loop_weighted(frames, vs, trunc_vox, res, dmax, cfg, weighted=True):
 def loop_builtin_reweight(frames, vs, trunc_vox, res, dmax, cfg):
     """Open3D integrate, then re-project the frame's voxels to reshape the weight increment."""
     fu = cfg.fuse
-    t = WeightedTSDF(vs, trunc_vox, res, 20000, dmax)
+    t = WeightedTSDF(vs, trunc_vox, res, CAPACITY, dmax)
     k = fuse_step.sigma_per_z2(cfg)
     t0 = time.perf_counter()
     for d, K, T in frames:
@@ -173,6 +178,7 @@ def full_step(ws: Workspace, cfg, tv: float, res: int, dmax: float) -> dict:
     t_read = time.perf_counter() - t0
     frames = [fr for fr in frames if (fr[0] > 0).any()]  # Open3D refuses empty frames
     t_bare, _, vbg = loop_bare(frames, vs, tv, res, dmax)
+    grew = vbg.hashmap().capacity() != CAPACITY
     del vbg, frames
     load1 = loadavg()
     t0 = time.perf_counter()
@@ -181,7 +187,7 @@ def full_step(ws: Workspace, cfg, tv: float, res: int, dmax: float) -> dict:
     load2 = loadavg()
     return {"seconds": round(t_step, 2), "all_frames": r.frames, "timings_s": r.timings_s,
             "grid_shape": r.grid_shape, "bare_all_frames_s": round(t_bare, 2),
-            "read_all_frames_s": round(t_read, 2),
+            "read_all_frames_s": round(t_read, 2), "bare_grid_grew": grew,
             "ratio_step_vs_bare": round(t_step / t_bare, 2),
             "ratio_step_vs_read_and_bare": round(t_step / (t_read + t_bare), 2),
             "load_before_bare": load0, "load_before_step": load1, "load_after_step": load2}
@@ -223,8 +229,11 @@ def main() -> None:
     ap.add_argument("--voxels", type=float, nargs="+", default=[0.1, 0.05])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--full", action="store_true", help="also time the whole fuse step")
+    ap.add_argument("--capacity", type=int, default=CAPACITY,
+                    help="initial block capacity of the timed grids (large enough not to grow)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "fuse.json")
     args = ap.parse_args()
+    globals()["CAPACITY"] = args.capacity
 
     tmp = None
     if args.ws is None:
@@ -253,7 +262,8 @@ def main() -> None:
         "open3d": o3d.__version__,
         "scene": args.scene if args.ws is None else str(args.ws),
         "frames": len(frames), "frame_size": [w, h], "truncation_voxels": tv,
-        "block_resolution": res, "repeat": args.repeat, "runs": [],
+        "block_resolution": res, "repeat": args.repeat, "block_capacity": args.capacity,
+        "runs": [],
     }
     for vs in args.voxels:
         n = len(frames)
