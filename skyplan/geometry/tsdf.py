@@ -157,13 +157,24 @@ def observation_weights(depth: np.ndarray, K: np.ndarray, *, sigma_per_z2: float
     cos(theta) (clamped at ``min_incidence``) towards grazing. ``cos``: precomputed
     :func:`incidence_cosine`.
     """
-    d = np.asarray(depth, np.float32)
-    s = (d * d) * np.float32(sigma_per_z2 / noise_floor_m)
-    w_depth = 1.0 / (1.0 + s * s)
+    d = np.ascontiguousarray(depth, np.float32)
     if cos is None:
         cos = incidence_cosine(d, K, window)
-    w = w_depth * np.maximum(cos, np.float32(min_incidence))
-    return np.where(d > 0, w, 0.0).astype(np.float32)
+    return _weights(d, np.ascontiguousarray(cos, np.float32),
+                    np.float32(sigma_per_z2 / noise_floor_m), np.float32(min_incidence))
+
+
+@nb.njit(cache=True)
+def _weights(d, cos, k, min_cos):
+    """float32 weights as the numpy formulation: (1 / (1 + s^2)) max(cos, min), s = k d^2."""
+    out = np.zeros(d.shape, np.float32)
+    one = np.float32(1.0)
+    for y in range(d.shape[0]):
+        for x in range(d.shape[1]):
+            if d[y, x] > 0:
+                s = (d[y, x] * d[y, x]) * k
+                out[y, x] = (one / (one + s * s)) * max(cos[y, x], min_cos)
+    return out
 
 
 def default_threads() -> int:
