@@ -425,3 +425,26 @@ def test_grid_growth_keeps_every_block():
         assert c0 > 8 and len(k0) > 8  # it grew
         assert np.array_equal(k0, k1) and np.array_equal(t0, t1) and np.array_equal(w0, w1)
         assert w0.max() > 0
+
+
+def test_save_writes_what_open3d_writes(tmp_path):
+    """WeightedTSDF.save: the arrays of VoxelBlockGrid.save, in its order, and it loads."""
+    mesh = box_mesh()
+    rig = Rig(res=48, sigma_per_z2=K_SIGMA, seed=4)
+    from tests.synthetic_scan import render_depth
+    t = WeightedTSDF(0.1, 4.0, 8, 1000, 15.0)
+    for pos in ring_positions(n=3):
+        T = np.eye(4)
+        T[:3, :3] = rig.rotations[0]
+        T[:3, 3] = pos
+        z = render_depth(raycaster(mesh), rig.K, T, 48, 48).astype(np.float32)
+        z[~np.isfinite(z)] = 0
+        t.integrate(z, rig.K, T, np.full_like(z, 0.5))
+    t.vbg.save(str(tmp_path / "o3d.npz"))
+    t.save(tmp_path / "own.npz")
+    a, b = np.load(tmp_path / "o3d.npz"), np.load(tmp_path / "own.npz")
+    assert a.files == b.files and len(a["key"]) == t.n_blocks > 0
+    for k in a.files:
+        assert a[k].dtype == b[k].dtype and np.array_equal(a[k], b[k]), k
+    back = o3d.t.geometry.VoxelBlockGrid.load(str(tmp_path / "own.npz"))
+    assert back.hashmap().size() == t.n_blocks

@@ -412,4 +412,20 @@ class WeightedTSDF:
         return m
 
     def save(self, path: str | Path) -> None:
-        self.vbg.save(str(path))
+        """Write the grid as ``VoxelBlockGrid.save`` does (the same arrays, in its block order,
+        in an uncompressed npz that ``VoxelBlockGrid.load`` reads), with numpy's writer:
+        Open3D's writes ~13 MB/s."""
+        hm = self.vbg.hashmap()
+        buf = hm.active_buf_indices().numpy().astype(np.int64)
+        r = self.res
+        arrays = {
+            f"value_{i:03d}": self.vbg.attribute(name).numpy().reshape(-1, r, r, r, 1)[buf]
+            for i, name in enumerate(("tsdf", "weight"))}
+        arrays.update({
+            "key": hm.key_tensor().numpy()[buf].astype(np.int32),
+            "attr_name_weight": np.array([1], np.int32), "attr_name_tsdf": np.array([0], np.int32),
+            str(self.device): np.array(0, np.uint8),
+            "block_resolution": np.array([r], np.int64),
+            "voxel_size": np.array([self.voxel_size], np.float32)})
+        with open(path, "wb") as fh:
+            np.savez(fh, **arrays)
