@@ -13,17 +13,94 @@
   were carved too (a voxel grazed over an unfused surface keeps the solid below it unknown);
 - unknown: everything else — never observed, the inside of solids, and the grid's border.
 
-Carving is vectorised: per frame, a subsampled ray set is sampled at fixed steps in one
-(rays, samples) array, the first blocking sample of each ray is found with ``argmax``, and the
-free samples' flat voxel indices are scattered into a boolean grid.
+Carving is compiled (numba, parallel over rays): each ray of a subsampled ray set is marched
+at fixed steps from its origin, stops at its first blocking sample, and marks its samples'
+voxels in a boolean grid.
 """
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
-from scipy import ndimage
 
 from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN
+from skyplan.geometry.edt import dilate26, erode6
+
+# numba's own threading layer, as skyplan/geometry/selection.py (the TBB one wants a newer TBB)
+nb.config.THREADING_LAYER = "workqueue"
+
+
+@nb.njit(cache=True)
+def _corner_index(x, o, vs, n):
+    """Nearest voxel index of coordinate x, or -1 outside the axis."""
+    c = np.int64(np.rint((x - o) / vs))
+    return c if 0 <= c < n else -1
+
+
+@nb.njit(parallel=True, cache=True)
+def _mark_cubes(pts, m, origin, vs, target):
+    """Set the voxels (nearest centre) of the 8 corners p +- m of every point's cube."""
+    n0, n1, n2 = target.shape
+    for i in nb.prange(pts.shape[0]):
+        x0 = _corner_index(pts[i, 0] + -m, origin[0], vs, n0)
+        x1 = _corner_index(pts[i, 0] + m, origin[0], vs, n0)
+        y0 = _corner_index(pts[i, 1] + -m, origin[1], vs, n1)
+        y1 = _corner_index(pts[i, 1] + m, origin[1], vs, n1)
+        z0 = _corner_index(pts[i, 2] + -m, origin[2], vs, n2)
+        z1 = _corner_index(pts[i, 2] + m, origin[2], vs, n2)
+        for x in (x0, x1):
+            for y in (y0, y1):
+                for z in (z0, z1):
+                    if x >= 0 and y >= 0 and z >= 0:
+                        target[x, y, z] = True
+
+
+_CARVE_RUN = 64  # samples whose voxels are computed at once (a vectorisable loop)
+_CARVE_RAYS = 256  # rays per parallel work item
+
+
+@nb.njit(parallel=True, cache=True)
+def _carve_rays(o, dv, i0, i1, step, sx, sy, blocker, free):
+    """March every ray (in parallel over rays) from sample 0: stop at its first blocking
+    sample or at sample ``i1``; mark the samples from ``i0`` on free.
+
+    Sample k of ray r is at voxel coordinates ``o[r] + k step dv[r]`` (float32, grid units,
+    +0.5 so truncation rounds), truncated per axis as numpy's ``astype`` and clipped to the
+    grid as a flat index. The voxels of a run of samples are computed first (vectorised),
+    then scanned. Rays only ever set ``free`` to True, so the result is the same in any
+    order and on any number of threads.
+    """
+    last = blocker.shape[0] - 1
+    per_ray = np.int64(o.shape[0] > 1)
+    n_rays = dv.shape[0]
+    for c in nb.prange((n_rays + _CARVE_RAYS - 1) // _CARVE_RAYS):
+        buf = np.empty(_CARVE_RUN, np.int64)
+        for r in range(c * _CARVE_RAYS, min(n_rays, (c + 1) * _CARVE_RAYS)):
+            q = np.int64(r) * per_ray
+            o0, o1, o2 = o[q, 0], o[q, 1], o[q, 2]
+            d0, d1, d2 = dv[r, 0], dv[r, 1], dv[r, 2]
+            a, n = i0[r], i1[r]
+            prev = -1
+            k0 = 0
+            while k0 < n:
+                m = min(_CARVE_RUN, n - k0)
+                for j in range(m):
+                    t = np.float32(k0 + j) * step
+                    f = (np.int64(np.int32(o0 + t * d0)) * sx
+                         + np.int64(np.int32(o1 + t * d1)) * sy + np.int64(np.int32(o2 + t * d2)))
+                    buf[j] = min(max(f, 0), last)
+                for j in range(m):
+                    f = buf[j]
+                    k = k0 + j
+                    if f == prev and k > a:  # the same voxel as the last sample: nothing new
+                        continue
+                    prev = f
+                    if blocker[f]:
+                        n = 0  # stop this ray
+                        break
+                    if k >= a and not free[f]:  # read first: no write to a shared line if set
+                        free[f] = True
+                k0 += m
 
 
 class OccupancyGrid:
@@ -63,36 +140,33 @@ class OccupancyGrid:
         ``margin`` (< half a voxel) absorbs the fused surface's own error: a voxel that the
         true surface only clips is marked even if the fused points fall just outside it.
         """
-        target = (self.weak if weak else self.occupied).reshape(-1)
-        pts = np.asarray(points, float)
-        m = min(float(margin), 0.49 * self.voxel_size)
-        offsets = (np.array(np.meshgrid([-m, m], [-m, m], [-m, m])).reshape(3, -1).T
-                   if m > 0 else np.zeros((1, 3)))
-        for off in offsets:  # the corners of the margin cube reach every voxel it touches
-            flat, inside = self.flat_index(pts + off)
-            target[flat[inside]] = True
+        target = self.weak if weak else self.occupied
+        pts = np.ascontiguousarray(points, float).reshape(-1, 3)
+        m = min(float(margin), 0.49 * self.voxel_size) if margin > 0 else 0.0
+        # the corners of the margin cube reach every voxel it touches
+        _mark_cubes(pts, m, self.origin.astype(float), self.voxel_size, target)
         self._blocker = self._blocker_wide = None
 
     def prepare(self) -> None:
-        """Build the blocker masks now (before carving from several threads)."""
+        """Build the blocker masks now (before carving)."""
         self._blockers()
 
     def _blockers(self) -> tuple[np.ndarray, np.ndarray]:
         if self._blocker is None:
             block = self.occupied | self.weak
             self._blocker = block.reshape(-1)
-            wide = ndimage.binary_dilation(block, np.ones((3, 3, 3), bool))
+            wide = dilate26(block)
             self._blocker_wide = wide.reshape(-1)
         return self._blocker, self._blocker_wide  # type: ignore[return-value]
 
     def carve(self, origin: np.ndarray, dirs: np.ndarray, t0: np.ndarray, t1: np.ndarray,
-              step: float, no_return: bool, max_samples: int = 1_000_000) -> None:
+              step: float, no_return: bool) -> None:
         """Mark free the voxels of samples origin + t*dir, t0 <= t <= t1, before any blocker.
 
-        ``dirs`` are unit vectors (R, 3); samples up to ``t1`` must lie inside the grid (it is
-        built around every ray's carve end), those beyond are ignored. The first blocking
-        sample of a ray (an occupied voxel; for ``no_return`` rays, one next to an occupied
-        voxel) stops it.
+        ``origin``: one point (3,) or one per ray (R, 3); ``dirs`` are unit vectors (R, 3);
+        samples up to ``t1`` must lie inside the grid (it is built around every ray's carve
+        end). The first blocking sample of a ray (an occupied voxel; for ``no_return`` rays,
+        one next to an occupied voxel) stops it.
         """
         keep = t1 > t0
         dirs, t0, t1 = dirs[keep], t0[keep], t1[keep]
@@ -102,39 +176,20 @@ class OccupancyGrid:
         free = (self.free_nr if no_return else self.free).reshape(-1)
         vs = self.voxel_size
         n = np.asarray(self.shape)
-        o = ((np.asarray(origin, float) - self.origin) / vs + 0.5).astype(np.float32)
-        dv = (dirs / vs).astype(np.float32)
-        idt = np.int32 if self.size < 2**31 else np.int64
-        stride = [idt(n[1] * n[2]), idt(n[2]), idt(1)]
-        order = np.argsort(t1)  # similar lengths per chunk: fewer wasted samples
-        dv, t0, t1 = dv[order], t0[order], t1[order]
+        org = np.asarray(origin, float)
+        o = ((org - self.origin) / vs + 0.5).astype(np.float32)
+        o = np.ascontiguousarray(o[keep] if o.ndim == 2 else o[None])
+        dv = np.ascontiguousarray(dirs / vs, np.float32)
         i0 = np.ceil(t0 / step).astype(np.int64)  # first and last sample index of each ray
         i1 = np.floor(t1 / step).astype(np.int64) + 1
-        a = 0
-        while a < len(dv):
-            m = int(i1[min(len(dv) - 1, a + 255)])
-            b = min(len(dv), a + max(256, max_samples // max(m, 1)))
-            m = int(i1[b - 1])
-            t = np.arange(m, dtype=np.float32) * np.float32(step)
-            flat = (o[0] + t[None, :] * dv[a:b, 0:1]).astype(idt) * stride[0]
-            for ax in (1, 2):
-                flat += (o[ax] + t[None, :] * dv[a:b, ax:ax + 1]).astype(idt) * stride[ax]
-            # samples past a ray's end may leave the grid: clip (they are never carved, and
-            # a blocker seen there cannot stop an earlier sample)
-            np.clip(flat, 0, self.size - 1, out=flat)
-            blocked = block_flat[flat]
-            first = np.where(blocked.any(axis=1), blocked.argmax(axis=1), m)
-            k = np.arange(m)[None, :]
-            ok = (k >= i0[a:b, None]) & (k < np.minimum(i1[a:b], first)[:, None])
-            free[flat[ok]] = True
-            a = b
+        _carve_rays(o, dv, i0, i1, np.float32(step), np.int64(n[1] * n[2]), np.int64(n[2]),
+                    block_flat, free)
 
     def state(self) -> np.ndarray:
         """uint8 states; occupied wins over free; the outer ``border`` shell stays unknown."""
         st = np.full(self.shape, UNKNOWN, np.uint8)
         carved = self.free | self.free_nr
-        free = self.free | (self.free_nr & ndimage.binary_erosion(
-            carved, ndimage.generate_binary_structure(3, 1), border_value=0))
+        free = self.free | (self.free_nr & erode6(carved))
         st[free & ~self.weak] = FREE
         st[self.occupied] = OCCUPIED
         b = self.border

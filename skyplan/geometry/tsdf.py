@@ -14,61 +14,105 @@ kernel is multi-threaded too. Chunks never share a block, so their updates never
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 import open3d as o3d
 import open3d.core as o3c
 
 from skyplan.geometry.sampling import canonical_order
 
-
-def _box_sum(a: np.ndarray, k: int) -> np.ndarray:
-    """Sum over the k x k window centred on each pixel (zero outside), separably."""
-    r = k // 2
-    h, w = a.shape
-    p = np.zeros((h + 2 * r, w + 2 * r), np.float32)
-    p[r:r + h, r:r + w] = a
-    rows = p[:, 0:w].copy()
-    for i in range(1, k):
-        rows += p[:, i:i + w]
-    out = rows[0:h].copy()
-    for i in range(1, k):
-        out += rows[i:i + h]
-    return out
-
-
-def _box_mean(d: np.ndarray, valid: np.ndarray, k: int) -> np.ndarray:
-    """Mean of the valid depths in each k x k window; 0 at invalid pixels."""
-    num = _box_sum(np.where(valid, d, np.float32(0.0)), k)
-    den = _box_sum(valid.astype(np.float32), k)
-    out = np.where(valid, num / np.maximum(den, 1.0), 0.0)
-    return out.astype(np.float32)
+# numba's own threading layer, as skyplan/geometry/selection.py (the TBB one wants a newer TBB)
+nb.config.THREADING_LAYER = "workqueue"
 
 
 _BIG = np.float32(1e30)
 NO_DEPTH = np.float32(-1e6)  # depth read for pixels without depth, outside the image
 
 
-def _one_sided_gradient(z: np.ndarray, valid: np.ndarray, axis: int) -> np.ndarray:
-    """Per-pixel depth derivative along ``axis``: the central difference where the two
-    one-sided differences agree, else the one of smaller magnitude, so a depth edge on one side
-    does not tilt the normal; ``_BIG`` where neither neighbour is valid."""
-    h, w = z.shape
-    if axis == 1:
-        e = np.full((h, w + 1), _BIG, np.float32)
-        e[:, 1:-1] = np.where(valid[:, 1:] & valid[:, :-1], z[:, 1:] - z[:, :-1], _BIG)
-        fwd, bwd = e[:, 1:], e[:, :-1]
-    else:
-        e = np.full((h + 1, w), _BIG, np.float32)
-        e[1:-1] = np.where(valid[1:] & valid[:-1], z[1:] - z[:-1], _BIG)
-        fwd, bwd = e[1:], e[:-1]
-    af, ab = np.abs(fwd), np.abs(bwd)
-    g = np.where(af <= ab, fwd, bwd)
+@nb.njit(cache=True)
+def _box_sum(p, k):
+    """Sum over the k x k window centred on each pixel of the image that ``p`` holds with
+    k // 2 zero columns either side: rows, then columns, each window summed in order."""
+    r = k // 2
+    h, w = p.shape[0], p.shape[1] - 2 * r
+    rows = np.zeros((h + 2 * r, w), np.float32)
+    for y in range(h):
+        for x in range(w):
+            rows[y + r, x] = p[y, x]
+        for i in range(1, k):
+            for x in range(w):
+                rows[y + r, x] += p[y, x + i]
+    out = rows[0:h].copy()
+    for y in range(h):
+        for i in range(1, k):
+            for x in range(w):
+                out[y, x] += rows[y + i, x]
+    return out
+
+
+@nb.njit(cache=True)
+def _gradient(fwd, bwd):
+    """Depth derivative from the one-sided differences: the central difference where they
+    agree, else the one of smaller magnitude, so a depth edge on one side does not tilt the
+    normal; ``_BIG`` where neither neighbour is valid."""
+    half = np.float32(0.5)
+    af, ab = abs(fwd), abs(bwd)
+    g = fwd if af <= ab else bwd
     # both sides on one smooth surface (they agree): the central difference, exact to 2nd order
-    agree = np.abs(fwd - bwd) <= np.float32(0.5) * (af + ab)
-    return np.where(agree, np.float32(0.5) * (fwd + bwd), g)
+    return half * (fwd + bwd) if abs(fwd - bwd) <= half * (af + ab) else g
+
+
+@nb.njit(cache=True)
+def _incidence_cosine(d, fx, fy, cx, cy, window):
+    h, w = d.shape
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    big = np.float32(1e30)
+    valid = d > 0
+    z = d
+    if window > 1:  # mean of the valid depths in each window; 0 at invalid pixels
+        r = window // 2
+        pn = np.zeros((h, w + 2 * r), np.float32)
+        pd = np.zeros((h, w + 2 * r), np.float32)
+        for y in range(h):
+            for x in range(w):
+                if valid[y, x]:
+                    pn[y, x + r] = d[y, x]
+                    pd[y, x + r] = one
+        num = _box_sum(pn, window)
+        den = _box_sum(pd, window)
+        z = np.empty((h, w), np.float32)
+        for y in range(h):
+            for x in range(w):
+                z[y, x] = num[y, x] / max(den[y, x], one) if valid[y, x] else zero
+    # one-sided differences between valid neighbours, _BIG elsewhere and off the image
+    ex = np.full((h, w + 1), big, np.float32)
+    ey = np.full((h + 1, w), big, np.float32)
+    for y in range(h):
+        for x in range(w):
+            if x > 0 and valid[y, x] and valid[y, x - 1]:
+                ex[y, x] = z[y, x] - z[y, x - 1]
+            if y > 0 and valid[y, x] and valid[y - 1, x]:
+                ey[y, x] = z[y, x] - z[y - 1, x]
+    out = np.zeros((h, w), np.float32)
+    for y in range(h):
+        ry = (np.float32(y) + np.float32(0.5) - cy) / fy
+        for x in range(w):
+            if not valid[y, x]:
+                continue
+            zu = _gradient(ex[y, x + 1], ex[y, x])
+            zv = _gradient(ey[y + 1, x], ey[y, x])
+            if not (abs(zu) < big and abs(zv) < big):
+                continue
+            rx = (np.float32(x) + np.float32(0.5) - cx) / fx
+            a = fx * zu
+            b = fy * zv
+            c = a * rx + b * ry + z[y, x]
+            nn = np.sqrt((a * a + b * b + c * c) * (rx * rx + ry * ry + one))
+            out[y, x] = min(z[y, x] / max(nn, np.float32(1e-12)), one)
+    return out
 
 
 def incidence_cosine(depth: np.ndarray, K: np.ndarray, window: int = 5,
@@ -93,26 +137,13 @@ def incidence_cosine(depth: np.ndarray, K: np.ndarray, window: int = 5,
         Kd = np.array(K, float)
         Kd[:2] /= n
         Kd[:2, 2] = K[:2, 2] / n  # pixel (u, v) covers [u, u+1): block i covers [n i, n i + n)
-        small = incidence_cosine(dm.astype(np.float32), Kd, max(1, window // n + 1))
+        small = incidence_cosine(np.ascontiguousarray(dm, np.float32), Kd,
+                                 max(1, window // n + 1))
         full = np.zeros_like(d)
         full[:hc, :wc] = np.repeat(np.repeat(small, n, axis=0), n, axis=1)
         return np.where(d > 0, full, np.float32(0.0))
-    valid = d > 0
-    z = _box_mean(d, valid, window) if window > 1 else d
-    h, w = d.shape
-    fx, fy, cx, cy = (np.float32(K[0, 0]), np.float32(K[1, 1]), np.float32(K[0, 2]),
-                      np.float32(K[1, 2]))
-    rx = ((np.arange(w, dtype=np.float32) + np.float32(0.5) - cx) / fx)[None, :]  # centres
-    ry = ((np.arange(h, dtype=np.float32) + np.float32(0.5) - cy) / fy)[:, None]
-    zu = _one_sided_gradient(z, valid, 1)
-    zv = _one_sided_gradient(z, valid, 0)
-    usable = valid & (np.abs(zu) < _BIG) & (np.abs(zv) < _BIG)
-    a = np.where(usable, fx * zu, np.float32(0.0))
-    b = np.where(usable, fy * zv, np.float32(0.0))
-    c = a * rx + b * ry + z
-    nn = np.sqrt((a * a + b * b + c * c) * (rx * rx + ry * ry + np.float32(1.0)))
-    cos = np.where(usable, z / np.maximum(nn, np.float32(1e-12)), np.float32(0.0))
-    return np.minimum(cos, np.float32(1.0))
+    return _incidence_cosine(d, np.float32(K[0, 0]), np.float32(K[1, 1]), np.float32(K[0, 2]),
+                             np.float32(K[1, 2]), int(window))
 
 
 def observation_weights(depth: np.ndarray, K: np.ndarray, *, sigma_per_z2: float,
@@ -126,13 +157,24 @@ def observation_weights(depth: np.ndarray, K: np.ndarray, *, sigma_per_z2: float
     cos(theta) (clamped at ``min_incidence``) towards grazing. ``cos``: precomputed
     :func:`incidence_cosine`.
     """
-    d = np.asarray(depth, np.float32)
-    s = (d * d) * np.float32(sigma_per_z2 / noise_floor_m)
-    w_depth = 1.0 / (1.0 + s * s)
+    d = np.ascontiguousarray(depth, np.float32)
     if cos is None:
         cos = incidence_cosine(d, K, window)
-    w = w_depth * np.maximum(cos, np.float32(min_incidence))
-    return np.where(d > 0, w, 0.0).astype(np.float32)
+    return _weights(d, np.ascontiguousarray(cos, np.float32),
+                    np.float32(sigma_per_z2 / noise_floor_m), np.float32(min_incidence))
+
+
+@nb.njit(cache=True)
+def _weights(d, cos, k, min_cos):
+    """float32 weights as the numpy formulation: (1 / (1 + s^2)) max(cos, min), s = k d^2."""
+    out = np.zeros(d.shape, np.float32)
+    one = np.float32(1.0)
+    for y in range(d.shape[0]):
+        for x in range(d.shape[1]):
+            if d[y, x] > 0:
+                s = (d[y, x] * d[y, x]) * k
+                out[y, x] = (one / (one + s * s)) * max(cos[y, x], min_cos)
+    return out
 
 
 def default_threads() -> int:
@@ -144,17 +186,50 @@ def default_threads() -> int:
     return max(1, n or (os.cpu_count() or 1))
 
 
-_POOLS: dict[int, ThreadPoolExecutor] = {}
+def numba_threads(n: int) -> int:
+    """``n`` capped at the threads numba started with (``NUMBA_NUM_THREADS``)."""
+    return max(1, min(int(n), nb.config.NUMBA_NUM_THREADS))
 
 
-def shared_pool(n: int) -> ThreadPoolExecutor:
-    """One process-wide pool per thread count (grids come and go; their threads need not).
+@nb.njit(parallel=True, cache=True)
+def _weighted_update(dflat, wflat, w, h, borig, loc, bidx, tsdf, wsum, trunc, inv_trunc):
+    """Weighted running-average update of every voxel of the blocks ``bidx`` (in parallel
+    over blocks; a block is one thread's, so the result does not depend on the threads).
 
-    Work on it must not wait on the pool itself (nothing here nests).
+    Voxel j of block m projects to ``borig[m] + loc[j]`` (homogeneous pixel coordinates);
+    ``dflat`` / ``wflat`` are the one-pixel padded depth and weight images, row length w + 2.
+    All arithmetic is float32, in the order of the numpy formulation it replaced (no
+    fast-math), so it rounds the same.
     """
-    if n not in _POOLS:
-        _POOLS[n] = ThreadPoolExecutor(n, thread_name_prefix="skyplan-tsdf")
-    return _POOLS[n]
+    one = np.float32(1.0)
+    lo = np.float32(-1.0)
+    eps = np.float32(1e-6)
+    fw = np.float32(w)
+    fh = np.float32(h)
+    ntr = -trunc
+    r3 = loc.shape[0]
+    for m in nb.prange(borig.shape[0]):
+        b0, b1, b2 = borig[m, 0], borig[m, 1], borig[m, 2]
+        row = bidx[m]
+        for j in range(r3):
+            z = b2 + loc[j, 2]
+            if not z > 0:
+                continue
+            iz = one / max(z, eps)
+            u = (b0 + loc[j, 0]) * iz
+            v = (b1 + loc[j, 1]) * iz
+            # pixel (u, v) covers [u, u+1): padded index floor(x) + 1 = int(x + 1), x >= -1
+            u = min(max(u, lo), fw) + one
+            v = min(max(v, lo), fh) + one
+            lin = np.int64(np.int32(v)) * (w + 2) + np.int64(np.int32(u))
+            sdf = dflat[lin] - z
+            if sdf >= ntr:
+                wp = wflat[lin]
+                s = min(sdf, trunc) * inv_trunc
+                w0 = wsum[row, j]
+                w1 = w0 + wp
+                tsdf[row, j] = (tsdf[row, j] * w0 + s * wp) / w1
+                wsum[row, j] = w1
 
 
 def canonical_mesh(m: o3d.geometry.TriangleMesh) -> o3d.geometry.TriangleMesh:
@@ -177,8 +252,7 @@ class WeightedTSDF:
     """A TSDF ``VoxelBlockGrid`` (attributes ``tsdf``, ``weight``, float32) on the CPU."""
 
     def __init__(self, voxel_size: float, trunc_voxels: float, block_resolution: int = 8,
-                 block_count: int = 20000, depth_max: float = 15.0, threads: int = 0,
-                 chunk_blocks: int = 48):
+                 block_count: int = 20000, depth_max: float = 15.0, threads: int = 0):
         self.voxel_size = float(voxel_size)
         self.trunc_voxels = float(trunc_voxels)
         self.trunc = self.voxel_size * self.trunc_voxels
@@ -194,10 +268,26 @@ class WeightedTSDF:
         self._local = (np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)
                        * self.voxel_size).astype(np.float32)
         self.frames = 0
-        # numpy releases the GIL in its loops: chunks of blocks run on a small thread pool
-        self.chunk_blocks = max(1, int(chunk_blocks))
-        n = threads or default_threads()
-        self._pool = shared_pool(n) if n > 1 else None
+        self.threads = numba_threads(threads or default_threads())
+
+    def _grow(self, capacity: int) -> None:
+        """Move the blocks into a grid of ``capacity`` blocks (Open3D's own rehash, when
+        ``activate`` overflows, copies block by block: ~0.3 ms per block on the CPU)."""
+        old = self.vbg
+        hm = old.hashmap()
+        buf = hm.active_buf_indices()
+        keys = hm.key_tensor()[buf]
+        new = o3d.t.geometry.VoxelBlockGrid(
+            ["tsdf", "weight"], [o3c.float32, o3c.float32], [[1], [1]], self.voxel_size,
+            self.res, int(capacity), self.device)
+        if keys.shape[0]:
+            nh = new.hashmap()
+            nh.activate(keys)
+            nbuf, _ = nh.find(keys)
+            src, dst = buf.numpy().astype(np.int64), nbuf.numpy().astype(np.int64)
+            for name in ("tsdf", "weight"):
+                new.attribute(name).numpy()[dst] = old.attribute(name).numpy()[src]
+        self.vbg = new
 
     # integration ------------------------------------------------------------------------
     def _blocks(self, depth: np.ndarray, K: np.ndarray, cam_T_world: np.ndarray):
@@ -234,6 +324,9 @@ class WeightedTSDF:
         self.frames += 1
         if blocks.shape[0] == 0:
             return
+        hm = self.vbg.hashmap()
+        if hm.size() + blocks.shape[0] > hm.capacity():
+            self._grow(2 * (hm.size() + blocks.shape[0]))
         if weight is None:
             self.vbg.integrate(blocks, img, Kt, Et, 1.0, self.depth_max, self.trunc_voxels)
             return
@@ -257,53 +350,10 @@ class WeightedTSDF:
         dpad[1:-1, 1:-1] = np.where(depth > 0, depth, NO_DEPTH)
         wpad = np.zeros((h + 2, w + 2), np.float32)
         wpad[1:-1, 1:-1] = np.maximum(weight, np.float32(1e-12))
-        frame = (dpad.ravel(), wpad.ravel(), w, h, borig, loc, bidx, tsdf, wsum)
-        m = len(bidx)
-        spans = [(a, min(m, a + self.chunk_blocks)) for a in range(0, m, self.chunk_blocks)]
-        if self._pool is not None and len(spans) > 1:
-            list(self._pool.map(lambda ab: self._kernel(frame, *ab), spans))
-        else:
-            for a, b in spans:
-                self._kernel(frame, a, b)
-
-    def _kernel(self, frame, a: int, b: int) -> None:
-        """Weighted update of the voxels of blocks a..b (disjoint from other chunks)."""
-        dflat, wflat, w, h, borig, loc, bidx, tsdf, wsum = frame
-        bo = borig[a:b]
-        z = (bo[:, 2:3] + loc[None, :, 2]).ravel()
-        iz = np.float32(1.0) / np.maximum(z, np.float32(1e-6))  # z <= 0 is masked below
-        u = (bo[:, 0:1] + loc[None, :, 0]).ravel()
-        u *= iz
-        v = (bo[:, 1:2] + loc[None, :, 1]).ravel()
-        v *= iz
-        # pixel (u, v) covers [u, u+1) (Open3D's and the scan's convention): padded index
-        # floor(x) + 1 = int(x + 1) for x >= -1
-        np.clip(u, -1.0, w, out=u)
-        np.clip(v, -1.0, h, out=v)
-        u += np.float32(1.0)
-        v += np.float32(1.0)
-        lin = v.astype(np.int32)
-        lin *= w + 2
-        lin += u.astype(np.int32)
-        sdf = dflat[lin]
-        sdf -= z
-        sel = np.flatnonzero((sdf >= -self.trunc) & (z > 0))
-        if sel.size == 0:
-            return
-        wp = wflat[lin[sel]]
-        s = np.minimum(sdf[sel], self.trunc)
-        s *= np.float32(1.0 / self.trunc)
-        # whole blocks in and out (row copies), the update on the chunk's own contiguous copy
-        rows = bidx[a:b]
-        T = tsdf[rows]
-        W = wsum[rows]
-        Tf, Wf = T.reshape(-1), W.reshape(-1)
-        w0 = Wf[sel]
-        w1 = w0 + wp
-        Tf[sel] = (Tf[sel] * w0 + s * wp) / w1
-        Wf[sel] = w1
-        tsdf[rows] = T
-        wsum[rows] = W
+        if self.threads != nb.get_num_threads():
+            nb.set_num_threads(self.threads)
+        _weighted_update(dpad.ravel(), wpad.ravel(), w, h, borig, loc, bidx, tsdf, wsum,
+                         np.float32(self.trunc), np.float32(1.0 / self.trunc))
 
     # results ----------------------------------------------------------------------------
     @property
@@ -329,6 +379,15 @@ class WeightedTSDF:
         b, v = np.nonzero((tsdf < 0) & (wt >= max(min_weight, 1e-12)))
         return keys[b] * (self.res * self.voxel_size) + self._local[v].astype(np.float64)
 
+    def zero_crossings(self, weight_threshold: float) -> np.ndarray:
+        """Zero-crossing points (N, 3) in Open3D's order (for order-free uses: marking)."""
+        if self.n_blocks == 0:
+            return np.zeros((0, 3))
+        pc = self.vbg.extract_point_cloud(float(weight_threshold))
+        if "positions" not in pc.point:
+            return np.zeros((0, 3))
+        return pc.point.positions.numpy().astype(np.float64)
+
     def surface(self, weight_threshold: float) -> tuple[np.ndarray, np.ndarray]:
         """Zero-crossing points (N, 3) and unit normals from the TSDF gradient (outward)."""
         if self.n_blocks == 0:
@@ -353,4 +412,20 @@ class WeightedTSDF:
         return m
 
     def save(self, path: str | Path) -> None:
-        self.vbg.save(str(path))
+        """Write the grid as ``VoxelBlockGrid.save`` does (the same arrays, in its block order,
+        in an uncompressed npz that ``VoxelBlockGrid.load`` reads), with numpy's writer:
+        Open3D's writes ~13 MB/s."""
+        hm = self.vbg.hashmap()
+        buf = hm.active_buf_indices().numpy().astype(np.int64)
+        r = self.res
+        arrays = {
+            f"value_{i:03d}": self.vbg.attribute(name).numpy().reshape(-1, r, r, r, 1)[buf]
+            for i, name in enumerate(("tsdf", "weight"))}
+        arrays.update({
+            "key": hm.key_tensor().numpy()[buf].astype(np.int32),
+            "attr_name_weight": np.array([1], np.int32), "attr_name_tsdf": np.array([0], np.int32),
+            str(self.device): np.array(0, np.uint8),
+            "block_resolution": np.array([r], np.int64),
+            "voxel_size": np.array([self.voxel_size], np.float32)})
+        with open(path, "wb") as fh:
+            np.savez(fh, **arrays)
