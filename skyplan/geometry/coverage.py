@@ -36,6 +36,7 @@ from skyplan.geometry.visibility import (
 )
 
 SMITH_THETA_MAX_DEG = 85.0
+CEILING_STRIDE = 4  # the geometric ceiling is probed on every 4th coverage sample
 INC_EDGES = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]
 
 
@@ -117,7 +118,7 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
     still occlude. With ``return_samples`` the per-sample arrays are
     returned under ``"_samples"`` (points, normals, area weight, counts, h). With the
     occupancy map ``vm`` each region is also measured against its own *geometric ceiling*:
-    the area fraction seen by ≥ k valid probe poses
+    the area fraction seen by ≥ k valid probe poses (on every ``CEILING_STRIDE``-th sample)
     (:func:`skyplan.geometry.visibility.probe_poses`: safe, gimbal-reachable, unoccluded
     cameras in the incidence cone, safety distance to GSD range), reported as
     ``ceiling_ge3`` and ``frac_ge3_of_ceiling``.
@@ -175,9 +176,15 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
                                  obs.sample[valid], obs.range_m[valid], len(pts),
                                  LinkRule.from_config(cfg), w_area).summary(viewpoints.ids)
     ceiling = None
+    probed = np.zeros(len(pts), bool)
     if vm is not None and len(pts):
-        pi, _, _ = probe_poses(pts, nrm, vm, scene, cfg)
-        ceiling = np.bincount(pi, minlength=len(pts)) >= k
+        # the dense probe (1 024 probes per point) on every CEILING_STRIDE-th sample: the
+        # samples are area-uniform, so the subset estimates each region's share alike
+        probed[::CEILING_STRIDE] = True
+        sub = np.flatnonzero(probed)
+        pi, _, _ = probe_poses(pts[sub], nrm[sub], vm, scene, cfg)
+        ceiling = np.zeros(len(pts), bool)
+        ceiling[sub] = np.bincount(pi, minlength=len(sub)) >= k
     g_edges = [0.0] + [pl.gsd_m * f for f in (0.5, 0.75, 1.0, 1.25)] + [gsd_lim, 2 * gsd_lim]
     g_edges = sorted(set(g_edges)) + [math.inf]
     seen = np.isfinite(best_gsd)
@@ -209,10 +216,11 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
                          "frac_ge1": _frac(w[m], count[m] >= 1),
                          "frac_ge3": _frac(w[m], count[m] >= k),
                          "frac_h_ge3": _frac(w[m], h[m] >= 3.0)}
-            if ceiling is not None:
-                cf = _frac(w[m], ceiling[m])
+            mp = m & probed
+            if ceiling is not None and mp.any():
+                cf = _frac(w[mp], ceiling[mp])
                 per[name]["ceiling_ge3"] = cf
-                per[name]["frac_ge3_of_ceiling"] = (_frac(w[m], (count[m] >= k) & ceiling[m])
+                per[name]["frac_ge3_of_ceiling"] = (_frac(w[mp], (count[mp] >= k) & ceiling[mp])
                                                     / cf if cf > 0 else None)
         # overlaps per region: a photo belongs where most of its valid samples lie
         L = len(label_names)
@@ -231,7 +239,7 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
                     (ov_front[m] >= pl.overlap_front) & (ov_side[m] >= pl.overlap_side)))
         out["per_region"] = per
     if ceiling is not None:
-        out["ceiling_ge3"] = _frac(w, ceiling)
+        out["ceiling_ge3"] = _frac(w[probed], ceiling[probed])
     if len(vps):
         out["overlap"] = {
             "front_median": float(np.median(ov_front)), "side_median": float(np.median(ov_side)),
