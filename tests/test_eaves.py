@@ -23,7 +23,8 @@ from skyplan.steps import viewpoints as vp
 from skyplan.workspace import Workspace
 
 BASE = {"planning": {"gsd_m": 0.00086, "voxel_size_m": 0.2, "occupancy_voxel_m": 0.5},
-        "viewpoints": {"coverage_samples": 6000}}
+        # perfect voxels have exact normals: no margin for the fused normals' error
+        "viewpoints": {"coverage_samples": 6000, "incidence_margin_deg": 0.0}}
 OLD = {"offaxis_aim": False, "altitude_clamp": False, "densify_factor": 1.0,
        "pool_normal_views": 0}
 EAVE_MIN_FRAC_GE3 = 0.1          # measured 0.13 (old planner: 0.05)
