@@ -333,24 +333,29 @@ def test_unit_weight_kernel_matches_open3d_integrate():
     assert np.mean(np.abs(t_o3d - t_own)[both] < 1e-4) > 0.99
 
 
+def _fuse_ring(t, rig, sc, n: int, weighted: bool = True) -> None:
+    """Integrate ``n`` ring views of the raycaster ``sc`` (48 px, the rig's first face)."""
+    from tests.synthetic_scan import render_depth
+    for pos in ring_positions(n=n):
+        T = np.eye(4)
+        T[:3, :3] = rig.rotations[0]
+        T[:3, 3] = pos
+        z = render_depth(sc, rig.K, T, 48, 48).astype(np.float32)
+        z[~np.isfinite(z)] = 0
+        w = observation_weights(z, rig.K, sigma_per_z2=K_SIGMA, noise_floor_m=0.05,
+                                min_incidence=0.1) if weighted else None
+        t.integrate(z, rig.K, T, w)
+
+
 def test_threaded_kernel_is_deterministic():
     """The compiled kernel on several threads gives bit-identical TSDF to one thread."""
     mesh = box_mesh()
     rig = Rig(res=48, sigma_per_z2=K_SIGMA, seed=1)
     sc = raycaster(mesh)
-    from tests.synthetic_scan import render_depth
     grids = []
     for threads in (1, 2):
         t = WeightedTSDF(0.1, 4.0, 8, 1000, 15.0, threads=threads)
-        for pos in ring_positions(n=3):
-            T = np.eye(4)
-            T[:3, :3] = rig.rotations[0]
-            T[:3, 3] = pos
-            z = render_depth(sc, rig.K, T, 48, 48).astype(np.float32)
-            z[~np.isfinite(z)] = 0
-            w = observation_weights(z, rig.K, sigma_per_z2=K_SIGMA, noise_floor_m=0.05,
-                                    min_incidence=0.1)
-            t.integrate(z, rig.K, T, w)
+        _fuse_ring(t, rig, sc, 3)
         hm = t.vbg.hashmap()
         order = np.lexsort(hm.key_tensor().numpy()[hm.active_buf_indices().numpy()].T)
         buf = hm.active_buf_indices().numpy()[order]
@@ -401,20 +406,11 @@ def test_grid_growth_keeps_every_block():
     mesh = box_mesh()
     rig = Rig(res=48, sigma_per_z2=K_SIGMA, seed=2)
     sc = raycaster(mesh)
-    from tests.synthetic_scan import render_depth
     for weighted in (True, False):
         grids = []
         for capacity in (8, 5000):
             t = WeightedTSDF(0.1, 4.0, 8, capacity, 15.0)
-            for pos in ring_positions(n=4):
-                T = np.eye(4)
-                T[:3, :3] = rig.rotations[0]
-                T[:3, 3] = pos
-                z = render_depth(sc, rig.K, T, 48, 48).astype(np.float32)
-                z[~np.isfinite(z)] = 0
-                w = observation_weights(z, rig.K, sigma_per_z2=K_SIGMA, noise_floor_m=0.05,
-                                        min_incidence=0.1) if weighted else None
-                t.integrate(z, rig.K, T, w)
+            _fuse_ring(t, rig, sc, 4, weighted)
             hm = t.vbg.hashmap()
             buf = hm.active_buf_indices().numpy()
             keys = hm.key_tensor().numpy()[buf]
