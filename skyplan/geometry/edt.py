@@ -11,11 +11,9 @@
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
-# numba's own threading layer, as skyplan/geometry/selection.py (the TBB one wants a newer TBB)
-nb.config.THREADING_LAYER = "workqueue"
+from skyplan.geometry.jit import nb
 
 
 @nb.njit(cache=True)

@@ -20,14 +20,11 @@ voxels in a boolean grid.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
 from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN
 from skyplan.geometry.edt import dilate26, erode6
-
-# numba's own threading layer, as skyplan/geometry/selection.py (the TBB one wants a newer TBB)
-nb.config.THREADING_LAYER = "workqueue"
+from skyplan.geometry.jit import nb
 
 
 @nb.njit(cache=True)

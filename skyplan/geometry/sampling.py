@@ -13,8 +13,9 @@ The radius is chosen so that the pick *density* on a plane equals one per ``spac
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
+
+from skyplan.geometry.jit import nb
 
 # Area per pick of the maximal Poisson-disk set on a plane, in units of rr**2. Measured on
 # 40 m x 40 m planes (1.47-1.52 over seeds and spacings; tests/test_viewpoints.py checks it).

@@ -20,12 +20,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
-# the TBB layer of the installed numba wants a newer TBB than the system's; workqueue is
-# numba's own, always present, and enough for the few cores used here
-nb.config.THREADING_LAYER = "workqueue"
+from skyplan.geometry.jit import nb
 
 # Smith et al. 2018, h(s): w1 = σ(α; π/16, 32), w3 = 1 − σ(α; π/4, 8)
 SMITH_A1, SMITH_K1 = math.pi / 16.0, 32.0

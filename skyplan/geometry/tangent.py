@@ -22,9 +22,10 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
+
+from skyplan.geometry.jit import nb
 
 INSCRIBED, CIRCUMSCRIBED, STRAIGHT, AMBIGUOUS, FEW, AREA = 0, 1, 2, 3, 4, 5
 CASES = {INSCRIBED: "inscribed", CIRCUMSCRIBED: "circumscribed", STRAIGHT: "straight",

@@ -16,16 +16,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import numba as nb
 import numpy as np
 import open3d as o3d
 import open3d.core as o3c
 
+from skyplan.geometry.jit import nb
 from skyplan.geometry.sampling import canonical_order
-
-# numba's own threading layer, as skyplan/geometry/selection.py (the TBB one wants a newer TBB)
-nb.config.THREADING_LAYER = "workqueue"
-
 
 _BIG = np.float32(1e30)
 NO_DEPTH = np.float32(-1e6)  # depth read for pixels without depth, outside the image
@@ -259,9 +255,7 @@ class WeightedTSDF:
         self.res = int(block_resolution)
         self.depth_max = float(depth_max)
         self.device = o3c.Device("CPU:0")
-        self.vbg = o3d.t.geometry.VoxelBlockGrid(
-            ["tsdf", "weight"], [o3c.float32, o3c.float32], [[1], [1]], self.voxel_size,
-            self.res, int(block_count), self.device)
+        self.vbg = self._new_grid(block_count)
         r = self.res
         # in-block voxel order of Open3D: linear index = x + y*r + z*r*r
         zz, yy, xx = np.meshgrid(np.arange(r), np.arange(r), np.arange(r), indexing="ij")
@@ -270,6 +264,12 @@ class WeightedTSDF:
         self.frames = 0
         self.threads = numba_threads(threads or default_threads())
 
+    def _new_grid(self, capacity: int) -> o3d.t.geometry.VoxelBlockGrid:
+        """An empty grid of ``capacity`` blocks with this TSDF's attributes and voxels."""
+        return o3d.t.geometry.VoxelBlockGrid(
+            ["tsdf", "weight"], [o3c.float32, o3c.float32], [[1], [1]], self.voxel_size,
+            self.res, int(capacity), self.device)
+
     def _grow(self, capacity: int) -> None:
         """Move the blocks into a grid of ``capacity`` blocks (Open3D's own rehash, when
         ``activate`` overflows, copies block by block: ~0.3 ms per block on the CPU)."""
@@ -277,9 +277,7 @@ class WeightedTSDF:
         hm = old.hashmap()
         buf = hm.active_buf_indices()
         keys = hm.key_tensor()[buf]
-        new = o3d.t.geometry.VoxelBlockGrid(
-            ["tsdf", "weight"], [o3c.float32, o3c.float32], [[1], [1]], self.voxel_size,
-            self.res, int(capacity), self.device)
+        new = self._new_grid(capacity)
         if keys.shape[0]:
             nh = new.hashmap()
             nh.activate(keys)

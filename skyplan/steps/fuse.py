@@ -14,7 +14,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numba as nb
 import numpy as np
 import open3d as o3d
 from scipy import ndimage
@@ -31,6 +30,7 @@ from skyplan.formats.voxels import (
     write_voxel_map,
 )
 from skyplan.geometry import stereo
+from skyplan.geometry.jit import nb
 from skyplan.geometry.occupancy import OccupancyGrid, triangle_samples
 from skyplan.geometry.tsdf import (
     WeightedTSDF,
