@@ -139,7 +139,8 @@ def write_voxel_map(path: str | Path, vm: VoxelMap) -> None:
     from skyplan.fileio import atomic_path
 
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, state=vm.state.astype(np.uint8), esdf=vm.esdf.astype(np.float32),
+        np.savez_compressed(fh, state=np.asarray(vm.state, np.uint8),
+                            esdf=np.asarray(vm.esdf, np.float32),
                             origin=np.asarray(vm.origin, float),
                             voxel_size=np.float64(vm.voxel_size))
 

@@ -102,7 +102,8 @@ def distance_to_false(mask: np.ndarray, voxel_size: float) -> np.ndarray:
     m = np.ascontiguousarray(mask, bool)
     big = np.int32(0) if sum(n * n for n in m.shape) < 2**31 - 1 else np.int64(0)
     d2 = _sq_edt(m, np.zeros(1, type(big)))
-    out = np.empty(m.shape, np.float32)
+    # int32 squares become float32 distances in their own memory (element by element)
+    out = d2.view(np.float32) if d2.dtype == np.int32 else np.empty(m.shape, np.float32)
     _scale_sqrt(d2, float(voxel_size) ** 2, out)
     return out
 

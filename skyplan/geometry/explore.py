@@ -160,8 +160,9 @@ def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanCo
         add(np.column_stack([ring_xy, np.full(len(ring_xy), z)]), "ring")
     z_over = min(top + d, z_cap)
     # the top outer ring flies at the photo stand-off above the roof, so the sky where the
-    # planned cameras (and survey-altitude baselines) will fly gets observed as free space
-    d_photo = cfg.camera.distance_for_gsd(cfg.planning.gsd_m)
+    # planned cameras will fly gets observed as free space (the planner clamps its stand-off
+    # to viewpoints.max_distance_m: no camera flies higher above the roof than that)
+    d_photo = min(cfg.camera.distance_for_gsd(cfg.planning.gsd_m), cfg.viewpoints.max_distance_m)
     z_high = min(max(z_over, top + d_photo + dr.safety_distance_m), z_cap)
     if sc.outer_rings > 0 and sc.outer_offset_m > d:
         outer_xy = rounded_rectangle(lo[:2], hi[:2], sc.outer_offset_m, 2 * spacing)

@@ -196,22 +196,28 @@ class OccupancyGrid:
         return st
 
 
-def triangle_samples(vertices: np.ndarray, triangles: np.ndarray, spacing: float) -> np.ndarray:
-    """Points on every triangle no farther than ~``spacing`` apart (barycentric grids)."""
+#: triangles whose samples are made at once (bounds the sample arrays to ~100 MB)
+TRIANGLE_CHUNK = 200_000
+
+
+def triangle_sample_chunks(vertices: np.ndarray, triangles: np.ndarray, spacing: float):
+    """Points on every triangle no farther than ~``spacing`` apart (barycentric grids), in
+    chunks of at most :data:`TRIANGLE_CHUNK` triangles: the vertices first, then each
+    triangle's interior and edge points."""
     V = np.asarray(vertices, float)
     T = np.asarray(triangles, np.int64)
-    if len(T) == 0:
-        return V.copy()
-    a, b, c = V[T[:, 0]], V[T[:, 1]], V[T[:, 2]]
-    edge = np.max(np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
-                            np.linalg.norm(a - c, axis=1)]), axis=0)
-    nsub = np.clip(np.ceil(edge / spacing), 1, 64).astype(int)
-    out = [V]
-    for n in np.unique(nsub[nsub > 1]):  # n = 1: the vertices themselves
-        sel = nsub == n
-        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
-        m = (i + j) <= n
-        wb, wc = (i[m] / n)[None, :, None], (j[m] / n)[None, :, None]
-        A, B, C = a[sel][:, None], b[sel][:, None], c[sel][:, None]
-        out.append((A + wb * (B - A) + wc * (C - A)).reshape(-1, 3))
-    return np.concatenate(out)
+    yield V
+    for c in range(0, len(T), TRIANGLE_CHUNK):
+        t = T[c:c + TRIANGLE_CHUNK]
+        a, b, c3 = V[t[:, 0]], V[t[:, 1]], V[t[:, 2]]
+        edge = np.max(np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c3 - b, axis=1),
+                                np.linalg.norm(a - c3, axis=1)]), axis=0)
+        nsub = np.clip(np.ceil(edge / spacing), 1, 64).astype(int)
+        for n in np.unique(nsub[nsub > 1]):  # n = 1: the vertices themselves
+            sel = nsub == n
+            i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+            m = (i + j) <= n
+            wb, wc = (i[m] / n)[None, :, None], (j[m] / n)[None, :, None]
+            A, B, C = a[sel][:, None], b[sel][:, None], c3[sel][:, None]
+            yield (A + wb * (B - A) + wc * (C - A)).reshape(-1, 3)
+

@@ -24,6 +24,7 @@ from skyplan.geometry.jit import nb
 from skyplan.geometry.sampling import canonical_order
 
 _BIG = np.float32(1e30)
+BLOCK_CHUNK = 20_000  # voxel blocks read at once by the whole-grid queries
 NO_DEPTH = np.float32(-1e6)  # depth read for pixels without depth, outside the image
 
 
@@ -362,7 +363,8 @@ class WeightedTSDF:
         """Voxels with a positive accumulated weight."""
         buf = self.vbg.hashmap().active_buf_indices().numpy().astype(np.int64)
         wt = self.vbg.attribute("weight").numpy().reshape(-1, self.res ** 3)
-        return int(np.count_nonzero(wt[buf] > 0))
+        return sum(int(np.count_nonzero(wt[buf[c:c + BLOCK_CHUNK]] > 0))
+                   for c in range(0, len(buf), BLOCK_CHUNK))
 
     def behind_surface(self, min_weight: float) -> np.ndarray:
         """Positions (N, 3) of observed voxels behind a surface (tsdf < 0, weight >= min)."""
@@ -370,12 +372,17 @@ class WeightedTSDF:
             return np.zeros((0, 3))
         hm = self.vbg.hashmap()
         buf = hm.active_buf_indices().numpy().astype(np.int64)
-        keys = hm.key_tensor().numpy()[buf].astype(np.float64)
+        key_all = hm.key_tensor().numpy()
         r3 = self.res ** 3
-        tsdf = self.vbg.attribute("tsdf").numpy().reshape(-1, r3)[buf]
-        wt = self.vbg.attribute("weight").numpy().reshape(-1, r3)[buf]
-        b, v = np.nonzero((tsdf < 0) & (wt >= max(min_weight, 1e-12)))
-        return keys[b] * (self.res * self.voxel_size) + self._local[v].astype(np.float64)
+        tsdf_all = self.vbg.attribute("tsdf").numpy().reshape(-1, r3)
+        wt_all = self.vbg.attribute("weight").numpy().reshape(-1, r3)
+        out = []
+        for c in range(0, len(buf), BLOCK_CHUNK):  # (copies of the grid bounded in size)
+            sel = buf[c:c + BLOCK_CHUNK]
+            b, v = np.nonzero((tsdf_all[sel] < 0) & (wt_all[sel] >= max(min_weight, 1e-12)))
+            out.append(key_all[sel[b]].astype(np.float64) * (self.res * self.voxel_size)
+                       + self._local[v].astype(np.float64))
+        return np.concatenate(out) if out else np.zeros((0, 3))
 
     def zero_crossings(self, weight_threshold: float) -> np.ndarray:
         """Zero-crossing points (N, 3) in Open3D's order (for order-free uses: marking)."""

@@ -31,7 +31,7 @@ from skyplan.formats.voxels import (
 )
 from skyplan.geometry import stereo
 from skyplan.geometry.jit import nb
-from skyplan.geometry.occupancy import OccupancyGrid, triangle_samples
+from skyplan.geometry.occupancy import OccupancyGrid, triangle_sample_chunks
 from skyplan.geometry.tsdf import (
     WeightedTSDF,
     default_threads,
@@ -228,8 +228,10 @@ def _spans(cfg: SkyplanConfig, batch: list[_CarveFrame], dmax: float) -> dict:
 
 
 def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: np.ndarray,
-                    dmax: float, weak_pts: np.ndarray | None = None) -> OccupancyGrid:
-    """Occupied from the fused surface, free from carving rays, the rest unknown.
+                    dmax: float, weak_pts: np.ndarray | None = None,
+                    mesh: tuple[np.ndarray, np.ndarray] | None = None) -> OccupancyGrid:
+    """Occupied from the fused surface (points, and the triangles of ``mesh`` = (vertices,
+    triangles) sampled at half a voxel, in chunks), free from carving rays, the rest unknown.
 
     Two passes over the frames in batches: the grid's bounds and the far hits, then (the spans
     computed again rather than held for every frame) the carving.
@@ -247,9 +249,11 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
         far.append(ends[sp["hit"] & (sp["d"] > srange)])
         lo = np.minimum(lo, np.minimum(ends.min(axis=(0, 1)), o.min(axis=0)))
         hi = np.maximum(hi, np.maximum(ends.max(axis=(0, 1)), o.max(axis=0)))
-    if len(surface_pts):
-        lo = np.minimum(lo, surface_pts.min(axis=0))
-        hi = np.maximum(hi, surface_pts.max(axis=0))
+    for pts in (surface_pts, mesh[0] if mesh is not None else surface_pts):
+        # (a triangle's samples lie in the box of its vertices)
+        if len(pts):
+            lo = np.minimum(lo, pts.min(axis=0))
+            hi = np.maximum(hi, pts.max(axis=0))
     grid = OccupancyGrid(lo, hi, pl.occupancy_voxel_m, fu.border_voxels)
     if grid.size > fu.max_grid_voxels:
         raise ResourceError(
@@ -259,6 +263,9 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
             "raise fuse.max_grid_voxels, or split the site with `skyplan blocks`")
     tol = fu.occupied_margin_voxels * pl.voxel_size_m
     grid.mark_occupied(surface_pts, margin=tol)
+    if mesh is not None:
+        for chunk in triangle_sample_chunks(*mesh, 0.5 * pl.occupancy_voxel_m):
+            grid.mark_occupied(chunk, margin=tol)
     far_pts = np.concatenate(far) if far else np.zeros((0, 3))
     weak_pts = far_pts if weak_pts is None else np.concatenate([weak_pts, far_pts])
     if len(weak_pts):
@@ -292,14 +299,40 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
         if not scan.depth_path(f).is_file():
             raise InputError(f"depth file of frame {f.index} is missing", str(scan.depth_path(f)),
                              "restore the file or remove the frame from frames.json")
-    dmax = depth_limit(cfg, scan)
     cams = np.array([f.world_T_cam[:3, 3] for f in scan.frames]).reshape(-1, 3)
     if len(cams):
         lo, hi = cams.min(axis=0), cams.max(axis=0)
         check_one_workspace(lo, hi, cfg, str(ws.scan_frames), scanned=True)
         check_grid(grid_voxels(lo, hi, pl.occupancy_voxel_m, fu.border_voxels), cfg,
                    f"fusing {len(scan.frames)} frames", str(ws.scan_frames))
-    timings = {}
+    timings: dict[str, float] = {}
+    names = [ws.tsdf, ws.surface, ws.voxel_mesh, ws.occupancy]
+    with atomic_dir(ws.voxels_dir) as tmp:
+        vm, facts = _fuse_into(tmp, ws, cfg, scan, timings, progress)
+    lo, hi = vm.bounds
+    state = vm.state
+    res = FuseResult(
+        frames=len(scan.frames), **facts, bounds_min=np.round(lo, 3).tolist(),
+        bounds_max=np.round(hi, 3).tolist(), grid_shape=list(vm.shape),
+        unknown_fraction=float(np.mean(state == UNKNOWN)),
+        free_fraction=float(np.mean(state == FREE)),
+        occupied_fraction=float(np.mean(state == OCCUPIED)),
+        timings_s={k: round(v, 3) for k, v in timings.items()}, outputs=names)
+    summary = {k: getattr(res, k) for k in (
+        "frames", "valid_pixels", "tsdf_blocks", "tsdf_voxels", "surface_points",
+        "mesh_triangles", "surface_area_m2", "bounds_min", "bounds_max", "grid_shape",
+        "unknown_fraction", "timings_s")}
+    record(ws, "fuse", cfg, started, extra={"summary": summary})
+    return res
+
+
+def _fuse_into(tmp: Path, ws: Workspace, cfg: SkyplanConfig, scan: ScanSet,
+               timings: dict[str, float], progress: bool) -> tuple[VoxelMap, dict]:
+    """Integrate, extract and write the TSDF and meshes into ``tmp``, drop them, then build,
+    write and return the occupancy grid (the peak memory is the larger of the two stages,
+    not their sum), with the fused map's facts."""
+    fu = cfg.fuse
+    dmax = depth_limit(cfg, scan)
     t = time.perf_counter()
     tsdf, carve, stats = integrate_frames(cfg, scan, progress=progress)
     _check_pixels(stats, scan, dmax)
@@ -314,51 +347,46 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, progress: bool = True) 
             f"{fu.weight_threshold:g})", str(ws.scan_frames),
             "check the depth frames and poses, or lower fuse.weight_threshold")
     timings["extract_s"] = time.perf_counter() - t
+    facts = {"valid_pixels": stats["valid"], "tsdf_blocks": tsdf.n_blocks,
+             "tsdf_voxels": tsdf.n_observed_voxels(), "surface_points": len(pts),
+             "mesh_triangles": len(mesh.triangles),
+             "surface_area_m2": float(mesh.get_surface_area())}
 
     t = time.perf_counter()
-    # occupied: the fused surface densified over its mesh; weak: any observed zero crossing
-    # and every observed voxel behind a surface (tsdf < 0)
-    spacing = 0.5 * pl.occupancy_voxel_m
-    samples = np.concatenate([pts, triangle_samples(np.asarray(mesh.vertices),
-                                                    np.asarray(mesh.triangles), spacing)])
+    # weak: any observed zero crossing and every observed voxel behind a surface (tsdf < 0)
     weak = np.concatenate([tsdf.zero_crossings(fu.occupancy_weight_threshold),
                            tsdf.behind_surface(fu.occupancy_weight_threshold)])
-    grid = build_occupancy(cfg, carve, samples, dmax, weak)
-    state = grid.state()
-    esdf = esdf_from_state(state, grid.voxel_size)
-    vm = VoxelMap(state=state, esdf=esdf, origin=grid.origin, voxel_size=grid.voxel_size)
     timings["occupancy_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    names = [ws.tsdf, ws.surface, ws.voxel_mesh, ws.occupancy]
-    need = (tsdf.n_blocks * cfg.fuse.block_resolution ** 3 * 8 + len(pts) * 24
-            + len(mesh.vertices) * 24 + len(mesh.triangles) * 13 + state.size * 5)
+    need = (tsdf.n_blocks * fu.block_resolution ** 3 * 8 + len(pts) * 24
+            + len(mesh.vertices) * 24 + len(mesh.triangles) * 13)
     check_disk(ws.root, 1.2 * need, "writing voxels/")  # Open3D aborts on a full disk
-    with atomic_dir(ws.voxels_dir) as tmp:
-        tsdf.save(tmp / ws.tsdf.name)
-        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-        pc.normals = o3d.utility.Vector3dVector(nrm)
-        _write_ply(tmp / ws.surface.name, pc)
-        _write_ply(tmp / ws.voxel_mesh.name, mesh)
-        write_voxel_map(tmp / ws.occupancy.name, vm)
+    tsdf.save(tmp / ws.tsdf.name)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    pc.normals = o3d.utility.Vector3dVector(nrm)
+    _write_ply(tmp / ws.surface.name, pc)
+    _write_ply(tmp / ws.voxel_mesh.name, mesh)
+    tri_mesh = (np.array(mesh.vertices), np.array(mesh.triangles))
+    del tsdf, pc, mesh, nrm
     timings["write_s"] = time.perf_counter() - t
 
-    lo, hi = vm.bounds
-    res = FuseResult(
-        frames=len(scan.frames), valid_pixels=stats["valid"], tsdf_blocks=tsdf.n_blocks,
-        tsdf_voxels=tsdf.n_observed_voxels(), surface_points=len(pts),
-        mesh_triangles=len(mesh.triangles), surface_area_m2=float(mesh.get_surface_area()),
-        bounds_min=np.round(lo, 3).tolist(), bounds_max=np.round(hi, 3).tolist(),
-        grid_shape=list(vm.shape), unknown_fraction=float(np.mean(state == UNKNOWN)),
-        free_fraction=float(np.mean(state == FREE)),
-        occupied_fraction=float(np.mean(state == OCCUPIED)),
-        timings_s={k: round(v, 3) for k, v in timings.items()}, outputs=names)
-    summary = {k: getattr(res, k) for k in (
-        "frames", "valid_pixels", "tsdf_blocks", "tsdf_voxels", "surface_points",
-        "mesh_triangles", "surface_area_m2", "bounds_min", "bounds_max", "grid_shape",
-        "unknown_fraction", "timings_s")}
-    record(ws, "fuse", cfg, started, extra={"summary": summary})
-    return res
+    t = time.perf_counter()
+    # occupied: the fused surface densified over its mesh
+    grid = build_occupancy(cfg, carve, pts, dmax, weak, tri_mesh)
+    del carve, weak, tri_mesh, pts
+    state = grid.state()
+    origin, voxel = grid.origin, grid.voxel_size
+    del grid
+    vm = VoxelMap(state=state, esdf=esdf_from_state(state, voxel), origin=origin,
+                  voxel_size=voxel)
+    timings["occupancy_s"] += time.perf_counter() - t
+
+    t = time.perf_counter()
+    check_disk(ws.root, 1.2 * state.size * 5, "writing voxels/")
+    write_voxel_map(tmp / ws.occupancy.name, vm)
+    timings["write_s"] += time.perf_counter() - t
+    return vm, facts
 
 
 def _write_ply(path: Path, geom) -> None:
