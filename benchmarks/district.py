@@ -28,14 +28,14 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from skyplan.config import config_from_dict  # noqa: E402
+from skyplan.config import load_config, with_overrides  # noqa: E402
 from skyplan.geometry.blocks import partition, site_raster  # noqa: E402
 from skyplan.scenes import get_scene  # noqa: E402
 from skyplan.site_run import run_site  # noqa: E402
 from skyplan.steps import blocks, init, schedule  # noqa: E402
 from skyplan.workspace import Workspace  # noqa: E402
 
-SITE_CONFIG = {"planning": {"gsd_m": 0.015}}
+SITE_CONFIG = {"preset": "survey"}  # 15 mm GSD, a map sized for it (skyplan/presets)
 
 
 def load() -> float:
@@ -76,7 +76,8 @@ def main() -> None:
         scene = get_scene("district")
         growth = []
         for endurance in (12000.0, 3000.0, 1500.0, 900.0):
-            cfg = config_from_dict({**SITE_CONFIG, "drone": {"endurance_s": endurance}})
+            cfg = with_overrides(load_config(cfg_file), {"drone.endurance_s": endurance},
+                                 "endurance sweep")
             l0, t0 = load(), time.perf_counter()
             r = site_raster(scene.vertices, scene.triangles, scene.visible_mask(), cfg)
             lo, hi = scene.bounds
