@@ -10,6 +10,8 @@ Writes benchmarks/results/explore.json.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import json
 import os
 import platform
@@ -76,6 +78,24 @@ def load() -> str:
     return "load {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
 
 
+@contextlib.contextmanager
+def progress_printer(name: str, every: int = 10):
+    """Print legs flown, wall time and load every ``every`` legs while the fleet explores."""
+    t0 = time.perf_counter()
+
+    def report(legs: int) -> None:
+        if legs % every == 0:
+            print(f"  {name}: {legs} legs, {time.perf_counter() - t0:.0f} s, {load()}",
+                  flush=True)
+
+    plain = explore.explore
+    explore.explore = functools.partial(plain, progress=report)
+    try:
+        yield
+    finally:
+        explore.explore = plain
+
+
 def corner_fleet(cfg, scene, n: int):
     """``n`` drones (2 or 4) with airports at the structure's corners, 8 m out: init's two
     south corners, then the two north ones."""
@@ -109,7 +129,8 @@ def one(name: str, res: int, tmp: Path, drones: int = 2) -> dict:
             length = r.path_length_m
             extra = {"poses": r.poses}
         else:
-            r = explore.run(ws, cfg)
+            with progress_printer(name):
+                r = explore.run(ws, cfg)
             length = r.length_m
             rec = read_exploration(ws.exploration)
             extra = {"senses": r.senses, "legs": r.legs, "makespan_s": r.makespan_s,

@@ -28,7 +28,27 @@ def changed_mask(old: VoxelMap, new: VoxelMap, tol: int) -> np.ndarray:
     new_occ = new.state == OCCUPIED
     # old occupied voxels outside the new grid are out of the new map's reach: ignored
     diff = new_occ ^ old_occ
-    return diff & ~np.where(new_occ, dilate(old_occ, tol, diff), dilate(new_occ, tol, diff))
+    out = np.zeros(diff.shape, bool)
+    if not diff.any():
+        return out
+    if tol <= 0:
+        return diff
+    # only the box around the differences (and 2 tol more) can change: there, the same
+    # dilations :func:`dilate` makes
+    box = _box(diff, 2 * tol)
+    k = np.ones((3, 3, 3), bool)
+    d, no = diff[box], new_occ[box]
+    out[box] = d & ~np.where(no, ndimage.binary_dilation(old_occ[box], k, iterations=tol),
+                             ndimage.binary_dilation(no, k, iterations=tol))
+    return out
+
+
+def _box(where: np.ndarray, pad: int) -> tuple[slice, ...]:
+    """Slices of the bounding box of ``where``'s voxels grown by ``pad`` (clipped)."""
+    ijk = np.argwhere(where)
+    lo = np.maximum(ijk.min(0) - pad, 0)
+    hi = np.minimum(ijk.max(0) + pad + 1, where.shape)
+    return tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
 
 
 def dilate(mask: np.ndarray, n: int, where: np.ndarray | None = None) -> np.ndarray:
@@ -37,10 +57,7 @@ def dilate(mask: np.ndarray, n: int, where: np.ndarray | None = None) -> np.ndar
     where = mask if where is None else where
     if n <= 0 or not where.any():
         return mask.copy()
-    ijk = np.argwhere(where)
-    lo = np.maximum(ijk.min(0) - 2 * n, 0)
-    hi = np.minimum(ijk.max(0) + 2 * n + 1, mask.shape)
-    box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    box = _box(where, 2 * n)
     out = mask.copy()
     out[box] = ndimage.binary_dilation(mask[box], np.ones((3, 3, 3), bool), iterations=n)
     return out

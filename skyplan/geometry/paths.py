@@ -176,7 +176,10 @@ class FreeSpace:
                                                                           vm.origin):
             return None
         high = self.safety + vm.margin + vm.voxel_size * np.sqrt(3) * max(1.0, 0.5 * s) + 1e-3
-        moved = (r.grid.esdf != vm.esdf) & (np.minimum(r.grid.esdf, vm.esdf) < high)
+        ne = np.flatnonzero(r.grid.esdf != vm.esdf)       # few: compare only those
+        moved = np.zeros(vm.shape, bool)
+        moved.reshape(-1)[ne] = np.minimum(r.grid.esdf.reshape(-1)[ne],
+                                           vm.esdf.reshape(-1)[ne]) < high
         for ax in range(3):             # beyond the grid the ESDF reads 0 (not Lipschitz)
             for end in (0, -1):
                 sl = tuple(end if i == ax else slice(None) for i in range(3))
@@ -242,9 +245,10 @@ class FreeSpace:
         lab[ids] = final[n_old + comp]
         # the earlier tests outside the (one-node larger) box, the new ones inside it
         pas = r.passed
-        ka = np.stack(np.unravel_index(pas // n_lat, tuple(lshape)), 1)
-        kb = np.stack(np.unravel_index(pas % n_lat, tuple(lshape)), 1)
-        inside = np.all((ka >= lo1) & (ka < hi1) & (kb >= lo1) & (kb < hi1), axis=1)
+        in_box1 = np.zeros(tuple(lshape), bool)
+        in_box1[lo1[0]:hi1[0], lo1[1]:hi1[1], lo1[2]:hi1[2]] = True
+        in_box1 = in_box1.reshape(-1)
+        inside = in_box1[pas // n_lat] & in_box1[pas % n_lat]
         merged = np.sort(np.concatenate([pas[~inside], keys]), kind="stable")  # disjoint
         self.tests = EdgeTests(self.vm, self._s, merged)
         return lab

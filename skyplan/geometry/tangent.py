@@ -20,6 +20,8 @@ cut horizontally), gives no direction.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import math
 
 import numpy as np
@@ -207,12 +209,60 @@ def tangent_directions_2d(P: np.ndarray, T: np.ndarray, valid: np.ndarray, A: np
                               float(straight_factor))
 
 
-def slab_centroids(coord: np.ndarray, values: np.ndarray, query: np.ndarray, half: float
-                   ) -> np.ndarray:
-    """Mean of ``values`` (N, D) over points with |coord - q| <= half, for each query q."""
+class SlabCache:
+    """Sorted slab coordinates and prefix sums of one cloud, by slab name: a plan computes
+    directions twice on the same cloud (the samples, then the densified targets) and both
+    read the same slabs. Active only inside :func:`shared_slabs` (one plan); keyed by the
+    cloud's content digest, one cloud at a time."""
+
+    def __init__(self) -> None:
+        self.active = 0
+        self.digest: tuple | None = None
+        self.items: dict = {}
+
+    def bind(self, cloud: np.ndarray) -> None:
+        a = np.ascontiguousarray(cloud)
+        d = (a.shape, a.dtype.str, hashlib.blake2b(a.view(np.uint8).reshape(-1),
+                                                   digest_size=16).digest())
+        if d != self.digest:
+            self.digest, self.items = d, {}
+
+    def get(self, name, make):
+        if not self.active:
+            return make()
+        if name not in self.items:
+            self.items[name] = make()
+        return self.items[name]
+
+
+_SLABS = SlabCache()
+
+
+@contextlib.contextmanager
+def shared_slabs():
+    """Within the block, :func:`tangent_directions` calls on one cloud share their slabs
+    (results are the same as without: the cached values are those it would compute)."""
+    _SLABS.active += 1
+    try:
+        yield
+    finally:
+        _SLABS.active -= 1
+        if not _SLABS.active:
+            _SLABS.digest, _SLABS.items = None, {}
+
+
+def slab_prefix(coord: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``coord`` sorted (stable) and the prefix sums of ``values`` in that order."""
     order = np.argsort(coord, kind="stable")
-    cs = coord[order]
     cum = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values[order], axis=0)])
+    return coord[order], cum
+
+
+def slab_centroids(coord: np.ndarray, values: np.ndarray, query: np.ndarray, half: float,
+                   prefix: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Mean of ``values`` (N, D) over points with |coord - q| <= half, for each query q
+    (``prefix``: :func:`slab_prefix` of ``coord`` and ``values``, when known)."""
+    cs, cum = prefix if prefix is not None else slab_prefix(coord, values)
     lo = np.searchsorted(cs, query - half, side="left")
     hi = np.searchsorted(cs, query + half, side="right")
     cnt = np.maximum(hi - lo, 1)
@@ -308,6 +358,8 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     # the sections read only dense points near the samples: the trees hold just those
     reach = max(1.5 * r, float(np.hypot(centroid_radius, half)) if centroid_radius > 0 else 0)
     local = near_points(full, P, reach)
+    if centroid_radius <= 0 and _SLABS.active:
+        _SLABS.bind(full)                     # whole-slab centroids: shared prefix sums
     dense = full[local]
     if dense_normals is not None:
         dense_normals = np.asarray(dense_normals)[local]
@@ -319,7 +371,8 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     if centroid_radius > 0:
         Ah = local_centroids(dense, P, half, centroid_radius)
     else:                                     # the whole slab: all of the cloud
-        Ah = slab_centroids(full[:, 2], full[:, :2], P[:, 2], half)
+        Ah = slab_centroids(None, None, P[:, 2], half, _SLABS.get(
+            "z", lambda: slab_prefix(full[:, 2], full[:, :2])))
     uh, yaw_case, _ = tangent_directions_2d(P[:, :2], Th, okh, Ah, r, k_fit, min_points,
                                             parallel_deg, straight_factor)
     has_yaw = np.linalg.norm(uh, axis=1) > 0.5
@@ -333,8 +386,11 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     noyaw = np.flatnonzero(~has_yaw)
     gtree = cKDTree(dense)
     # section centroids of vertical slabs from a fixed random subset (an unbiased estimate)
-    cen = full if len(full) <= CENTROID_POINTS else full[
-        np.random.default_rng(0).choice(len(full), CENTROID_POINTS, replace=False)]
+    def subset() -> np.ndarray:
+        return full if len(full) <= CENTROID_POINTS else full[
+            np.random.default_rng(0).choice(len(full), CENTROID_POINTS, replace=False)]
+
+    cen = subset() if centroid_radius > 0 else _SLABS.get("subset", subset)
     jobs = [(int(b), np.flatnonzero(has_yaw & (b_yaw == b)), "yaw")
             for b in np.unique(b_yaw[has_yaw])]
     if len(noyaw):
@@ -358,8 +414,9 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
             Av = local_centroids(np.stack([cen @ e, cen[:, 2], cen @ q], axis=1), fq, half,
                                  centroid_radius)
         else:
-            Av = slab_centroids(cen @ q, np.stack([cen @ e, cen[:, 2]], axis=1), fq[:, 2],
-                                half)
+            Av = slab_centroids(None, None, fq[:, 2], half, _SLABS.get(
+                ("vertical", bins, int(b)),
+                lambda e=e, q=q: slab_prefix(cen @ q, np.stack([cen @ e, cen[:, 2]], axis=1))))
         uv, vc, _ = tangent_directions_2d(fq[:, :2], Tv, okv, Av, r, k_fit, min_points,
                                           parallel_deg, straight_factor)
         if kind == "yaw":

@@ -38,7 +38,7 @@ from skyplan.geometry.change import changed_mask, dilate, points_in
 from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_subsample
 from skyplan.geometry.selection import reconstruct_greedy
-from skyplan.geometry.tangent import CASES, tangent_directions
+from skyplan.geometry.tangent import CASES, shared_slabs, tangent_directions
 from skyplan.geometry.viewgraph import LinkRule, induced
 from skyplan.geometry.viewgraph import bridge as bridge_views
 from skyplan.geometry.viewgraph import build as build_view_graph
@@ -337,21 +337,26 @@ def place_poses(P: np.ndarray, Pn: np.ndarray, u: np.ndarray, cfg: SkyplanConfig
         if len(todo) == 0:
             break
         n_az = 1 if beta == 0 else vc.repair_azimuths
-        best = np.full(len(todo), -np.inf)
-        bc, bw, ba = (np.zeros((len(todo), 3)) for _ in range(3))
+        cs, ws, axs = [], [], []
         for a in range(n_az):
             w = rotate_in_cone(u[todo], beta, 2 * math.pi * a / n_az) if beta > 0 else u[todo]
             c, ax = aim(w, P[todo], f * d, cfg, vm)
-            ray = w if vc.offaxis_aim else ax
-            clr = np.full(len(todo), -np.inf)
-            good = feasible(c, P[todo], ax, vm, scene, cfg, tol, Pn[todo], clr, ray)
-            better = good & (clr > best)
-            best[better], bc[better], bw[better], ba[better] = (
-                clr[better], c[better], ray[better], ax[better])
-        found = np.isfinite(best)
+            cs.append(c)
+            ws.append(w if vc.offaxis_aim else ax)
+            axs.append(ax)
+        # every azimuth checked in one call; per sample the first with the largest clearance
+        c, ray, ax = (np.concatenate(x) for x in (cs, ws, axs))
+        clr = np.full(len(c), -np.inf)
+        good = feasible(c, np.tile(P[todo], (n_az, 1)), ax, vm, scene, cfg, tol,
+                        np.tile(Pn[todo], (n_az, 1)), clr, ray)
+        clr = np.where(good, clr, -np.inf).reshape(n_az, len(todo))
+        pick = np.argmax(clr, axis=0)
+        found = np.isfinite(clr[pick, np.arange(len(todo))])
+        at = (pick * len(todo) + np.arange(len(todo)))[found]
         hit = todo[found]
-        cams[hit], rays[hit], dirs[hit], ok[hit] = bc[found], bw[found], ba[found], True
-        n_off += int((np.einsum("nc,nc->n", bw[found], ba[found]) < 1 - 1e-9).sum())
+        bw, ba = ray[at], ax[at]
+        cams[hit], rays[hit], dirs[hit], ok[hit] = c[at], bw, ba, True
+        n_off += int((np.einsum("nc,nc->n", bw, ba) < 1 - 1e-9).sum())
         todo = todo[~found]
     return cams, rays, dirs, ok, {"primary_feasible": n_primary,
                                   "repaired": int(ok.sum()) - n_primary,
@@ -484,13 +489,14 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
 
     t0 = time.perf_counter()
     scene = raycasting_scene(*mesh) if len(mesh[1]) else None
-    u, dstats = shooting_directions(dense, dense_n, idx, cfg, scene, vm)
-    timings["direction"] = time.perf_counter() - t0
+    with shared_slabs():               # the densified targets' directions reuse the slabs
+        u, dstats = shooting_directions(dense, dense_n, idx, cfg, scene, vm)
+        timings["direction"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    tol = vc.occlusion_tol_m or 0.5 * pl.voxel_size_m
-    idx, idx2, cams, rays, dirs, ok, fstats = base_poses(dense, dense_n, idx, u, cfg, geo, vm,
-                                                         scene, tol, region)
+        t0 = time.perf_counter()
+        tol = vc.occlusion_tol_m or 0.5 * pl.voxel_size_m
+        idx, idx2, cams, rays, dirs, ok, fstats = base_poses(dense, dense_n, idx, u, cfg, geo,
+                                                             vm, scene, tol, region)
     P, Pn = dense[idx], dense_n[idx]
     pool_c, pool_d, pool_s, n_base_pool = candidate_pool(P, Pn, cams, rays, dirs, ok, cfg, vm,
                                                          scene, tol)
@@ -887,10 +893,11 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     # a surface point's nearest voxel centre may be the free one in front of it)
     band = cfg.viewpoints.change_tolerance_voxels + 1
     near = points_in(dilate(changed, band), vm, dense)
-    lost = observations(cams[drop], yaw[drop], pitch[drop], cfg.camera, dense, dense_n,
-                        geo["range_limit_m"], cfg.planning.incidence_max_deg, scene, tol,
-                        geometry=False).sample
-    near[lost] = True
+    rest = np.flatnonzero(~near)                  # what the dropped views saw elsewhere
+    lost = observations(cams[drop], yaw[drop], pitch[drop], cfg.camera, dense[rest],
+                        dense_n[rest], geo["range_limit_m"], cfg.planning.incidence_max_deg,
+                        scene, tol, geometry=False).sample
+    near[rest[lost]] = True
     region = np.flatnonzero(near)
     t_change = time.perf_counter() - t0
     kept = [old[i] for i in np.flatnonzero(keep)]
