@@ -21,7 +21,6 @@ cut horizontally), gives no direction.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import math
 
 import numpy as np
@@ -36,6 +35,7 @@ CASES = {INSCRIBED: "inscribed", CIRCUMSCRIBED: "circumscribed", STRAIGHT: "stra
 AREA_EIG_RATIO = 0.25     # λmin/λmax of T above this: T is not a curve near P
 SAGITTA_FRACTION = 0.5  # a circle's section must bow by this fraction of its sagitta
 CENTROID_POINTS = 40000  # dense points used for vertical-section centroids
+NEAR_GRID_CELLS = 1 << 26  # near_points marks cells in a dense grid up to this size
 
 
 @nb.njit(cache=True)
@@ -212,23 +212,15 @@ def tangent_directions_2d(P: np.ndarray, T: np.ndarray, valid: np.ndarray, A: np
 class SlabCache:
     """Sorted slab coordinates and prefix sums of one cloud, by slab name: a plan computes
     directions twice on the same cloud (the samples, then the densified targets) and both
-    read the same slabs. Active only inside :func:`shared_slabs` (one plan); keyed by the
-    cloud's content digest, one cloud at a time."""
+    read the same slabs. Active only inside :func:`shared_slabs`, for the cloud object it
+    names (read-only there)."""
 
     def __init__(self) -> None:
-        self.active = 0
-        self.digest: tuple | None = None
+        self.cloud: np.ndarray | None = None
         self.items: dict = {}
 
-    def bind(self, cloud: np.ndarray) -> None:
-        a = np.ascontiguousarray(cloud)
-        d = (a.shape, a.dtype.str, hashlib.blake2b(a.view(np.uint8).reshape(-1),
-                                                   digest_size=16).digest())
-        if d != self.digest:
-            self.digest, self.items = d, {}
-
-    def get(self, name, make):
-        if not self.active:
+    def get(self, cloud: np.ndarray, name, make):
+        if cloud is not self.cloud:
             return make()
         if name not in self.items:
             self.items[name] = make()
@@ -239,21 +231,34 @@ _SLABS = SlabCache()
 
 
 @contextlib.contextmanager
-def shared_slabs():
-    """Within the block, :func:`tangent_directions` calls on one cloud share their slabs
-    (results are the same as without: the cached values are those it would compute)."""
-    _SLABS.active += 1
+def shared_slabs(cloud: np.ndarray):
+    """Within the block, :func:`tangent_directions` calls on ``cloud`` (this very array,
+    not modified meanwhile) share their slabs; the results are those computed without."""
+    prev = _SLABS.cloud, _SLABS.items
+    _SLABS.cloud, _SLABS.items = cloud, {}
     try:
         yield
     finally:
-        _SLABS.active -= 1
-        if not _SLABS.active:
-            _SLABS.digest, _SLABS.items = None, {}
+        _SLABS.cloud, _SLABS.items = prev
+
+
+def stable_argsort(a: np.ndarray) -> np.ndarray:
+    """``np.argsort(a, kind="stable")`` of a 1-D array without NaNs, faster: a quicksort,
+    then equal values put back in index order (the stable order is the (value, index)
+    order)."""
+    order = np.argsort(a)
+    v = a[order]
+    tie = np.flatnonzero(v[1:] == v[:-1])
+    if len(tie):
+        pos = np.unique(np.concatenate([tie, tie + 1]))
+        group = np.cumsum(np.concatenate([[True], v[1:] != v[:-1]]))[pos]
+        order[pos] = order[pos][np.lexsort((order[pos], group))]
+    return order
 
 
 def slab_prefix(coord: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``coord`` sorted (stable) and the prefix sums of ``values`` in that order."""
-    order = np.argsort(coord, kind="stable")
+    order = stable_argsort(coord)
     cum = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values[order], axis=0)])
     return coord[order], cum
 
@@ -324,10 +329,15 @@ def near_points(points: np.ndarray, queries: np.ndarray, reach: float) -> np.nda
     cq = np.floor((queries - lo) / reach).astype(np.int64)
     dims = np.maximum(cp.max(0), cq.max(0)) + 3
     off = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
-    keys = np.unique(np.ravel_multi_index((cq[:, None, :] + 1 + off[None]).reshape(-1, 3).T,
-                                          tuple(dims)))
+    keys = np.ravel_multi_index((cq[:, None, :] + 1 + off[None]).reshape(-1, 3).T,
+                                tuple(dims))
     mine = np.ravel_multi_index((cp + 1).T, tuple(dims))
-    return np.flatnonzero(np.isin(mine, keys))
+    n_cells = int(np.prod(dims))
+    if n_cells > NEAR_GRID_CELLS:                # a sparse set of cells: sorted lookup
+        return np.flatnonzero(np.isin(mine, np.unique(keys)))
+    mark = np.zeros(n_cells, bool)
+    mark[keys] = True
+    return np.flatnonzero(mark[mine])
 
 
 def tree_scale(r: float, half: float) -> np.ndarray:
@@ -352,14 +362,12 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
     of a thin slab) are left out of T. ``centroid_radius`` > 0 takes A over the section
     points within that radius of P (the local structure) instead of the whole slab.
     """
-    full = np.asarray(dense, float)
+    src, full = dense, np.asarray(dense, float)        # src: the cloud :func:`shared_slabs` names
     P = np.asarray(samples, float)
     M = len(P)
     # the sections read only dense points near the samples: the trees hold just those
     reach = max(1.5 * r, float(np.hypot(centroid_radius, half)) if centroid_radius > 0 else 0)
     local = near_points(full, P, reach)
-    if centroid_radius <= 0 and _SLABS.active:
-        _SLABS.bind(full)                     # whole-slab centroids: shared prefix sums
     dense = full[local]
     if dense_normals is not None:
         dense_normals = np.asarray(dense_normals)[local]
@@ -372,7 +380,7 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
         Ah = local_centroids(dense, P, half, centroid_radius)
     else:                                     # the whole slab: all of the cloud
         Ah = slab_centroids(None, None, P[:, 2], half, _SLABS.get(
-            "z", lambda: slab_prefix(full[:, 2], full[:, :2])))
+            src, "z", lambda: slab_prefix(full[:, 2], full[:, :2])))
     uh, yaw_case, _ = tangent_directions_2d(P[:, :2], Th, okh, Ah, r, k_fit, min_points,
                                             parallel_deg, straight_factor)
     has_yaw = np.linalg.norm(uh, axis=1) > 0.5
@@ -390,7 +398,7 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
         return full if len(full) <= CENTROID_POINTS else full[
             np.random.default_rng(0).choice(len(full), CENTROID_POINTS, replace=False)]
 
-    cen = subset() if centroid_radius > 0 else _SLABS.get("subset", subset)
+    cen = subset() if centroid_radius > 0 else _SLABS.get(src, "subset", subset)
     jobs = [(int(b), np.flatnonzero(has_yaw & (b_yaw == b)), "yaw")
             for b in np.unique(b_yaw[has_yaw])]
     if len(noyaw):
@@ -415,7 +423,7 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
                                  centroid_radius)
         else:
             Av = slab_centroids(None, None, fq[:, 2], half, _SLABS.get(
-                ("vertical", bins, int(b)),
+                src, ("vertical", bins, int(b)),
                 lambda e=e, q=q: slab_prefix(cen @ q, np.stack([cen @ e, cen[:, 2]], axis=1))))
         uv, vc, _ = tangent_directions_2d(fq[:, :2], Tv, okv, Av, r, k_fit, min_points,
                                           parallel_deg, straight_factor)

@@ -489,7 +489,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
 
     t0 = time.perf_counter()
     scene = raycasting_scene(*mesh) if len(mesh[1]) else None
-    with shared_slabs():               # the densified targets' directions reuse the slabs
+    with shared_slabs(dense):          # the densified targets' directions reuse the slabs
         u, dstats = shooting_directions(dense, dense_n, idx, cfg, scene, vm)
         timings["direction"] = time.perf_counter() - t0
 
