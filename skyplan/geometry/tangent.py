@@ -248,11 +248,15 @@ def stable_argsort(a: np.ndarray) -> np.ndarray:
     order)."""
     order = np.argsort(a)
     v = a[order]
-    tie = np.flatnonzero(v[1:] == v[:-1])
-    if len(tie):
-        pos = np.unique(np.concatenate([tie, tie + 1]))
-        group = np.cumsum(np.concatenate([[True], v[1:] != v[:-1]]))[pos]
-        order[pos] = order[pos][np.lexsort((order[pos], group))]
+    same = v[1:] == v[:-1]
+    if same.any():
+        run = np.zeros(len(a), bool)                 # positions in a run of equal values
+        run[1:] = same
+        run[:-1] |= same
+        pos = np.flatnonzero(run)
+        group = np.cumsum(np.concatenate([[True], ~same]))[pos]
+        key = np.sort(group.astype(np.int64) * len(a) + order[pos])
+        order[pos] = key % len(a)
     return order
 
 
