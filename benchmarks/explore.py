@@ -135,8 +135,11 @@ def one(name: str, res: int, tmp: Path, drones: int = 2) -> dict:
             rec = read_exploration(ws.exploration)
             extra = {"senses": r.senses, "legs": r.legs, "makespan_s": r.makespan_s,
                      "makespan_batteries": r.makespan_batteries,
-                     "drones": {d["id"]: {"length_m": d["length_m"], "stop": d["stop"]}
+                     "drones": {d["id"]: {k: d[k] for k in ("length_m", "duration_s",
+                                                             "batteries", "senses", "tasks",
+                                                             "stop")}
                                 for d in rec["drones"]},
+                     "battery_usable_s": cfg.drone.endurance_s * (1 - cfg.drone.reserve_frac),
                      "min_clearance_m": round(path_clearance(scene,
                                                              [d["path"] for d in rec["drones"]]),
                                               3),

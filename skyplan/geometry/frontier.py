@@ -316,6 +316,39 @@ def _sample_leg(poly: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarra
     return pts, head
 
 
+def way_home(fs: FreeSpace | None, flown: np.ndarray, tries: int = 4) -> np.ndarray | None:
+    """The shortest known-safe way from the end of the ``flown`` polyline back to its start
+    (the take-off column's top): a roadmap path to some flown vertex and the flown path back
+    from there, or the flown path back to some vertex and a roadmap path on to the top (the
+    direct roadmap path is the first kind at the top). Candidates go by their roadmap
+    estimate, a few of each kind are tried; the whole flown path reversed (safe: it was
+    flown through known-free space) when none exists. None: nothing to fly."""
+    if len(flown) < 2:
+        return None
+    back = flown[::-1]
+    if fs is None:
+        return back
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(flown, axis=0), axis=1))])
+    pos, top = flown[-1], flown[0]
+    # kind 0: roadmap pos -> flown[k], then the flown path k -> 0
+    # kind 1: the flown path from the end back to k, then roadmap flown[k] -> top
+    est = [fs.distances(pos, flown) + cum, fs.distances(top, flown) + (cum[-1] - cum)]
+    cand = sorted((float(e[k]), kind, k) for kind, e in enumerate(est)
+                  for k in np.argsort(e, kind="stable")[:tries] if np.isfinite(e[k]))
+    for cost, kind, k in cand:
+        if cost >= cum[-1]:
+            break
+        if kind == 0:
+            leg = fs.shortest_path(pos, flown[k])
+            if leg is not None:
+                return np.concatenate([leg, flown[k::-1][1:]])
+        else:
+            leg = fs.shortest_path(flown[k], top)
+            if leg is not None:
+                return np.concatenate([back[:len(flown) - k], leg[1:]])
+    return back
+
+
 def explore(sense: SenseFn, specs: list[DroneSpec], block: tuple[np.ndarray, np.ndarray],
             cfg: SkyplanConfig, progress: Callable[[int], None] | None = None
             ) -> ExplorationResult:
@@ -360,11 +393,7 @@ def explore(sense: SenseFn, specs: list[DroneSpec], block: tuple[np.ndarray, np.
         timeline.append(entry)
 
     def go_home(run: DroneRun, fs: FreeSpace | None, reason: str) -> None:
-        pos = run.path[-1]
-        poly = fs.shortest_path(pos, run.top) if fs is not None else None
-        if poly is None:  # retrace the flown path (safe when it was flown)
-            back = np.asarray(run.path[1:][::-1])
-            poly = back if len(back) > 1 else None
+        poly = way_home(fs, np.asarray(run.path[1:]))
         if poly is not None:
             fly(run, poly)
         run.path.append(run.spec.airport.copy())
