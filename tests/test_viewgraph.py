@@ -93,3 +93,62 @@ def test_bridge_adds_the_cheapest_chain_between_components():
     # an island no chain reaches stays apart
     sel, left = bridge(g, np.array([0, 1, 2, 10]), budget=10)
     assert sel.tolist() == [0, 1, 2, 10] and left == 2
+
+
+def test_bridge_keeps_added_views_apart_from_chosen_ones():
+    from skyplan.geometry.viewgraph import ViewGraph, bridge
+
+    # chain 0-1-2-3 (0 and 3 selected); 4 is a second route 0-4-3. View 1 sits 0.3 m from
+    # view 0: with a 1 m spacing the chain through 1 is refused, the one through 4 taken
+    e = [(0, 1), (1, 2), (2, 3), (0, 4), (3, 4)]
+    i, j = np.array(e).T
+    w = np.array([5.0, 5.0, 5.0, 1.0, 1.0])
+    g = ViewGraph(5, i, j, w.astype(int), 0 * w, w, w)
+    pos = np.array([[0, 0, 0], [0.3, 0, 0], [2, 0, 0], [4, 0, 0], [2, 2, 0]], float)
+    sel, left = bridge(g, np.array([0, 3]), budget=10)
+    assert sel.tolist() == [0, 3, 4] and left == 1          # one view beats two (1-2)
+    # make the chain through 1 the only one, then forbid it by spacing: nothing added
+    e2 = [(0, 1), (1, 3)]
+    i2, j2 = np.array(e2).T
+    g2 = ViewGraph(5, i2, j2, np.ones(2, int), np.zeros(2), np.ones(2), np.ones(2))
+    sel, left = bridge(g2, np.array([0, 3]), budget=10)
+    assert sel.tolist() == [0, 1, 3] and left == 1
+    sel, left = bridge(g2, np.array([0, 3]), budget=10, positions=pos, min_spacing=1.0)
+    assert sel.tolist() == [0, 3] and left == 2
+    # two candidates of one chain too close to each other: the chain is refused too
+    e3 = [(0, 1), (1, 2), (2, 3)]
+    i3, j3 = np.array(e3).T
+    g3 = ViewGraph(4, i3, j3, np.ones(3, int), np.zeros(3), np.ones(3), np.ones(3))
+    p3 = np.array([[0, 0, 0], [2, 0, 0], [2.5, 0, 0], [4, 0, 0]], float)
+    assert bridge(g3, np.array([0, 3]), 10, p3, 1.0)[0].tolist() == [0, 3]
+    assert bridge(g3, np.array([0, 3]), 10, p3, 0.4)[0].tolist() == [0, 1, 2, 3]
+
+
+def test_interpolated_poses_hop_within_half_the_link_limits():
+    from skyplan.geometry.viewgraph import LinkRule, interpolate_poses
+
+    rule = LinkRule()
+    pa = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 0.0]])
+    pb = np.array([[9.0, 0.0, 2.0], [1.0, 0.0, 0.0]])
+    up = np.array([0.0, 0.0, 1.0])
+    aa = np.array([up, [1.0, 0.0, 0.0]])
+    ab = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    depth = np.array([3.0, 10.0])
+    pos, ax, pair = interpolate_poses(pa, aa, pb, ab, depth, rule, max_steps=32)
+    assert np.allclose(np.linalg.norm(ax, axis=1), 1.0)
+    for p in (0, 1):
+        m = pair == p
+        chain_p = np.vstack([pa[p], pos[m], pb[p]])
+        chain_a = np.vstack([aa[p], ax[m], ab[p]])
+        hop = np.linalg.norm(np.diff(chain_p, axis=0), axis=1)
+        ang = np.degrees(np.arccos(np.clip(np.einsum("nc,nc->n", chain_a[:-1], chain_a[1:]),
+                                           -1, 1)))
+        assert hop.max() <= 0.5 * rule.max_baseline_ratio * depth[p] + 1e-9
+        assert ang.max() <= 0.5 * rule.max_axis_deg + 1e-9
+        assert np.allclose(hop, hop[0]) and np.allclose(ang, ang[0])      # evenly spaced
+    # pair 0: 9 m at 1.5 m a hop -> 6 hops (5 poses); 90 deg at 22.5 deg -> 4 hops
+    assert (pair == 0).sum() == 5
+    # pair 1: 1 m, same axis: one pose in the middle
+    assert (pair == 1).sum() == 1 and np.allclose(pos[pair == 1], [[0.5, 0, 0]])
+    # the axes lie on the great circle: in the x-z plane, rising from x to z
+    assert np.allclose(ax[pair == 0][:, 1], 0.0)

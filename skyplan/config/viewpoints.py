@@ -135,6 +135,15 @@ class ViewpointsConfig(Section):
     graph_min_overlap: float = Field(
         0.2, ge=0, le=1, description="... and this fraction of the samples the smaller view sees"
     )
+    graph_min_view_m2: float = Field(
+        4.0, ge=0, description="candidates seeing less surface than this (and than "
+        "graph_min_shared_m2) at the link rule are dropped: nothing could link them (the "
+        "margin covers the fused normals' error near the incidence limit)"
+    )
+    graph_density: int = Field(
+        6, ge=1, le=16, description="the view graph counts shared surface on points this many "
+        "times denser than the view targets (spacing / this)"
+    )
     graph_max_axis_deg: float = Field(
         45.0, gt=0, le=180, description="... and optical axes at most this far apart"
     )
@@ -156,7 +165,21 @@ class ViewpointsConfig(Section):
         "a lattice offset is not a change)"
     )
     bridge_views: int = Field(
-        0, ge=0, description="at most this many views added to join the view graph into one "
-        "component (0 = off: bridge views can sit closer than a mission format's waypoint "
-        "spacing to a planned view, see docs/algorithms.md)"
+        1000, ge=0, description="at most this many views added to join the view graph into "
+        "one component (pool candidates and generated bridge poses; 0 = off)"
+    )
+    bridge_rounds: int = Field(
+        4, ge=0, le=16, description="rounds of generated bridge candidates for the components "
+        "the pool's candidates cannot join (0 = pool candidates only)"
+    )
+    bridge_anchors: int = Field(
+        4, ge=1, le=32, description="per component apart, bridge poses are interpolated "
+        "towards this many nearest views of the largest component"
+    )
+    bridge_max_steps: int = Field(
+        6, ge=1, le=32, description="at most this many interpolated poses per anchor pair"
+    )
+    bridge_min_spacing_m: float = Field(
+        1.0, ge=0, description="no bridge view within this distance of a planned view (mission "
+        "formats merge waypoints closer than export.*_min_spacing_m, <= 0.6 m by default)"
     )

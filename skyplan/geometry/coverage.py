@@ -101,6 +101,19 @@ def photo_overlaps(view: np.ndarray, sample: np.ndarray, positions: np.ndarray,
     return front, side
 
 
+def bridge_effect(graph, viewpoints: ViewpointSet) -> dict[str, Any]:
+    """The view graph's components without the plan's bridge views (``meta.bridge_ids``,
+    written by `skyplan viewpoints`): what bridging joined on this surface."""
+    from skyplan.geometry.viewgraph import induced
+
+    ids = set(int(i) for i in viewpoints.meta.get("bridge_ids", []) or [])
+    is_bridge = np.array([v.id in ids for v in viewpoints.viewpoints], bool)
+    sizes = induced(graph, ~is_bridge).components()[1]
+    return {"bridge_views": int(is_bridge.sum()),
+            "components_without_bridges": int(len(sizes)),
+            "component_sizes_without_bridges": sizes.tolist()[:20]}
+
+
 def _frac(w: np.ndarray, mask: np.ndarray) -> float:
     tot = float(w.sum())
     return float(w[mask].sum() / tot) if tot > 0 else 0.0
@@ -172,9 +185,11 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
         h = reconstructability(obs.sample[sm], obs.ray[sm], obs.range_m[sm], obs.cos_inc[sm],
                                d_max, len(pts))
         # the view graph over the valid observations (the same visibility rule as the planner)
-        graph = build_view_graph(pos, direction_from_angles(yaw, pitch), obs.view[valid],
-                                 obs.sample[valid], obs.range_m[valid], len(pts),
-                                 LinkRule.from_config(cfg), w_area).summary(viewpoints.ids)
+        vg = build_view_graph(pos, direction_from_angles(yaw, pitch), obs.view[valid],
+                              obs.sample[valid], obs.range_m[valid], len(pts),
+                              LinkRule.from_config(cfg), w_area)
+        graph = vg.summary(viewpoints.ids)
+        graph.update(bridge_effect(vg, viewpoints))
     ceiling = None
     probed = np.zeros(len(pts), bool)
     if vm is not None and len(pts):

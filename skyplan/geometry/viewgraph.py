@@ -182,7 +182,8 @@ def view_graph(viewpoints, points: np.ndarray, normals: np.ndarray, cfg, sample_
                  len(points), LinkRule.from_config(cfg), sample_area_m2)
 
 
-def bridge(graph: ViewGraph, selected: np.ndarray, budget: int
+def bridge(graph: ViewGraph, selected: np.ndarray, budget: int,
+           positions: np.ndarray | None = None, min_spacing: float = 0.0
            ) -> tuple[np.ndarray, int]:
     """Join the selected views into one component with few extra views of the same graph.
 
@@ -190,12 +191,20 @@ def bridge(graph: ViewGraph, selected: np.ndarray, budget: int
     cheapest chain of unselected candidates from the largest selected component to another
     is added (a node-weighted shortest path: entering an unselected view costs 1, a selected
     one almost nothing; ties go to heavier links), until one component remains, no chain
-    exists, or ``budget`` views were added. Returns the new selection (sorted) and the
-    number of components left.
+    exists, or ``budget`` views were added. With ``positions``, no added view lies within
+    ``min_spacing`` of a chosen one (a chain that would is retried without its offending
+    view). Returns the new selection (sorted) and the number of components left.
     """
     n = graph.n_views
     chosen = np.zeros(n, bool)
     chosen[np.asarray(selected, np.int64)] = True
+    blocked = np.zeros(n, bool)
+    tree = None
+    if positions is not None and min_spacing > 0 and n:
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(np.asarray(positions, float))
+        blocked = _near(tree, positions, np.flatnonzero(chosen), min_spacing, n) & ~chosen
     added = 0
     while True:
         sub = induced(graph, chosen)
@@ -210,7 +219,9 @@ def bridge(graph: ViewGraph, selected: np.ndarray, budget: int
         rel = graph.weight / max(float(graph.weight.max()), 1e-12)
         eps = np.r_[1e-3 * (2.0 - rel), 1e-3 * (2.0 - rel)]
         a, b = np.r_[graph.i, graph.j], np.r_[graph.j, graph.i]
-        G = coo_matrix((np.where(chosen[b], 0.0, 1.0) + eps, (a, b)), shape=(n, n)).tocsr()
+        ok = ~blocked[b]
+        G = coo_matrix(((np.where(chosen[b], 0.0, 1.0) + eps)[ok], (a[ok], b[ok])),
+                       shape=(n, n)).tocsr()
         dist, pred, _ = dijkstra(G, directed=True, indices=main, return_predecessors=True,
                                  min_only=True)
         others = sel_idx[lab > 0]
@@ -222,11 +233,83 @@ def bridge(graph: ViewGraph, selected: np.ndarray, budget: int
         while t >= 0 and not in_main[t]:
             path.append(t)
             t = int(pred[t])
-        new = [v for v in path if not chosen[v]]
+        new = np.array([v for v in path if not chosen[v]], np.int64)
         if added + len(new) > budget:
             return sel_idx, int(len(sizes))
+        if tree is not None and len(new) > 1:
+            d = np.linalg.norm(positions[new][:, None] - positions[new][None], axis=2)
+            clash = np.triu(d < min_spacing, 1)
+            if clash.any():                  # block the later of the first clashing pair
+                blocked[new[np.argwhere(clash)[0, 1]]] = True
+                continue
         chosen[new] = True
         added += len(new)
+        if tree is not None:
+            blocked |= _near(tree, positions, new, min_spacing, n) & ~chosen
+
+
+def _near(tree, positions: np.ndarray, idx: np.ndarray, r: float, n: int) -> np.ndarray:
+    """Views within ``r`` of any of the views ``idx`` (a mask over ``n``)."""
+    out = np.zeros(n, bool)
+    if len(idx):
+        hits = tree.query_ball_point(np.asarray(positions, float)[idx], r)
+        out[np.concatenate([np.asarray(h, np.int64) for h in hits])] = True
+    return out
+
+
+def anchor_pairs(positions: np.ndarray, axes: np.ndarray, depth: np.ndarray,
+                 label: np.ndarray, rule: LinkRule, per_group: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Per view group other than the largest (``label > 0``; 0 = the largest), the
+    ``per_group`` (group view, largest-group view) pairs nearest in pose: position change in
+    units of the rule's baseline limit (x the mean depth) plus axis change in units of its
+    axis limit. Returns the pairs as two index arrays (group view, main view)."""
+    main = np.flatnonzero(label == 0)
+    out_a, out_b = [], []
+    if len(main) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    for g in range(1, int(label.max(initial=0)) + 1):
+        grp = np.flatnonzero(label == g)
+        d = np.linalg.norm(positions[grp][:, None] - positions[main][None], axis=2)
+        dep = 0.5 * (depth[grp][:, None] + depth[main][None])
+        ang = np.degrees(np.arccos(np.clip(axes[grp] @ axes[main].T, -1.0, 1.0)))
+        cost = d / np.maximum(rule.max_baseline_ratio * dep, 1e-9) + ang / rule.max_axis_deg
+        flat = np.lexsort((np.arange(cost.size), cost.ravel()))[:per_group]
+        out_a.append(grp[flat // len(main)])
+        out_b.append(main[flat % len(main)])
+    if not out_a:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(out_a), np.concatenate(out_b)
+
+
+def interpolate_poses(pa: np.ndarray, aa: np.ndarray, pb: np.ndarray, ab: np.ndarray,
+                      depth: np.ndarray, rule: LinkRule, max_steps: int
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Intermediate poses between pose pairs (a, b): positions on the segment, axes on the
+    great circle (slerp), at ``t = k / (n + 1)``, k = 1..n, with n the hops needed so each
+    hop changes the position by at most half the baseline limit (x ``depth``) and the axis
+    by at most half the axis limit (1 <= n <= ``max_steps``). Returns positions, unit axes
+    and the pair index of each pose."""
+    dist = np.linalg.norm(pb - pa, axis=1)
+    cosw = np.clip(np.einsum("nc,nc->n", aa, ab), -1.0, 1.0)
+    w = np.arccos(cosw)
+    hops = np.maximum(dist / np.maximum(0.5 * rule.max_baseline_ratio * depth, 1e-9),
+                      np.degrees(w) / (0.5 * rule.max_axis_deg))
+    n = np.clip(np.ceil(hops).astype(np.int64) - 1, 1, max_steps)
+    n[cosw < -0.99] = 0                    # (near-opposite axes: no unique great circle)
+    pair = np.repeat(np.arange(len(pa)), n)
+    k = np.arange(len(pair)) - np.repeat(np.cumsum(n) - n, n) + 1
+    t = (k / (n[pair] + 1.0))[:, None]
+    pos = pa[pair] + t * (pb[pair] - pa[pair])
+    wp = w[pair][:, None]
+    s = np.sin(wp)
+    small = s[:, 0] < 1e-6
+    den = np.where(small, 1.0, s[:, 0])[:, None]
+    ca = np.where(small[:, None], 1.0 - t, np.sin((1.0 - t) * wp) / den)
+    cb = np.where(small[:, None], t, np.sin(t * wp) / den)
+    ax = ca * aa[pair] + cb * ab[pair]
+    ax /= np.maximum(np.linalg.norm(ax, axis=1), 1e-12)[:, None]
+    return pos, ax, pair
 
 
 def induced(graph: ViewGraph, keep: np.ndarray) -> ViewGraph:

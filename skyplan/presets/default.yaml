@@ -162,10 +162,16 @@ viewpoints:
   reconstructability_dmax_factor: 0.0
   graph_min_shared_m2: 2.0
   graph_min_overlap: 0.2
+  graph_min_view_m2: 4.0
+  graph_density: 6
   graph_max_axis_deg: 45.0
   graph_max_baseline_ratio: 1.0
   graph_min_baseline_ratio: 0.02
-  bridge_views: 0
+  bridge_views: 1000
+  bridge_rounds: 4
+  bridge_anchors: 4
+  bridge_max_steps: 6
+  bridge_min_spacing_m: 1.0
 routing:
   drones: null
   endurance_scale: 2.4

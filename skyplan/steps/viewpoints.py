@@ -463,15 +463,15 @@ def planning_config(cfg: SkyplanConfig) -> SkyplanConfig:
 def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
          mesh: tuple[np.ndarray, np.ndarray], cfg: SkyplanConfig,
          region: np.ndarray | None = None, fixed: Fixed | None = None, first_id: int = 0,
-         space=None) -> ViewpointsResult:
+         space=None, link_incidence_deg: float | None = None) -> ViewpointsResult:
     """Plan viewpoints from in-memory inputs (used by the step and the benchmark).
 
     ``region`` (indices of ``dense``): targets and cover points only there (a replan);
     ``fixed``: views already chosen, which the selection builds on; new ids from
-    ``first_id``; ``space``: :func:`airport_space` of ``vm`` when already built. Plans
-    with :func:`planning_config`'s incidence limit.
-    """
-    cfg = planning_config(cfg)
+    ``first_id``; ``space``: :func:`airport_space` of ``vm`` when already built. Plans at
+    :func:`planning_config`'s incidence; the view graph links at ``link_incidence_deg``
+    (default: ``cfg``'s full ``planning.incidence_max_deg``)."""
+    inc_full, cfg = link_incidence_deg or cfg.planning.incidence_max_deg, planning_config(cfg)
     vc, pl = cfg.viewpoints, cfg.planning
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -505,10 +505,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     Q, Qn = cover_points(dense, dense_n, idx, idx2, cfg, geo, region)
     pool_t, pool_n = P[pool_s], Pn[pool_s]
     n_fix = 0 if fixed is None else len(fixed)
-    if n_fix:
-        pool_c, pool_d, pool_t, pool_n = (np.concatenate([f, x]) for f, x in (
-            (fixed.cams, pool_c), (fixed.axes, pool_d), (fixed.targets, pool_t),
-            (fixed.normals, pool_n)))
+    pool_c, pool_d, pool_t, pool_n = _fixed_first(fixed, pool_c, pool_d, pool_t, pool_n)
     heading, pitch = angles_from_direction(pool_d)
     obs = observations(pool_c, heading, pitch, cfg.camera, Q, Qn, geo["range_limit_m"],
                        pl.incidence_max_deg, scene, tol,
@@ -519,22 +516,37 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
             Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch, cfg, geo, vm,
             scene, tol, reachable)
         fstats["probe_candidates"] = n_probe
+    ctx = GraphContext(*graph_points(dense, dense_n, mesh, cfg, geo), vm, scene, tol,
+                       reachable, geo, inc_full)
+    pool = pool_c, pool_d, pool_t, pool_n, heading, pitch
+    pool, obs, cap, gobs = linkable_pool(pool, obs, cap, ctx, cfg, n_fix, fstats)
+    pool_c, pool_d, pool_t, pool_n, heading, pitch = pool
     sel, n_par, h_pred = select_views(obs, pool_c, Q, Qn, cap, cfg, geo, n_fix)
     timings["selection"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     area = cover_area(mesh, len(P), geo) * (1.0 if region is None
                                             else len(region) / max(len(dense), 1))
-    sel, gstats = connect_views(sel, pool_c, pool_d, obs, Q, area, cfg)
+    sel, br, gstats = connect_views(sel, pool_c, pool_d, cfg, ctx, gobs)
+    pool = with_bridges((pool_c, pool_t, pool_n, heading, pitch), br)
+    kept = sel[sel >= n_fix]
+    gstats["bridge_ids"] = (first_id + np.searchsorted(kept, gstats.pop("_added", []))).tolist()
     timings["view_graph"] = time.perf_counter() - t0
 
     counts = {"dense_points": int(len(dense)), "samples": int(n_base), **dstats, **fstats,
-              **gstats, "pool": int(len(pool_c)), "selected": int(len(sel)),
+              **gstats, "pool": int(len(pool[0])), "selected": int(len(sel)),
               "parallax_added": int(n_par), "cover_points": int(len(Q)),
               "observation_pairs": int(len(obs.view)), "selection": vc.selection,
-              **coverage_stats(obs, sel, len(pool_c), cap, area, cfg, geo)}
-    return _result(cfg, geo, sel[sel >= n_fix], first_id,
-                   (pool_c, pool_t, pool_n, heading, pitch), counts, h_pred, timings)
+              **coverage_stats(obs, sel, len(pool[0]), cap, area, cfg, geo)}
+    return _result(cfg, geo, kept, first_id, pool, counts, h_pred, timings)
+
+
+def _fixed_first(fixed: Fixed | None, *pool: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The pool's cams, axes, targets and normals with the fixed views first."""
+    if fixed is None or not len(fixed):
+        return pool
+    return tuple(np.concatenate([f, x]) for f, x in zip(
+        (fixed.cams, fixed.axes, fixed.targets, fixed.normals), pool, strict=True))
 
 
 def _result(cfg: SkyplanConfig, geo: dict[str, float], sel: np.ndarray, first_id: int, pool,
@@ -691,24 +703,203 @@ def cover_area(mesh: tuple[np.ndarray, np.ndarray], n_targets: int,
     return float(n_targets) * geo["spacing_m"] ** 2
 
 
-def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray, obs, Q: np.ndarray,
-                  area: float, cfg: SkyplanConfig) -> tuple[np.ndarray, dict[str, Any]]:
-    """Bridge views from the pool until the selection's view graph is one component."""
+@dataclass
+class Bridges:
+    """Bridge candidates generated for the view graph (appended after the pool)."""
+
+    cams: np.ndarray
+    axes: np.ndarray
+    targets: np.ndarray
+    normals: np.ndarray
+
+    @classmethod
+    def empty(cls) -> Bridges:
+        return cls(*(np.zeros((0, 3)) for _ in range(4)))
+
+    def __len__(self) -> int:
+        return len(self.cams)
+
+    def extend(self, other: Bridges) -> Bridges:
+        return Bridges(*(np.concatenate([a, b]) for a, b in zip(
+            (self.cams, self.axes, self.targets, self.normals),
+            (other.cams, other.axes, other.targets, other.normals), strict=True)))
+
+
+@dataclass
+class GraphContext:
+    """What the bridging stage needs of the plan: the cover points, the map, the ray scene,
+    the reachability test, the stand-off geometry and the link rule's incidence limit."""
+
+    Q: np.ndarray            # the graph's surface points (:func:`graph_points`)
+    Qn: np.ndarray
+    sample_area: float       # surface per point
+    vm: VoxelMap
+    scene: Any
+    tol: float
+    reachable: Any
+    geo: dict[str, float]
+    incidence_deg: float
+
+
+def graph_observations(cams: np.ndarray, axes: np.ndarray, ctx: GraphContext,
+                       cfg: SkyplanConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(view, sample, range) of the cover points each view sees at the link rule's incidence
+    (the full ``planning.incidence_max_deg``, not the planner's margin-reduced one)."""
+    h, p = angles_from_direction(axes)
+    o = observations(cams, h, p, cfg.camera, ctx.Q, ctx.Qn, ctx.geo["range_limit_m"],
+                     ctx.incidence_deg, ctx.scene, ctx.tol, geometry=False)
+    rng_m = np.linalg.norm(ctx.Q[o.sample] - cams[o.view], axis=1)
+    return o.view.astype(np.int64), o.sample.astype(np.int64), rng_m
+
+
+def bridge_candidates(graph, sel: np.ndarray, cams: np.ndarray, axes: np.ndarray,
+                      depth: np.ndarray, ctx: GraphContext, cfg: SkyplanConfig) -> Bridges:
+    """New candidate views between each small component of the selection's view graph and
+    its nearest views of the largest (:func:`~skyplan.geometry.viewgraph.anchor_pairs`):
+    interpolated positions and axes (:func:`~skyplan.geometry.viewgraph.interpolate_poses`),
+    the axis clamped into the gimbal range, the target where the axis meets the fused mesh,
+    the camera then at the stand-off multiples ``repair_distance_factors`` of that range
+    along the axis; the first variant passing the planner's own pose checks
+    (:func:`feasible`: altitude, gimbal, incidence, free space, safety clearance, line of
+    sight) and reachability is kept."""
+    from scipy.spatial import cKDTree
+
+    from skyplan.geometry.viewgraph import anchor_pairs, interpolate_poses
+    from skyplan.geometry.visibility import first_hit
+
+    vc, dr = cfg.viewpoints, cfg.drone
+    rule = LinkRule.from_config(cfg)
+    chosen = np.zeros(graph.n_views, bool)
+    chosen[sel] = True
+    lab, _ = induced(graph, chosen).components()
+    a, b = anchor_pairs(cams[sel], axes[sel], depth[sel], lab, rule, vc.bridge_anchors)
+    a, b = sel[a], sel[b]
+    pos, ax, _ = interpolate_poses(cams[a], axes[a], cams[b], axes[b],
+                                   0.5 * (depth[a] + depth[b]), rule, vc.bridge_max_steps)
+    if ctx.scene is None or not len(pos):
+        return Bridges.empty()
+    ax = clamp_pitch(ax, dr.gimbal_pitch_min_deg, dr.gimbal_pitch_max_deg)
+    r = first_hit(ctx.scene, pos, ax)
+    hit = np.flatnonzero(np.isfinite(r) & (r <= ctx.geo["range_limit_m"]))
+    pos, ax, r = pos[hit], ax[hit], r[hit]
+    T = pos + r[:, None] * ax
+    N = ctx.Qn[cKDTree(ctx.Q).query(T)[1]] if len(T) else np.zeros((0, 3))
+    done = np.zeros(len(pos), bool)
+    out_c = np.zeros((len(pos), 3))
+    for f in dict.fromkeys([1.0, *vc.repair_distance_factors]):
+        rf = f * r
+        todo = np.flatnonzero(~done & (rf >= dr.safety_distance_m)
+                              & (rf <= ctx.geo["range_limit_m"]))
+        if not len(todo):
+            continue
+        c = T[todo] - rf[todo, None] * ax[todo]
+        ok = feasible(c, T[todo], ax[todo], ctx.vm, ctx.scene, cfg, ctx.tol, N[todo])
+        ok[ok] = ctx.reachable(c[ok])
+        out_c[todo[ok]] = c[ok]
+        done[todo[ok]] = True
+    return Bridges(out_c[done], ax[done], T[done], N[done])
+
+
+def graph_points(dense: np.ndarray, dense_n: np.ndarray, mesh: tuple[np.ndarray, np.ndarray],
+                 cfg: SkyplanConfig, geo: dict[str, float]
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
+    """The view graph's surface points: an even subset of the whole fused surface at
+    ``spacing / graph_density`` (a link's shared area is counted on them, so they must be
+    much finer than the 2 m² a link needs), their normals and the area each stands for."""
+    f = cfg.viewpoints.graph_density
+    gi = even_subsample(dense, geo["spacing_m"] / f, seed=cfg.seed + 3, normals=dense_n)
+    return dense[gi], dense_n[gi], cover_area(mesh, len(gi), geo) / max(len(gi), 1)
+
+
+def with_bridges(pool: tuple, br: Bridges) -> tuple:
+    """The pool arrays (cams, targets, normals, heading, pitch) with the bridges appended."""
+    if not len(br):
+        return pool
+    bh, bp = angles_from_direction(br.axes)
+    return tuple(np.concatenate(x) for x in zip(
+        pool, (br.cams, br.targets, br.normals, bh, bp), strict=True))
+
+
+def linkable_pool(pool: tuple, obs, cap: np.ndarray, ctx: GraphContext, cfg: SkyplanConfig,
+                  n_fixed: int, fstats: dict):
+    """Drop the candidates that see less surface than ``graph_min_view_m2`` (at least one
+    view-graph link's ``graph_min_shared_m2``, counted at the link rule): no view could be
+    linked to them, so structure from motion could not register their photos (the first
+    ``n_fixed`` stay). Returns the pool arrays, the observations and capacity without them, and the
+    graph observations (view, sample, range) of the kept pool (None: not applied)."""
+    if cfg.viewpoints.selection not in ("reconstruct", "multicover") or not len(pool[0]):
+        return pool, obs, cap, None
+    gv, gs, gr = graph_observations(pool[0], pool[1], ctx, cfg)
+    seen = np.bincount(gv, minlength=len(pool[0])) * ctx.sample_area
     vc = cfg.viewpoints
-    if vc.selection == "none" or not len(sel):
-        return sel, {}
-    rng_m = np.linalg.norm(Q[obs.sample] - pool_c[obs.view], axis=1)
-    pool_graph = build_view_graph(pool_c, pool_d, obs.view, obs.sample, rng_m, len(Q),
-                                  LinkRule.from_config(cfg), area / len(Q))
-    n0 = len(sel)
-    comps0 = len(induced(pool_graph, np.isin(np.arange(len(pool_c)), sel)).components()[1])
+    keep = seen >= max(vc.graph_min_view_m2, vc.graph_min_shared_m2) - 1e-12
+    keep[:n_fixed] = True
+    fstats["unlinkable_candidates"] = int((~keep).sum())
+    remap = np.cumsum(keep) - 1
+    m = keep[obs.view]
+    obs = type(obs)(remap[obs.view[m]].astype(np.int32),
+                    *(None if a is None else a[m]
+                      for a in (obs.sample, obs.range_m, obs.cos_inc, obs.ray)))
+    g = keep[gv]
+    return (tuple(a[keep] for a in pool), obs, np.bincount(obs.sample, minlength=len(cap)),
+            (remap[gv[g]], gs[g], gr[g]))
+
+
+def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray,
+                  cfg: SkyplanConfig, ctx: GraphContext, gobs=None
+                  ) -> tuple[np.ndarray, Bridges, dict[str, Any]]:
+    """Bridge views until the selection's view graph is one component.
+
+    The graph links the pool's views at the full incidence limit (the rule that predicts
+    SfM, docs/algorithms.md "View graph"). Each round adds the cheapest chains of pool
+    candidates (:func:`~skyplan.geometry.viewgraph.bridge`, never within
+    ``bridge_min_spacing_m`` of a chosen view); components still apart get generated bridge
+    candidates (:func:`bridge_candidates`) for the next round. Returns the selection
+    (indices into the pool followed by the generated bridges), the bridges and the stats."""
+    vc = cfg.viewpoints
+    if vc.selection in ("none", "paper") or not len(sel):
+        return sel, Bridges.empty(), {}
+    rule = LinkRule.from_config(cfg)
     sel = np.sort(sel)                 # viewpoint ids follow the pool order
-    if vc.bridge_views > 0:
-        sel, _ = bridge_views(pool_graph, sel, vc.bridge_views)
-    chosen_g = induced(pool_graph, np.isin(np.arange(len(pool_c)), sel))
-    return sel, {"view_graph_components_before_bridging": comps0,
-                 "bridge_views_added": int(len(sel) - n0),
-                 "view_graph": chosen_g.summary()}
+    cams, axes, extra = pool_c, pool_d, Bridges.empty()
+    view, smp, rng_m = gobs or graph_observations(cams, axes, ctx, cfg)
+
+    def graph_of():
+        g = build_view_graph(cams, axes, view, smp, rng_m, len(ctx.Q), rule, ctx.sample_area)
+        cnt = np.bincount(view, minlength=len(cams))
+        dep = np.bincount(view, weights=rng_m, minlength=len(cams)) / np.maximum(cnt, 1)
+        return g, np.where(cnt > 0, dep, ctx.geo["distance_m"])
+
+    graph, depth = graph_of()
+    sizes0 = induced(graph, np.isin(np.arange(len(cams)), sel)).components()[1]
+    n0, sel0 = len(sel), sel
+    generated = 0
+    for rnd in range(vc.bridge_rounds + 1):
+        budget = vc.bridge_views - (len(sel) - n0)
+        if budget <= 0:
+            break
+        sel, left = bridge_views(graph, sel, budget, cams, vc.bridge_min_spacing_m)
+        if left <= 1 or rnd == vc.bridge_rounds:
+            break
+        new = bridge_candidates(graph, sel, cams, axes, depth, ctx, cfg)
+        if not len(new):
+            break
+        v2, s2, r2 = graph_observations(new.cams, new.axes, ctx, cfg)
+        view, smp, rng_m = (np.concatenate([view, v2 + len(cams)]), np.concatenate([smp, s2]),
+                            np.concatenate([rng_m, r2]))
+        cams, axes = np.concatenate([cams, new.cams]), np.concatenate([axes, new.axes])
+        extra = extra.extend(new)
+        generated += len(new)
+        graph, depth = graph_of()
+    chosen = np.isin(np.arange(len(cams)), sel)
+    return sel, extra, {"_added": np.setdiff1d(sel, sel0),
+        "view_graph_incidence_deg": ctx.incidence_deg,
+        "view_graph_components_before_bridging": int(len(sizes0)),
+        "view_graph_sizes_before_bridging": sizes0.tolist()[:20],
+        "bridge_candidates_generated": int(generated),
+        "bridge_views_added": int(len(sel) - n0),
+        "bridge_views_generated": int((sel >= len(pool_c)).sum()),
+        "view_graph": induced(graph, chosen).summary()}
 
 
 def coverage_stats(obs, sel: np.ndarray, n_pool: int, cap: np.ndarray, area: float,
@@ -860,6 +1051,7 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     what the dropped views saw (one voxel around); :func:`plan` covers it around the kept
     views (fixed in the selection). Kept views keep their ids, new ones follow the largest.
     """
+    inc_full = cfg.planning.incidence_max_deg      # the view graph's incidence limit
     cfg = planning_config(cfg)
     t0 = time.perf_counter()
     geo = standoff(cfg)
@@ -897,7 +1089,8 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     first = max((v.id for v in old), default=-1) + 1
     if len(region):
         res = plan(dense, dense_n, vm, mesh, cfg, region,
-                   Fixed(cams[keep], axes[keep], targets[keep], normals[keep]), first, space)
+                   Fixed(cams[keep], axes[keep], targets[keep], normals[keep]), first, space,
+                   inc_full)
         new, stats = res.viewpoints.viewpoints, res.stats
     else:
         new, stats = [], {"selected": len(kept), "timings_s": {}}
