@@ -59,7 +59,11 @@ def register(app: typer.Typer) -> None:
             g = s.get("view_graph")
             if g:
                 weak = g["weakest_links"][0] if g["weakest_links"] else None
+                br = ("" if not g.get("bridge_views") else
+                      f"; {g['components_without_bridges']} without its {g['bridge_views']} "
+                      "bridge views")
                 info(f"  view graph: {g['components']} component(s) {g['component_sizes'][:6]}, "
                      f"{g['links']} links" + (f", weakest {weak['a']}–{weak['b']} "
-                                               f"({weak['shared']} shared)" if weak else ""))
+                                               f"({weak['shared']} shared)" if weak else "")
+                     + br)
         info(f"wrote {ws.coverage_report}")

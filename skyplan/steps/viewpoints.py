@@ -757,13 +757,12 @@ def bridge_candidates(graph, sel: np.ndarray, cams: np.ndarray, axes: np.ndarray
     """New candidate views between each small component of the selection's view graph and
     its nearest views of the largest (:func:`~skyplan.geometry.viewgraph.anchor_pairs`):
     interpolated positions and axes (:func:`~skyplan.geometry.viewgraph.interpolate_poses`),
-    the axis clamped into the gimbal range, the target where the axis meets the fused mesh,
-    the camera then at the stand-off multiples ``repair_distance_factors`` of that range
-    along the axis; the first variant passing the planner's own pose checks
-    (:func:`feasible`: altitude, gimbal, incidence, free space, safety clearance, line of
+    the axis clamped into the gimbal range, the camera moved along it by the stand-off
+    multiples ``repair_distance_factors`` (towards the surface it faces); the target is the
+    graph point it sees (at the planning incidence) nearest the image centre. The first
+    variant passing the planner's own pose checks (:func:`feasible`: altitude, gimbal,
+    target in frame and below the incidence limit, free space, safety clearance, line of
     sight) and reachability is kept."""
-    from scipy.spatial import cKDTree
-
     from skyplan.geometry.viewgraph import anchor_pairs, interpolate_poses
     from skyplan.geometry.visibility import first_hit
 
@@ -774,30 +773,50 @@ def bridge_candidates(graph, sel: np.ndarray, cams: np.ndarray, axes: np.ndarray
     lab, _ = induced(graph, chosen).components()
     a, b = anchor_pairs(cams[sel], axes[sel], depth[sel], lab, rule, vc.bridge_anchors)
     a, b = sel[a], sel[b]
-    pos, ax, _ = interpolate_poses(cams[a], axes[a], cams[b], axes[b],
-                                   0.5 * (depth[a] + depth[b]), rule, vc.bridge_max_steps)
+    dep = 0.5 * (depth[a] + depth[b])
+    pos, ax, pair = interpolate_poses(cams[a], axes[a], cams[b], axes[b], dep, rule,
+                                      vc.bridge_max_steps)
     if ctx.scene is None or not len(pos):
         return Bridges.empty()
     ax = clamp_pitch(ax, dr.gimbal_pitch_min_deg, dr.gimbal_pitch_max_deg)
-    r = first_hit(ctx.scene, pos, ax)
-    hit = np.flatnonzero(np.isfinite(r) & (r <= ctx.geo["range_limit_m"]))
-    pos, ax, r = pos[hit], ax[hit], r[hit]
-    T = pos + r[:, None] * ax
-    N = ctx.Qn[cKDTree(ctx.Q).query(T)[1]] if len(T) else np.zeros((0, 3))
+    r0 = first_hit(ctx.scene, pos, ax)
+    r0 = np.where(np.isfinite(r0), r0, dep[pair])
     done = np.zeros(len(pos), bool)
-    out_c = np.zeros((len(pos), 3))
+    out = [np.zeros((len(pos), 3)) for _ in range(3)]          # cams, targets, normals
     for f in dict.fromkeys([1.0, *vc.repair_distance_factors]):
-        rf = f * r
-        todo = np.flatnonzero(~done & (rf >= dr.safety_distance_m)
-                              & (rf <= ctx.geo["range_limit_m"]))
+        todo = np.flatnonzero(~done)
         if not len(todo):
-            continue
-        c = T[todo] - rf[todo, None] * ax[todo]
-        ok = feasible(c, T[todo], ax[todo], ctx.vm, ctx.scene, cfg, ctx.tol, N[todo])
+            break
+        c = pos[todo] + ((1.0 - f) * r0[todo])[:, None] * ax[todo]
+        T, N, has = _centre_targets(c, ax[todo], ctx, cfg)
+        ray = T - c
+        ray /= np.maximum(np.linalg.norm(ray, axis=1), 1e-12)[:, None]
+        ok = has.copy()
+        ok[has] = feasible(c[has], T[has], ax[todo][has], ctx.vm, ctx.scene, cfg, ctx.tol,
+                           N[has], None, ray[has])
         ok[ok] = ctx.reachable(c[ok])
-        out_c[todo[ok]] = c[ok]
+        for o, x in zip(out, (c, T, N), strict=True):
+            o[todo[ok]] = x[ok]
         done[todo[ok]] = True
-    return Bridges(out_c[done], ax[done], T[done], N[done])
+    return Bridges(out[0][done], ax[done], out[1][done], out[2][done])
+
+
+def _centre_targets(c: np.ndarray, ax: np.ndarray, ctx: GraphContext, cfg: SkyplanConfig
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per camera (position ``c``, axis ``ax``) the graph point it sees at the planning
+    incidence nearest its image centre, that point's normal, and whether there is one."""
+    h, p = angles_from_direction(ax)
+    o = observations(c, h, p, cfg.camera, ctx.Q, ctx.Qn, ctx.geo["range_limit_m"],
+                     cfg.planning.incidence_max_deg, ctx.scene, ctx.tol, geometry=False)
+    v, s = o.view.astype(np.int64), o.sample.astype(np.int64)
+    d = ctx.Q[s] - c[v]
+    cos = np.einsum("nc,nc->n", d, ax[v]) / np.maximum(np.linalg.norm(d, axis=1), 1e-12)
+    best = np.lexsort((s, -cos, v))                # per view: largest cos first (ties: index)
+    first = best[np.r_[True, v[best][1:] != v[best][:-1]]] if len(v) else best
+    T, N = np.zeros((len(c), 3)), np.zeros((len(c), 3))
+    has = np.zeros(len(c), bool)
+    T[v[first]], N[v[first]], has[v[first]] = ctx.Q[s[first]], ctx.Qn[s[first]], True
+    return T, N, has
 
 
 def graph_points(dense: np.ndarray, dense_n: np.ndarray, mesh: tuple[np.ndarray, np.ndarray],
@@ -825,8 +844,8 @@ def linkable_pool(pool: tuple, obs, cap: np.ndarray, ctx: GraphContext, cfg: Sky
     """Drop the candidates that see less surface than ``graph_min_view_m2`` (at least one
     view-graph link's ``graph_min_shared_m2``, counted at the link rule): no view could be
     linked to them, so structure from motion could not register their photos (the first
-    ``n_fixed`` stay). Returns the pool arrays, the observations and capacity without them, and the
-    graph observations (view, sample, range) of the kept pool (None: not applied)."""
+    ``n_fixed`` stay). Returns the pool arrays, the observations and capacity without them,
+    and the graph observations (view, sample, range) of the kept pool (None: not applied)."""
     if cfg.viewpoints.selection not in ("reconstruct", "multicover") or not len(pool[0]):
         return pool, obs, cap, None
     gv, gs, gr = graph_observations(pool[0], pool[1], ctx, cfg)
@@ -855,7 +874,8 @@ def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray,
     candidates (:func:`~skyplan.geometry.viewgraph.bridge`, never within
     ``bridge_min_spacing_m`` of a chosen view); components still apart get generated bridge
     candidates (:func:`bridge_candidates`) for the next round. Returns the selection
-    (indices into the pool followed by the generated bridges), the bridges and the stats."""
+    (indices into the pool followed by the generated bridges), the bridges and the stats
+    (``_added``: the bridge views' indices, for their ids)."""
     vc = cfg.viewpoints
     if vc.selection in ("none", "paper") or not len(sel):
         return sel, Bridges.empty(), {}
@@ -892,8 +912,8 @@ def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray,
         generated += len(new)
         graph, depth = graph_of()
     chosen = np.isin(np.arange(len(cams)), sel)
-    return sel, extra, {"_added": np.setdiff1d(sel, sel0),
-        "view_graph_incidence_deg": ctx.incidence_deg,
+    return sel, extra, {
+        "_added": np.setdiff1d(sel, sel0), "view_graph_incidence_deg": ctx.incidence_deg,
         "view_graph_components_before_bridging": int(len(sizes0)),
         "view_graph_sizes_before_bridging": sizes0.tolist()[:20],
         "bridge_candidates_generated": int(generated),
@@ -1172,4 +1192,10 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, full: bool = False
          f"{s['uncovered_points']} of {s['cover_points']} surface points unseen) "
          f"at d = {s['distance_m']:.2f} m, "
          f"GSD {s['gsd_m'] * 1000:.2f} mm, spacing {s['spacing_m']:.2f} m; {diff}")
+    if s.get("view_graph"):
+        g = s["view_graph"]
+        info(f"view graph: {s['view_graph_components_before_bridging']} component(s) before "
+             f"bridging, {g['components']} after {g['component_sizes'][:6]}; "
+             f"{s['bridge_views_added']} bridge views ({s['bridge_views_generated']} generated), "
+             f"{s.get('unlinkable_candidates', 0)} unlinkable candidates dropped")
     return res
