@@ -152,3 +152,21 @@ def test_interpolated_poses_hop_within_half_the_link_limits():
     assert (pair == 1).sum() == 1 and np.allclose(pos[pair == 1], [[0.5, 0, 0]])
     # the axes lie on the great circle: in the x-z plane, rising from x to z
     assert np.allclose(ax[pair == 0][:, 1], 0.0)
+
+
+def test_covisibility_in_chunks_equals_the_whole_product(monkeypatch):
+    import skyplan.geometry.viewgraph as vg
+
+    rng = np.random.default_rng(2)
+    view = rng.integers(0, 40, 3000)
+    sample = rng.integers(0, 300, 3000)
+    whole = covisibility(view, sample, 40, 300)
+    monkeypatch.setattr(vg, "COVIS_CHUNK", 7)
+    parts = vg.covisibility(view, sample, 40, 300)
+    for a, b in zip(whole, parts, strict=True):
+        assert np.array_equal(a, b)
+    # a keep rule thins each chunk exactly as a filter of the whole result would
+    kept = vg.covisibility(view, sample, 40, 300, lambda i, j, s, per: s >= 3)
+    m = whole[2] >= 3
+    for a, b in zip(whole[:3], kept[:3], strict=True):
+        assert np.array_equal(a[m], b)

@@ -117,17 +117,38 @@ class ViewGraph:
         }
 
 
-def covisibility(view: np.ndarray, sample: np.ndarray, n_views: int, n_samples: int
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Pairs ``i < j`` of views that share samples, their shared counts, and per-view counts."""
+#: views whose rows of the co-visibility product are formed at once (bounds its memory: a
+#: pool of 70 000 candidates has ~10^9 co-visible pairs before the link rule thins them)
+COVIS_CHUNK = 2048
+
+
+def covisibility(view: np.ndarray, sample: np.ndarray, n_views: int, n_samples: int,
+                 keep=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs ``i < j`` of views that share samples, their shared counts, and per-view counts.
+
+    ``keep(i, j, shared, per_view)`` → mask thins each chunk of rows as it is formed (the
+    pairs come out in the same order as from the whole product)."""
     A = coo_matrix((np.ones(len(view), np.float64), (view, sample)),
                    shape=(n_views, n_samples)).tocsr()
     A.data[:] = 1.0  # duplicate observations count once
-    C = (A @ A.T).tocoo()
-    up = C.row < C.col
+    AT = A.T.tocsr()
     per_view = np.asarray(A.sum(axis=1)).ravel().astype(np.int64)
-    return (C.row[up].astype(np.int64), C.col[up].astype(np.int64),
-            np.rint(C.data[up]).astype(np.int64), per_view)
+    out: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    for a in range(0, n_views, COVIS_CHUNK):
+        C = (A[a:a + COVIS_CHUNK] @ AT).tocoo()
+        r = C.row.astype(np.int64) + a
+        c = C.col.astype(np.int64)
+        up = r < c
+        i, j, sh = r[up], c[up], np.rint(C.data[up]).astype(np.int64)
+        if keep is not None:
+            m = keep(i, j, sh, per_view)
+            i, j, sh = i[m], j[m], sh[m]
+        out.append((i, j, sh))
+    if not out:
+        z = np.zeros(0, np.int64)
+        return z, z, z, per_view
+    return (np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]),
+            np.concatenate([o[2] for o in out]), per_view)
 
 
 def build(cam_pos: np.ndarray, axes: np.ndarray, view: np.ndarray, sample: np.ndarray,
@@ -137,11 +158,12 @@ def build(cam_pos: np.ndarray, axes: np.ndarray, view: np.ndarray, sample: np.nd
     sample standing for ``sample_area_m2`` of surface."""
     cam_pos = np.asarray(cam_pos, float).reshape(-1, 3)
     n = len(cam_pos)
-    i, j, shared, per = covisibility(view, sample, n, n_samples)
-    small = np.minimum(per[i], per[j])
-    keep = ((shared * sample_area_m2 >= rule.min_shared_m2 - 1e-12)
-            & (shared >= rule.min_overlap * small))
-    i, j, shared = i[keep], j[keep], shared[keep]
+
+    def linkable(i, j, shared, per):
+        return ((shared * sample_area_m2 >= rule.min_shared_m2 - 1e-12)
+                & (shared >= rule.min_overlap * np.minimum(per[i], per[j])))
+
+    i, j, shared, _ = covisibility(view, sample, n, n_samples, linkable)
     cosang = np.clip(np.einsum("nc,nc->n", axes[i], axes[j]), -1.0, 1.0)
     axis_deg = np.degrees(np.arccos(cosang))
     base = np.linalg.norm(cam_pos[i] - cam_pos[j], axis=1)
