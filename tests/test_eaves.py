@@ -27,7 +27,8 @@ BASE = {"planning": {"gsd_m": 0.00086, "voxel_size_m": 0.2, "occupancy_voxel_m":
         "viewpoints": {"coverage_samples": 6000, "incidence_margin_deg": 0.0}}
 OLD = {"offaxis_aim": False, "altitude_clamp": False, "densify_factor": 1.0,
        "pool_normal_views": 0}
-EAVE_MIN_FRAC_GE3 = 0.1          # measured 0.13 (old planner: 0.05)
+# measured 0.100 (0.13 before views seeing < 4 m² were dropped as unlinkable; old planner: 0.05)
+EAVE_MIN_FRAC_GE3 = 0.09
 
 
 def _cfg(**vpo) -> SkyplanConfig:
