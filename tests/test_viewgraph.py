@@ -161,7 +161,7 @@ def test_covisibility_in_chunks_equals_the_whole_product(monkeypatch):
     view = rng.integers(0, 40, 3000)
     sample = rng.integers(0, 300, 3000)
     whole = covisibility(view, sample, 40, 300)
-    monkeypatch.setattr(vg, "COVIS_CHUNK", 7)
+    monkeypatch.setattr(vg, "COVIS_WORK", 50)
     parts = vg.covisibility(view, sample, 40, 300)
     for a, b in zip(whole, parts, strict=True):
         assert np.array_equal(a, b)

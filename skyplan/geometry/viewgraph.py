@@ -117,9 +117,10 @@ class ViewGraph:
         }
 
 
-#: views whose rows of the co-visibility product are formed at once (bounds its memory: a
-#: pool of 70 000 candidates has ~10^9 co-visible pairs before the link rule thins them)
-COVIS_CHUNK = 2048
+#: products (view, sample, view) per chunk of rows of the co-visibility product: bounds its
+#: memory (a district block's pool of 70 000 candidates has ~10^9 co-visible pairs before
+#: the link rule thins them)
+COVIS_WORK = 20_000_000
 
 
 def covisibility(view: np.ndarray, sample: np.ndarray, n_views: int, n_samples: int,
@@ -134,8 +135,12 @@ def covisibility(view: np.ndarray, sample: np.ndarray, n_views: int, n_samples: 
     AT = A.T.tocsr()
     per_view = np.asarray(A.sum(axis=1)).ravel().astype(np.int64)
     out: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    for a in range(0, n_views, COVIS_CHUNK):
-        C = (A[a:a + COVIS_CHUNK] @ AT).tocoo()
+    work = np.cumsum(A @ np.diff(AT.indptr).astype(np.float64))  # a row's products, summed
+    cuts = np.searchsorted(work, np.arange(1, int(work[-1] // COVIS_WORK) + 1) * COVIS_WORK
+                           ) if n_views else np.zeros(0, np.int64)
+    bounds = np.unique(np.concatenate([[0], cuts + 1, [n_views]]).clip(0, n_views))
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        C = (A[a:b] @ AT).tocoo()
         r = C.row.astype(np.int64) + a
         c = C.col.astype(np.int64)
         up = r < c
