@@ -36,6 +36,19 @@ def box_map(lo=(-20.0, -20.0, -1.0), hi=(20.0, 20.0, 16.0), voxel=0.5,
     return VoxelMap(state=st, esdf=esdf_from_state(st, voxel), origin=origin, voxel_size=voxel)
 
 
+def slab_map(*solids, shape=(100, 80, 20), voxel=0.5) -> VoxelMap:
+    """Free air over a two-voxel occupied ground, occupied boxes (voxel index corners
+    ``(lo, hi)``), unknown border (sides and top); origin at 0."""
+    s = np.full(shape, FREE, np.uint8)
+    s[:, :, :2] = OCCUPIED
+    for lo, hi in solids:
+        s[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = OCCUPIED
+    s[[0, -1], :, :] = UNKNOWN
+    s[:, [0, -1], :] = UNKNOWN
+    s[:, :, -1] = UNKNOWN
+    return VoxelMap(state=s, esdf=esdf_from_state(s, voxel), origin=np.zeros(3), voxel_size=voxel)
+
+
 def viewpoint_set(points, yaw=None, pitch=None, ids=None) -> ViewpointSet:
     pts = np.asarray(points, float).reshape(-1, 3)
     n = len(pts)

@@ -8,24 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN, VoxelMap, esdf_from_state
 from skyplan.geometry.paths import FreeSpace, canonical_labels
+from tests.routing_scenes import slab_map as _map
 
-VOX = 0.5
-SHAPE = (100, 80, 20)
 SAFETY = 1.0
-
-
-def _map(*solids) -> VoxelMap:
-    """Free air over an occupied ground, occupied boxes (voxel index corners), unknown border."""
-    s = np.full(SHAPE, FREE, np.uint8)
-    s[:, :, :2] = OCCUPIED
-    for lo, hi in solids:
-        s[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = OCCUPIED
-    s[[0, -1], :, :] = UNKNOWN
-    s[:, [0, -1], :] = UNKNOWN
-    s[:, :, -1] = UNKNOWN
-    return VoxelMap(state=s, esdf=esdf_from_state(s, VOX), origin=np.zeros(3), voxel_size=VOX)
 
 
 def _space(vm, reuse=None) -> FreeSpace:

@@ -6,25 +6,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN, VoxelMap, esdf_from_state
 from skyplan.geometry.frontier import way_home
 from skyplan.geometry.paths import FreeSpace, polyline_length
+from tests.routing_scenes import slab_map
 
-VOX = 0.5
-SHAPE = (100, 80, 20)
 SAFETY = 1.0
 
 
 def _space(*solids) -> FreeSpace:
-    s = np.full(SHAPE, FREE, np.uint8)
-    s[:, :, :2] = OCCUPIED
-    for lo, hi in solids:
-        s[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = OCCUPIED
-    s[[0, -1], :, :] = UNKNOWN
-    s[:, [0, -1], :] = UNKNOWN
-    s[:, :, -1] = UNKNOWN
-    vm = VoxelMap(state=s, esdf=esdf_from_state(s, VOX), origin=np.zeros(3), voxel_size=VOX)
-    return FreeSpace(vm, SAFETY, 1.0, 8.0, stride=2)
+    return FreeSpace(slab_map(*solids), SAFETY, 1.0, 8.0, stride=2)
 
 
 # take off at (5, 5, 4), a loop out east and north, ending 12 m north of the top

@@ -249,8 +249,8 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
         far.append(ends[sp["hit"] & (sp["d"] > srange)])
         lo = np.minimum(lo, np.minimum(ends.min(axis=(0, 1)), o.min(axis=0)))
         hi = np.maximum(hi, np.maximum(ends.max(axis=(0, 1)), o.max(axis=0)))
-    for pts in (surface_pts, mesh[0] if mesh is not None else surface_pts):
-        # (a triangle's samples lie in the box of its vertices)
+    # (a triangle's samples lie in the box of its vertices)
+    for pts in [surface_pts] + ([mesh[0]] if mesh is not None else []):
         if len(pts):
             lo = np.minimum(lo, pts.min(axis=0))
             hi = np.maximum(hi, pts.max(axis=0))
