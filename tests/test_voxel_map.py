@@ -41,3 +41,25 @@ def test_queries_and_roundtrip(tmp_path):
     write_voxel_map(tmp_path / "o.npz", vm)
     back = read_voxel_map(tmp_path / "o.npz")
     assert np.array_equal(back.state, vm.state) and back.voxel_size == vm.voxel_size
+
+
+def test_segment_clearance_is_per_segment(monkeypatch):
+    """A batch of short and long segments (split over several evaluations) gives each
+    segment the minimum of its own dense samples, as if it were checked alone."""
+    import skyplan.formats.voxels as voxels
+
+    vm = _box_map()
+    rng = np.random.default_rng(3)
+    a = rng.random((300, 3)) * [10.0, 10.0, 6.0]
+    length = np.where(rng.random(300) < 0.05, 12.0, rng.random(300) * 1.5)
+    d = rng.normal(size=(300, 3))
+    b = a + length[:, None] * d / np.linalg.norm(d, axis=1)[:, None]
+    b[::50] = a[::50]                                        # zero-length segments too
+    step = 0.05
+    n = np.maximum(2, np.ceil(np.linalg.norm(b - a, axis=1) / step).astype(int) + 1)
+    alone = np.array([vm.clearance(a[i] + (np.arange(n[i]) / (n[i] - 1.0))[:, None]
+                                   * (b[i] - a[i])).min() for i in range(len(a))])
+    assert np.array_equal(vm.segment_clearance(a, b, step), alone)
+    monkeypatch.setattr(voxels, "SEGMENT_SAMPLES", 500)     # many evaluations, one long one
+    assert np.array_equal(vm.segment_clearance(a, b, step), alone)
+    assert vm.segment_clearance(a[:0], b[:0], step).shape == (0,)

@@ -27,6 +27,7 @@ UNKNOWN, FREE, OCCUPIED = 0, 1, 2
 #: Voxels of the ESDF's distance to a point anywhere inside the nearest non-free voxel, at
 #: worst: its corner lies half the voxel's diagonal from its centre.
 CORNER = float(np.sqrt(3.0) / 2.0)
+SEGMENT_SAMPLES = 1 << 20  # clearance samples per evaluation in segment_clearance
 
 
 @dataclass
@@ -95,16 +96,23 @@ class VoxelMap:
         b = np.atleast_2d(np.asarray(b, float))
         step = step or 0.25 * self.voxel_size
         length = np.linalg.norm(b - a, axis=1)
-        n = np.maximum(2, np.ceil(length / step).astype(int) + 1)
+        n = np.maximum(2, np.ceil(length / step).astype(np.int64) + 1)
         out = np.empty(len(a))
-        for chunk in np.array_split(np.arange(len(a)), max(1, len(a) // 2048)):
-            if len(chunk) == 0:
-                continue
-            m = int(n[chunk].max())
-            t = np.minimum(np.arange(m)[None, :] / (n[chunk, None] - 1.0), 1.0)
-            pts = a[chunk, None, :] + t[:, :, None] * (b[chunk] - a[chunk])[:, None, :]
-            c = self.clearance(pts.reshape(-1, 3)).reshape(len(chunk), m)
-            out[chunk] = c.min(axis=1)
+        # ragged: segment i gets exactly its n[i] samples a + k/(n-1)·(b-a), k < n (no padding
+        # of short segments to the longest one's count), SEGMENT_SAMPLES per evaluation
+        ends = np.cumsum(n)
+        s0 = 0
+        while s0 < len(a):
+            base = ends[s0] - n[s0]
+            s1 = max(s0 + 1, int(np.searchsorted(ends, base + SEGMENT_SAMPLES, "right")))
+            cnt = n[s0:s1]
+            seg = np.repeat(np.arange(s0, s1), cnt)
+            k = np.arange(len(seg)) - np.repeat(ends[s0:s1] - cnt - base, cnt)
+            t = k / (n[seg] - 1.0)
+            pts = a[seg] + t[:, None] * (b - a)[seg]
+            c = self.clearance(pts)
+            out[s0:s1] = np.minimum.reduceat(c, np.concatenate([[0], np.cumsum(cnt)[:-1]]))
+            s0 = s1
         return out
 
     def box_states(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

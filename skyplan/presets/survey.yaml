@@ -1,15 +1,22 @@
-# City-survey settings: 15 mm GSD photos (the planner's stand-off is clamped to
-# viewpoints.max_distance_m, 30 m) and a map sized for that scale — 0.25 m TSDF voxels, a
-# 0.5 m planning grid, a 6 m scan spacing and 64 px scanner cube faces (1.4 deg per pixel:
-# 0.15 m at the 6 m best range) — where the default's 0.1 m / 0.25 m / 3 m / 128 px serve
-# 1 mm inspection photos from a few metres. For sites cut into blocks (`skyplan blocks`).
+# City-survey settings: a mapping drone (the DJI Mavic 3 Enterprise rig, 20 MP 4/3 camera)
+# at 15 mm GSD, which it reaches 56 m from the surface, and a map sized for that scale —
+# 0.25 m TSDF voxels, a 0.5 m planning grid, a 6 m scan spacing and 64 px scanner cube faces
+# (1.4 deg per pixel: 0.15 m at the 6 m best range) — where the default's 0.1 m / 0.25 m /
+# 3 m / 128 px serve 1 mm inspection photos from a few metres. The stand-off cap
+# (viewpoints.max_distance_m) admits the 56 m, and the scan's outer rings fly 30 m out so
+# the free space those cameras need is observed (scanner range 15 m). For sites cut into
+# blocks (`skyplan blocks`).
 preset: default
+rig: mavic3e
 planning:
   gsd_m: 0.015
   voxel_size_m: 0.25
   occupancy_voxel_m: 0.5
+viewpoints:
+  max_distance_m: 60.0
 scanner:
   face_resolution_px: 64
 scan:
   spacing_m: 6.0
   ring_step_m: 6.0
+  outer_offset_m: 30.0

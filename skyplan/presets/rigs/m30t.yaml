@@ -19,3 +19,6 @@ export:
   dji_drone_sub_enum: 1
   dji_payload_enum: 53
   dji_payload_position: 0
+  # DJI Pilot 2 flies WPML (KMZ) missions on this aircraft; KML/GeoJSON previews beside
+  # them. Litchi CSV / QGC .plan / MAVLink WPL stay available through export.formats.
+  formats: [dji-wpml, kml, geojson]
