@@ -259,3 +259,21 @@ def test_builtin_scene_coverage(tmp_path, name):
     assert np.all(smp["best_gsd"][seen] <= lim * (1 + 1e-9))
     assert over <= 0.05 * sum(counts)
     assert isinstance(vs.camera, CameraConfig)
+
+
+def test_heatmap_splat_keeps_the_point_nearest_the_viewer():
+    from skyplan.steps.coverage import splat
+
+    # two layers over the same 4 x 2 m patch: the upper one (depth 1) hides the lower one
+    u, v = np.meshgrid(np.arange(0.25, 4, 0.5), np.arange(0.25, 2, 0.5))
+    u, v = np.tile(u.ravel(), 2), np.tile(v.ravel(), 2)
+    depth = np.repeat([0.0, 1.0], len(u) // 2)
+    value = np.repeat([1.0, 5.0], len(u) // 2)
+    img, ext = splat(u, v, depth, value, px=8)
+    assert img.shape == (4, 8) and np.all(img == 5.0)
+    assert ext[0] == 0.25 and ext[1] == pytest.approx(0.25 + 8 * 3.5 / 8)
+    img, _ = splat(u, v, -depth, value, px=8)                # seen from the other side
+    assert np.all(img == 1.0)
+    img, _ = splat(np.array([0.0, 10.0]), np.array([0.0, 0.0]), np.zeros(2),
+                   np.array([2.0, 3.0]), px=10)              # empty pixels stay NaN
+    assert img[0, 0] == 2.0 and img[0, -1] == 3.0 and np.isnan(img[0, 1:-1]).all()

@@ -24,23 +24,47 @@ def _read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
     return read_mesh(path, "mesh", "rerun the step that wrote it")
 
 
-def heatmap(path, samples: dict[str, np.ndarray], title: str, k: int) -> None:
-    """PNG: views from above, below, south and west of the samples coloured by view count."""
+def splat(u: np.ndarray, v: np.ndarray, depth: np.ndarray, value: np.ndarray, px: int
+          ) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+    """Z-buffered raster of points (u, v) at most ``px`` pixels along its longer side: each
+    pixel holds the value of its point nearest the viewer (largest ``depth``), NaN where no
+    point falls; returns (image, extent) for ``imshow(origin="lower")``."""
+    lo_u, hi_u, lo_v, hi_v = u.min(), u.max(), v.min(), v.max()
+    cell = max(hi_u - lo_u, hi_v - lo_v, 1e-9) / px
+    nu = max(1, int(np.ceil((hi_u - lo_u) / cell - 1e-9)))
+    nv = max(1, int(np.ceil((hi_v - lo_v) / cell - 1e-9)))
+    iu = np.minimum(((u - lo_u) / cell).astype(np.int64), nu - 1)
+    iv = np.minimum(((v - lo_v) / cell).astype(np.int64), nv - 1)
+    flat = iv * nu + iu
+    o = np.lexsort((-depth, flat))                     # per pixel, the nearest point first
+    first = o[np.r_[True, flat[o][1:] != flat[o][:-1]]]
+    img = np.full(nv * nu, np.nan)
+    img[flat[first]] = value[first]
+    return img.reshape(nv, nu), (lo_u, lo_u + nu * cell, lo_v, lo_v + nv * cell)
+
+
+def heatmap(path, samples: dict[str, np.ndarray], title: str, k: int, px: int = 160) -> None:
+    """PNG: views from above, below, south and west of the samples coloured by view count
+    (each panel a z-buffered raster of the samples, ``px`` pixels along its longer side)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    p, c = samples["points"], np.minimum(samples["count"], 2 * k)
+    p, c = samples["points"], np.minimum(samples["count"], 2 * k).astype(float)
     fig, axes = plt.subplots(1, 4, figsize=(20, 5))
     panels = [(0, 1, 2, 1, "from above (x, y)"), (0, 1, 2, -1, "from below (x, y)"),
               (0, 2, 1, -1, "from the south (x, z)"), (1, 2, 0, -1, "from the west (y, z)")]
+    im = None
     for ax, (i, j, depth, sgn, name) in zip(axes, panels, strict=True):
-        o = np.argsort(sgn * p[:, depth])                # nearest to the viewer drawn last
-        sc = ax.scatter(p[o, i], p[o, j], c=c[o], s=2, cmap="viridis", vmin=0, vmax=2 * k)
+        if len(p):
+            img, ext = splat(p[:, i], p[:, j], sgn * p[:, depth], c, px)
+            im = ax.imshow(img, origin="lower", extent=ext, cmap="viridis", vmin=0,
+                           vmax=2 * k, interpolation="nearest")
         ax.set_aspect("equal")
         ax.set_title(name)
-    fig.colorbar(sc, ax=axes, label=f"valid views (clipped at {2 * k})")
+    if im is not None:
+        fig.colorbar(im, ax=axes, label=f"valid views (clipped at {2 * k})")
     fig.suptitle(title)
     fig.savefig(path, dpi=90)
     plt.close(fig)
