@@ -4,13 +4,19 @@ A built-in scene with perfect-knowledge voxels is planned; then a new building (
 of the scene's visible surface) is added and the voxels are written again (the surface
 cloud is re-sampled everywhere, as a new fusion would). On the changed map the step runs
 twice, alternately: as a full plan (``--full``) and as an incremental replan of the earlier
-plan. Reported: wall times of the step (reading inputs included), the fraction of the
+plan. Reported: wall and process CPU times (user + sys, which other jobs' load affects far
+less) of the step (reading inputs included), min over the repeats, the 1-minute load
+averages around each run, the viewpoints.json digests, the fraction of the
 earlier views outside the changed region (camera farther than the GSD range from every
 changed voxel) that are kept, and the ground-truth coverage (points with >= k unoccluded
 views within the range and incidence limits) of both final plans, overall and on the new
 building.
 
-    python benchmarks/replan.py [--scene complex] [--repeat 2]
+    python benchmarks/replan.py [--scene complex|pavilion|rotterdam] [--repeat 2]
+
+``rotterdam``: the real courtyard block of benchmarks/data/rotterdam_court.json (CityJSON,
+78 m x 73 m x 18 m), a 14 m x 10 m x 12 m building added in its courtyard, planned at the
+complex scene's settings.
 
 Prints a table and writes benchmarks/results/replan.json.
 """
@@ -18,6 +24,7 @@ Prints a table and writes benchmarks/results/replan.json.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import platform
@@ -36,11 +43,30 @@ os.environ.setdefault("OMP_NUM_THREADS", "2")
 
 # the new building per scene: (lo, hi) corners in the scene frame
 NEW = {"complex": ((22.0, -26.0, 0.0), (32.0, -16.0, 12.0)),
-       "pavilion": ((9.0, -2.0, 0.0), (12.0, 2.0, 3.0))}
+       "pavilion": ((9.0, -2.0, 0.0), (12.0, 2.0, 3.0)),
+       "rotterdam": ((0.0, -8.0, 0.0), (14.0, 2.0, 12.0))}
+#: scenes read from files (the others are built in)
+FILES = {"rotterdam": ROOT / "benchmarks" / "data" / "rotterdam_court.json"}
+#: planning settings of scenes without their own in tests.test_coverage.SCENES
+SETTINGS_OF = {"rotterdam": "complex"}
 
 
 def uptime() -> str:
     return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+
+
+def load1() -> float:
+    return round(os.getloadavg()[0], 2)
+
+
+def timed(fn):
+    """``fn()``'s result, wall seconds, process CPU seconds (user + sys) and the 1-minute
+    load average before and after."""
+    la, c0, t0 = load1(), os.times(), time.perf_counter()
+    res = fn()
+    t, c1 = time.perf_counter() - t0, os.times()
+    cpu = (c1.user - c0.user) + (c1.system - c0.system)
+    return res, round(t, 3), round(cpu, 3), (la, load1())
 
 
 def write_map(ws, name: str, cfg, extra: bool):
@@ -48,7 +74,7 @@ def write_map(ws, name: str, cfg, extra: bool):
     import tests.voxel_fixtures as vf
     from skyplan.scenes import get_scene, install_scene
 
-    sc = get_scene(name)
+    sc = get_scene(FILES.get(name, name))
     mesh = (np.asarray(sc.vertices, float), np.asarray(sc.triangles, np.int32))
     solids, mask = [mesh], sc.visible_mask()
     if extra:
@@ -96,7 +122,8 @@ def main() -> None:
 
     load_before = uptime()
     tmp = Path(tempfile.mkdtemp(prefix="replan-bench-"))
-    cfg = coarse_cfg(planning=SCENES[a.scene])
+    planning = SCENES[SETTINGS_OF.get(a.scene, a.scene)]
+    cfg = coarse_cfg(planning=planning)
     ws = Workspace(tmp / "ws")
     ws.root.mkdir()
     ws.save_config(cfg)
@@ -107,17 +134,25 @@ def main() -> None:
     mesh_b, mask_b = write_map(ws, a.scene, cfg, extra=True)
     snap = tmp / "snap"
     shutil.copytree(ws.root, snap)
-    times = {"full": [], "incremental": []}
+    modes = ("full", "incremental")
+    times = {m: [] for m in modes}
+    cpus = {m: [] for m in modes}
+    loads = {m: [] for m in modes}
+    digests = {m: set() for m in modes}
     results = {}
     for _ in range(a.repeat):
-        for mode in ("full", "incremental"):
+        for mode in modes:
             w = Workspace(tmp / mode)
             shutil.rmtree(w.root, ignore_errors=True)
             shutil.copytree(snap, w.root)
-            t0 = time.perf_counter()
-            res = vp.run(w, cfg, full=mode == "full")
-            times[mode].append(round(time.perf_counter() - t0, 3))
+            res, t, cpu, la = timed(lambda w=w, mode=mode: vp.run(w, cfg, full=mode == "full"))
+            times[mode].append(t)
+            cpus[mode].append(cpu)
+            loads[mode].append(la)
+            digests[mode].add(hashlib.sha256(w.viewpoints.read_bytes()).hexdigest())
             results[mode] = (w, res)
+            print(f"{mode}: wall {t:.2f} s, cpu {cpu:.2f} s, load {la[0]} -> {la[1]}",
+                  flush=True)
     load_after = uptime()
 
     vm = ws.load_voxel_map()
@@ -142,13 +177,17 @@ def main() -> None:
                     "python": platform.python_version()},
         "load_before": load_before, "load_after": load_after,
         "scene": a.scene, "new_building": NEW[a.scene],
-        "settings": {"planning": SCENES[a.scene], "viewpoints": "tests.test_viewpoints.COARSE"},
+        "settings": {"planning": planning, "viewpoints": "tests.test_viewpoints.COARSE"},
         "earlier_views": len(earlier.viewpoints),
         "changed_voxels": int(len(chg)),
         "replanned_surface_frac": d["replanned_frac"],
         "new_area_frac_of_scene": round(float(new_area / tri[mask_b].sum()), 4),
         "full_s": times["full"], "incremental_s": times["incremental"],
+        "full_cpu_s": cpus["full"], "incremental_cpu_s": cpus["incremental"],
+        "load1_before_after": loads,
         "ratio_min": round(min(times["incremental"]) / min(times["full"]), 3),
+        "ratio_cpu_min": round(min(cpus["incremental"]) / min(cpus["full"]), 3),
+        "viewpoints_sha256": {m: sorted(d) for m, d in digests.items()},
         "incremental_stage_s": r_inc.stats["timings_s"],
         "full_stage_s": r_full.stats["timings_s"],
         "roadmap_edges_reused": r_inc.stats["roadmap_edges_reused"],
