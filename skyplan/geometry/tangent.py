@@ -278,6 +278,15 @@ def slab_centroids(coord: np.ndarray, values: np.ndarray, query: np.ndarray, hal
     return (cum[hi] - cum[lo]) / cnt[:, None]
 
 
+#: fewer ball queries than this run in the calling thread: starting the worker threads costs
+#: more (~2 ms a call) than a replan's few samples per section bin take (same results)
+THREADED_QUERIES = 512
+
+
+def _workers(n_queries: int) -> int:
+    return -1 if n_queries >= THREADED_QUERIES else 1
+
+
 def local_centroids(frame_pts: np.ndarray, frame_q: np.ndarray, half: float, radius: float,
                     chunk: int = 2048) -> np.ndarray:
     """In-plane centroid of the slab points within ``radius`` of each query (frame coords
@@ -286,7 +295,8 @@ def local_centroids(frame_pts: np.ndarray, frame_q: np.ndarray, half: float, rad
     out = np.empty((len(frame_q), 2))
     for s in range(0, len(frame_q), chunk):
         fq = frame_q[s:s + chunk]
-        lists = tree.query_ball_point(fq, float(np.hypot(radius, half)), workers=-1)
+        lists = tree.query_ball_point(fq, float(np.hypot(radius, half)),
+                                      workers=_workers(len(fq)))
         lens = np.fromiter(map(len, lists), np.int64, len(lists))
         idx = np.concatenate([np.asarray(x, np.int64) for x in lists]) if lens.sum() else \
             np.zeros(0, np.int64)
@@ -413,7 +423,7 @@ def tangent_directions(dense: np.ndarray, samples: np.ndarray, r: float, half: f
         e = np.array([np.cos(ang), np.sin(ang), 0.0])
         q = np.array([-np.sin(ang), np.cos(ang), 0.0])
         # only dense points near this bin's samples enter its (scaled) tree
-        near = gtree.query_ball_point(P[ids], r * 1.5, workers=-1)
+        near = gtree.query_ball_point(P[ids], r * 1.5, workers=_workers(len(ids)))
         sub = np.unique(np.concatenate([np.asarray(x, np.int64) for x in near]))
         ds = dense[sub]
         frame = np.stack([ds @ e, ds[:, 2], ds @ q], axis=1)

@@ -153,9 +153,11 @@ def _basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return e1, np.cross(u, e1)
 
 
-def rotate_in_cone(u: np.ndarray, beta_deg: float, phi: np.ndarray | float) -> np.ndarray:
-    """Directions tilted by ``beta_deg`` from ``u`` (M, 3) towards azimuth ``phi`` (rad)."""
-    e1, e2 = _basis(u)
+def rotate_in_cone(u: np.ndarray, beta_deg: float, phi: np.ndarray | float,
+                   basis: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Directions tilted by ``beta_deg`` from ``u`` (M, 3) towards azimuth ``phi`` (rad);
+    ``basis``: ``_basis(u)`` when already known."""
+    e1, e2 = basis or _basis(u)
     b = math.radians(beta_deg)
     phi = np.broadcast_to(np.asarray(phi, float), (len(u),))
     return math.cos(b) * u + math.sin(b) * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
@@ -338,8 +340,10 @@ def place_poses(P: np.ndarray, Pn: np.ndarray, u: np.ndarray, cfg: SkyplanConfig
             break
         n_az = 1 if beta == 0 else vc.repair_azimuths
         cs, ws, axs = [], [], []
+        ut = u[todo]
+        basis = _basis(ut) if beta > 0 else None          # shared by the group's azimuths
         for a in range(n_az):
-            w = rotate_in_cone(u[todo], beta, 2 * math.pi * a / n_az) if beta > 0 else u[todo]
+            w = rotate_in_cone(ut, beta, 2 * math.pi * a / n_az, basis) if beta > 0 else ut
             c, ax = aim(w, P[todo], f * d, cfg, vm)
             cs.append(c)
             ws.append(w if vc.offaxis_aim else ax)
@@ -623,9 +627,11 @@ def candidate_pool(P: np.ndarray, Pn: np.ndarray, cams: np.ndarray, rays: np.nda
     if vc.pool_cone_views and vc.pool_cone_deg > 0 and len(base) and vc.selection != "paper":
         rng = np.random.default_rng(cfg.seed)
         off = rng.random(len(base)) * 2 * np.pi
+        rb = rays[base]
+        basis = _basis(rb)
         for a in range(vc.pool_cone_views):
-            add(rotate_in_cone(rays[base], vc.pool_cone_deg,
-                               off + 2 * np.pi * a / vc.pool_cone_views), dist)
+            add(rotate_in_cone(rb, vc.pool_cone_deg, off + 2 * np.pi * a / vc.pool_cone_views,
+                               basis), dist)
         # the base ray swung about the surface normal: same incidence, other azimuth (the
         # only useful extras of a pose at the incidence limit, e.g. under an eave)
         for sgn in (1.0, -1.0)[:vc.pool_normal_views]:
