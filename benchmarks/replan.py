@@ -5,12 +5,13 @@ of the scene's visible surface) is added and the voxels are written again (the s
 cloud is re-sampled everywhere, as a new fusion would). On the changed map the step runs
 twice, alternately: as a full plan (``--full``) and as an incremental replan of the earlier
 plan. Reported: wall and process CPU times (user + sys, which other jobs' load affects far
-less) of the step (reading inputs included), min over the repeats, the 1-minute load
-averages around each run, the viewpoints.json digests, the fraction of the
-earlier views outside the changed region (camera farther than the GSD range from every
-changed voxel) that are kept, and the ground-truth coverage (points with >= k unoccluded
-views within the range and incidence limits) of both final plans, overall and on the new
-building.
+less) of the step (reading inputs included), min over the repeats and each replan over the
+full plan just before it (pairwise: nearly the same load), the 1-minute load averages
+around each run, the stages of the runs of least CPU time, the viewpoints.json digests,
+the fraction of the earlier views outside the changed region (camera farther than the GSD
+range from every changed voxel) that are kept, and the ground-truth coverage (points with
+>= k unoccluded views within the range and incidence limits) of both final plans, overall
+and on the new building.
 
     python benchmarks/replan.py [--scene complex|pavilion|rotterdam] [--repeat 2]
 
@@ -108,6 +109,10 @@ def gt_coverage(vs, mesh, mask, cfg, where=None) -> float:
     return float((cnt >= cfg.planning.min_views).mean())
 
 
+def pairwise(t: dict[str, list[float]]) -> list[float]:
+    return [round(b / a, 3) for a, b in zip(t["full"], t["incremental"], strict=True)]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scene", default="complex", choices=sorted(NEW))
@@ -139,7 +144,7 @@ def main() -> None:
     cpus = {m: [] for m in modes}
     loads = {m: [] for m in modes}
     digests = {m: set() for m in modes}
-    results = {}
+    results, stages = {}, {m: [] for m in modes}
     for _ in range(a.repeat):
         for mode in modes:
             w = Workspace(tmp / mode)
@@ -151,6 +156,7 @@ def main() -> None:
             loads[mode].append(la)
             digests[mode].add(hashlib.sha256(w.viewpoints.read_bytes()).hexdigest())
             results[mode] = (w, res)
+            stages[mode].append(res.stats["timings_s"])
             print(f"{mode}: wall {t:.2f} s, cpu {cpu:.2f} s, load {la[0]} -> {la[1]}",
                   flush=True)
     load_after = uptime()
@@ -187,9 +193,13 @@ def main() -> None:
         "load1_before_after": loads,
         "ratio_min": round(min(times["incremental"]) / min(times["full"]), 3),
         "ratio_cpu_min": round(min(cpus["incremental"]) / min(cpus["full"]), 3),
+        # each replan against the full plan run just before it (nearly the same load)
+        "ratio_wall_pairwise": pairwise(times), "ratio_cpu_pairwise": pairwise(cpus),
+        "ratio_cpu_pairwise_median": float(np.median(pairwise(cpus))),
         "viewpoints_sha256": {m: sorted(d) for m, d in digests.items()},
-        "incremental_stage_s": r_inc.stats["timings_s"],
-        "full_stage_s": r_full.stats["timings_s"],
+        # the stages of each mode's run of least CPU time
+        "incremental_stage_s": stages["incremental"][int(np.argmin(cpus["incremental"]))],
+        "full_stage_s": stages["full"][int(np.argmin(cpus["full"]))],
         "roadmap_edges_reused": r_inc.stats["roadmap_edges_reused"],
         "diff": {k: v for k, v in d.items() if not k.endswith("_ids")},
         "views_outside_changed_region": len(outside),

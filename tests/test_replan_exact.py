@@ -1,6 +1,7 @@
 """The replan's shortcuts compute exactly what the plain computations do: the fast stable
 sort, the dense-grid cell lookup of near_points, change detection over the changed box,
-and the slabs a plan's two direction passes share."""
+the slabs a plan's two direction passes share, the ball queries in or out of threads,
+which points or views any pair of the observations holds, and a shared rotation basis."""
 
 from __future__ import annotations
 
@@ -84,3 +85,74 @@ def test_shared_slabs_give_the_directions_computed_without():
     for p, q in zip(plain, shared, strict=True):
         for k in ("direction", "yaw_case", "pitch_case"):
             assert np.array_equal(p[k], q[k]), k
+
+
+def test_the_threaded_and_unthreaded_ball_queries_give_the_same_directions(monkeypatch):
+    rng = np.random.default_rng(6)
+    a = rng.uniform(0, 2 * np.pi, 20000)
+    pts = np.stack([5 * np.cos(a), 5 * np.sin(a), rng.uniform(0, 6, 20000)], 1)
+    args = (1.0, 0.1, 24, 6, 5, 2.0, 25.0)
+    s = pts[::211]
+    few = tangent_directions(pts, s, *args)               # bins of a few: in the caller
+    monkeypatch.setattr(tangent, "THREADED_QUERIES", 0)   # every query threaded
+    many = tangent_directions(pts, s, *args)
+    for k in ("direction", "yaw_case", "pitch_case"):
+        assert np.array_equal(few[k], many[k]), k
+
+
+def _viewing_scene():
+    """Two blocks, the near one hiding part of the far one from 40 views on its side."""
+    import tests.voxel_fixtures as vf
+    from skyplan.geometry.angles import angles_from_direction
+    from skyplan.geometry.sampling import sample_mesh_area
+    from skyplan.geometry.visibility import raycasting_scene
+    from tests.test_viewpoints import coarse_cfg
+
+    mesh = vf.merge(vf.box((-4, -4, 0), (4, 4, 6)), vf.box((7, -2, 0), (9, 2, 4)))
+    pts, _, nrm, _ = sample_mesh_area(*mesh, 6000, 3)
+    rng = np.random.default_rng(8)
+    ang = rng.uniform(0.6 * np.pi, 1.4 * np.pi, 40)      # all on the near block's side
+    cams = np.stack([14 * np.cos(ang), 14 * np.sin(ang), rng.uniform(2, 9, 40)], 1)
+    look = rng.normal(0, 1.5, (40, 3)) * [1, 1, 0.3] - cams
+    look[:6] *= -1                                         # six look away from the blocks
+    yaw, pitch = angles_from_direction(look)
+    return cams, yaw, pitch, pts, nrm, raycasting_scene(*mesh), coarse_cfg().camera
+
+
+def _any_pair(obs, n_points: int, n_views: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per point and per view: whether the observation pairs hold one (the plain way)."""
+    by_pt, by_view = np.zeros(n_points, bool), np.zeros(n_views, bool)
+    by_pt[obs.sample], by_view[obs.view] = True, True
+    return by_pt, by_view
+
+
+@pytest.mark.parametrize("chunk", [1 << 22, 500])
+def test_any_seen_equals_the_observation_pairs(chunk):
+    from skyplan.geometry.visibility import observations
+    from skyplan.steps.viewpoints import any_seen
+
+    cams, yaw, pitch, pts, nrm, scene, cam = _viewing_scene()
+    far = pts[:, 0] > 6.5                                  # the far block, partly hidden
+    seen = {}
+    for sc, p, n in ((scene, pts, nrm), (None, pts, nrm), (scene, pts[far], nrm[far]),
+                     (None, pts[far], nrm[far])):
+        args = (cams, yaw, pitch, cam, p, n, 25.0, 70.0, sc, 0.1)
+        by_pt, by_view = _any_pair(observations(*args, geometry=False), len(p), len(cams))
+        assert np.array_equal(any_seen(*args, chunk_pairs=chunk), by_pt)
+        assert np.array_equal(any_seen(*args, by_view=True, chunk_pairs=chunk), by_view)
+        seen[sc is None, len(p)] = by_pt.sum(), by_view.sum()
+    # the cases can fail: occlusion hides points, and views that see only hidden ones
+    assert seen[False, len(pts)][0] < seen[True, len(pts)][0] < len(pts)
+    assert seen[False, far.sum()][1] < seen[True, far.sum()][1] < len(cams)
+    assert not any_seen(cams[:0], yaw[:0], pitch[:0], cam, pts, nrm, 18.0, 70.0, scene,
+                        0.1).any()
+
+
+def test_a_shared_basis_rotates_as_the_own_one():
+    from skyplan.steps.viewpoints import _basis, rotate_in_cone
+
+    u = np.random.default_rng(2).normal(size=(300, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    b = _basis(u)
+    for phi in (0.0, 1.3, np.linspace(0, 6, 300)):
+        assert np.array_equal(rotate_in_cone(u, 20.0, phi, b), rotate_in_cone(u, 20.0, phi))

@@ -1064,12 +1064,69 @@ def previous_plan(ws: Workspace, cfg: SkyplanConfig, full: bool = False
     return prev, ""
 
 
+def any_seen(cams: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, camera, points: np.ndarray,
+             normals: np.ndarray, max_range: float, max_incidence_deg: float, scene, tol: float,
+             by_view: bool = False, chunk_pairs: int = 1 << 22) -> np.ndarray:
+    """Per point (``by_view``: per view): whether some (view, point) pair of
+    :func:`~skyplan.geometry.visibility.observations` exists — the same candidate pairs and
+    the same occlusion test of each, but a point's (view's) further pairs are not ray cast
+    once one is seen (a replan needs only which points the dropped views saw, and which
+    views see a change)."""
+    from skyplan.geometry.selection import PointGrid, frustum_pairs
+    from skyplan.geometry.visibility import first_hit
+
+    cams = np.asarray(cams, float).reshape(-1, 3)
+    V, out = len(cams), np.zeros(len(cams) if by_view else len(points), bool)
+    if V == 0 or len(points) == 0:
+        return out
+    R = camera_rotations(np.asarray(yaw, float), np.asarray(pitch, float))
+    cos_max = np.cos(np.radians(max_incidence_deg)) - 1e-9
+    pts = np.asarray(points, float)
+    grid = PointGrid(pts, max(max_range / 2.0, 1e-3))
+    s, step = 0, max(1, V // 64)
+    while s < V:
+        e = min(V, s + step)
+        off, smp = frustum_pairs(grid, np.asarray(normals, float), cams[s:e], R[s:e],
+                                 camera.fx_px, camera.fy_px, camera.width_px, camera.height_px,
+                                 max_range, cos_max)
+        step = int(max(1, min(V, (e - s) * chunk_pairs / max(len(smp), 1))))
+        view = np.repeat(np.arange(s, e, dtype=np.int64), np.diff(off))
+        s = e
+        smp = smp.astype(np.int64)
+        if by_view:                                     # the kernel lists pairs by view
+            key, other = view, smp
+        else:
+            o = np.argsort(smp, kind="stable")
+            key, other = smp[o], view[o]
+        rank = np.arange(len(key)) - np.searchsorted(key, key)     # a pair's place in its key
+        m = ~out[key]
+        key, other, rank = key[m], other[m], rank[m]
+        done, width = 0, 1
+        while len(key):          # each unseen key's next 1, 2, 4, ... pairs (few rounds)
+            t = rank < done + width
+            k, w = key[t], other[t]
+            vi, si = (k, w) if by_view else (w, k)
+            if scene is None:
+                vis = np.ones(len(k), bool)
+            else:
+                v = pts[si] - cams[vi]
+                rng = np.sqrt(np.einsum("nc,nc->n", v, v))
+                ray = -v / rng[:, None]
+                vis = first_hit(scene, cams[vi], -ray) >= rng - tol
+            out[k[vis]] = True
+            m = ~t & ~out[key]
+            key, other, rank = key[m], other[m], rank[m]
+            done, width = done + width, 2 * width
+    return out
+
+
 def _seen(cams: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, points: np.ndarray,
-          cfg: SkyplanConfig, geo: dict[str, float], scene, voxel: float):
-    """(view, point) pairs: ``points`` (voxel centres) in frame, within the GSD range and in
-    sight (a hit within 1.5 voxels before the centre counts: the voxel's own surface)."""
-    return observations(cams, yaw, pitch, cfg.camera, points, np.zeros_like(points),
-                        geo["range_limit_m"], 180.0, scene, 1.5 * voxel, geometry=False)
+          cfg: SkyplanConfig, geo: dict[str, float], scene, voxel: float) -> np.ndarray:
+    """Per view: whether one of ``points`` (voxel centres) is in frame, within the GSD range
+    and in sight (a hit within 1.5 voxels before the centre counts: the voxel's own
+    surface)."""
+    return any_seen(cams, yaw, pitch, cfg.camera, points, np.zeros_like(points),
+                    geo["range_limit_m"], 180.0, scene, 1.5 * voxel, by_view=True)
 
 
 def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
@@ -1099,9 +1156,8 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     axes = direction_from_angles(yaw, pitch)
     rays = targets - cams
     rays /= np.maximum(np.linalg.norm(rays, axis=1), 1e-12)[:, None]
-    saw = np.zeros(len(old), bool)
-    saw[_seen(cams, yaw, pitch, vm.centers(np.argwhere(changed)), cfg, geo, scene,
-              vm.voxel_size).view] = True
+    saw = _seen(cams, yaw, pitch, vm.centers(np.argwhere(changed)), cfg, geo, scene,
+                vm.voxel_size)
     ok = feasible(cams, targets, axes, vm, scene, cfg, tol, normals, None, rays, ROUNDING_DEG)
     space = space or airport_space(vm, cfg)
     reach = reachability(space[0], space[1])(cams)
@@ -1112,10 +1168,9 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     band = cfg.viewpoints.change_tolerance_voxels + 1
     near = points_in(dilate(changed, band), vm, dense)
     rest = np.flatnonzero(~near)                  # what the dropped views saw elsewhere
-    lost = observations(cams[drop], yaw[drop], pitch[drop], cfg.camera, dense[rest],
-                        dense_n[rest], geo["range_limit_m"], cfg.planning.incidence_max_deg,
-                        scene, tol, geometry=False).sample
-    near[rest[lost]] = True
+    near[rest] = any_seen(cams[drop], yaw[drop], pitch[drop], cfg.camera, dense[rest],
+                          dense_n[rest], geo["range_limit_m"], cfg.planning.incidence_max_deg,
+                          scene, tol)
     region = np.flatnonzero(near)
     t_change = time.perf_counter() - t0
     kept = [old[i] for i in np.flatnonzero(keep)]
