@@ -43,11 +43,9 @@ def test_queries_and_roundtrip(tmp_path):
     assert np.array_equal(back.state, vm.state) and back.voxel_size == vm.voxel_size
 
 
-def test_segment_clearance_is_per_segment(monkeypatch):
-    """A batch of short and long segments (split over several evaluations) gives each
-    segment the minimum of its own dense samples, as if it were checked alone."""
-    import skyplan.formats.voxels as voxels
-
+def test_segment_clearance_is_per_segment():
+    """A batch of short and long segments gives each segment the minimum of its own dense
+    samples, as if it were checked alone."""
     vm = _box_map()
     rng = np.random.default_rng(3)
     a = rng.random((300, 3)) * [10.0, 10.0, 6.0]
@@ -60,6 +58,23 @@ def test_segment_clearance_is_per_segment(monkeypatch):
     alone = np.array([vm.clearance(a[i] + (np.arange(n[i]) / (n[i] - 1.0))[:, None]
                                    * (b[i] - a[i])).min() for i in range(len(a))])
     assert np.array_equal(vm.segment_clearance(a, b, step), alone)
-    monkeypatch.setattr(voxels, "SEGMENT_SAMPLES", 500)     # many evaluations, one long one
-    assert np.array_equal(vm.segment_clearance(a, b, step), alone)
     assert vm.segment_clearance(a[:0], b[:0], step).shape == (0,)
+
+
+def test_trilinear_sample_is_scipys_map_coordinates():
+    from scipy import ndimage
+
+    from skyplan.geometry.trilinear import sample
+
+    rng = np.random.default_rng(5)
+    grid = rng.random((7, 5, 4)).astype(np.float32) * 10
+    origin, vs = np.array([1.0, -2.0, 0.5]), 0.3
+    idx = rng.uniform(-1.5, 8.0, size=(20000, 3))                 # inside, edges and outside
+    idx[:300] = np.round(idx[:300])                               # on grid nodes and faces
+    idx[300:310] = [[6, 4, 3]] * 10                               # the far corner
+    ref = ndimage.map_coordinates(grid, idx.T, order=1, mode="constant", cval=0.0)
+    got = sample(grid, origin + idx * vs, origin, vs)
+    assert got.dtype == np.float32
+    assert np.array_equal(got, sample(grid, origin + idx * vs, origin, vs))
+    np.testing.assert_allclose(got, ref, rtol=0, atol=2e-6)
+    assert np.mean(got == ref) > 0.999

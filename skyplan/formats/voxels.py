@@ -17,17 +17,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 from skyplan.errors import InputError
 from skyplan.formats.fields import describe
 from skyplan.geometry.edt import distance_to_false
+from skyplan.geometry.trilinear import sample, segment_min
 
 UNKNOWN, FREE, OCCUPIED = 0, 1, 2
 #: Voxels of the ESDF's distance to a point anywhere inside the nearest non-free voxel, at
 #: worst: its corner lies half the voxel's diagonal from its centre.
 CORNER = float(np.sqrt(3.0) / 2.0)
-SEGMENT_SAMPLES = 1 << 20  # clearance samples per evaluation in segment_clearance
 
 
 @dataclass
@@ -71,9 +70,7 @@ class VoxelMap:
     def distance_at(self, points: np.ndarray) -> np.ndarray:
         """Trilinear ESDF at world points (m); 0 outside the grid (unknown there)."""
         pts = np.atleast_2d(np.asarray(points, float))
-        coords = ((pts - self.origin) / self.voxel_size).T
-        d = ndimage.map_coordinates(self.esdf, coords, order=1, mode="constant", cval=0.0)
-        return d
+        return sample(self.esdf, pts, self.origin, self.voxel_size)
 
     @property
     def margin(self) -> float:
@@ -97,23 +94,7 @@ class VoxelMap:
         step = step or 0.25 * self.voxel_size
         length = np.linalg.norm(b - a, axis=1)
         n = np.maximum(2, np.ceil(length / step).astype(np.int64) + 1)
-        out = np.empty(len(a))
-        # ragged: segment i gets exactly its n[i] samples a + k/(n-1)·(b-a), k < n (no padding
-        # of short segments to the longest one's count), SEGMENT_SAMPLES per evaluation
-        ends = np.cumsum(n)
-        s0 = 0
-        while s0 < len(a):
-            base = ends[s0] - n[s0]
-            s1 = max(s0 + 1, int(np.searchsorted(ends, base + SEGMENT_SAMPLES, "right")))
-            cnt = n[s0:s1]
-            seg = np.repeat(np.arange(s0, s1), cnt)
-            k = np.arange(len(seg)) - np.repeat(ends[s0:s1] - cnt - base, cnt)
-            t = k / (n[seg] - 1.0)
-            pts = a[seg] + t[:, None] * (b - a)[seg]
-            c = self.clearance(pts)
-            out[s0:s1] = np.minimum.reduceat(c, np.concatenate([[0], np.cumsum(cnt)[:-1]]))
-            s0 = s1
-        return out
+        return segment_min(self.esdf, a, b, n, self.origin, self.voxel_size, self.margin)
 
     def box_states(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """States of the voxels whose centres lie in the axis-aligned box [lo, hi] (flat array);
