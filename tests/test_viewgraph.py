@@ -170,3 +170,38 @@ def test_covisibility_in_chunks_equals_the_whole_product(monkeypatch):
     m = whole[2] >= 3
     for a, b in zip(whole[:3], kept[:3], strict=True):
         assert np.array_equal(a[m], b)
+
+
+@pytest.mark.parametrize("work", [20_000_000, 40])
+def test_extended_graph_equals_the_rebuilt_one(monkeypatch, work):
+    """Appending views in rounds gives the links of a rebuild of all views, in its order."""
+    import skyplan.geometry.viewgraph as vg
+    from skyplan.geometry.viewgraph import GraphBuilder, LinkRule, build
+
+    monkeypatch.setattr(vg, "COVIS_WORK", work)
+    rng = np.random.default_rng(3)
+    n, ns = 90, 400
+    cams = rng.uniform(-5, 5, (n, 3))
+    axes = rng.normal(size=(n, 3)) + [0.0, 3.0, 0.0]
+    axes /= np.linalg.norm(axes, axis=1)[:, None]
+    # each view sees a window of samples around its own centre (neighbours overlap)
+    centre = rng.integers(0, ns, n)
+    view = np.repeat(np.arange(n), 60)
+    sample = (np.repeat(centre, 60) + rng.integers(-40, 40, len(view))) % ns
+    rng_m = rng.uniform(2.0, 8.0, len(view))
+    lax = LinkRule(0.0, 0.0, 180.0, 1e9, 0.0)
+    for rule in (LinkRule(), lax, LinkRule(min_shared_m2=1.0, min_overlap=0.3)):
+        gb = GraphBuilder(cams[:50], axes[:50], view[view < 50], sample[view < 50],
+                          rng_m[view < 50], ns, rule, 0.2)
+        for a, b in ((50, 51), (51, 70), (70, 90)):
+            m = (view >= a) & (view < b)
+            g = gb.extend(cams[a:b], axes[a:b], view[m] - a, sample[m], rng_m[m])
+            m = view < b
+            want = build(cams[:b], axes[:b], view[m], sample[m], rng_m[m], ns, rule, 0.2)
+            assert g.n_views == want.n_views == b
+            for x, y in zip((g.i, g.j, g.shared, g.axis_deg, g.baseline_m, g.weight),
+                            (want.i, want.j, want.shared, want.axis_deg, want.baseline_m,
+                             want.weight), strict=True):
+                assert x.dtype == y.dtype and np.array_equal(x, y)
+        # earlier views gained links to appended ones (rows re-formed in place)
+        assert ((g.i < 50) & (g.j >= 50)).any() and ((g.i >= 50) & (g.j >= 50)).any()

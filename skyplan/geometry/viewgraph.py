@@ -123,25 +123,37 @@ class ViewGraph:
 COVIS_WORK = 20_000_000
 
 
-def covisibility(view: np.ndarray, sample: np.ndarray, n_views: int, n_samples: int,
-                 keep=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Pairs ``i < j`` of views that share samples, their shared counts, and per-view counts.
-
-    ``keep(i, j, shared, per_view)`` → mask thins each chunk of rows as it is formed (the
-    pairs come out in the same order as from the whole product)."""
+def _incidence(view: np.ndarray, sample: np.ndarray, n_views: int, n_samples: int
+               ) -> csr_matrix:
+    """The 0/1 view x sample matrix (duplicate observations count once; sorted indices)."""
     A = coo_matrix((np.ones(len(view), np.float64), (view, sample)),
                    shape=(n_views, n_samples)).tocsr()
-    A.data[:] = 1.0  # duplicate observations count once
-    AT = A.T.tocsr()
-    per_view = np.asarray(A.sum(axis=1)).ravel().astype(np.int64)
+    A.data[:] = 1.0
+    return A
+
+
+def _pairs(A: csr_matrix, AT: csr_matrix, rows: np.ndarray | None, per_view: np.ndarray,
+           keep=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs ``i < j`` (``i`` in ``rows``, increasing; None: all rows) sharing samples, in
+    the sparse product's order, thinned by ``keep`` chunk by chunk.
+
+    A row's pairs depend only on that row of ``A`` and on ``AT`` (the product forms each row
+    on its own), so the rows of a subset come out exactly as in the whole product."""
+    n_views = A.shape[0]
+    sub = A if rows is None else A[rows]
+    rid = np.arange(n_views) if rows is None else np.asarray(rows, np.int64)
+    n_rows = sub.shape[0]
     out: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    work = np.cumsum(A @ np.diff(AT.indptr).astype(np.float64))  # a row's products, summed
-    cuts = np.searchsorted(work, np.arange(1, int(work[-1] // COVIS_WORK) + 1) * COVIS_WORK
-                           ) if n_views else np.zeros(0, np.int64)
-    bounds = np.unique(np.concatenate([[0], cuts + 1, [n_views]]).clip(0, n_views))
+    if n_rows:
+        work = np.cumsum(sub @ np.diff(AT.indptr).astype(np.float64))  # a row's products
+        cuts = np.searchsorted(work, np.arange(1, int(work[-1] // COVIS_WORK) + 1)
+                               * COVIS_WORK)
+        bounds = np.unique(np.concatenate([[0], cuts + 1, [n_rows]]).clip(0, n_rows))
+    else:
+        bounds = np.zeros(1, np.int64)
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-        C = (A[a:b] @ AT).tocoo()
-        r = C.row.astype(np.int64) + a
+        C = (sub[a:b] @ AT).tocoo()
+        r = rid[C.row.astype(np.int64) + a]
         c = C.col.astype(np.int64)
         up = r < c
         i, j, sh = r[up], c[up], np.rint(C.data[up]).astype(np.int64)
@@ -151,9 +163,97 @@ def covisibility(view: np.ndarray, sample: np.ndarray, n_views: int, n_samples: 
         out.append((i, j, sh))
     if not out:
         z = np.zeros(0, np.int64)
-        return z, z, z, per_view
-    return (np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]),
-            np.concatenate([o[2] for o in out]), per_view)
+        return z, z, z
+    return tuple(np.concatenate([o[k] for o in out]) for k in range(3))  # type: ignore
+
+
+def covisibility(view: np.ndarray, sample: np.ndarray, n_views: int, n_samples: int,
+                 keep=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs ``i < j`` of views that share samples, their shared counts, and per-view counts.
+
+    ``keep(i, j, shared, per_view)`` → mask thins each chunk of rows as it is formed (the
+    pairs come out in the same order as from the whole product)."""
+    A = _incidence(view, sample, n_views, n_samples)
+    per_view = np.asarray(A.sum(axis=1)).ravel().astype(np.int64)
+    i, j, sh = _pairs(A, A.T.tocsr(), None, per_view, keep)
+    return i, j, sh, per_view
+
+
+class GraphBuilder:
+    """The view graph of a growing set of views (:func:`build`'s rule).
+
+    :meth:`extend` appends views and returns exactly the graph :func:`build` gives for all
+    views — the same links in the same order — forming the co-visibility rows only of the
+    new views and of the earlier views that share a sample with one: an earlier view's
+    sample count and mean range do not change when views are added, and its row of the
+    product changes only if a new view shares a sample with it (the rows' pairs keep
+    increasing view order; a row is formed whole, so its internal order is the product's)."""
+
+    def __init__(self, cam_pos: np.ndarray, axes: np.ndarray, view: np.ndarray,
+                 sample: np.ndarray, range_m: np.ndarray, n_samples: int, rule: LinkRule,
+                 sample_area_m2: float):
+        self.cam = np.asarray(cam_pos, float).reshape(-1, 3)
+        self.axes = np.asarray(axes, float).reshape(-1, 3)
+        self.view, self.sample = np.asarray(view, np.int64), np.asarray(sample, np.int64)
+        self.range_m = np.asarray(range_m, float)
+        self.n_samples, self.rule, self.area = n_samples, rule, sample_area_m2
+        self.A = _incidence(self.view, self.sample, len(self.cam), n_samples)
+        self.AT = self.A.T.tocsr()
+        self.per_view = np.asarray(self.A.sum(axis=1)).ravel().astype(np.int64)
+        self.graph = self._links(None)
+
+    @property
+    def n_views(self) -> int:
+        return len(self.cam)
+
+    def _links(self, rows: np.ndarray | None) -> ViewGraph:
+        """The links of the rows ``rows`` (None: all) under the rule."""
+        rule, area, n = self.rule, self.area, self.n_views
+
+        def linkable(i, j, shared, per):
+            return ((shared * area >= rule.min_shared_m2 - 1e-12)
+                    & (shared >= rule.min_overlap * np.minimum(per[i], per[j])))
+
+        i, j, shared = _pairs(self.A, self.AT, rows, self.per_view, linkable)
+        cosang = np.clip(np.einsum("nc,nc->n", self.axes[i], self.axes[j]), -1.0, 1.0)
+        axis_deg = np.degrees(np.arccos(cosang))
+        base = np.linalg.norm(self.cam[i] - self.cam[j], axis=1)
+        mean_range = np.bincount(self.view, weights=self.range_m, minlength=n) / np.maximum(
+            np.bincount(self.view, minlength=n), 1)
+        depth = 0.5 * (mean_range[i] + mean_range[j])
+        keep = ((axis_deg <= rule.max_axis_deg) & (base <= rule.max_baseline_ratio * depth)
+                & (base >= rule.min_baseline_ratio * depth))
+        i, j, shared, axis_deg, base = i[keep], j[keep], shared[keep], axis_deg[keep], base[keep]
+        w = shared * np.cos(np.radians(axis_deg))
+        return ViewGraph(n, i, j, shared, axis_deg, base, w)
+
+    def extend(self, cam_pos: np.ndarray, axes: np.ndarray, view: np.ndarray,
+               sample: np.ndarray, range_m: np.ndarray) -> ViewGraph:
+        """Append views (``view`` numbers them 0.. among the new ones); the new graph."""
+        from scipy.sparse import vstack
+
+        n0, k = self.n_views, len(np.asarray(cam_pos).reshape(-1, 3))
+        view, sample = np.asarray(view, np.int64), np.asarray(sample, np.int64)
+        self.cam = np.concatenate([self.cam, np.asarray(cam_pos, float).reshape(-1, 3)])
+        self.axes = np.concatenate([self.axes, np.asarray(axes, float).reshape(-1, 3)])
+        self.view = np.concatenate([self.view, view + n0])
+        self.sample = np.concatenate([self.sample, sample])
+        self.range_m = np.concatenate([self.range_m, np.asarray(range_m, float)])
+        add = _incidence(view, sample, k, self.n_samples)
+        self.A = vstack([self.A, add], format="csr")
+        self.AT = self.A.T.tocsr()
+        self.per_view = np.concatenate(
+            [self.per_view, np.asarray(add.sum(axis=1)).ravel().astype(np.int64)])
+        seen = np.unique(sample)
+        rows = np.unique(np.r_[self.AT[seen].indices.astype(np.int64), np.arange(n0, n0 + k)])
+        fresh, g = self._links(rows), self.graph
+        old = ~np.isin(g.i, rows)
+        order = np.argsort(np.r_[g.i[old], fresh.i], kind="stable")
+        self.graph = ViewGraph(self.n_views, *(np.r_[a[old], b][order] for a, b in zip(
+            (g.i, g.j, g.shared, g.axis_deg, g.baseline_m, g.weight),
+            (fresh.i, fresh.j, fresh.shared, fresh.axis_deg, fresh.baseline_m, fresh.weight),
+            strict=True)))
+        return self.graph
 
 
 def build(cam_pos: np.ndarray, axes: np.ndarray, view: np.ndarray, sample: np.ndarray,
@@ -161,25 +261,8 @@ def build(cam_pos: np.ndarray, axes: np.ndarray, view: np.ndarray, sample: np.nd
           ) -> ViewGraph:
     """View graph from observations (``view[k]`` sees ``sample[k]`` at ``range_m[k]``), each
     sample standing for ``sample_area_m2`` of surface."""
-    cam_pos = np.asarray(cam_pos, float).reshape(-1, 3)
-    n = len(cam_pos)
-
-    def linkable(i, j, shared, per):
-        return ((shared * sample_area_m2 >= rule.min_shared_m2 - 1e-12)
-                & (shared >= rule.min_overlap * np.minimum(per[i], per[j])))
-
-    i, j, shared, _ = covisibility(view, sample, n, n_samples, linkable)
-    cosang = np.clip(np.einsum("nc,nc->n", axes[i], axes[j]), -1.0, 1.0)
-    axis_deg = np.degrees(np.arccos(cosang))
-    base = np.linalg.norm(cam_pos[i] - cam_pos[j], axis=1)
-    mean_range = np.bincount(view, weights=range_m, minlength=n) / np.maximum(
-        np.bincount(view, minlength=n), 1)
-    depth = 0.5 * (mean_range[i] + mean_range[j])
-    keep = ((axis_deg <= rule.max_axis_deg) & (base <= rule.max_baseline_ratio * depth)
-            & (base >= rule.min_baseline_ratio * depth))
-    i, j, shared, axis_deg, base = i[keep], j[keep], shared[keep], axis_deg[keep], base[keep]
-    w = shared * np.cos(np.radians(axis_deg))
-    return ViewGraph(n, i, j, shared, axis_deg, base, w)
+    return GraphBuilder(cam_pos, axes, view, sample, range_m, n_samples, rule,
+                        sample_area_m2).graph
 
 
 def view_graph(viewpoints, points: np.ndarray, normals: np.ndarray, cfg, sample_area_m2: float,

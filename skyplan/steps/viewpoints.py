@@ -39,9 +39,8 @@ from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_subsample
 from skyplan.geometry.selection import reconstruct_greedy
 from skyplan.geometry.tangent import CASES, shared_slabs, tangent_directions
-from skyplan.geometry.viewgraph import LinkRule, induced
+from skyplan.geometry.viewgraph import GraphBuilder, LinkRule, induced
 from skyplan.geometry.viewgraph import bridge as bridge_views
-from skyplan.geometry.viewgraph import build as build_view_graph
 from skyplan.geometry.visibility import (
     camera_rotations,
     line_of_sight,
@@ -894,15 +893,16 @@ def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray,
     rule = LinkRule.from_config(cfg)
     sel = np.sort(sel)                 # viewpoint ids follow the pool order
     cams, axes, extra = pool_c, pool_d, Bridges.empty()
-    view, smp, rng_m = gobs or graph_observations(cams, axes, ctx, cfg)
+    gb = GraphBuilder(cams, axes, *(gobs or graph_observations(cams, axes, ctx, cfg)),
+                      len(ctx.Q), rule, ctx.sample_area)
 
-    def graph_of():
-        g = build_view_graph(cams, axes, view, smp, rng_m, len(ctx.Q), rule, ctx.sample_area)
-        cnt = np.bincount(view, minlength=len(cams))
-        dep = np.bincount(view, weights=rng_m, minlength=len(cams)) / np.maximum(cnt, 1)
-        return g, np.where(cnt > 0, dep, ctx.geo["distance_m"])
+    def depth_of():
+        cnt = np.bincount(gb.view, minlength=gb.n_views)
+        dep = np.bincount(gb.view, weights=gb.range_m, minlength=gb.n_views) / np.maximum(
+            cnt, 1)
+        return np.where(cnt > 0, dep, ctx.geo["distance_m"])
 
-    graph, depth = graph_of()
+    graph, depth = gb.graph, depth_of()
     sizes0 = induced(graph, np.isin(np.arange(len(cams)), sel)).components()[1]
     n0, sel0 = len(sel), sel
     generated = 0
@@ -916,13 +916,11 @@ def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray,
         new = bridge_candidates(graph, sel, cams, axes, depth, ctx, cfg)
         if not len(new):
             break
-        v2, s2, r2 = graph_observations(new.cams, new.axes, ctx, cfg)
-        view, smp, rng_m = (np.concatenate([view, v2 + len(cams)]), np.concatenate([smp, s2]),
-                            np.concatenate([rng_m, r2]))
-        cams, axes = np.concatenate([cams, new.cams]), np.concatenate([axes, new.axes])
+        # only the new candidates' co-visibility rows and those they touch are formed
+        graph = gb.extend(new.cams, new.axes, *graph_observations(new.cams, new.axes, ctx, cfg))
+        cams, axes, depth = gb.cam, gb.axes, depth_of()
         extra = extra.extend(new)
         generated += len(new)
-        graph, depth = graph_of()
     chosen = np.isin(np.arange(len(cams)), sel)
     return sel, extra, {
         "_added": np.setdiff1d(sel, sel0), "view_graph_incidence_deg": ctx.incidence_deg,
