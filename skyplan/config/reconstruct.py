@@ -64,6 +64,11 @@ class ReconstructConfig(Section):
         1.0, gt=0, description="standard deviation of the position priors (GNSS)")
     merge_models: bool = Field(
         True, description="merge geo-registered sub-models into one (they share the frame)")
+    merge_min_shared_tracks: int = Field(
+        30, ge=1, description="merged model: two former sub-models count as joined by "
+                              "observations when this many 3D points are seen from both "
+                              "(COLMAP's abs_pose_min_num_inliers: what registering one "
+                              "image needs); reported in merge_connectivity")
     sequential_overlap: int = Field(10, ge=1, description="sequential matching: images ahead")
     max_num_features: int = Field(
         0, ge=0, description="SIFT features per image; 0 = sized to the photos: one per "

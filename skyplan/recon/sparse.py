@@ -240,17 +240,19 @@ def order_models(recs: dict[int, Any]) -> list[Any]:
 
 
 def merge_models(parts: list[Any], db_path: Path, image_dir: Path, work: Path,
-                 inc: Any) -> Any:
+                 inc: Any) -> tuple[Any, dict[int, int]]:
     """One reconstruction from geo-registered ``parts`` (largest first): union of poses,
     triangulation of every verified match with the poses fixed, then the incremental mapper
-    continued from it (registers the rest, joint bundle adjustment with the priors)."""
+    continued from it (registers the rest, joint bundle adjustment with the priors).
+    Returns it and, per image id, the index of the part whose pose seeded it."""
     import pycolmap
 
     merged = pycolmap.Reconstruction()
+    owner: dict[int, int] = {}
     with pycolmap.Database.open(db_path) as db:
         for cam in sorted(db.read_all_cameras(), key=lambda c: c.camera_id):
             merged.add_camera_with_trivial_rig(cam)
-        for rec in parts:
+        for k, rec in enumerate(parts):
             for iid in sorted(rec.reg_image_ids()):
                 if merged.exists_image(iid):
                     continue
@@ -259,6 +261,7 @@ def merge_models(parts: list[Any], db_path: Path, image_dir: Path, work: Path,
                 new = pycolmap.Image(name=img.name, keypoints=kp, camera_id=img.camera_id,
                                      image_id=iid)
                 merged.add_image_with_trivial_frame(new, img.cam_from_world())
+                owner[int(iid)] = k
     seeded = work / "merged_seed"
     seeded.mkdir(parents=True, exist_ok=True)
     tri = pycolmap.triangulate_points(merged, db_path, image_dir, seeded, clear_points=True,
@@ -267,4 +270,50 @@ def merge_models(parts: list[Any], db_path: Path, image_dir: Path, work: Path,
     out = work / "merged"
     out.mkdir(parents=True, exist_ok=True)
     recs = pycolmap.incremental_mapping(db_path, image_dir, out, inc, input_path=seeded)
-    return order_models(recs)[0] if recs else tri
+    return (order_models(recs)[0] if recs else tri), owner
+
+
+def track_groups(rec: Any, owner: dict[int, int], n_parts: int) -> tuple[np.ndarray,
+                                                                          np.ndarray]:
+    """(point row, group) of every observation of ``rec``'s 3D points, one row per (point,
+    group) pair: the group is the former sub-model of the observing image (``owner``), or
+    ``n_parts`` for an image the continued mapper registered."""
+    rows, labels = [], []
+    for k, pid in enumerate(sorted(rec.point3D_ids())):
+        for el in rec.points3D[pid].track.elements:
+            rows.append(k)
+            labels.append(owner.get(int(el.image_id), n_parts))
+    pairs = np.unique(np.stack([np.asarray(rows, np.int64), np.asarray(labels, np.int64)],
+                               axis=1).reshape(-1, 2), axis=0)
+    return pairs[:, 0], pairs[:, 1]
+
+
+def track_connectivity(rec: Any, owner: dict[int, int], n_parts: int,
+                       min_tracks: int) -> dict[str, Any]:
+    """How feature tracks join the former sub-models of a merged model: tracks seen from
+    images of two or more groups (sub-models, plus the images the continued mapper added),
+    shared tracks per group pair, and the groups' components when two groups are linked by
+    at least ``min_tracks`` shared tracks (one component = one model held together by
+    observations, not only by the position priors)."""
+    reg = sorted(rec.reg_image_ids())
+    group_of = np.array([owner.get(int(i), n_parts) for i in reg], np.int64)
+    n_groups = n_parts + int(np.any(group_of == n_parts))
+    sizes = np.bincount(group_of, minlength=n_groups)[:n_groups]
+    row, grp = track_groups(rec, owner, n_parts)
+    n_pts = int(row.max()) + 1 if len(row) else 0
+    inc = csr_matrix((np.ones(len(row)), (row, grp)), shape=(n_pts, n_groups))
+    per_point = np.asarray(inc.sum(axis=1)).ravel()
+    shared = (inc.T @ inc).toarray().astype(np.int64)
+    links = [[a, b, int(shared[a, b])] for a in range(n_groups) for b in range(a + 1, n_groups)
+             if shared[a, b] > 0]
+    strong = csr_matrix((shared >= min_tracks).astype(np.int8))
+    n_comp, label = connected_components(strong, directed=False)
+    comp_images = np.bincount(label, weights=sizes, minlength=n_comp)
+    return {"groups": sizes.tolist(), "added_by_mapper": int(sizes[n_parts])
+            if n_groups > n_parts else 0,
+            "points3D": n_pts, "cross_group_tracks": int(np.sum(per_point >= 2)),
+            "cross_group_track_fraction": float(np.mean(per_point >= 2)) if n_pts else 0.0,
+            "group_links": links, "min_shared_tracks": int(min_tracks),
+            "components": int(n_comp),
+            "largest_component_images": int(comp_images.max()) if n_comp else 0,
+            "joined_by_tracks": bool(n_comp == 1)}

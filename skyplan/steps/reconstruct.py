@@ -286,7 +286,7 @@ def _map(cfg: SkyplanConfig, db_path: Path, folder: Path, out: Path, tmp: Path,
          timings: dict[str, float]):
     """Mapping, geo-registration of every model and (``merge_models``) merging of the
     geo-registered ones: the models, their sizes, and the chosen model with its
-    geo-registration and how many models it merges."""
+    geo-registration, how many models it merges and how tracks join them."""
     import pycolmap
 
     rc = cfg.reconstruct
@@ -302,19 +302,22 @@ def _map(cfg: SkyplanConfig, db_path: Path, folder: Path, out: Path, tmp: Path,
     timings["georegistration_s"] = time.time() - t
     sizes = [r.num_reg_images() for r in models]
     info(f"  mapping: {len(models)} model(s) of {sizes} images ({timings['mapping_s']:.1f} s)")
-    rec, geo, merged = (models[0], geos[0], 1) if models else (None, {}, 0)
+    rec, geo, merged, links = (models[0], geos[0], 1, {}) if models else (None, {}, 0, {})
     parts = [r for r, g in zip(models, geos, strict=True) if g["georegistered"]]
     if rc.merge_models and len(parts) > 1 and geos[0]["georegistered"]:
         t = time.time()
-        rec = sparse.merge_models(parts, db_path, folder, tmp / "merge",
-                                  opts["incremental"])
+        rec, owner = sparse.merge_models(parts, db_path, folder, tmp / "merge",
+                                         opts["incremental"])
         shutil.rmtree(tmp / "merge", ignore_errors=True)
         geo = sparse.georegister(rec, positions, pos_source, opts["ransac"], cfg)
         merged = len(parts)
+        links = sparse.track_connectivity(rec, owner, merged, rc.merge_min_shared_tracks)
         timings["merge_s"] = time.time() - t
-        info(f"  merged {merged} geo-registered models: {rec.num_reg_images()} images "
-             f"({timings['merge_s']:.1f} s)")
-    return models, sizes, rec, geo, merged
+        info(f"  merged {merged} geo-registered models: {rec.num_reg_images()} images, "
+             f"{links['cross_group_tracks']} tracks across the former models, "
+             f"{links['components']} component(s) at >= {links['min_shared_tracks']} shared "
+             f"tracks ({timings['merge_s']:.1f} s)")
+    return models, sizes, rec, geo, merged, links
 
 
 def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[ImageEntry],
@@ -346,8 +349,8 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
          f"({timings['matching_s']:.1f} s)")
     out = tmp / "mapper"
     out.mkdir()
-    models, sizes, rec, geo, merged = _map(cfg, db_path, folder, out, tmp, positions, pos_source,
-                                           opts, timings)
+    models, sizes, rec, geo, merged, links = _map(cfg, db_path, folder, out, tmp, positions,
+                                                  pos_source, opts, timings)
     registered = rec.num_reg_images() if rec is not None else 0
     _check_registered(cfg, registered, n, n_kp, verified_pairs, groups, sizes, folder)
     shutil.rmtree(out, ignore_errors=True)
@@ -355,7 +358,9 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
     report = {
         "images_dir": str(folder), "captured_images": n, "registered_images": registered,
         "registered_fraction": registered / n, "models": len(models), "model_sizes": sizes,
-        "merged_models": merged, "view_groups": [len(g) for g in groups],
+        "merged_models": merged, "merge_connectivity": links,
+        "largest_model_fraction": (max(sizes) / n) if sizes else 0.0,
+        "view_groups": [len(g) for g in groups],
         "unregistered": sorted({e.name for e in entries} - set(reg_names)),
         "points3D": int(rec.num_points3D()),
         "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error()),
