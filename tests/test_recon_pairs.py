@@ -9,7 +9,7 @@ import numpy as np
 from skyplan.formats.images import PoseRecord
 from skyplan.geometry.angles import world_T_cam
 from skyplan.geometry.viewgraph import LinkRule
-from skyplan.recon.pairs import plan_pairs
+from skyplan.recon.pairs import cross_group_pairs, plan_pairs
 
 
 def _poses(xy: np.ndarray, h: float, f: float, w: int) -> list[PoseRecord]:
@@ -43,3 +43,31 @@ def test_pairs_follow_shared_ground_and_join_groups():
     assert four <= have
     again = plan_pairs(poses, v, t, LinkRule(), 4, 2, 20000, 30.0, 80.0, 0)
     assert np.array_equal(again.pairs, plan.pairs)          # deterministic
+
+
+def test_cross_group_pairs_link_only_other_groups_that_share_ground():
+    """Grid split into a west and an east group: every rematch pair crosses the split and
+    shares ground; the photos at the border get their ``k`` best partners (the nearest)."""
+    v = np.array([[-20, -20, 0], [20, -20, 0], [20, 20, 0], [-20, 20, 0]], float)
+    t = np.array([[0, 1, 2], [0, 2, 3]])
+    h, f, w = 10.0, 200.0, 200            # half footprint 5 m
+    gx, gy = np.meshgrid(np.arange(-12.0, 13.0, 4.0), np.arange(-12.0, 13.0, 4.0))
+    xy = np.stack([gx.ravel(), gy.ravel()], 1)
+    poses = _poses(xy, h, f, w)
+    label = (xy[:, 0] > 0).astype(int)
+    idx = cross_group_pairs(poses, v, t, label, neighbors=2, max_axis_deg=60.0,
+                            n_samples=20000, max_range_m=30.0, max_incidence_deg=80.0, seed=0)
+    assert len(idx) > 0 and np.all(idx[:, 0] < idx[:, 1])
+    assert np.all(label[idx[:, 0]] != label[idx[:, 1]])
+    d = np.abs(xy[idx[:, 0]] - xy[idx[:, 1]])
+    assert np.all((d[:, 0] < 10.0) & (d[:, 1] < 10.0))
+    # x = 0 photos (west group) pair with their east neighbour at the same y (60 % overlap)
+    have = {tuple(p) for p in idx.tolist()}
+    for k in np.nonzero(xy[:, 0] == 0)[0]:
+        e = int(np.nonzero((xy[:, 0] == 4) & (xy[:, 1] == xy[k, 1]))[0][0])
+        assert (min(k, e), max(k, e)) in have
+    # a photo far from the split (x = -12, 16 m from the nearest east photo) has none
+    far = set(np.nonzero(xy[:, 0] == -12)[0].tolist())
+    assert not far & set(idx.ravel().tolist())
+    tilted = cross_group_pairs(poses, v, t, label, 2, 1e-3, 20000, 30.0, 80.0, 0)
+    assert len(tilted) == len(idx)      # nadir photos: axes parallel, any limit keeps them

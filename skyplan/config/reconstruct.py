@@ -64,6 +64,16 @@ class ReconstructConfig(Section):
         1.0, gt=0, description="standard deviation of the position priors (GNSS)")
     merge_models: bool = Field(
         True, description="merge geo-registered sub-models into one (they share the frame)")
+    rematch_neighbors: int = Field(
+        10, ge=0, description="when the mapper returns several models of our planned photos: "
+                              "each photo's co-visible photos of other models (or "
+                              "unregistered) matched again, then the mapper runs once more; "
+                              "0 = off")
+    rematch_guided: bool = Field(
+        True, description="rematch with COLMAP's guided matching (features matched again "
+                          "along the estimated two-view geometry)")
+    rematch_max_axis_deg: float = Field(
+        60.0, gt=0, le=90, description="rematch: largest angle between the optical axes")
     merge_min_shared_tracks: int = Field(
         30, ge=1, description="merged model: two former sub-models count as joined by "
                               "observations when this many 3D points are seen from both "

@@ -82,11 +82,7 @@ def plan_pairs(poses: list[PoseRecord], vertices: np.ndarray, triangles: np.ndar
     n_groups, label = connected_components(g_all, directed=False)
     bridges = np.zeros((0, 2), np.int64)
     if n_groups > 1 and bridge_neighbors > 0:
-        i, j, shared, per = viewgraph.covisibility(view, sample, V, S)
-        cosang = np.einsum("nc,nc->n", axes[i], axes[j])
-        cross = (label[i] != label[j]) & (cosang > 0)
-        o = shared / np.maximum(np.minimum(per[i], per[j]), 1)
-        bridges = _top_k(i[cross], j[cross], o[cross], V, bridge_neighbors)
+        bridges = _cross_top_k(view, sample, S, axes, label, bridge_neighbors, 90.0)
     pairs = np.unique(np.concatenate([chosen, bridges]), axis=0)
     g = csr_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(V, V))
     n_final, final_label = connected_components(g, directed=False)
@@ -103,6 +99,29 @@ def plan_pairs(poses: list[PoseRecord], vertices: np.ndarray, triangles: np.ndar
                                                   reverse=True),
              "neighbors": neighbors, "bridge_neighbors": bridge_neighbors}
     return PairPlan(names=names, pairs=pairs, stats=stats)
+
+
+def cross_group_pairs(poses: list[PoseRecord], vertices: np.ndarray, triangles: np.ndarray,
+                      label: np.ndarray, neighbors: int, max_axis_deg: float, n_samples: int,
+                      max_range_m: float, max_incidence_deg: float, seed: int) -> np.ndarray:
+    """Each photo's ``neighbors`` most-overlapping co-visible photos of *another* group
+    (``label``: e.g. the mapper's sub-models), optical axes less than ``max_axis_deg`` apart:
+    (P, 2) index pairs, i < j."""
+    view, sample, _, S, _ = observe(poses, vertices, triangles, n_samples, max_range_m,
+                                    max_incidence_deg, seed)
+    axes = np.stack([p.world_T_cam[:3, 2] for p in poses])
+    return _cross_top_k(view, sample, S, axes, np.asarray(label), neighbors, max_axis_deg)
+
+
+def _cross_top_k(view: np.ndarray, sample: np.ndarray, S: int, axes: np.ndarray,
+                 label: np.ndarray, k: int, max_axis_deg: float) -> np.ndarray:
+    """Top-``k`` co-visible pairs per photo across ``label`` groups, by overlap of the
+    smaller view, axes below ``max_axis_deg``."""
+    i, j, shared, per = viewgraph.covisibility(view, sample, len(axes), S)
+    cosang = np.einsum("nc,nc->n", axes[i], axes[j])
+    cross = (label[i] != label[j]) & (cosang > np.cos(np.radians(max_axis_deg)))
+    o = shared / np.maximum(np.minimum(per[i], per[j]), 1)
+    return _top_k(i[cross], j[cross], o[cross], len(axes), k)
 
 
 def _top_k(i: np.ndarray, j: np.ndarray, score: np.ndarray, V: int, k: int) -> np.ndarray:

@@ -317,3 +317,42 @@ def track_connectivity(rec: Any, owner: dict[int, int], n_parts: int,
             "components": int(n_comp),
             "largest_component_images": int(comp_images.max()) if n_comp else 0,
             "joined_by_tracks": bool(n_comp == 1)}
+
+
+def rematch(db_path: Path, name_pairs: list[tuple[str, str]], opts: dict[str, Any],
+            guided: bool) -> dict[str, Any]:
+    """Match ``name_pairs`` again: pairs matched before are cleared first when ``guided``
+    (COLMAP's guided matching: after the two-view geometry is estimated, features are
+    matched again along it, which recovers matches the ratio test dropped), new pairs are
+    matched either way. Inlier counts of the pairs before and after."""
+    import pycolmap
+
+    with pycolmap.Database.open(db_path) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+        ab = [(ids[a], ids[b]) for a, b in name_pairs]
+        before = [_inliers(db, a, b) for a, b in ab]
+        known = [db.exists_matches(a, b) for a, b in ab]
+        if guided:
+            for (a, b), seen in zip(ab, known, strict=True):
+                if seen:
+                    db.delete_matches(a, b)
+                    db.delete_inlier_matches(a, b)
+    old = opts["matching"].guided_matching
+    opts["matching"].guided_matching = guided
+    try:
+        match(db_path, "pairs", opts, name_pairs)
+    finally:
+        opts["matching"].guided_matching = old
+    with pycolmap.Database.open(db_path) as db:
+        after = [_inliers(db, a, b) for a, b in ab]
+    b, a = np.asarray(before, np.int64), np.asarray(after, np.int64)
+    return {"pairs": len(ab), "new_pairs": int(len(ab) - sum(known)), "guided": guided,
+            "inliers_before": int(b.sum()), "inliers_after": int(a.sum()),
+            "pairs_ge_100_before": int((b >= 100).sum()),
+            "pairs_ge_100_after": int((a >= 100).sum())}
+
+
+def _inliers(db: Any, a: int, b: int) -> int:
+    if not db.exists_two_view_geometry(a, b):
+        return 0
+    return int(db.read_two_view_geometry(a, b).inlier_matches.shape[0])

@@ -281,22 +281,48 @@ def _extract(cfg: SkyplanConfig, folder: Path, entries: list[ImageEntry],
     return cameras, n_kp
 
 
-def _map(cfg: SkyplanConfig, db_path: Path, folder: Path, out: Path, tmp: Path,
-         positions: dict[str, np.ndarray], pos_source: str, opts: dict[str, Any],
-         timings: dict[str, float]):
-    """Mapping, geo-registration of every model and (``merge_models``) merging of the
-    geo-registered ones: the models, their sizes, and the chosen model with its
-    geo-registration, how many models it merges and how tracks join them."""
+def _mapper(cfg: SkyplanConfig, db_path: Path, folder: Path, out: Path,
+            opts: dict[str, Any]) -> list[Any]:
+    """The configured mapper's models, largest first."""
     import pycolmap
 
-    rc = cfg.reconstruct
-    t = time.time()
-    if rc.mapper == "global":
+    if cfg.reconstruct.mapper == "global":
         recs = pycolmap.global_mapping(db_path, folder, out, opts["global"])
     else:
         recs = pycolmap.incremental_mapping(db_path, folder, out, opts["incremental"])
+    return sparse.order_models(recs)
+
+
+def _map(cfg: SkyplanConfig, db_path: Path, folder: Path, out: Path, tmp: Path,
+         positions: dict[str, np.ndarray], pos_source: str, opts: dict[str, Any],
+         timings: dict[str, float], cross_pairs=None):
+    """Mapping, geo-registration of every model and (``merge_models``) merging of the
+    geo-registered ones: the models, their sizes, and the chosen model with its
+    geo-registration, how many models it merges and how tracks join them. With
+    ``cross_pairs`` (models -> photo name pairs across them) and several models, those pairs
+    are matched again (``rematch_*``) and the mapper runs once more before any merge."""
+    rc = cfg.reconstruct
+    t = time.time()
+    models = _mapper(cfg, db_path, folder, out, opts)
     timings["mapping_s"] = time.time() - t
-    models = sparse.order_models(recs)
+    first = [r.num_reg_images() for r in models]
+    rematched: dict[str, Any] = {}
+    if cross_pairs is not None and len(models) > 1 and rc.rematch_neighbors > 0:
+        t = time.time()
+        name_pairs = cross_pairs(models)
+        rematched = sparse.rematch(db_path, name_pairs, opts, rc.rematch_guided)
+        timings["rematch_s"] = time.time() - t
+        info(f"  {len(models)} models {first}: {rematched['pairs']} pairs across them "
+             f"matched again ({'guided' if rc.rematch_guided else 'new pairs only'}): "
+             f"inliers {rematched['inliers_before']} -> {rematched['inliers_after']}, "
+             f"pairs >= 100 inliers {rematched['pairs_ge_100_before']} -> "
+             f"{rematched['pairs_ge_100_after']} ({timings['rematch_s']:.1f} s)")
+        shutil.rmtree(out, ignore_errors=True)
+        out.mkdir()
+        t = time.time()
+        models = _mapper(cfg, db_path, folder, out, opts)
+        timings["remapping_s"] = time.time() - t
+    rematched["first_model_sizes"] = first
     t = time.time()
     geos = [sparse.georegister(r, positions, pos_source, opts["ransac"], cfg) for r in models]
     timings["georegistration_s"] = time.time() - t
@@ -317,7 +343,7 @@ def _map(cfg: SkyplanConfig, db_path: Path, folder: Path, out: Path, tmp: Path,
              f"{links['cross_group_tracks']} tracks across the former models, "
              f"{links['components']} component(s) at >= {links['min_shared_tracks']} shared "
              f"tracks ({timings['merge_s']:.1f} s)")
-    return models, sizes, rec, geo, merged, links
+    return models, sizes, rec, geo, merged, links, rematched
 
 
 def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[ImageEntry],
@@ -349,8 +375,10 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
          f"({timings['matching_s']:.1f} s)")
     out = tmp / "mapper"
     out.mkdir()
-    models, sizes, rec, geo, merged, links = _map(cfg, db_path, folder, out, tmp, positions,
-                                                  pos_source, opts, timings)
+    cross = ((lambda models: _cross_pairs(ws, cfg, plan_poses, models))
+             if plan_poses and matching == "viewgraph" else None)
+    models, sizes, rec, geo, merged, links, rematched = _map(
+        cfg, db_path, folder, out, tmp, positions, pos_source, opts, timings, cross)
     registered = rec.num_reg_images() if rec is not None else 0
     _check_registered(cfg, registered, n, n_kp, verified_pairs, groups, sizes, folder)
     shutil.rmtree(out, ignore_errors=True)
@@ -358,7 +386,7 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
     report = {
         "images_dir": str(folder), "captured_images": n, "registered_images": registered,
         "registered_fraction": registered / n, "models": len(models), "model_sizes": sizes,
-        "merged_models": merged, "merge_connectivity": links,
+        "merged_models": merged, "merge_connectivity": links, "rematch": rematched,
         "largest_model_fraction": (max(sizes) / n) if sizes else 0.0,
         "view_groups": [len(g) for g in groups],
         "unregistered": sorted({e.name for e in entries} - set(reg_names)),
@@ -375,20 +403,44 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
     return rec, report
 
 
-def _pair_plan(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord]) -> pairs.PairPlan:
+def _plan_surface(ws: Workspace, cfg: SkyplanConfig) -> tuple[np.ndarray, np.ndarray, float]:
+    """Fused mesh (vertices, triangles) and the farthest useful viewing range."""
     import open3d as o3d
 
     m = o3d.io.read_triangle_mesh(str(ws.voxel_mesh))
     v, t = np.asarray(m.vertices, float), np.asarray(m.triangles, np.int64)
     if len(t) == 0:
         raise InputError("fused mesh has no triangles", str(ws.voxel_mesh), "rerun fuse")
-    rc, pl = cfg.reconstruct, cfg.planning
-    cam = cfg.camera
+    pl, cam = cfg.planning, cfg.camera
     # farthest useful range: twice the GSD limit's distance (baselines see from farther)
     r_max = 2.0 * pl.gsd_max_factor * pl.gsd_m * cam.focal_mm * 1e-3 / cam.pixel_pitch_m
+    return v, t, r_max
+
+
+def _pair_plan(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord]) -> pairs.PairPlan:
+    v, t, r_max = _plan_surface(ws, cfg)
+    rc, pl = cfg.reconstruct, cfg.planning
     return pairs.plan_pairs(poses, v, t, LinkRule.from_config(cfg), rc.pair_neighbors,
                             rc.pair_bridge_neighbors, rc.pair_samples, r_max,
                             pl.incidence_max_deg, int(cfg.seed))
+
+
+def _cross_pairs(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord],
+                 models: list[Any]) -> list[tuple[str, str]]:
+    """Photo pairs across the mapper's models (an unregistered photo is a group of its own):
+    each photo's ``rematch_neighbors`` most-overlapping co-visible photos of other groups."""
+    names = [p.image for p in poses]
+    where = {nm: k for k, nm in enumerate(names)}
+    label = np.arange(len(names)) + len(models)
+    for m in range(len(models) - 1, -1, -1):       # a photo in two models: the larger's
+        rec = models[m]
+        label[[where[rec.images[i].name] for i in rec.reg_image_ids()]] = m
+    v, t, r_max = _plan_surface(ws, cfg)
+    rc = cfg.reconstruct
+    idx = pairs.cross_group_pairs(poses, v, t, label, rc.rematch_neighbors,
+                                  rc.rematch_max_axis_deg, rc.pair_samples, r_max,
+                                  cfg.planning.incidence_max_deg, int(cfg.seed))
+    return [(names[i], names[j]) for i, j in idx]
 
 
 def _keep_failed(ws: Workspace, tmp: Path) -> None:
