@@ -65,10 +65,16 @@ class ReconstructConfig(Section):
     merge_models: bool = Field(
         True, description="merge geo-registered sub-models into one (they share the frame)")
     rematch_neighbors: int = Field(
-        10, ge=0, description="when the mapper returns several models of our planned photos: "
-                              "each photo's co-visible photos of other models (or "
-                              "unregistered) matched again, then the mapper runs once more; "
-                              "0 = off")
+        10, ge=0, description="viewgraph matching: when the verified pairs of at least "
+                              "rematch_min_inliers leave groups apart, each photo's co-visible "
+                              "photos of other groups are matched again; 0 = off")
+    rematch_min_inliers: int = Field(
+        100, ge=15, description="a strong pair: COLMAP's incremental mapper starts a model "
+                                "only from such a pair (init_min_num_inliers, 100) and its "
+                                "models follow the components of these pairs")
+    rematch_rounds: int = Field(
+        2, ge=1, description="rematch rounds at most (each stops early at one group or "
+                             "when it adds no strong pair)")
     rematch_guided: bool = Field(
         True, description="rematch with COLMAP's guided matching (features matched again "
                           "along the estimated two-view geometry)")

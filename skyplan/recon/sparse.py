@@ -320,11 +320,12 @@ def track_connectivity(rec: Any, owner: dict[int, int], n_parts: int,
 
 
 def rematch(db_path: Path, name_pairs: list[tuple[str, str]], opts: dict[str, Any],
-            guided: bool) -> dict[str, Any]:
+            guided: bool, strong: int = 100) -> dict[str, Any]:
     """Match ``name_pairs`` again: pairs matched before are cleared first when ``guided``
     (COLMAP's guided matching: after the two-view geometry is estimated, features are
     matched again along it, which recovers matches the ratio test dropped), new pairs are
-    matched either way. Inlier counts of the pairs before and after."""
+    matched either way. Inlier counts of the pairs before and after (``strong``: the count
+    of a strong pair)."""
     import pycolmap
 
     with pycolmap.Database.open(db_path) as db:
@@ -348,8 +349,8 @@ def rematch(db_path: Path, name_pairs: list[tuple[str, str]], opts: dict[str, An
     b, a = np.asarray(before, np.int64), np.asarray(after, np.int64)
     return {"pairs": len(ab), "new_pairs": int(len(ab) - sum(known)), "guided": guided,
             "inliers_before": int(b.sum()), "inliers_after": int(a.sum()),
-            "pairs_ge_100_before": int((b >= 100).sum()),
-            "pairs_ge_100_after": int((a >= 100).sum())}
+            "strong_pairs_before": int((b >= strong).sum()),
+            "strong_pairs_after": int((a >= strong).sum())}
 
 
 def _inliers(db: Any, a: int, b: int) -> int:

@@ -295,34 +295,14 @@ def _mapper(cfg: SkyplanConfig, db_path: Path, folder: Path, out: Path,
 
 def _map(cfg: SkyplanConfig, db_path: Path, folder: Path, out: Path, tmp: Path,
          positions: dict[str, np.ndarray], pos_source: str, opts: dict[str, Any],
-         timings: dict[str, float], cross_pairs=None):
+         timings: dict[str, float]):
     """Mapping, geo-registration of every model and (``merge_models``) merging of the
     geo-registered ones: the models, their sizes, and the chosen model with its
-    geo-registration, how many models it merges and how tracks join them. With
-    ``cross_pairs`` (models -> photo name pairs across them) and several models, those pairs
-    are matched again (``rematch_*``) and the mapper runs once more before any merge."""
+    geo-registration, how many models it merges and how tracks join them."""
     rc = cfg.reconstruct
     t = time.time()
     models = _mapper(cfg, db_path, folder, out, opts)
     timings["mapping_s"] = time.time() - t
-    first = [r.num_reg_images() for r in models]
-    rematched: dict[str, Any] = {}
-    if cross_pairs is not None and len(models) > 1 and rc.rematch_neighbors > 0:
-        t = time.time()
-        name_pairs = cross_pairs(models)
-        rematched = sparse.rematch(db_path, name_pairs, opts, rc.rematch_guided)
-        timings["rematch_s"] = time.time() - t
-        info(f"  {len(models)} models {first}: {rematched['pairs']} pairs across them "
-             f"matched again ({'guided' if rc.rematch_guided else 'new pairs only'}): "
-             f"inliers {rematched['inliers_before']} -> {rematched['inliers_after']}, "
-             f"pairs >= 100 inliers {rematched['pairs_ge_100_before']} -> "
-             f"{rematched['pairs_ge_100_after']} ({timings['rematch_s']:.1f} s)")
-        shutil.rmtree(out, ignore_errors=True)
-        out.mkdir()
-        t = time.time()
-        models = _mapper(cfg, db_path, folder, out, opts)
-        timings["remapping_s"] = time.time() - t
-    rematched["first_model_sizes"] = first
     t = time.time()
     geos = [sparse.georegister(r, positions, pos_source, opts["ransac"], cfg) for r in models]
     timings["georegistration_s"] = time.time() - t
@@ -343,7 +323,7 @@ def _map(cfg: SkyplanConfig, db_path: Path, folder: Path, out: Path, tmp: Path,
              f"{links['cross_group_tracks']} tracks across the former models, "
              f"{links['components']} component(s) at >= {links['min_shared_tracks']} shared "
              f"tracks ({timings['merge_s']:.1f} s)")
-    return models, sizes, rec, geo, merged, links, rematched
+    return models, sizes, rec, geo, merged, links
 
 
 def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[ImageEntry],
@@ -368,6 +348,8 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
     t = time.time()
     sparse.match(db_path, matching, opts, pair_plan.name_pairs() if pair_plan else None)
     timings["matching_s"] = time.time() - t
+    rematched = (_rematch(ws, cfg, plan_poses, db_path, opts, timings)
+                 if plan_poses and matching == "viewgraph" and rc.rematch_neighbors > 0 else {})
     min_inl = opts["verification"].min_num_inliers
     with pycolmap.Database.open(db_path) as db:
         groups, verified_pairs = sparse.view_groups(db, min_inl)
@@ -375,10 +357,8 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
          f"({timings['matching_s']:.1f} s)")
     out = tmp / "mapper"
     out.mkdir()
-    cross = ((lambda models: _cross_pairs(ws, cfg, plan_poses, models))
-             if plan_poses and matching == "viewgraph" else None)
-    models, sizes, rec, geo, merged, links, rematched = _map(
-        cfg, db_path, folder, out, tmp, positions, pos_source, opts, timings, cross)
+    models, sizes, rec, geo, merged, links = _map(cfg, db_path, folder, out, tmp, positions,
+                                                  pos_source, opts, timings)
     registered = rec.num_reg_images() if rec is not None else 0
     _check_registered(cfg, registered, n, n_kp, verified_pairs, groups, sizes, folder)
     shutil.rmtree(out, ignore_errors=True)
@@ -425,22 +405,44 @@ def _pair_plan(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord]) -> pa
                             pl.incidence_max_deg, int(cfg.seed))
 
 
-def _cross_pairs(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord],
-                 models: list[Any]) -> list[tuple[str, str]]:
-    """Photo pairs across the mapper's models (an unregistered photo is a group of its own):
-    each photo's ``rematch_neighbors`` most-overlapping co-visible photos of other groups."""
+def _rematch(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord], db_path: Path,
+             opts: dict[str, Any], timings: dict[str, float]) -> dict[str, Any]:
+    """Rounds of rematching across the strong-pair groups (components of the verified-pair
+    graph at >= ``rematch_min_inliers``, where the incremental mapper splits): each photo with
+    its ``rematch_neighbors`` most-overlapping co-visible photos of other groups, guided.
+    Stops at one group, after ``rematch_rounds``, or when a round adds no strong pair."""
+    import pycolmap
+
+    rc = cfg.reconstruct
+    t = time.time()
     names = [p.image for p in poses]
     where = {nm: k for k, nm in enumerate(names)}
-    label = np.arange(len(names)) + len(models)
-    for m in range(len(models) - 1, -1, -1):       # a photo in two models: the larger's
-        rec = models[m]
-        label[[where[rec.images[i].name] for i in rec.reg_image_ids()]] = m
-    v, t, r_max = _plan_surface(ws, cfg)
-    rc = cfg.reconstruct
-    idx = pairs.cross_group_pairs(poses, v, t, label, rc.rematch_neighbors,
-                                  rc.rematch_max_axis_deg, rc.pair_samples, r_max,
-                                  cfg.planning.incidence_max_deg, int(cfg.seed))
-    return [(names[i], names[j]) for i, j in idx]
+    v, tri, r_max = _plan_surface(ws, cfg)
+    rounds: list[dict[str, Any]] = []
+    for _ in range(rc.rematch_rounds + 1):
+        with pycolmap.Database.open(db_path) as db:
+            groups, _ = sparse.view_groups(db, rc.rematch_min_inliers)
+        sizes = [len(g) for g in groups]
+        if len(groups) == 1 or len(rounds) == rc.rematch_rounds or (
+                rounds and rounds[-1]["strong_pairs_after"] == rounds[-1]["strong_pairs_before"]):
+            break
+        label = np.zeros(len(names), np.int64)
+        for k, g in enumerate(groups):
+            label[[where[nm] for nm in g]] = k
+        idx = pairs.cross_group_pairs(poses, v, tri, label, rc.rematch_neighbors,
+                                      rc.rematch_max_axis_deg, rc.pair_samples, r_max,
+                                      cfg.planning.incidence_max_deg, int(cfg.seed))
+        st = sparse.rematch(db_path, [(names[i], names[j]) for i, j in idx], opts,
+                            rc.rematch_guided, rc.rematch_min_inliers)
+        rounds.append({"groups": sizes, **st})
+        info(f"  rematch: strong-pair groups {sizes[:6]}{' ...' if len(sizes) > 6 else ''}: "
+             f"{st['pairs']} pairs across them ({'guided' if rc.rematch_guided else 'new only'}"
+             f"), inliers {st['inliers_before']} -> {st['inliers_after']}, pairs >= "
+             f"{rc.rematch_min_inliers} {st['strong_pairs_before']} -> "
+             f"{st['strong_pairs_after']}")
+    timings["rematch_s"] = time.time() - t
+    return {"min_inliers": rc.rematch_min_inliers, "rounds": rounds,
+            "groups_before": rounds[0]["groups"] if rounds else sizes, "groups_after": sizes}
 
 
 def _keep_failed(ws: Workspace, tmp: Path) -> None:
