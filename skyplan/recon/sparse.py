@@ -8,7 +8,9 @@ so all of them live in the mission frame; :func:`merge_models` puts their camera
 reconstruction (the larger model's pose wins for a photo in two), triangulates all verified
 matches with those poses fixed (tracks now cross the former model borders), then continues
 the incremental mapper from that model with the position priors (it registers the photos no
-model took and bundle-adjusts everything jointly). Merged models are counted in the report.
+model took and bundle-adjusts everything jointly). Merged models are counted in the report,
+with the tracks that join them (:func:`track_connectivity`). :func:`rematch` matches chosen
+pairs again with guided matching (before mapping, across the groups weak pairs join).
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@ Works on the captured photos (``WS/images``, planned poses from ``poses.json``) 
 folder of JPEGs (``--images DIR``: intrinsics from EXIF focal length and focal-plane
 resolution / 35 mm equivalent, positions from EXIF GPS). Steps: image checks -> SIFT sized to
 the photos -> position priors -> matching (rule in :func:`choose_matching`; the plan's view
-graph for our photos, :mod:`skyplan.recon.pairs`) -> incremental (default) or global mapping
+graph for our photos, :mod:`skyplan.recon.pairs`) -> guided rematching across the groups that
+only weak pairs join (:func:`_rematch`) -> incremental (default) or global mapping
 with the priors -> Sim3 geo-registration of every model and the merge of the geo-registered
 ones (:mod:`skyplan.recon.sparse`) -> dense model (COLMAP patch-match on CUDA builds, else
 CPU stereo, :mod:`skyplan.recon.dense`) -> ``WS/sfm/``: ``database.db``, ``model/``,
