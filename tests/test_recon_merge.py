@@ -89,3 +89,30 @@ def test_connectivity_threshold_and_added_images(tmp_path, min_tracks, component
     assert c["components"] == components
     assert np.isclose(c["cross_group_track_fraction"],
                       c["cross_group_tracks"] / c["points3D"])
+
+
+def test_rematch_restores_deleted_matches(tmp_path):
+    """Synthetic photos seeing all 300 points: a pair whose matches were deleted gets all
+    300 back as verified inliers; a guided rematch clears and matches known pairs again."""
+    from skyplan.config import SkyplanConfig
+
+    opts_ds = pycolmap.SyntheticDatasetOptions()
+    opts_ds.num_rigs, opts_ds.num_cameras_per_rig, opts_ds.num_frames_per_rig = 1, 1, 6
+    opts_ds.num_points3D = 300
+    pycolmap.set_random_seed(0)
+    db_path = tmp_path / "database.db"
+    with pycolmap.Database.open(db_path) as db:
+        pycolmap.synthesize_dataset(opts_ds, db)
+        names = {im.image_id: im.name for im in db.read_all_images()}
+        db.delete_matches(1, 2)
+        db.delete_inlier_matches(1, 2)
+        assert sparse._inliers(db, 1, 2) == 0
+    opts = sparse.colmap_options(SkyplanConfig(), 6)
+    st = sparse.rematch(db_path, [(names[1], names[2])], opts, guided=False)
+    assert st["new_pairs"] == 1 and st["inliers_before"] == 0 and st["inliers_after"] == 300
+    assert st["strong_pairs_after"] == 1
+    st = sparse.rematch(db_path, [(names[1], names[2]), (names[1], names[3])], opts,
+                        guided=True, strong=301)
+    assert st["new_pairs"] == 0 and st["inliers_before"] == st["inliers_after"] == 600
+    assert st["strong_pairs_after"] == 0
+    assert not opts["matching"].guided_matching          # the option is restored
