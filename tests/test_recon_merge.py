@@ -1,4 +1,5 @@
-"""Merging sub-models (`recon.sparse.merge_models`) and the track connectivity of the result.
+"""Merging sub-models (`recon.sparse.merge_models`), the track connectivity of the result, and
+rematching pairs (`recon.sparse.rematch`).
 
 Ground truth: a COLMAP synthetic dataset (`pycolmap.synthesize_dataset`: 12 photos of one
 camera, 400 points with known tracks, exact matches in the database), split into two
