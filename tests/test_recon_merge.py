@@ -117,3 +117,6 @@ def test_rematch_restores_deleted_matches(tmp_path):
     assert st["new_pairs"] == 0 and st["inliers_before"] == st["inliers_after"] == 600
     assert st["strong_pairs_after"] == 0
     assert not opts["matching"].guided_matching          # the option is restored
+    lines = (tmp_path / "rematch_pairs.txt").read_text().splitlines()
+    assert lines == [f"{names[1]} {names[2]}"] * 2 + [f"{names[1]} {names[3]}"]
+    assert not (tmp_path / "rematch_round.txt").exists()

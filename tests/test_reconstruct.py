@@ -220,6 +220,9 @@ def test_matching_rule_and_colmap_options():
     assert o["spatial"].max_num_neighbors == cfg.reconstruct.spatial_neighbors
     assert o["sequential"].overlap == cfg.reconstruct.sequential_overlap
     assert o["incremental"].use_prior_position == cfg.reconstruct.use_pose_priors
+    cfg.reconstruct.abs_pose_min_num_inliers, cfg.reconstruct.abs_pose_min_inlier_ratio = 21, 0.2
+    m = colmap_options(cfg, 40)["incremental"].mapper
+    assert m.abs_pose_min_num_inliers == 21 and np.isclose(m.abs_pose_min_inlier_ratio, 0.2)
     from skyplan.recon.sparse import feature_count
 
     # sized to the photo at the sparse scale (one feature per 300 px, 1024..4096)

@@ -62,6 +62,13 @@ class ReconstructConfig(Section):
         True, description="position priors (poses.json / GPS) in the mapper's bundle adjustment")
     prior_position_std_m: float = Field(
         1.0, gt=0, description="standard deviation of the position priors (GNSS)")
+    abs_pose_min_num_inliers: int = Field(
+        15, ge=6, description="incremental mapper: 2D-3D inliers a photo needs to register "
+                              "(COLMAP's default 30); with 15 the demo's rematched photos map "
+                              "as one model of 280/281 instead of two (docs/algorithms.md)")
+    abs_pose_min_inlier_ratio: float = Field(
+        0.1, gt=0, le=1, description="incremental mapper: least inlier ratio of a photo's "
+                                     "2D-3D matches to register (COLMAP's default 0.25)")
     merge_models: bool = Field(
         True, description="merge geo-registered sub-models into one (they share the frame)")
     rematch_neighbors: int = Field(

@@ -73,6 +73,8 @@ def colmap_options(cfg: SkyplanConfig, n_images: int, size: tuple[int, int] = (1
     inc.mapper.random_seed = seed
     inc.mapper.num_threads = threads
     inc.triangulation.random_seed = seed
+    inc.mapper.abs_pose_min_num_inliers = rc.abs_pose_min_num_inliers
+    inc.mapper.abs_pose_min_inlier_ratio = rc.abs_pose_min_inlier_ratio
     inc.min_model_size = min(inc.min_model_size, max(3, n_images // 20))
     inc.ba_refine_focal_length = rc.refine_intrinsics and not fixed_focal
     inc.ba_refine_extra_params = rc.refine_intrinsics
@@ -135,8 +137,9 @@ def write_pose_priors(db: Any, positions: dict[str, np.ndarray], std_m: float) -
 
 
 def match(db_path: Path, matching: str, opts: dict[str, Any],
-          pairs: list[tuple[str, str]] | None = None) -> None:
-    """Match and verify: exhaustive / spatial / sequential, or the given name ``pairs``."""
+          pairs: list[tuple[str, str]] | None = None, pair_file: str = "pairs.txt") -> None:
+    """Match and verify: exhaustive / spatial / sequential, or the given name ``pairs``
+    (written to ``pair_file`` beside the database)."""
     import pycolmap
 
     kw = {"matching_options": opts["matching"], "verification_options": opts["verification"],
@@ -148,9 +151,9 @@ def match(db_path: Path, matching: str, opts: dict[str, Any],
     elif matching == "sequential":
         pycolmap.match_sequential(db_path, pairing_options=opts["sequential"], **kw)
     else:
-        pair_file = db_path.with_name("pairs.txt")
-        pair_file.write_text("".join(f"{a} {b}\n" for a, b in pairs or []))
-        opts["imported"].match_list_path = pair_file
+        path = db_path.with_name(pair_file)
+        path.write_text("".join(f"{a} {b}\n" for a, b in pairs or []))
+        opts["imported"].match_list_path = path
         pycolmap.match_image_pairs(db_path, pairing_options=opts["imported"], **kw)
 
 
@@ -326,8 +329,9 @@ def rematch(db_path: Path, name_pairs: list[tuple[str, str]], opts: dict[str, An
     """Match ``name_pairs`` again: pairs matched before are cleared first when ``guided``
     (COLMAP's guided matching: after the two-view geometry is estimated, features are
     matched again along it, which recovers matches the ratio test dropped), new pairs are
-    matched either way. Inlier counts of the pairs before and after (``strong``: the count
-    of a strong pair)."""
+    matched either way; every round's pairs are appended to ``rematch_pairs.txt`` beside the
+    database. Inlier counts of the pairs before and after (``strong``: the count of a strong
+    pair)."""
     import pycolmap
 
     with pycolmap.Database.open(db_path) as db:
@@ -343,9 +347,12 @@ def rematch(db_path: Path, name_pairs: list[tuple[str, str]], opts: dict[str, An
     old = opts["matching"].guided_matching
     opts["matching"].guided_matching = guided
     try:
-        match(db_path, "pairs", opts, name_pairs)
+        with db_path.with_name("rematch_pairs.txt").open("a") as f:
+            f.write("".join(f"{a} {b}\n" for a, b in name_pairs))
+        match(db_path, "pairs", opts, name_pairs, pair_file="rematch_round.txt")
     finally:
         opts["matching"].guided_matching = old
+        db_path.with_name("rematch_round.txt").unlink(missing_ok=True)
     with pycolmap.Database.open(db_path) as db:
         after = [_inliers(db, a, b) for a, b in ab]
     b, a = np.asarray(before, np.int64), np.asarray(after, np.int64)

@@ -449,7 +449,7 @@ def _rematch(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord], db_path
 def _keep_failed(ws: Workspace, tmp: Path) -> None:
     """Database, pair list and COLMAP's log of a failed run -> ``WS/sfm.failed/``."""
     with atomic_dir(ws.sfm_failed_dir) as keep:
-        for name in (ws.sfm_database.name, "pairs.txt"):
+        for name in (ws.sfm_database.name, "pairs.txt", "rematch_pairs.txt"):
             if (tmp / name).exists():
                 shutil.copy2(tmp / name, keep / name)
         log = tool_log_path(ws, "colmap")
