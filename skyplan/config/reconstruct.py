@@ -62,8 +62,36 @@ class ReconstructConfig(Section):
         True, description="position priors (poses.json / GPS) in the mapper's bundle adjustment")
     prior_position_std_m: float = Field(
         1.0, gt=0, description="standard deviation of the position priors (GNSS)")
+    abs_pose_min_num_inliers: int = Field(
+        15, ge=6, description="incremental mapper: 2D-3D inliers a photo needs to register "
+                              "(COLMAP's default 30); with 15 the demo's rematched photos map "
+                              "as one model of 280/281 instead of two (docs/algorithms.md)")
+    abs_pose_min_inlier_ratio: float = Field(
+        0.1, gt=0, le=1, description="incremental mapper: least inlier ratio of a photo's "
+                                     "2D-3D matches to register (COLMAP's default 0.25)")
     merge_models: bool = Field(
         True, description="merge geo-registered sub-models into one (they share the frame)")
+    rematch_neighbors: int = Field(
+        10, ge=0, description="viewgraph matching: when the verified pairs of at least "
+                              "rematch_min_inliers leave groups apart, each photo's co-visible "
+                              "photos of other groups are matched again; 0 = off")
+    rematch_min_inliers: int = Field(
+        100, ge=15, description="a strong pair: COLMAP's incremental mapper starts a model "
+                                "only from such a pair (init_min_num_inliers, 100) and its "
+                                "models follow the components of these pairs")
+    rematch_rounds: int = Field(
+        2, ge=1, description="rematch rounds at most (each stops early at one group or "
+                             "when it adds no strong pair)")
+    rematch_guided: bool = Field(
+        True, description="rematch with COLMAP's guided matching (features matched again "
+                          "along the estimated two-view geometry)")
+    rematch_max_axis_deg: float = Field(
+        60.0, gt=0, le=90, description="rematch: largest angle between the optical axes")
+    merge_min_shared_tracks: int = Field(
+        30, ge=1, description="merged model: two former sub-models count as joined by "
+                              "observations when this many 3D points are seen from both "
+                              "(COLMAP's abs_pose_min_num_inliers: what registering one "
+                              "image needs); reported in merge_connectivity")
     sequential_overlap: int = Field(10, ge=1, description="sequential matching: images ahead")
     max_num_features: int = Field(
         0, ge=0, description="SIFT features per image; 0 = sized to the photos: one per "

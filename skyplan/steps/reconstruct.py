@@ -4,7 +4,8 @@ Works on the captured photos (``WS/images``, planned poses from ``poses.json``) 
 folder of JPEGs (``--images DIR``: intrinsics from EXIF focal length and focal-plane
 resolution / 35 mm equivalent, positions from EXIF GPS). Steps: image checks -> SIFT sized to
 the photos -> position priors -> matching (rule in :func:`choose_matching`; the plan's view
-graph for our photos, :mod:`skyplan.recon.pairs`) -> incremental (default) or global mapping
+graph for our photos, :mod:`skyplan.recon.pairs`) -> guided rematching across the groups that
+only weak pairs join (:func:`_rematch`) -> incremental (default) or global mapping
 with the priors -> Sim3 geo-registration of every model and the merge of the geo-registered
 ones (:mod:`skyplan.recon.sparse`) -> dense model (COLMAP patch-match on CUDA builds, else
 CPU stereo, :mod:`skyplan.recon.dense`) -> ``WS/sfm/``: ``database.db``, ``model/``,
@@ -281,40 +282,49 @@ def _extract(cfg: SkyplanConfig, folder: Path, entries: list[ImageEntry],
     return cameras, n_kp
 
 
+def _mapper(cfg: SkyplanConfig, db_path: Path, folder: Path, out: Path,
+            opts: dict[str, Any]) -> list[Any]:
+    """The configured mapper's models, largest first."""
+    import pycolmap
+
+    if cfg.reconstruct.mapper == "global":
+        recs = pycolmap.global_mapping(db_path, folder, out, opts["global"])
+    else:
+        recs = pycolmap.incremental_mapping(db_path, folder, out, opts["incremental"])
+    return sparse.order_models(recs)
+
+
 def _map(cfg: SkyplanConfig, db_path: Path, folder: Path, out: Path, tmp: Path,
          positions: dict[str, np.ndarray], pos_source: str, opts: dict[str, Any],
          timings: dict[str, float]):
     """Mapping, geo-registration of every model and (``merge_models``) merging of the
     geo-registered ones: the models, their sizes, and the chosen model with its
-    geo-registration and how many models it merges."""
-    import pycolmap
-
+    geo-registration, how many models it merges and how tracks join them."""
     rc = cfg.reconstruct
     t = time.time()
-    if rc.mapper == "global":
-        recs = pycolmap.global_mapping(db_path, folder, out, opts["global"])
-    else:
-        recs = pycolmap.incremental_mapping(db_path, folder, out, opts["incremental"])
+    models = _mapper(cfg, db_path, folder, out, opts)
     timings["mapping_s"] = time.time() - t
-    models = sparse.order_models(recs)
     t = time.time()
     geos = [sparse.georegister(r, positions, pos_source, opts["ransac"], cfg) for r in models]
     timings["georegistration_s"] = time.time() - t
     sizes = [r.num_reg_images() for r in models]
     info(f"  mapping: {len(models)} model(s) of {sizes} images ({timings['mapping_s']:.1f} s)")
-    rec, geo, merged = (models[0], geos[0], 1) if models else (None, {}, 0)
+    rec, geo, merged, links = (models[0], geos[0], 1, {}) if models else (None, {}, 0, {})
     parts = [r for r, g in zip(models, geos, strict=True) if g["georegistered"]]
     if rc.merge_models and len(parts) > 1 and geos[0]["georegistered"]:
         t = time.time()
-        rec = sparse.merge_models(parts, db_path, folder, tmp / "merge",
-                                  opts["incremental"])
+        rec, owner = sparse.merge_models(parts, db_path, folder, tmp / "merge",
+                                         opts["incremental"])
         shutil.rmtree(tmp / "merge", ignore_errors=True)
         geo = sparse.georegister(rec, positions, pos_source, opts["ransac"], cfg)
         merged = len(parts)
+        links = sparse.track_connectivity(rec, owner, merged, rc.merge_min_shared_tracks)
         timings["merge_s"] = time.time() - t
-        info(f"  merged {merged} geo-registered models: {rec.num_reg_images()} images "
-             f"({timings['merge_s']:.1f} s)")
-    return models, sizes, rec, geo, merged
+        info(f"  merged {merged} geo-registered models: {rec.num_reg_images()} images, "
+             f"{links['cross_group_tracks']} tracks across the former models, "
+             f"{links['components']} component(s) at >= {links['min_shared_tracks']} shared "
+             f"tracks ({timings['merge_s']:.1f} s)")
+    return models, sizes, rec, geo, merged, links
 
 
 def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[ImageEntry],
@@ -339,6 +349,8 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
     t = time.time()
     sparse.match(db_path, matching, opts, pair_plan.name_pairs() if pair_plan else None)
     timings["matching_s"] = time.time() - t
+    rematched = (_rematch(ws, cfg, plan_poses, db_path, opts, timings)
+                 if plan_poses and matching == "viewgraph" and rc.rematch_neighbors > 0 else {})
     min_inl = opts["verification"].min_num_inliers
     with pycolmap.Database.open(db_path) as db:
         groups, verified_pairs = sparse.view_groups(db, min_inl)
@@ -346,8 +358,8 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
          f"({timings['matching_s']:.1f} s)")
     out = tmp / "mapper"
     out.mkdir()
-    models, sizes, rec, geo, merged = _map(cfg, db_path, folder, out, tmp, positions, pos_source,
-                                           opts, timings)
+    models, sizes, rec, geo, merged, links = _map(cfg, db_path, folder, out, tmp, positions,
+                                                  pos_source, opts, timings)
     registered = rec.num_reg_images() if rec is not None else 0
     _check_registered(cfg, registered, n, n_kp, verified_pairs, groups, sizes, folder)
     shutil.rmtree(out, ignore_errors=True)
@@ -355,7 +367,9 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
     report = {
         "images_dir": str(folder), "captured_images": n, "registered_images": registered,
         "registered_fraction": registered / n, "models": len(models), "model_sizes": sizes,
-        "merged_models": merged, "view_groups": [len(g) for g in groups],
+        "merged_models": merged, "merge_connectivity": links, "rematch": rematched,
+        "largest_model_fraction": (max(sizes) / n) if sizes else 0.0,
+        "view_groups": [len(g) for g in groups],
         "unregistered": sorted({e.name for e in entries} - set(reg_names)),
         "points3D": int(rec.num_points3D()),
         "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error()),
@@ -370,26 +384,72 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
     return rec, report
 
 
-def _pair_plan(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord]) -> pairs.PairPlan:
+def _plan_surface(ws: Workspace, cfg: SkyplanConfig) -> tuple[np.ndarray, np.ndarray, float]:
+    """Fused mesh (vertices, triangles) and the farthest useful viewing range."""
     import open3d as o3d
 
     m = o3d.io.read_triangle_mesh(str(ws.voxel_mesh))
     v, t = np.asarray(m.vertices, float), np.asarray(m.triangles, np.int64)
     if len(t) == 0:
         raise InputError("fused mesh has no triangles", str(ws.voxel_mesh), "rerun fuse")
-    rc, pl = cfg.reconstruct, cfg.planning
-    cam = cfg.camera
+    pl, cam = cfg.planning, cfg.camera
     # farthest useful range: twice the GSD limit's distance (baselines see from farther)
     r_max = 2.0 * pl.gsd_max_factor * pl.gsd_m * cam.focal_mm * 1e-3 / cam.pixel_pitch_m
+    return v, t, r_max
+
+
+def _pair_plan(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord]) -> pairs.PairPlan:
+    v, t, r_max = _plan_surface(ws, cfg)
+    rc, pl = cfg.reconstruct, cfg.planning
     return pairs.plan_pairs(poses, v, t, LinkRule.from_config(cfg), rc.pair_neighbors,
                             rc.pair_bridge_neighbors, rc.pair_samples, r_max,
                             pl.incidence_max_deg, int(cfg.seed))
 
 
+def _rematch(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord], db_path: Path,
+             opts: dict[str, Any], timings: dict[str, float]) -> dict[str, Any]:
+    """Rounds of rematching across the strong-pair groups (components of the verified-pair
+    graph at >= ``rematch_min_inliers``, where the incremental mapper splits): each photo with
+    its ``rematch_neighbors`` most-overlapping co-visible photos of other groups, guided.
+    Stops at one group, after ``rematch_rounds``, or when a round adds no strong pair."""
+    import pycolmap
+
+    rc = cfg.reconstruct
+    t = time.time()
+    names = [p.image for p in poses]
+    where = {nm: k for k, nm in enumerate(names)}
+    v, tri, r_max = _plan_surface(ws, cfg)
+    rounds: list[dict[str, Any]] = []
+    for _ in range(rc.rematch_rounds + 1):
+        with pycolmap.Database.open(db_path) as db:
+            groups, _ = sparse.view_groups(db, rc.rematch_min_inliers)
+        sizes = [len(g) for g in groups]
+        if len(groups) == 1 or len(rounds) == rc.rematch_rounds or (
+                rounds and rounds[-1]["strong_pairs_after"] == rounds[-1]["strong_pairs_before"]):
+            break
+        label = np.zeros(len(names), np.int64)
+        for k, g in enumerate(groups):
+            label[[where[nm] for nm in g]] = k
+        idx = pairs.cross_group_pairs(poses, v, tri, label, rc.rematch_neighbors,
+                                      rc.rematch_max_axis_deg, rc.pair_samples, r_max,
+                                      cfg.planning.incidence_max_deg, int(cfg.seed))
+        st = sparse.rematch(db_path, [(names[i], names[j]) for i, j in idx], opts,
+                            rc.rematch_guided, rc.rematch_min_inliers)
+        rounds.append({"groups": sizes, **st})
+        info(f"  rematch: strong-pair groups {sizes[:6]}{' ...' if len(sizes) > 6 else ''}: "
+             f"{st['pairs']} pairs across them ({'guided' if rc.rematch_guided else 'new only'}"
+             f"), inliers {st['inliers_before']} -> {st['inliers_after']}, pairs >= "
+             f"{rc.rematch_min_inliers} {st['strong_pairs_before']} -> "
+             f"{st['strong_pairs_after']}")
+    timings["rematch_s"] = time.time() - t
+    return {"min_inliers": rc.rematch_min_inliers, "rounds": rounds,
+            "groups_before": rounds[0]["groups"] if rounds else sizes, "groups_after": sizes}
+
+
 def _keep_failed(ws: Workspace, tmp: Path) -> None:
     """Database, pair list and COLMAP's log of a failed run -> ``WS/sfm.failed/``."""
     with atomic_dir(ws.sfm_failed_dir) as keep:
-        for name in (ws.sfm_database.name, "pairs.txt"):
+        for name in (ws.sfm_database.name, "pairs.txt", "rematch_pairs.txt"):
             if (tmp / name).exists():
                 shutil.copy2(tmp / name, keep / name)
         log = tool_log_path(ws, "colmap")
