@@ -128,8 +128,7 @@ def _any_pair(obs, n_points: int, n_views: int) -> tuple[np.ndarray, np.ndarray]
 
 @pytest.mark.parametrize("chunk", [1 << 22, 500])
 def test_any_seen_equals_the_observation_pairs(chunk):
-    from skyplan.geometry.visibility import observations
-    from skyplan.steps.viewpoints import any_seen
+    from skyplan.geometry.visibility import any_seen, observations
 
     cams, yaw, pitch, pts, nrm, scene, cam = _viewing_scene()
     far = pts[:, 0] > 6.5                                  # the far block, partly hidden

@@ -127,6 +127,61 @@ def observations(cam_pos: np.ndarray, heading_deg: np.ndarray, pitch_deg: np.nda
                  cat[4].astype(float))
 
 
+def any_seen(cams: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, camera, points: np.ndarray,
+             normals: np.ndarray, max_range: float, max_incidence_deg: float, scene, tol: float,
+             by_view: bool = False, chunk_pairs: int = 1 << 22) -> np.ndarray:
+    """Per point (``by_view``: per view): whether some (view, point) pair of
+    :func:`~skyplan.geometry.visibility.observations` exists — the same candidate pairs and
+    the same occlusion test of each, but a point's (view's) further pairs are not ray cast
+    once one is seen (a replan needs only which points the dropped views saw, and which
+    views see a change)."""
+    from skyplan.geometry.selection import PointGrid, frustum_pairs
+
+    cams = np.asarray(cams, float).reshape(-1, 3)
+    V, out = len(cams), np.zeros(len(cams) if by_view else len(points), bool)
+    if V == 0 or len(points) == 0:
+        return out
+    R = camera_rotations(np.asarray(yaw, float), np.asarray(pitch, float))
+    cos_max = np.cos(np.radians(max_incidence_deg)) - 1e-9
+    pts = np.asarray(points, float)
+    grid = PointGrid(pts, max(max_range / 2.0, 1e-3))
+    s, step = 0, max(1, V // 64)
+    while s < V:
+        e = min(V, s + step)
+        off, smp = frustum_pairs(grid, np.asarray(normals, float), cams[s:e], R[s:e],
+                                 camera.fx_px, camera.fy_px, camera.width_px, camera.height_px,
+                                 max_range, cos_max)
+        step = int(max(1, min(V, (e - s) * chunk_pairs / max(len(smp), 1))))
+        view = np.repeat(np.arange(s, e, dtype=np.int64), np.diff(off))
+        s = e
+        smp = smp.astype(np.int64)
+        if by_view:                                     # the kernel lists pairs by view
+            key, other = view, smp
+        else:
+            o = np.argsort(smp, kind="stable")
+            key, other = smp[o], view[o]
+        rank = np.arange(len(key)) - np.searchsorted(key, key)     # a pair's place in its key
+        m = ~out[key]
+        key, other, rank = key[m], other[m], rank[m]
+        done, width = 0, 1
+        while len(key):          # each unseen key's next 1, 2, 4, ... pairs (few rounds)
+            t = rank < done + width
+            k, w = key[t], other[t]
+            vi, si = (k, w) if by_view else (w, k)
+            if scene is None:
+                vis = np.ones(len(k), bool)
+            else:
+                v = pts[si] - cams[vi]
+                rng = np.sqrt(np.einsum("nc,nc->n", v, v))
+                ray = -v / rng[:, None]
+                vis = first_hit(scene, cams[vi], -ray) >= rng - tol
+            out[k[vis]] = True
+            m = ~t & ~out[key]
+            key, other, rank = key[m], other[m], rank[m]
+            done, width = done + width, 2 * width
+    return out
+
+
 def cone_directions(normals: np.ndarray, half_angle_deg: float, n: int) -> np.ndarray:
     """``n`` unit directions (M, n, 3) evenly spread (Fibonacci) in the cone of half angle
     ``half_angle_deg`` around each normal."""

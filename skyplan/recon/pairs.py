@@ -82,7 +82,8 @@ def plan_pairs(poses: list[PoseRecord], vertices: np.ndarray, triangles: np.ndar
     n_groups, label = connected_components(g_all, directed=False)
     bridges = np.zeros((0, 2), np.int64)
     if n_groups > 1 and bridge_neighbors > 0:
-        bridges = _cross_top_k(view, sample, S, axes, label, bridge_neighbors, 90.0)
+        bridges = Covisibility.of(view, sample, S, axes).cross_top_k(label, bridge_neighbors,
+                                                                      90.0)
     pairs = np.unique(np.concatenate([chosen, bridges]), axis=0)
     g = csr_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(V, V))
     n_final, final_label = connected_components(g, directed=False)
@@ -101,27 +102,44 @@ def plan_pairs(poses: list[PoseRecord], vertices: np.ndarray, triangles: np.ndar
     return PairPlan(names=names, pairs=pairs, stats=stats)
 
 
+class Covisibility:
+    """Co-visible photo pairs of a set of poses over a mesh (observations, shared samples and
+    axis cosines formed once), for :meth:`cross_top_k` with any grouping of the photos."""
+
+    def __init__(self, poses: list[PoseRecord], vertices: np.ndarray, triangles: np.ndarray,
+                 n_samples: int, max_range_m: float, max_incidence_deg: float, seed: int):
+        view, sample, _, S, _ = observe(poses, vertices, triangles, n_samples, max_range_m,
+                                        max_incidence_deg, seed)
+        self._set(view, sample, S, np.stack([p.world_T_cam[:3, 2] for p in poses]))
+
+    @classmethod
+    def of(cls, view: np.ndarray, sample: np.ndarray, S: int, axes: np.ndarray
+           ) -> Covisibility:
+        """From observations already made (photo and sample index of each) and the axes."""
+        obj = cls.__new__(cls)
+        obj._set(view, sample, S, axes)
+        return obj
+
+    def _set(self, view: np.ndarray, sample: np.ndarray, S: int, axes: np.ndarray) -> None:
+        self.n = len(axes)
+        self.i, self.j, shared, per = viewgraph.covisibility(view, sample, self.n, S)
+        self.cos = np.einsum("nc,nc->n", axes[self.i], axes[self.j])
+        self.overlap = shared / np.maximum(np.minimum(per[self.i], per[self.j]), 1)
+
+    def cross_top_k(self, label: np.ndarray, k: int, max_axis_deg: float) -> np.ndarray:
+        """Each photo's ``k`` most-overlapping co-visible photos of *another* group
+        (``label``), optical axes less than ``max_axis_deg`` apart: (P, 2) pairs, i < j."""
+        label = np.asarray(label)
+        cross = (label[self.i] != label[self.j]) & (self.cos > np.cos(np.radians(max_axis_deg)))
+        return _top_k(self.i[cross], self.j[cross], self.overlap[cross], self.n, k)
+
+
 def cross_group_pairs(poses: list[PoseRecord], vertices: np.ndarray, triangles: np.ndarray,
                       label: np.ndarray, neighbors: int, max_axis_deg: float, n_samples: int,
                       max_range_m: float, max_incidence_deg: float, seed: int) -> np.ndarray:
-    """Each photo's ``neighbors`` most-overlapping co-visible photos of *another* group
-    (``label``: e.g. the mapper's sub-models), optical axes less than ``max_axis_deg`` apart:
-    (P, 2) index pairs, i < j."""
-    view, sample, _, S, _ = observe(poses, vertices, triangles, n_samples, max_range_m,
-                                    max_incidence_deg, seed)
-    axes = np.stack([p.world_T_cam[:3, 2] for p in poses])
-    return _cross_top_k(view, sample, S, axes, np.asarray(label), neighbors, max_axis_deg)
-
-
-def _cross_top_k(view: np.ndarray, sample: np.ndarray, S: int, axes: np.ndarray,
-                 label: np.ndarray, k: int, max_axis_deg: float) -> np.ndarray:
-    """Top-``k`` co-visible pairs per photo across ``label`` groups, by overlap of the
-    smaller view, axes below ``max_axis_deg``."""
-    i, j, shared, per = viewgraph.covisibility(view, sample, len(axes), S)
-    cosang = np.einsum("nc,nc->n", axes[i], axes[j])
-    cross = (label[i] != label[j]) & (cosang > np.cos(np.radians(max_axis_deg)))
-    o = shared / np.maximum(np.minimum(per[i], per[j]), 1)
-    return _top_k(i[cross], j[cross], o[cross], len(axes), k)
+    """:meth:`Covisibility.cross_top_k` of the poses over the mesh, for one grouping."""
+    return Covisibility(poses, vertices, triangles, n_samples, max_range_m, max_incidence_deg,
+                        seed).cross_top_k(label, neighbors, max_axis_deg)
 
 
 def _top_k(i: np.ndarray, j: np.ndarray, score: np.ndarray, V: int, k: int) -> np.ndarray:

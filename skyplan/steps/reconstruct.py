@@ -419,6 +419,7 @@ def _rematch(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord], db_path
     names = [p.image for p in poses]
     where = {nm: k for k, nm in enumerate(names)}
     v, tri, r_max = _plan_surface(ws, cfg)
+    cov = None                                   # formed once, at the first round that needs it
     rounds: list[dict[str, Any]] = []
     for _ in range(rc.rematch_rounds + 1):
         with pycolmap.Database.open(db_path) as db:
@@ -430,9 +431,10 @@ def _rematch(ws: Workspace, cfg: SkyplanConfig, poses: list[PoseRecord], db_path
         label = np.zeros(len(names), np.int64)
         for k, g in enumerate(groups):
             label[[where[nm] for nm in g]] = k
-        idx = pairs.cross_group_pairs(poses, v, tri, label, rc.rematch_neighbors,
-                                      rc.rematch_max_axis_deg, rc.pair_samples, r_max,
-                                      cfg.planning.incidence_max_deg, int(cfg.seed))
+        if cov is None:
+            cov = pairs.Covisibility(poses, v, tri, rc.pair_samples, r_max,
+                                     cfg.planning.incidence_max_deg, int(cfg.seed))
+        idx = cov.cross_top_k(label, rc.rematch_neighbors, rc.rematch_max_axis_deg)
         st = sparse.rematch(db_path, [(names[i], names[j]) for i, j in idx], opts,
                             rc.rematch_guided, rc.rematch_min_inliers)
         rounds.append({"groups": sizes, **st})
