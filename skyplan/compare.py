@@ -166,6 +166,9 @@ class CompareResult:
             row("accuracy", ev("accuracy"), "pct"),
             row("completeness", ev("completeness"), "pct"),
             row("F-score", ev("fscore"), "frac"),
+            row("structure: accuracy", ev("structure_accuracy"), "pct"),
+            row("structure: completeness", ev("structure_completeness"), "pct"),
+            row("structure: F-score", ev("structure_fscore"), "frac"),
         ]
         return out
 
@@ -346,6 +349,8 @@ def _eval_part(ws: Workspace, s: WorkspaceSummary) -> None:
     s.evaluation = {k: _num(rep, k) for k in (
         "tau_m", "error_mean_m", "error_median_m", "error_p90_m", "accuracy", "completeness",
         "fscore", "registered_images", "captured_images", "mean_reprojection_error_px")}
+    st = rep.get("structure") if isinstance(rep.get("structure"), dict) else {}
+    s.evaluation |= {f"structure_{k}": _num(st, k) for k in ("accuracy", "completeness", "fscore")}
     hist = rep.get("histogram")
     if isinstance(hist, dict) and "bin_edges_m" in hist and "counts" in hist:
         s.histogram = {"bin_edges_m": [float(x) for x in hist["bin_edges_m"]],

@@ -50,6 +50,7 @@ def _evaluated_ws(tmp: Path) -> Path:
         "accuracy": 0.93, "completeness": 0.81, "fscore": 0.866, "registered_images": 90,
         "captured_images": 98, "mean_reprojection_error_px": 0.7,
         "per_region": {"facade": {"completeness": 0.7, "error_median_m": 0.03}},
+        "structure": {"accuracy": 0.95, "completeness": 0.6, "fscore": 0.7355},
         "histogram": {"bin_edges_m": [0.0, 0.01, 0.02, 0.05, 0.1], "counts": [10, 30, 40, 20]}})
     return root
 
@@ -90,6 +91,8 @@ def test_compare_table_json_markdown_plots(tmp_path):
     assert abs(wa["structure"]["frac_ge3"] - 0.15) < 1e-12 and wb["structure"] is None
     assert rows["images registered (SfM)"] == ["90", "—"]
     assert rows["error median"] == ["21.0 mm", "—"] and rows["F-score"] == ["0.866", "—"]
+    assert rows["structure: completeness"] == ["60.0 %", "—"]
+    assert rows["structure: F-score"] == ["0.736", "—"]
     assert "ground: >= 3 views" not in rows  # the key regions only (all are in the JSON)
     assert (plots / "error_distribution.png").stat().st_size > 1000
     assert (plots / "coverage_heatmaps.png").stat().st_size > 1000

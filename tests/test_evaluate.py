@@ -144,6 +144,14 @@ def test_per_region_completeness_and_cli(tmp_path):
     assert pr["ground"]["completeness"] < 0.1
     assert pr["facade"]["completeness"] > 0.95 and pr["roof"]["completeness"] > 0.95
     assert pr["facade"]["error_median_m"] < rep["tau_m"]
+    # the structure score leaves the ground out: a model without ground is complete there
+    st = rep["structure"]
+    assert "ground" not in st["regions"] and "facade" in st["regions"]
+    assert st["completeness"] > 0.95 and st["fscore"] > 0.95 > rep["fscore"]
+    others = [r for r in pr if r != "ground"]
+    assert st["gt_points"] == sum(pr[r]["gt_points"] for r in others)
+    assert st["completeness"] == pytest.approx(sum(
+        pr[r]["gt_points"] * pr[r]["completeness"] for r in others) / st["gt_points"])
     # the predicted coverage sits beside the measured completeness
     assert pr["facade"]["predicted_frac_ge3"] == 0.85 and "predicted_frac_ge3" not in pr["roof"]
     assert rep["predicted_coverage"] == {"frac_ge1": 0.9, "frac_ge3": 0.8, "frac_h_ge3": 0.7}

@@ -58,3 +58,7 @@ def register(app: typer.Typer) -> None:
         info(f"error median {r['error_median_m']:.3f} m, p90 {r['error_p90_m']:.3f} m; at "
              f"tau {r['tau_m']:g} m: accuracy {r['accuracy']:.3f}, completeness "
              f"{r['completeness']:.3f}, F-score {r['fscore']:.3f} -> {ws.eval_report}")
+        st = r.get("structure")
+        if st:
+            info(f"structure ({', '.join(st['regions'])}): accuracy {st['accuracy']:.3f}, "
+                 f"completeness {st['completeness']:.3f}, F-score {st['fscore']:.3f}")

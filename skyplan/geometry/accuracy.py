@@ -85,6 +85,25 @@ def per_region_scores(gt_labels: np.ndarray, names: list[str], d: Distances, tau
     return out
 
 
+def structure_scores(gt_labels: np.ndarray, names: list[str], d: Distances, tau: float,
+                     ground: tuple[str, ...] = ("ground",)) -> dict[str, Any] | None:
+    """Accuracy, completeness and F-score over the structure alone: every GT region but the
+    ground (a reconstructed point belongs to the region of its nearest GT sample, as in
+    :func:`per_region_scores`). On a site whose ground slab holds most of the GT area, the
+    whole-scene score is set by the ground, which every plan sees; this one scores what the
+    plan is for. ``None`` when the scene has no structure label."""
+    ground_ids = [i for i, nm in enumerate(names) if nm in ground]
+    g = ~np.isin(gt_labels, ground_ids)
+    if not g.any():
+        return None
+    r = g[d.nearest]
+    acc = float((d.accuracy[r] <= tau).mean()) if r.any() else 0.0
+    comp = float((d.completeness[g] <= tau).mean())
+    return {"regions": sorted({names[k] for k in np.unique(gt_labels[g]) if k < len(names)}),
+            "gt_points": int(g.sum()), "recon_points": int(r.sum()),
+            "accuracy": acc, "completeness": comp, "fscore": fscore(acc, comp)}
+
+
 def distance_stats(d: np.ndarray) -> dict[str, float]:
     if d.size == 0:
         return {"mean_m": float("nan")}

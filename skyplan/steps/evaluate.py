@@ -37,6 +37,7 @@ from skyplan.geometry.accuracy import (
     fscore,
     gt_samples,
     per_region_scores,
+    structure_scores,
 )
 from skyplan.geometry.registration import register, to_point_cloud, voxel_filter
 from skyplan.pipeline import record
@@ -72,9 +73,12 @@ def run(ws: Workspace, cfg: SkyplanConfig) -> EvalResult:
     cov_gt = (coverage or {}).get("surfaces", {}).get("gt") if coverage else None
     per_region = per_region_scores(labels[gt.triangles], list(scene.label_names), d,
                                    ev.threshold_m, cov_gt)
+    structure = structure_scores(labels[gt.triangles], list(scene.label_names), d,
+                                 ev.threshold_m)
     report = _report(ev, d, gt, sfm, model, geo, reg_info, per_region, cov_gt,
                      {"recon_raw": int(len(recon_raw)), "recon_voxel": int(len(recon))},
                      excluded)
+    report["structure"] = structure
     edges = np.asarray(report["histogram"]["bin_edges_m"])
     with atomic_dir(ws.eval_dir) as tmp:
         write_json(tmp / ws.eval_report.name, _finite(report))
