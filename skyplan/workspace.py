@@ -10,6 +10,7 @@ A workspace is a plain folder::
     WS/viewpoints.json/.csv    best-coverage viewpoints
     WS/viewpoints_map.npz      the occupancy map they were planned from, and
     WS/viewpoints_roadmap.npz  the roadmap edge tests of that map (incremental replan)
+    WS/viewpoints_graph.npz    the view graph's surface points of that plan (same)
     WS/coverage/               coverage report, heat-map
     WS/assignment.json         drone -> viewpoints
     WS/routes.json             per-drone sorties and waypoints
@@ -56,6 +57,8 @@ from skyplan.fileio import (  # re-exported: the writers most modules use with a
 )
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from skyplan.formats.roadmap import EdgeTests
     from skyplan.formats.routes import Assignment, Routes
     from skyplan.formats.viewpoints import ViewpointSet
@@ -190,6 +193,12 @@ class Workspace:
     def plan_roadmap(self) -> Path:
         """The safe-space roadmap's edge tests on :attr:`plan_map` (reused by a replan)."""
         return self.root / "viewpoints_roadmap.npz"
+
+    @property
+    def plan_graph(self) -> Path:
+        """The view graph's surface points of the plan on :attr:`plan_map` (a replan keeps
+        those where the map did not change)."""
+        return self.root / "viewpoints_graph.npz"
 
     @property
     def coverage_dir(self) -> Path:
@@ -427,6 +436,17 @@ class Workspace:
         from skyplan.formats.roadmap import EdgeTests, write_edge_tests
 
         write_edge_tests(self.plan_roadmap, tests or EdgeTests(None, 0, []))
+
+    def load_plan_graph(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The plan's view-graph points and normals ((N, 3) each); None when unreadable."""
+        from skyplan.formats.viewgraph import read_graph_points
+
+        return read_graph_points(self.plan_graph) if self.plan_graph.exists() else None
+
+    def save_plan_graph(self, points: np.ndarray, normals: np.ndarray) -> None:
+        from skyplan.formats.viewgraph import write_graph_points
+
+        write_graph_points(self.plan_graph, points, normals)
 
     def load_voxel_map(self) -> VoxelMap:
         """The occupancy map of ``fuse`` (states and clearance)."""

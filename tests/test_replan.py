@@ -162,3 +162,88 @@ def test_settings_change_or_switch_off_plans_in_full(scene, tmp_path):
     assert "settings" in vp.previous_plan(ws, other)[1]
     ws.viewpoints.write_text(ws.viewpoints.read_text().replace('"yaw_deg": ', '"yaw_deg": 1', 1))
     assert "differ" in vp.previous_plan(ws, scene["cfg"])[1]
+
+
+def _conflicts(pts: np.ndarray, nrm: np.ndarray, rr: float) -> int:
+    """Pairs closer than ``rr`` facing the same side (the even sampling's conflict rule)."""
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(pts).query_pairs(rr * (1 - 1e-9), output_type="ndarray")
+    return int(((nrm[pairs[:, 0]] * nrm[pairs[:, 1]]).sum(1) > -0.5).sum())
+
+
+def test_even_extend_of_nothing_is_even_subsample_and_keeps_the_fixed_picks():
+    from skyplan.geometry.sampling import disk_radius_for_spacing, even_extend, even_subsample
+
+    rng = np.random.default_rng(4)
+    pts = np.c_[rng.uniform(0, 30, (6000, 2)), np.zeros(6000)]
+    nrm = np.tile([0.0, 0.0, 1.0], (6000, 1))
+    assert np.array_equal(even_extend(np.zeros((0, 3)), np.zeros((0, 3)), pts, nrm, 1.5, 2),
+                          even_subsample(pts, 1.5, 2, nrm))
+    left = pts[:, 0] < 15
+    fx = pts[left][even_subsample(pts[left], 1.5, 7, nrm[left])]
+    add = pts[~left][even_extend(fx, nrm[:len(fx)], pts[~left], nrm[~left], 1.5, 2)]
+    allp, rr = np.concatenate([fx, add]), disk_radius_for_spacing(1.5)
+    assert _conflicts(allp, np.tile([0.0, 0.0, 1.0], (len(allp), 1)), rr) == 0
+    from scipy.spatial import cKDTree
+    assert cKDTree(allp).query(pts)[0].max() < rr          # maximal: no gap anywhere
+
+
+def test_replan_keeps_the_graph_points_where_the_map_is_settled(scene):
+    """The replan's view-graph points: the earlier ones outside the change's band and the
+    voxels whose neighbourhood changed state (recomputed here with whole-grid dilations),
+    then an even extension over the new cloud there; the surface each view sees on them
+    matches a fresh draw of the whole cloud."""
+    from scipy import ndimage
+    from scipy.spatial import cKDTree
+
+    from skyplan.formats.viewgraph import read_graph_points
+    from skyplan.formats.voxels import read_voxel_map
+    from skyplan.geometry.change import changed_mask
+    from skyplan.geometry.sampling import disk_radius_for_spacing
+
+    ws, cfg, snap = scene["ws"], scene["cfg"], Workspace(scene["snap"])
+    old_p, old_n = read_graph_points(snap.plan_graph)
+    new_p, new_n = read_graph_points(ws.plan_graph)
+    old_vm, vm = read_voxel_map(snap.plan_map), ws.load_voxel_map()
+    tol = cfg.viewpoints.change_tolerance_voxels
+    k = np.ones((3, 3, 3), bool)
+    un = ndimage.binary_dilation(changed_mask(old_vm, vm, tol), k, iterations=tol + 1) | \
+        ndimage.binary_dilation(old_vm.state != vm.state, k)
+    assert un.any() and un.mean() < 0.2
+
+    def inside(p):
+        ijk, ok = vm.to_index(p)
+        return ok & un[tuple(np.clip(ijk, 0, np.array(un.shape) - 1).T)]
+
+    kept = old_p[~inside(old_p)]
+    assert 0 < len(kept) < len(old_p)
+    assert np.array_equal(new_p[:len(kept)], kept)               # byte for byte, in order
+    assert np.array_equal(new_n[:len(kept)], old_n[~inside(old_p)])
+    dense, dense_n = vp.read_surface(ws)
+    fresh = new_p[len(kept):]
+    d, j = cKDTree(dense).query(fresh)
+    assert d.max() == 0 and inside(fresh).all()                  # new cloud points, inside
+    geo = vp.standoff(vp.planning_config(cfg))
+    rr = disk_radius_for_spacing(geo["spacing_m"] / cfg.viewpoints.graph_density)
+    assert _conflicts(new_p, new_n, rr) == 0
+    gap = cKDTree(new_p).query(dense[inside(dense)])[0]
+    assert gap.max() < rr                                        # no gap where drawn anew
+    # the surface each final view sees on them, against a fresh draw over the whole cloud
+    mesh = vp.read_mesh(ws.voxel_mesh)
+    fq, fqn, _ = vp.graph_points(dense, dense_n, mesh, cfg, geo)
+    assert abs(len(new_p) / len(fq) - 1) < 0.03
+    vs = ws.load_viewpoints()
+    cams = vs.positions
+    axes = vp.direction_from_angles(np.array([v.yaw_deg for v in vs.viewpoints]),
+                                    np.array([v.pitch_deg for v in vs.viewpoints]))
+    seen = []
+    for q, qn in ((new_p, new_n), (fq, fqn)):
+        ctx = vp.GraphContext(q, qn, vp.graph_area(mesh, len(q), geo), vm,
+                              vp.raycasting_scene(*mesh), 0.5 * cfg.planning.voxel_size_m,
+                              None, geo, cfg.planning.incidence_max_deg)
+        seen.append(np.bincount(vp.graph_observations(cams, axes, ctx, cfg)[0],
+                                minlength=len(cams)) * ctx.sample_area)
+    rel = np.abs(seen[0] - seen[1]) / np.maximum(seen[1], 1e-9)
+    assert abs(seen[0].sum() / seen[1].sum() - 1) < 0.02
+    assert np.median(rel) < 0.05, np.median(rel)

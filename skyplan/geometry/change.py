@@ -63,6 +63,27 @@ def dilate(mask: np.ndarray, n: int, where: np.ndarray | None = None) -> np.ndar
     return out
 
 
+def unsettled(old: VoxelMap, new: VoxelMap, zone: np.ndarray) -> np.ndarray | None:
+    """Mask on ``new``'s grid of the voxels where the surface a plan drew on ``old`` cannot
+    be kept as it is: ``zone`` (the change and its band) and every voxel with a voxel of
+    another state (occupied, free, unknown) within one voxel (Chebyshev). Outside it the
+    two maps agree voxel for voxel over each 3 x 3 x 3 neighbourhood. None when the grids
+    differ (nothing can be kept)."""
+    if old.shape != new.shape or old.voxel_size != new.voxel_size or \
+            not np.array_equal(old.origin, new.origin):
+        return None
+    return zone | dilate(old.state != new.state, 1)
+
+
+def points_in_or_out(mask: np.ndarray, vm: VoxelMap, points: np.ndarray) -> np.ndarray:
+    """True where a point lies in a voxel of ``mask`` or outside ``vm``'s grid."""
+    ijk, inside = vm.to_index(points)
+    out = ~inside
+    i = ijk[inside]
+    out[inside] = mask[i[:, 0], i[:, 1], i[:, 2]]
+    return out
+
+
 def points_in(mask: np.ndarray, vm: VoxelMap, points: np.ndarray) -> np.ndarray:
     """True where a point lies in a voxel of ``mask`` (a mask on ``vm``'s grid)."""
     ijk, inside = vm.to_index(points)

@@ -46,8 +46,9 @@ def _hash(i, j, k, mask):
 
 
 @nb.njit(cache=True)
-def _dart_throw(pts, nrm, use_n, order, rr, lo):
-    """Sequential Poisson-disk picks in ``order``; picks hashed in cells of side rr."""
+def _dart_throw(pts, nrm, use_n, order, rr, lo, n_forced):
+    """Sequential Poisson-disk picks in ``order``; picks hashed in cells of side rr. The
+    first ``n_forced`` points of ``order`` are picked without a test (fixed picks)."""
     n = len(pts)
     size = 1
     while size < 2 * n:
@@ -63,7 +64,8 @@ def _dart_throw(pts, nrm, use_n, order, rr, lo):
         cj = int((pts[p, 1] - lo[1]) / rr)
         ck = int((pts[p, 2] - lo[2]) / rr)
         ok = True
-        for di in range(-1, 2):
+        first = -1 if q >= n_forced else 2                 # a forced pick: no test
+        for di in range(first, 2):
             for dj in range(-1, 2):
                 for dk in range(-1, 2):
                     h = _hash(ci + di, cj + dj, ck + dk, mask)
@@ -119,7 +121,38 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
     order = np.lexsort((rng.permutation(len(pts)), rank))
     use_n = normals is not None
     nrm = np.ascontiguousarray(np.asarray(normals, float)[canon]) if use_n else np.zeros((1, 3))
-    picked = _dart_throw(pts, nrm, use_n, order.astype(np.int64), float(rr), lo)
+    picked = _dart_throw(pts, nrm, use_n, order.astype(np.int64), float(rr), lo, 0)
+    return np.sort(canon[np.flatnonzero(picked)]).astype(np.int64)
+
+
+def even_extend(fixed: np.ndarray, fixed_normals: np.ndarray, points: np.ndarray,
+                normals: np.ndarray, spacing: float, seed: int = 0) -> np.ndarray:
+    """Indices of ``points`` that extend the even set ``fixed`` (picks of
+    :func:`even_subsample` at the same ``spacing``, with normals) over ``points``: the dart
+    throw of :func:`even_subsample` (same phases, seeded order and conflict rule) with the
+    ``fixed`` picks placed first, so no new pick comes within rr of a fixed one on its side.
+    With no ``fixed`` points the result is ``even_subsample(points, spacing, seed,
+    normals)``."""
+    pts = np.ascontiguousarray(points, dtype=float)
+    if len(pts) == 0:
+        return np.zeros(0, dtype=np.int64)
+    fx = np.ascontiguousarray(fixed, dtype=float).reshape(-1, 3)
+    canon = canonical_order(pts, normals)
+    pts = pts[canon]
+    rr = disk_radius_for_spacing(spacing)
+    cell = rr / np.sqrt(3.0)
+    rng = np.random.default_rng(seed)
+    lo = pts.min(axis=0)
+    ijk = np.floor((pts - lo) / cell).astype(np.int64)
+    phase = (ijk[:, 0] % 3) * 9 + (ijk[:, 1] % 3) * 3 + (ijk[:, 2] % 3)
+    rank = rng.permutation(27)[phase]
+    order = np.lexsort((rng.permutation(len(pts)), rank))
+    allp = np.concatenate([fx, pts])
+    nrm = np.concatenate([np.asarray(fixed_normals, float).reshape(-1, 3),
+                          np.asarray(normals, float)[canon]])
+    order = np.concatenate([np.arange(len(fx)), len(fx) + order]).astype(np.int64)
+    picked = _dart_throw(allp, np.ascontiguousarray(nrm), True, order, float(rr),
+                         allp.min(axis=0), len(fx))[len(fx):]
     return np.sort(canon[np.flatnonzero(picked)]).astype(np.int64)
 
 

@@ -34,9 +34,15 @@ from skyplan.formats.meshes import native_quiet
 from skyplan.formats.viewpoints import Viewpoint, ViewpointSet
 from skyplan.formats.voxels import FREE, VoxelMap
 from skyplan.geometry.angles import angles_from_direction, direction_from_angles
-from skyplan.geometry.change import changed_mask, dilate, points_in
+from skyplan.geometry.change import (
+    changed_mask,
+    dilate,
+    points_in,
+    points_in_or_out,
+    unsettled,
+)
 from skyplan.geometry.multicover import greedy_multicover
-from skyplan.geometry.sampling import even_subsample
+from skyplan.geometry.sampling import even_extend, even_subsample
 from skyplan.geometry.selection import reconstruct_greedy
 from skyplan.geometry.tangent import CASES, shared_slabs, tangent_directions
 from skyplan.geometry.viewgraph import GraphBuilder, LinkRule, induced
@@ -64,6 +70,8 @@ ROUNDING_DEG = 2e-3
 class ViewpointsResult:
     viewpoints: ViewpointSet
     stats: dict[str, Any] = field(default_factory=dict)
+    #: the view graph's surface points and normals the plan used (saved for a replan)
+    graph: tuple[np.ndarray, np.ndarray] | None = None
 
 
 # --- inputs --------------------------------------------------------------------------------
@@ -472,14 +480,14 @@ def planning_config(cfg: SkyplanConfig) -> SkyplanConfig:
 def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
          mesh: tuple[np.ndarray, np.ndarray], cfg: SkyplanConfig,
          region: np.ndarray | None = None, fixed: Fixed | None = None, first_id: int = 0,
-         space=None, link_incidence_deg: float | None = None) -> ViewpointsResult:
-    """Plan viewpoints from in-memory inputs (used by the step and the benchmark).
-
+         space=None, link_incidence_deg: float | None = None,
+         graph: tuple[np.ndarray, np.ndarray] | None = None) -> ViewpointsResult:
+    """Plan viewpoints from in-memory inputs (used by the step and the benchmark):
     ``region`` (indices of ``dense``): targets and cover points only there (a replan);
     ``fixed``: views already chosen, which the selection builds on; new ids from
-    ``first_id``; ``space``: :func:`airport_space` of ``vm`` when already built. Plans at
-    :func:`planning_config`'s incidence; the view graph links at ``link_incidence_deg``
-    (default: ``cfg``'s full ``planning.incidence_max_deg``)."""
+    ``first_id``; ``space``: :func:`airport_space` of ``vm`` when already built; ``graph``:
+    the view graph's points (:func:`graph_points`). Plans at :func:`planning_config`'s
+    incidence; the graph links at ``link_incidence_deg`` (default: ``cfg``'s)."""
     inc_full, cfg = link_incidence_deg or cfg.planning.incidence_max_deg, planning_config(cfg)
     vc, pl = cfg.viewpoints, cfg.planning
     timings: dict[str, float] = {}
@@ -526,13 +534,13 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
             Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch, cfg, geo, vm,
             scene, tol, reachable)
         fstats["probe_candidates"] = n_probe
-    ctx = GraphContext(*graph_points(dense, dense_n, mesh, cfg, geo), vm, scene, tol,
-                       reachable, geo, inc_full)
+    ctx = _graph_context(dense, dense_n, mesh, cfg, geo, graph, timings,
+                         (vm, scene, tol, reachable, geo, inc_full))
     pool = pool_c, pool_d, pool_t, pool_n, heading, pitch
     pool, obs, cap, gobs = linkable_pool(pool, obs, cap, ctx, cfg, n_fix, fstats)
     pool_c, pool_d, pool_t, pool_n, heading, pitch = pool
     sel, n_par, h_pred = select_views(obs, pool_c, Q, Qn, cap, cfg, geo, n_fix)
-    timings["selection"] = time.perf_counter() - t0
+    timings["selection"] = time.perf_counter() - t0 - timings["graph_points"]
 
     t0 = time.perf_counter()
     area = cover_area(mesh, len(P), geo) * (1.0 if region is None
@@ -548,7 +556,18 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
               "parallax_added": int(n_par), "cover_points": int(len(Q)),
               "observation_pairs": int(len(obs.view)), "selection": vc.selection,
               **coverage_stats(obs, sel, len(pool[0]), cap, area, cfg, geo)}
-    return _result(cfg, geo, kept, first_id, pool, counts, h_pred, timings)
+    return _result(cfg, geo, kept, first_id, pool, counts, h_pred, timings, (ctx.Q, ctx.Qn))
+
+
+def _graph_context(dense: np.ndarray, dense_n: np.ndarray, mesh, cfg: SkyplanConfig,
+                   geo: dict[str, float], graph, timings: dict[str, float], rest: tuple
+                   ) -> GraphContext:
+    """The plan's :class:`GraphContext` on :func:`graph_points` (``rest``: its fields after
+    the points); the time taken goes to ``timings["graph_points"]``."""
+    t0 = time.perf_counter()
+    ctx = GraphContext(*graph_points(dense, dense_n, mesh, cfg, geo, graph), *rest)
+    timings["graph_points"] = time.perf_counter() - t0
+    return ctx
 
 
 def _fixed_first(fixed: Fixed | None, *pool: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -561,8 +580,9 @@ def _fixed_first(fixed: Fixed | None, *pool: np.ndarray) -> tuple[np.ndarray, ..
 
 def _result(cfg: SkyplanConfig, geo: dict[str, float], sel: np.ndarray, first_id: int, pool,
             counts: dict[str, Any], h_pred: np.ndarray | None,
-            timings: dict[str, float]) -> ViewpointsResult:
-    """The selected pool views as viewpoints (ids from ``first_id``) with the plan's stats."""
+            timings: dict[str, float], graph=None) -> ViewpointsResult:
+    """The selected pool views as viewpoints (ids from ``first_id``) with the plan's stats
+    (and its view-graph points ``graph``)."""
     pool_c, pool_t, pool_n, heading, pitch = pool
     dist = np.linalg.norm(pool_t[sel] - pool_c[sel], axis=1)
     vps = [Viewpoint(id=first_id + k, position=tuple(pool_c[j]), yaw_deg=float(heading[j]),
@@ -580,7 +600,7 @@ def _result(cfg: SkyplanConfig, geo: dict[str, float], sel: np.ndarray, first_id
     }
     meta = {k_: v for k_, v in stats.items() if k_ != "timings_s"}
     vs = ViewpointSet(camera=cfg.camera, viewpoints=vps, source="skyplan", meta=meta)
-    return ViewpointsResult(viewpoints=vs, stats=stats)
+    return ViewpointsResult(viewpoints=vs, stats=stats, graph=graph)
 
 
 def base_poses(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, u: np.ndarray,
@@ -832,14 +852,43 @@ def _centre_targets(c: np.ndarray, ax: np.ndarray, ctx: GraphContext, cfg: Skypl
 
 
 def graph_points(dense: np.ndarray, dense_n: np.ndarray, mesh: tuple[np.ndarray, np.ndarray],
-                 cfg: SkyplanConfig, geo: dict[str, float]
+                 cfg: SkyplanConfig, geo: dict[str, float],
+                 given: tuple[np.ndarray, np.ndarray] | None = None
                  ) -> tuple[np.ndarray, np.ndarray, float]:
     """The view graph's surface points: an even subset of the whole fused surface at
     ``spacing / graph_density`` (a link's shared area is counted on them, so they must be
-    much finer than the 2 m² a link needs), their normals and the area each stands for."""
+    much finer than the 2 m² a link needs), their normals and the area each stands for
+    (``given``: these points and normals, a replan's :func:`replan_graph_points`)."""
+    if given is not None:
+        return given[0], given[1], graph_area(mesh, len(given[0]), geo)
     f = cfg.viewpoints.graph_density
     gi = even_subsample(dense, geo["spacing_m"] / f, seed=cfg.seed + 3, normals=dense_n)
-    return dense[gi], dense_n[gi], cover_area(mesh, len(gi), geo) / max(len(gi), 1)
+    return dense[gi], dense_n[gi], graph_area(mesh, len(gi), geo)
+
+
+def graph_area(mesh: tuple[np.ndarray, np.ndarray], n: int, geo: dict[str, float]) -> float:
+    """The surface each of ``n`` graph points stands for (the fused mesh's area over n)."""
+    return cover_area(mesh, n, geo) / max(n, 1)
+
+
+def replan_graph_points(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
+                        old_vm: VoxelMap, zone: np.ndarray, old, cfg: SkyplanConfig,
+                        geo: dict[str, float]) -> tuple[np.ndarray, np.ndarray] | None:
+    """A replan's view-graph points: the earlier plan's ``old`` (points, normals, drawn on
+    ``old_vm``) outside :func:`~skyplan.geometry.change.unsettled` (the change ``zone`` and
+    wherever a voxel's 3 x 3 x 3 neighbourhood changed state), extended evenly
+    (:func:`~skyplan.geometry.sampling.even_extend`, the spacing and seed of
+    :func:`graph_points`) over the fused points inside it. None (draw all anew) without
+    earlier points or when the grids differ."""
+    un = None if old is None else unsettled(old_vm, vm, zone)
+    if un is None:
+        return None
+    keep = ~points_in_or_out(un, vm, old[0])
+    fresh = np.flatnonzero(points_in_or_out(un, vm, dense))
+    q, qn = old[0][keep], old[1][keep]
+    gi = fresh[even_extend(q, qn, dense[fresh], dense_n[fresh],
+                           geo["spacing_m"] / cfg.viewpoints.graph_density, cfg.seed + 3)]
+    return np.concatenate([q, dense[gi]]), np.concatenate([qn, dense_n[gi]])
 
 
 def with_bridges(pool: tuple, br: Bridges) -> tuple:
@@ -1074,7 +1123,7 @@ def _seen(cams: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, points: np.ndarr
 
 def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
            mesh: tuple[np.ndarray, np.ndarray], cfg: SkyplanConfig, prev: ViewpointSet,
-           old_vm: VoxelMap, space=None) -> ViewpointsResult:
+           old_vm: VoxelMap, space=None, old_graph=None) -> ViewpointsResult:
     """Update ``prev``, planned on ``old_vm``, to the map ``vm``.
 
     A view is kept when no changed voxel (:func:`skyplan.geometry.change.changed_mask`) is
@@ -1082,6 +1131,8 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     and reachability on the new map. The surface to plan again is the changed voxels and
     what the dropped views saw (one voxel around); :func:`plan` covers it around the kept
     views (fixed in the selection). Kept views keep their ids, new ones follow the largest.
+    The view graph's points ``old_graph`` (the earlier plan's) are kept where the map is
+    settled (:func:`replan_graph_points`).
     """
     inc_full = cfg.planning.incidence_max_deg      # the view graph's incidence limit
     cfg = planning_config(cfg)
@@ -1108,24 +1159,30 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     drop = np.flatnonzero(~keep)
     # the surface within the tolerance band of a change belongs to it (and one voxel more:
     # a surface point's nearest voxel centre may be the free one in front of it)
-    band = cfg.viewpoints.change_tolerance_voxels + 1
-    near = points_in(dilate(changed, band), vm, dense)
+    zone = dilate(changed, cfg.viewpoints.change_tolerance_voxels + 1)
+    near = points_in(zone, vm, dense)
     rest = np.flatnonzero(~near)                  # what the dropped views saw elsewhere
     near[rest] = any_seen(cams[drop], yaw[drop], pitch[drop], cfg.camera, dense[rest],
                           dense_n[rest], geo["range_limit_m"], cfg.planning.incidence_max_deg,
                           scene, tol)
     region = np.flatnonzero(near)
-    t_change = time.perf_counter() - t0
+    t_change, t0 = time.perf_counter() - t0, time.perf_counter()
+    graph = replan_graph_points(dense, dense_n, vm, old_vm, zone, old_graph, cfg, geo)
+    t_graph = time.perf_counter() - t0
     kept = [old[i] for i in np.flatnonzero(keep)]
     first = max((v.id for v in old), default=-1) + 1
     if len(region):
         res = plan(dense, dense_n, vm, mesh, cfg, region,
                    Fixed(cams[keep], axes[keep], targets[keep], normals[keep]), first, space,
-                   inc_full)
-        new, stats = res.viewpoints.viewpoints, res.stats
+                   inc_full, graph)
+        new, stats, graph = res.viewpoints.viewpoints, res.stats, res.graph
     else:
         new, stats = [], {"selected": len(kept), "timings_s": {}}
+        if graph is None:
+            graph = graph_points(dense, dense_n, mesh, cfg, geo)[:2]
     stats["timings_s"] = {"change": round(t_change, 4), **stats["timings_s"]}
+    stats["timings_s"]["graph_points"] = round(t_graph + stats["timings_s"].get(
+        "graph_points", 0.0), 4)
     stats["replan"] = {
         "mode": "incremental", "previous": len(old), "kept": len(kept),
         "removed": int(len(drop)), "added": len(new), "changed_voxels": int(changed.sum()),
@@ -1135,7 +1192,7 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
         "removed_ids": [old[i].id for i in drop], "added_ids": [v.id for v in new]}
     meta = {k: v for k, v in stats.items() if k != "timings_s"}
     vs = ViewpointSet(camera=cfg.camera, viewpoints=kept + new, source="skyplan", meta=meta)
-    return ViewpointsResult(viewpoints=vs, stats=stats)
+    return ViewpointsResult(viewpoints=vs, stats=stats, graph=graph)
 
 
 def plan_diff(prev: ViewpointSet | None, vs: ViewpointSet, reason: str) -> dict[str, Any]:
@@ -1176,7 +1233,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, full: bool = False
     if prev is not None:
         old_vm = ws.load_plan_map()
         space = airport_space(vm, cfg, ws.load_plan_roadmap(old_vm))
-        res = replan(dense, dense_n, vm, mesh, cfg, prev, old_vm, space)
+        res = replan(dense, dense_n, vm, mesh, cfg, prev, old_vm, space, ws.load_plan_graph())
     else:
         space = airport_space(vm, cfg)
         res = plan(dense, dense_n, vm, mesh, cfg, space=space)
@@ -1188,6 +1245,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, full: bool = False
     ws.save_viewpoints(res.viewpoints)
     ws.save_plan_map()
     ws.save_plan_roadmap(space[0].tests)
+    ws.save_plan_graph(*res.graph)
     res.stats["roadmap_edges_reused"] = space[0].edges_reused
     record(ws, "viewpoints", cfg, started, extra={"timings_s": res.stats["timings_s"]})
     s, d = res.stats, res.stats["replan"]
