@@ -11,7 +11,7 @@ from scipy import ndimage
 
 from skyplan.formats.voxels import FREE, OCCUPIED, VoxelMap, esdf_from_state
 from skyplan.geometry import tangent
-from skyplan.geometry.change import changed_mask
+from skyplan.geometry.change import _box, changed_mask, dilate, unsettled, voxels_of
 from skyplan.geometry.tangent import shared_slabs, stable_argsort, tangent_directions
 
 
@@ -66,6 +66,30 @@ def test_changed_mask_over_the_box_equals_the_whole_grid_definition(tol):
     assert np.array_equal(got, _reference_changed(old, new, tol))
     assert got[44, 35, 4] and got[15, 15, 10] == (tol == 0)
     assert not changed_mask(old, old, tol).any()
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_box_voxels_and_unsettled_equal_their_whole_grid_definitions(seed):
+    rng = np.random.default_rng(seed)
+    shape = (37, 29, 13)                                 # 13 957 voxels: not a multiple of 8
+    m = np.zeros(shape, bool)
+    m[tuple(rng.integers(0, shape, (5, 3)).T)] = True
+    m[-1, -1, -1] = seed == 2                            # the last voxel (the uint64 tail)
+    ijk = np.argwhere(m)
+    assert np.array_equal(voxels_of(m), ijk)
+    lo, hi = np.maximum(ijk.min(0) - 2, 0), np.minimum(ijk.max(0) + 3, shape)
+    assert _box(m, 2) == tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    s = rng.choice(np.array([0, 1, 2], np.uint8), shape)
+    t = s.copy()
+    t[m] = (t[m] + 1) % 3                                # states differ exactly on m
+    zone = np.zeros(shape, bool)
+    zone[3:6, 4:8, 2:5] = True
+    k = np.ones((3, 3, 3), bool)
+    want = zone | ndimage.binary_dilation(s != t, k)
+    assert np.array_equal(unsettled(_vm(s), _vm(t), zone), want)
+    assert np.array_equal(unsettled(_vm(s), _vm(s), zone), zone)
+    assert np.array_equal(dilate(m, 1), ndimage.binary_dilation(m, k))
+    assert not voxels_of(np.zeros(shape, bool)).size
 
 
 def test_shared_slabs_give_the_directions_computed_without():

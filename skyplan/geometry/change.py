@@ -44,11 +44,26 @@ def changed_mask(old: VoxelMap, new: VoxelMap, tol: int) -> np.ndarray:
 
 
 def _box(where: np.ndarray, pad: int) -> tuple[slice, ...]:
-    """Slices of the bounding box of ``where``'s voxels grown by ``pad`` (clipped)."""
-    ijk = np.argwhere(where)
-    lo = np.maximum(ijk.min(0) - pad, 0)
-    hi = np.minimum(ijk.max(0) + pad + 1, where.shape)
-    return tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    """Slices of the bounding box of ``where``'s voxels (some must be set) grown by ``pad``
+    (clipped). Found from the mask's projections, one axis at a time inside the box so far
+    (the bounds of ``np.argwhere(where)`` without listing every voxel)."""
+    out: list[slice] = []
+    sub = where
+    for ax in range(where.ndim):
+        t = np.moveaxis(sub, ax, 0)
+        hit = np.flatnonzero(t.reshape(t.shape[0], -1).any(axis=1))
+        a, b = int(hit[0]), int(hit[-1]) + 1
+        sub = np.moveaxis(t[a:b], 0, ax)
+        out.append(slice(max(a - pad, 0), min(b + pad, where.shape[ax])))
+    return tuple(out)
+
+
+def voxels_of(mask: np.ndarray) -> np.ndarray:
+    """``np.argwhere(mask)`` (C order), scanning only the bounding box of its voxels."""
+    if not mask.any():
+        return np.zeros((0, mask.ndim), np.int64)
+    box = _box(mask, 0)
+    return np.argwhere(mask[box]) + np.array([s.start for s in box])
 
 
 def dilate(mask: np.ndarray, n: int, where: np.ndarray | None = None) -> np.ndarray:
@@ -72,7 +87,28 @@ def unsettled(old: VoxelMap, new: VoxelMap, zone: np.ndarray) -> np.ndarray | No
     if old.shape != new.shape or old.voxel_size != new.voxel_size or \
             not np.array_equal(old.origin, new.origin):
         return None
-    return zone | dilate(old.state != new.state, 1)
+    out = zone.copy()
+    d = _state_diff_box(old.state, new.state)
+    if d is not None:
+        box = tuple(slice(max(x.start - 1, 0), x.stop + 1) for x in d)   # + the dilation
+        out[box] |= dilate(old.state[box] != new.state[box], 1)
+    return out
+
+
+def _state_diff_box(a: np.ndarray, b: np.ndarray) -> tuple[slice, ...] | None:
+    """The bounding box of the voxels where ``a`` and ``b`` (same shape, uint8) differ; None
+    where they agree. Compares 8 voxels at a time (uint64 words) over the whole grid."""
+    fa, fb = np.ascontiguousarray(a).reshape(-1), np.ascontiguousarray(b).reshape(-1)
+    n8 = len(fa) // 8 * 8
+    w = np.flatnonzero(fa[:n8].view(np.uint64) != fb[:n8].view(np.uint64))
+    tail = n8 + np.flatnonzero(fa[n8:] != fb[n8:])
+    flat = np.concatenate([(8 * w[:, None] + np.arange(8)).reshape(-1), tail])
+    flat = flat[fa[flat] != fb[flat]]
+    if not len(flat):
+        return None
+    ijk = np.stack(np.unravel_index(flat, a.shape), axis=1)
+    lo, hi = ijk.min(0), ijk.max(0) + 1
+    return tuple(slice(int(x), int(y)) for x, y in zip(lo, hi, strict=True))
 
 
 def points_in_or_out(mask: np.ndarray, vm: VoxelMap, points: np.ndarray) -> np.ndarray:

@@ -40,6 +40,7 @@ from skyplan.geometry.change import (
     points_in,
     points_in_or_out,
     unsettled,
+    voxels_of,
 )
 from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_extend, even_subsample
@@ -1150,7 +1151,7 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     axes = direction_from_angles(yaw, pitch)
     rays = targets - cams
     rays /= np.maximum(np.linalg.norm(rays, axis=1), 1e-12)[:, None]
-    saw = _seen(cams, yaw, pitch, vm.centers(np.argwhere(changed)), cfg, geo, scene,
+    saw = _seen(cams, yaw, pitch, vm.centers(voxels_of(changed)), cfg, geo, scene,
                 vm.voxel_size)
     ok = feasible(cams, targets, axes, vm, scene, cfg, tol, normals, None, rays, ROUNDING_DEG)
     space = space or airport_space(vm, cfg)
