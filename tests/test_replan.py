@@ -146,7 +146,8 @@ def test_replan_is_deterministic(scene, tmp_path):
         shutil.copy(scene["tmp"] / "fuse_new.json", ws.manifest_path("fuse"))
         vp.run(ws, scene["cfg"])
         out.append((ws.viewpoints.read_bytes(), ws.viewpoints_csv.read_bytes(),
-                    ws.plan_map.read_bytes(), ws.plan_roadmap.read_bytes()))
+                    ws.plan_map.read_bytes(), ws.plan_roadmap.read_bytes(),
+                    *(a.tobytes() for a in ws.load_plan_graph())))
     assert out[0] == out[1]
     assert out[0][0] == scene["ws"].viewpoints.read_bytes()
 
