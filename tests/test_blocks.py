@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skyplan.config import SkyplanConfig
+from skyplan.config import SkyplanConfig, load_config, preset_path
 from skyplan.errors import InputError
 from skyplan.formats.blocks import read_blocks
 from skyplan.geometry.blocks import partition, site_raster
@@ -50,12 +50,16 @@ def test_small_district_mesh_closed_labelled():
     assert np.all(n[:, 2] < 0) and p[over][..., 2].min() > 2.0
 
 
-@pytest.mark.parametrize("endurance", [3000.0, 1500.0])
+# (at 1 500 s, 1 275 s usable, the survey scan of the largest generated building alone —
+# rings, outer rings, descents into its courtyard — is estimated at 1 317 s: no cut fits it)
+@pytest.mark.parametrize("endurance", [3000.0, 1800.0])
 def test_partition_follows_streets_and_fits(endurance):
     nx, ny = 4, 2
     s = district_scene(nx, ny)
-    cfg = SkyplanConfig()
-    cfg.planning.gsd_m = 0.015
+    # the survey preset: its stage-1 estimate counts the descents and climbs it flies, so the
+    # default's 3 m inspection scan of a district block would not fit one flight
+    survey = load_config(preset_path("survey"))
+    cfg = survey.model_copy(deep=True)
     cfg.drone.endurance_s = endurance
     r = site_raster(s.vertices, s.triangles, s.visible_mask(), cfg)
     truth = [b for t in layout(nx, ny) for b in t.buildings]
@@ -77,8 +81,7 @@ def test_partition_follows_streets_and_fits(endurance):
     assert all(g.fits and not g.cuts_building for g in regs)
     assert all(max(g.stage1_s, g.stage2_s) <= cfg.drone.usable_s for g in regs)
     if endurance < 3000:
-        assert len(regs) > len(partition(r, lo[:2], hi[:2], SkyplanConfig(
-            planning={"gsd_m": 0.015})))
+        assert len(regs) > len(partition(r, lo[:2], hi[:2], survey))
 
 
 def test_blocks_step_writes_block_workspaces(tmp_path):
@@ -154,7 +157,7 @@ def test_blocks_on_an_imported_site_mesh(tmp_path):
     imported = get_scene(path)
     assert imported.label_names == ["surface"]
     ws = make_site(tmp_path / "site", imported,
-                   {"planning": {"gsd_m": 0.015}, "drone": {"endurance_s": 1500.0}})
+                   {"preset": "survey", "drone": {"endurance_s": 1500.0}})
     sb = blocks_step.run(ws).blocks
     assert sb.site["buildings"] == sum(len(t.buildings) for t in layout(2, 1))
     assert sb.site["ground_z"] == pytest.approx(0.5, abs=0.01)  # re-centred: slab bottom at 0

@@ -29,6 +29,11 @@ class ScanConfig(Section):
     descend: bool = Field(
         True, description="descend into open pits and courtyards from the overhead grid"
     )
+    descent_spacing_m: float | None = Field(
+        None, gt=0,
+        description="least horizontal distance between two descents (greedy, in flight order); "
+        "default (null): descend at every overhead node whose column is open",
+    )
     descent_clearance_m: float = Field(
         1.0, ge=0, description="extra clearance beyond the safety distance kept while descending"
     )

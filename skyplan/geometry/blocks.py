@@ -106,10 +106,12 @@ def buildings_in(r: SiteRaster, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndar
 def estimate_stages(r: SiteRaster, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig
                     ) -> tuple[float, float]:
     """(stage-1 flight s, stage-2 flight s per capture drone) of the block [lo, hi)."""
-    from skyplan.geometry.explore import estimate_poses
+    from skyplan.geometry.explore import estimate_path, raster_bottoms
 
-    dr, sc, pl = cfg.drone, cfg.scan, cfg.planning
-    sx, sy = r.cells(lo, hi)
+    dr, pl = cfg.drone, cfg.planning
+    # the block's scan flies around the structure of its crop (footprint + overlap margin)
+    m = cfg.blocks.overlap_m
+    sx, sy = r.cells(np.asarray(lo) - m, np.asarray(hi) + m)
     mask = r.building[sx, sy] > 0
     if mask.any():
         ii, jj = np.nonzero(mask)
@@ -118,10 +120,14 @@ def estimate_stages(r: SiteRaster, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanC
         bhi = np.array([r.origin[0] + (sx.start + ii.max() + 1) * r.cell,
                         r.origin[1] + (sy.start + jj.max() + 1) * r.cell,
                         float(r.height[sx, sy].max())])
-        poses = estimate_poses(blo, bhi, cfg, 1.0)
+        crop = r.height[sx, sy]
+        origin = r.origin + np.array([sx.start, sy.start]) * r.cell
+        path = estimate_path(blo, bhi, cfg, raster_bottoms(origin, r.cell, crop, blo, bhi))
+        length = path.length_m
     else:
-        poses = 0.0
-    t1 = poses * sc.spacing_m / dr.speed_mps + dr.takeoff_landing_s
+        length = 0.0
+    t1 = length / dr.speed_mps + dr.takeoff_landing_s
+    sx, sy = r.cells(lo, hi)
     area = float(r.area[sx, sy].sum())
     d = min(cfg.camera.distance_for_gsd(pl.gsd_m), cfg.viewpoints.max_distance_m)
     fw, fh = cfg.camera.footprint_m(d)

@@ -123,10 +123,29 @@ def _descent_bottoms(distance, xy: np.ndarray, lo: np.ndarray, hi: np.ndarray, z
     return out
 
 
-def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig,
-              spacing_scale: float = 1.0) -> ExplorationPath:
-    """Safe waypoints around the object box [lo, hi] of the mesh held by ``geo``."""
-    distance = geo.distance
+def thin_descents(xy: np.ndarray, bottoms: np.ndarray, levels: np.ndarray, top: float,
+                  spacing: float | None) -> np.ndarray:
+    """Which overhead nodes descend: every node with a level to fly (``spacing`` None), or,
+    greedily in flight order, only nodes at least ``spacing`` from every descent kept."""
+    below = levels[levels < top]
+    # a column has a level to fly when the highest level below the roof line is at or
+    # above its bottom (inf bottoms: no descent)
+    cand = bottoms <= below.max() if len(below) else np.zeros(len(xy), bool)
+    if spacing is None:
+        return cand
+    keep = np.zeros(len(xy), bool)
+    kept: list[np.ndarray] = []
+    for i in np.flatnonzero(cand):
+        if not kept or np.min(np.hypot(*(np.array(kept) - xy[i]).T)) >= spacing - 1e-9:
+            keep[i] = True
+            kept.append(xy[i])
+    return keep
+
+
+def nominal_path(lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig, bottoms_fn,
+                 spacing_scale: float = 1.0) -> ExplorationPath:
+    """The path's waypoints before the clearance check. ``bottoms_fn(xy, z_over, z_low,
+    clear)`` gives the lowest height each overhead node's column reaches (inf: none)."""
     sc, dr = cfg.scan, cfg.drone
     spacing, step = sc.spacing_m * spacing_scale, sc.ring_step_m * spacing_scale
     target = dr.safety_distance_m + sc.clearance_margin_m
@@ -174,22 +193,73 @@ def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanCo
         ys = np.arange(lo[1] - 0.5 * d, hi[1] + 0.5 * d + 1e-9, lane)
         add(np.array([xs[0], ys[0], z_over]), "transit", False)  # climb before flying in
         grid = [(x, y) for j, y in enumerate(ys) for x in (xs if j % 2 == 0 else xs[::-1])]
-        bottoms = _descent_bottoms(distance, np.array(grid), lo, hi, z_over, z_low,
-                                   target + sc.descent_clearance_m, sc)
-        for (x, y), z_bottom in zip(grid, bottoms, strict=True):
+        bottoms = bottoms_fn(np.array(grid), z_over, z_low, target + sc.descent_clearance_m)
+        all_levels = z_over - step * np.arange(1, int((z_over - z_low) / step) + 1)
+        descends = thin_descents(np.array(grid), bottoms, all_levels, top,
+                                 sc.descent_spacing_m)
+        for (x, y), z_bottom, down in zip(grid, bottoms, descends, strict=True):
             add(np.array([x, y, z_over]), "overhead")
-            levels = z_over - step * np.arange(1, int((z_over - z_low) / step) + 1)
-            levels = levels[(levels >= z_bottom) & (levels < top)]
-            if len(levels):
+            levels = all_levels[(all_levels >= z_bottom) & (all_levels < top)]
+            if down and len(levels):
                 add(np.column_stack([np.full(len(levels), x), np.full(len(levels), y),
                                      levels]), "descent")
                 add(np.array([x, y, z_over]), "transit", False)
     # a few mm off the round numbers the scenes are built on, so that no ray runs exactly
     # along a mesh edge (where float32 ray casting can slip between two triangles)
     jitter = 1e-3 * np.array([np.sqrt(2.0), np.sqrt(3.0), np.sqrt(5.0)])
-    path = ExplorationPath(positions=np.concatenate(pos) + jitter, render=np.array(render),
-                           kind=kind, headings=np.zeros(sum(len(p) for p in pos)))
-    return make_safe(path, geo, cfg, z_safe=min(max(top + d, z_low), z_cap))
+    positions = np.concatenate(pos) + jitter
+    length = float(np.linalg.norm(np.diff(positions, axis=0), axis=1).sum())
+    return ExplorationPath(positions=positions, render=np.array(render), kind=kind,
+                           headings=np.zeros(len(positions)), length_m=length)
+
+
+def plan_path(geo: DepthRenderer, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig,
+              spacing_scale: float = 1.0) -> ExplorationPath:
+    """Safe waypoints around the object box [lo, hi] of the mesh held by ``geo``."""
+    sc, dr = cfg.scan, cfg.drone
+    target = dr.safety_distance_m + sc.clearance_margin_m
+    z_low = sc.low_pass_m if sc.low_pass_m is not None else max(dr.min_altitude_m, target)
+    z_cap = dr.max_altitude_m
+
+    def bottoms(xy: np.ndarray, z_over: float, z_low: float, clear: float) -> np.ndarray:
+        return _descent_bottoms(geo.distance, xy, lo, hi, z_over, z_low, clear, sc)
+
+    path = nominal_path(lo, hi, cfg, bottoms, spacing_scale)
+    return make_safe(path, geo, cfg,
+                     z_safe=min(max(float(hi[2]) + sc.standoff_m, z_low), z_cap))
+
+
+def raster_bottoms(origin: np.ndarray, cell: float, height: np.ndarray, lo: np.ndarray,
+                   hi: np.ndarray):
+    """A ``bottoms_fn`` for :func:`nominal_path` from a 2.5-D surface height raster (cell
+    (i, j) covers origin + [i, i+1) x [j, j+1) cells): a column goes down to ``clear`` above
+    the highest surface within ``clear`` of it, as the scan's distance-field test does."""
+    from scipy import ndimage
+
+    def bottoms(xy: np.ndarray, z_over: float, z_low: float, clear: float) -> np.ndarray:
+        r = int(np.ceil(clear / cell))
+        local = ndimage.maximum_filter(height, size=2 * r + 1, mode="nearest")
+        ij = np.floor((xy - origin) / cell).astype(int)
+        ij = np.clip(ij, 0, np.array(height.shape) - 1)
+        z = np.maximum(local[ij[:, 0], ij[:, 1]] + clear, z_low)
+        inside = np.all((xy > lo[:2]) & (xy < hi[:2]), axis=1)
+        return np.where(inside & (z < z_over), z, np.inf)
+
+    return bottoms
+
+
+def estimate_path(lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig, bottoms_fn
+                  ) -> ExplorationPath:
+    """The nominal scan path (no clearance check) at the spacing the scan would fly: widened
+    as :func:`skyplan.steps.scan.exploration_path` widens it to fit ``scan.max_poses``."""
+    scale = max(1.0, float(np.sqrt(estimate_poses(lo, hi, cfg, 1.0) / cfg.scan.max_poses)))
+    for _ in range(12):
+        path = nominal_path(lo, hi, cfg, bottoms_fn, spacing_scale=scale)
+        n = int(path.render.sum())
+        if n <= cfg.scan.max_poses:
+            break
+        scale *= max(1.1, float(np.sqrt(n / cfg.scan.max_poses)))
+    return path
 
 
 def make_safe(path: ExplorationPath, geo: DepthRenderer, cfg: SkyplanConfig, z_safe: float
