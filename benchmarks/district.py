@@ -42,6 +42,30 @@ def load() -> float:
     return round(os.getloadavg()[0], 2)
 
 
+def cpu_s() -> float:
+    """User + system CPU of this process and its reaped children (the Dask workers)."""
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
+def block_facts(site: Path, ids: list[str]) -> list[dict]:
+    """Per block: stage-1 estimate vs the planned scan path, frames, and every step's wall."""
+    index = {b["id"]: b for b in json.loads((site / "blocks.json").read_text())["blocks"]}
+    out = []
+    for bid in ids:
+        man = site / index[bid]["workspace"] / "manifests"
+        steps = {p.stem: json.loads(p.read_text()) for p in sorted(man.glob("*.json"))}
+        scan = steps.get("scan", {})
+        speed = Workspace(site / index[bid]["workspace"]).load_config().drone
+        flown = (scan["path_length_m"] / speed.speed_mps + speed.takeoff_landing_s
+                 if "path_length_m" in scan else None)
+        out.append({"id": bid, "stage1_estimate_s": index[bid]["estimate"]["stage1_s"],
+                    "stage1_path_s": round(flown, 1) if flown else None,
+                    "scan_path_m": scan.get("path_length_m"), "frames": scan.get("frames"),
+                    "step_wall_s": {k: v["wall_s"] for k, v in steps.items() if "wall_s" in v}})
+    return out
+
+
 def peak_mib() -> float:
     return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
 
@@ -96,10 +120,12 @@ def main() -> None:
         for w in [int(x) for x in args.workers.split(",")] if ids else []:
             copy = tmp / f"run{w}"
             shutil.copytree(site, copy)
-            l0, t0 = load(), time.perf_counter()
+            l0, t0, c0 = load(), time.perf_counter(), cpu_s()
             rep = run_site(Workspace(copy), None, args.to, workers=w, only=ids)
             runs.append({"workers": w, "blocks": ids, "to": args.to,
                          "wall_s": round(time.perf_counter() - t0, 2),
+                         "cpu_s": round(cpu_s() - c0, 1), "failed": rep.failed,
+                         "per_block": block_facts(copy, ids),
                          "peak_rss_mib_per_worker": sorted(rep.peak_rss_mib.values()),
                          "load_before": l0, "load_after": load()})
             print("run:", runs[-1], flush=True)

@@ -122,7 +122,12 @@ def estimate_stages(r: SiteRaster, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanC
                         float(r.height[sx, sy].max())])
         crop = r.height[sx, sy]
         origin = r.origin + np.array([sx.start, sy.start]) * r.cell
-        path = estimate_path(blo, bhi, cfg, raster_bottoms(origin, r.cell, crop, blo, bhi))
+        # `skyplan blocks` moves the airports to the block's south edge, spread along it
+        n_dr = len(cfg.fleet.drones)
+        airports = [(lo[0] + (hi[0] - lo[0]) * (k + 1) / (n_dr + 1), lo[1], r.ground_z)
+                    for k in range(n_dr)]
+        path = estimate_path(blo, bhi, cfg, raster_bottoms(origin, r.cell, crop, blo, bhi),
+                             airports)
         length = path.length_m
     else:
         length = 0.0

@@ -143,9 +143,10 @@ def thin_descents(xy: np.ndarray, bottoms: np.ndarray, levels: np.ndarray, top: 
 
 
 def nominal_path(lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig, bottoms_fn,
-                 spacing_scale: float = 1.0) -> ExplorationPath:
+                 spacing_scale: float = 1.0, airports: list | None = None) -> ExplorationPath:
     """The path's waypoints before the clearance check. ``bottoms_fn(xy, z_over, z_low,
-    clear)`` gives the lowest height each overhead node's column reaches (inf: none)."""
+    clear)`` gives the lowest height each overhead node's column reaches (inf: none);
+    ``airports`` (default: the fleet's) the take-off spots."""
     sc, dr = cfg.scan, cfg.drone
     spacing, step = sc.spacing_m * spacing_scale, sc.ring_step_m * spacing_scale
     target = dr.safety_distance_m + sc.clearance_margin_m
@@ -165,8 +166,7 @@ def nominal_path(lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig, bottoms_fn,
 
     # the fleet takes off from its airports: scanning above each one observes its take-off
     # column and the ground around it, so routes can start there
-    for drone in cfg.fleet.drones:
-        ax, ay, az = drone.airport
+    for ax, ay, az in [d.airport for d in cfg.fleet.drones] if airports is None else airports:
         zs = az + np.array([max(z_low - az, target), max(z_low - az, target) + step])
         add(np.column_stack([np.full(2, ax), np.full(2, ay), zs]), "takeoff")
     close = max(target + 0.7, 0.5 * d)
@@ -248,13 +248,13 @@ def raster_bottoms(origin: np.ndarray, cell: float, height: np.ndarray, lo: np.n
     return bottoms
 
 
-def estimate_path(lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig, bottoms_fn
-                  ) -> ExplorationPath:
+def estimate_path(lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig, bottoms_fn,
+                  airports: list | None = None) -> ExplorationPath:
     """The nominal scan path (no clearance check) at the spacing the scan would fly: widened
     as :func:`skyplan.steps.scan.exploration_path` widens it to fit ``scan.max_poses``."""
     scale = max(1.0, float(np.sqrt(estimate_poses(lo, hi, cfg, 1.0) / cfg.scan.max_poses)))
     for _ in range(12):
-        path = nominal_path(lo, hi, cfg, bottoms_fn, spacing_scale=scale)
+        path = nominal_path(lo, hi, cfg, bottoms_fn, spacing_scale=scale, airports=airports)
         n = int(path.render.sum())
         if n <= cfg.scan.max_poses:
             break
