@@ -12,11 +12,12 @@ surface area, and only when no street exists does it cross buildings (each side 
 estimated stage-1 (exploration) flight and stage-2 (capture) flight per drone both fit the
 drone's usable endurance, or when it is narrower than twice ``blocks.min_block_m``.
 
-Stage times are estimated before any planning, from the region's buildings alone:
-stage 1 from the scan's own pose estimate (:func:`skyplan.geometry.explore.estimate_poses`) times
-its spacing; stage 2 from the surface area over the area one photo adds at the working
-distance with the planned overlaps. Every array is at raster resolution (metres), never at
-the blocks' voxel resolution.
+Stage times are estimated before any planning, from the raster alone: stage 1 is the length
+of the scan's own nominal path (:func:`skyplan.geometry.explore.estimate_path`: rings, outer
+rings, overhead grid, descents and their climbs, with the descent bottoms read from the
+raster) around the buildings of the block's crop, at cruise speed; stage 2 from the surface
+area over the area one photo adds at the working distance with the planned overlaps. Every
+array is at raster resolution (metres), never at the blocks' voxel resolution.
 """
 
 from __future__ import annotations
