@@ -8,7 +8,9 @@
 4. `skyplan schedule` (from the partition's estimates and any blocks that ran): T_total(N)
    against the paper's §5.3 ratios (N = 2: 63 %, N ≥ 3: 53 % of N = 1).
 
-Usage: python benchmarks/district.py [--limit 2] [--to export-missions] [--workers 1,2]
+Usage: python benchmarks/district.py [--limit 2] [--to export-missions] [--workers 1,2] [--out F]
+Each run records its wall, CPU (this process and its reaped Dask workers) and, per block, the
+stage-1 estimate against the planned scan path, the frames and every step's wall.
 Writes benchmarks/results/district.json. The machine is shared: the 1-minute load average is
 recorded before and after every timed part.
 """
