@@ -12,11 +12,12 @@ surface area, and only when no street exists does it cross buildings (each side 
 estimated stage-1 (exploration) flight and stage-2 (capture) flight per drone both fit the
 drone's usable endurance, or when it is narrower than twice ``blocks.min_block_m``.
 
-Stage times are estimated before any planning, from the region's buildings alone:
-stage 1 from the scan's own pose estimate (:func:`skyplan.geometry.explore.estimate_poses`) times
-its spacing; stage 2 from the surface area over the area one photo adds at the working
-distance with the planned overlaps. Every array is at raster resolution (metres), never at
-the blocks' voxel resolution.
+Stage times are estimated before any planning, from the raster alone: stage 1 is the length
+of the scan's own nominal path (:func:`skyplan.geometry.explore.estimate_path`: rings, outer
+rings, overhead grid, descents and their climbs, with the descent bottoms read from the
+raster) around the buildings of the block's crop, at cruise speed; stage 2 from the surface
+area over the area one photo adds at the working distance with the planned overlaps. Every
+array is at raster resolution (metres), never at the blocks' voxel resolution.
 """
 
 from __future__ import annotations
@@ -106,10 +107,12 @@ def buildings_in(r: SiteRaster, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndar
 def estimate_stages(r: SiteRaster, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanConfig
                     ) -> tuple[float, float]:
     """(stage-1 flight s, stage-2 flight s per capture drone) of the block [lo, hi)."""
-    from skyplan.geometry.explore import estimate_poses
+    from skyplan.geometry.explore import estimate_path, raster_bottoms
 
-    dr, sc, pl = cfg.drone, cfg.scan, cfg.planning
-    sx, sy = r.cells(lo, hi)
+    dr, pl = cfg.drone, cfg.planning
+    # the block's scan flies around the structure of its crop (footprint + overlap margin)
+    m = cfg.blocks.overlap_m
+    sx, sy = r.cells(np.asarray(lo) - m, np.asarray(hi) + m)
     mask = r.building[sx, sy] > 0
     if mask.any():
         ii, jj = np.nonzero(mask)
@@ -118,10 +121,19 @@ def estimate_stages(r: SiteRaster, lo: np.ndarray, hi: np.ndarray, cfg: SkyplanC
         bhi = np.array([r.origin[0] + (sx.start + ii.max() + 1) * r.cell,
                         r.origin[1] + (sy.start + jj.max() + 1) * r.cell,
                         float(r.height[sx, sy].max())])
-        poses = estimate_poses(blo, bhi, cfg, 1.0)
+        crop = r.height[sx, sy]
+        origin = r.origin + np.array([sx.start, sy.start]) * r.cell
+        # `skyplan blocks` moves the airports to the block's south edge, spread along it
+        n_dr = len(cfg.fleet.drones)
+        airports = [(lo[0] + (hi[0] - lo[0]) * (k + 1) / (n_dr + 1), lo[1], r.ground_z)
+                    for k in range(n_dr)]
+        path = estimate_path(blo, bhi, cfg, raster_bottoms(origin, r.cell, crop, blo, bhi),
+                             airports)
+        length = path.length_m
     else:
-        poses = 0.0
-    t1 = poses * sc.spacing_m / dr.speed_mps + dr.takeoff_landing_s
+        length = 0.0
+    t1 = length / dr.speed_mps + dr.takeoff_landing_s
+    sx, sy = r.cells(lo, hi)
     area = float(r.area[sx, sy].sum())
     d = min(cfg.camera.distance_for_gsd(pl.gsd_m), cfg.viewpoints.max_distance_m)
     fw, fh = cfg.camera.footprint_m(d)
