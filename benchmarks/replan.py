@@ -14,6 +14,14 @@ range from every changed voxel) that are kept, and the ground-truth coverage (po
 and on the new building.
 
     python benchmarks/replan.py [--scene complex|pavilion|rotterdam] [--repeat 2]
+                                [--settings coarse|default]
+
+``--settings coarse`` (the default): the coarse test settings (tests.test_viewpoints.COARSE
+with the scene's GSD of tests.test_coverage.SCENES; full plans of a few CPU seconds), results
+in benchmarks/results/replan.json. ``--settings default``: the stock SkyplanConfig (no test
+overrides: 1 mm GSD, 0.1 m surface spacing, 0.25 m occupancy voxels, overlaps 0.8/0.7, 20 000
+coverage samples, incidence margin 10 deg), the same perfect-voxel map construction at those
+voxel sizes; results in benchmarks/results/replan_default_<scene>.json.
 
 ``rotterdam``: the real courtyard block of benchmarks/data/rotterdam_court.json (CityJSON,
 78 m x 73 m x 18 m), a 14 m x 10 m x 12 m building added in its courtyard, planned at the
@@ -117,8 +125,10 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scene", default="complex", choices=sorted(NEW))
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--settings", default="coarse", choices=("coarse", "default"))
     a = ap.parse_args()
 
+    from skyplan.config import SkyplanConfig
     from skyplan.geometry.change import changed_mask
     from skyplan.steps import viewpoints as vp
     from skyplan.workspace import Workspace
@@ -127,8 +137,15 @@ def main() -> None:
 
     load_before = uptime()
     tmp = Path(tempfile.mkdtemp(prefix="replan-bench-"))
-    planning = SCENES[SETTINGS_OF.get(a.scene, a.scene)]
-    cfg = coarse_cfg(planning=planning)
+    if a.settings == "coarse":
+        planning = SCENES[SETTINGS_OF.get(a.scene, a.scene)]
+        cfg = coarse_cfg(planning=planning)
+        settings = {"planning": planning, "viewpoints": "tests.test_viewpoints.COARSE"}
+    else:
+        cfg = SkyplanConfig()
+        settings = {"name": "default (stock SkyplanConfig, no overrides)",
+                    "planning": cfg.planning.model_dump(mode="json"),
+                    "viewpoints": cfg.viewpoints.model_dump(mode="json")}
     ws = Workspace(tmp / "ws")
     ws.root.mkdir()
     ws.save_config(cfg)
@@ -136,6 +153,7 @@ def main() -> None:
     vp.run(ws, cfg)                               # the earlier plan (and the numba warm-up)
     earlier = ws.load_viewpoints()
     old_vm = ws.load_voxel_map()
+    print(f"earlier plan: {len(earlier.viewpoints)} views, load {load1()}", flush=True)
     mesh_b, mask_b = write_map(ws, a.scene, cfg, extra=True)
     snap = tmp / "snap"
     shutil.copytree(ws.root, snap)
@@ -157,8 +175,8 @@ def main() -> None:
             digests[mode].add(hashlib.sha256(w.viewpoints.read_bytes()).hexdigest())
             results[mode] = (w, res)
             stages[mode].append(res.stats["timings_s"])
-            print(f"{mode}: wall {t:.2f} s, cpu {cpu:.2f} s, load {la[0]} -> {la[1]}",
-                  flush=True)
+            print(f"{mode}: wall {t:.2f} s, cpu {cpu:.2f} s, load {la[0]} -> {la[1]}, "
+                  f"stages {res.stats['timings_s']}", flush=True)
     load_after = uptime()
 
     vm = ws.load_voxel_map()
@@ -183,7 +201,7 @@ def main() -> None:
                     "python": platform.python_version()},
         "load_before": load_before, "load_after": load_after,
         "scene": a.scene, "new_building": NEW[a.scene],
-        "settings": {"planning": planning, "viewpoints": "tests.test_viewpoints.COARSE"},
+        "settings": settings,
         "earlier_views": len(earlier.viewpoints),
         "changed_voxels": int(len(chg)),
         "replanned_surface_frac": d["replanned_frac"],
@@ -221,6 +239,10 @@ def main() -> None:
     print(json.dumps(out, indent=1))
     res_dir = ROOT / "benchmarks" / "results"
     res_dir.mkdir(exist_ok=True)
+    if a.settings == "default":
+        path = res_dir / f"replan_default_{a.scene}.json"
+        path.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
+        return
     path = res_dir / "replan.json"
     old = json.loads(path.read_text()) if path.exists() else {}
     old[a.scene] = out
