@@ -54,6 +54,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "2")
 NEW = {"complex": ((22.0, -26.0, 0.0), (32.0, -16.0, 12.0)),
        "pavilion": ((9.0, -2.0, 0.0), (12.0, 2.0, 3.0)),
        "rotterdam": ((0.0, -8.0, 0.0), (14.0, 2.0, 12.0))}
+#: a larger new building (``--change large``): about 10 % of the scene's visible surface
+LARGE = {"complex": ((22.0, -28.0, 0.0), (34.0, -16.0, 14.0))}
 #: scenes read from files (the others are built in)
 FILES = {"rotterdam": ROOT / "benchmarks" / "data" / "rotterdam_court.json"}
 #: planning settings of scenes without their own in tests.test_coverage.SCENES
@@ -126,7 +128,13 @@ def main() -> None:
     ap.add_argument("--scene", default="complex", choices=sorted(NEW))
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--settings", default="coarse", choices=("coarse", "default"))
+    ap.add_argument("--change", default="standard", choices=("standard", "large"),
+                    help="the new building: NEW (6-7 %% of the surface) or LARGE (~10 %%)")
     a = ap.parse_args()
+    if a.change == "large":
+        if a.scene not in LARGE:
+            ap.error(f"--change large has no building for {a.scene}: {sorted(LARGE)}")
+        NEW[a.scene] = LARGE[a.scene]
 
     from skyplan.config import SkyplanConfig
     from skyplan.geometry.change import changed_mask
@@ -200,7 +208,7 @@ def main() -> None:
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                     "python": platform.python_version()},
         "load_before": load_before, "load_after": load_after,
-        "scene": a.scene, "new_building": NEW[a.scene],
+        "scene": a.scene, "new_building": NEW[a.scene], "change": a.change,
         "settings": settings,
         "earlier_views": len(earlier.viewpoints),
         "changed_voxels": int(len(chg)),
@@ -240,7 +248,8 @@ def main() -> None:
     res_dir = ROOT / "benchmarks" / "results"
     res_dir.mkdir(exist_ok=True)
     if a.settings == "default":
-        path = res_dir / f"replan_default_{a.scene}.json"
+        large = "_large" if a.change == "large" else ""
+        path = res_dir / f"replan_default_{a.scene}{large}.json"
         path.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
         return
     path = res_dir / "replan.json"
