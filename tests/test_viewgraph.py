@@ -154,6 +154,95 @@ def test_interpolated_poses_hop_within_half_the_link_limits():
     assert np.allclose(ax[pair == 0][:, 1], 0.0)
 
 
+def test_orbit_poses_keep_the_target_and_range_and_swing_towards_the_other_view():
+    from skyplan.geometry.viewgraph import orbit_poses
+
+    # target at the origin; camera a 10 m along -x, swinging towards b on +y (90 deg away)
+    T = np.zeros((2, 3))
+    pa = np.array([[-10.0, 0.0, 0.0], [0.0, 0.0, -4.0]])
+    pb = np.array([[0.0, 30.0, 0.0], [0.0, 0.5, -4.0]])      # pair 1: b only 7.1 deg away
+    pos, ax, pair = orbit_poses(T, pa, pb, 22.5, 2)
+    assert pair.tolist() == [0, 0, 1]                         # never past b's direction
+    r = np.linalg.norm(pos - T[pair], axis=1)
+    assert np.allclose(r, np.linalg.norm(pa, axis=1)[pair])   # the range of a
+    assert np.allclose(ax, -(pos - T[pair]) / r[:, None])     # aimed at the target
+    ua = pa / np.linalg.norm(pa, axis=1)[:, None]
+    ang = np.degrees(np.arccos(np.clip(np.einsum("nc,nc->n", (pos - T[pair]) / r[:, None],
+                                                 ua[pair]), -1, 1)))
+    assert np.allclose(ang, [22.5, 45.0, np.degrees(np.arctan2(0.5, 4.0))])
+    assert np.allclose(pos[:2, 2], 0.0) and (pos[:2, 1] > 0).all()   # in the a-b plane
+    # opposite directions (no unique circle) and a zero swing give no pose
+    z = orbit_poses(T[:1], pa[:1], -pa[:1], 22.5, 2)[0]
+    assert len(z) == 0 and len(orbit_poses(T[:1], pa[:1], 2 * pa[:1], 22.5, 2)[0]) == 0
+
+
+def test_reach_labels_follow_the_whole_graph_from_each_selected_component():
+    from skyplan.geometry.viewgraph import ViewGraph, reach_labels
+
+    # selected: 0-1-2 (largest), 5, 8; candidates 3-4 hang off 5, 6 off 0, 7 alone, 9 off 8
+    e = [(0, 1), (1, 2), (0, 6), (3, 5), (3, 4), (8, 9)]
+    i, j = np.array(e).T
+    ones = np.ones(len(e))
+    g = ViewGraph(10, i, j, ones.astype(int), 0 * ones, ones, ones)
+    chosen = np.isin(np.arange(10), [0, 1, 2, 5, 8])
+    lab = reach_labels(g, chosen)
+    assert lab.tolist() == [0, 0, 0, 1, 1, 1, 0, -1, 2, 2]
+
+
+def test_anchor_pairs_in_chunks_equal_the_whole_matrix(monkeypatch):
+    import skyplan.geometry.viewgraph as vg
+
+    rng = np.random.default_rng(5)
+    n = 300
+    pos = rng.uniform(0, 40, (n, 3))
+    ax = rng.normal(size=(n, 3))
+    ax /= np.linalg.norm(ax, axis=1)[:, None]
+    dep = rng.uniform(5, 10, n)
+    lab = rng.integers(-1, 4, n)
+    rule = vg.LinkRule()
+    whole = vg.anchor_pairs(pos, ax, dep, lab, rule, 5)
+    monkeypatch.setattr(vg, "ANCHOR_WORK", 7 * (lab == 0).sum())     # 7 rows a chunk
+    parts = vg.anchor_pairs(pos, ax, dep, lab, rule, 5)
+    assert all(np.array_equal(a, b) for a, b in zip(whole, parts, strict=True))
+    # brute force: group 2's best pair
+    g, m = np.flatnonzero(lab == 2), np.flatnonzero(lab == 0)
+    cost = (np.linalg.norm(pos[g][:, None] - pos[m][None], axis=2)
+            / (0.5 * (dep[g][:, None] + dep[m][None]))
+            + np.degrees(np.arccos(np.clip(ax[g] @ ax[m].T, -1, 1))) / rule.max_axis_deg)
+    k = np.unravel_index(np.argmin(cost), cost.shape)
+    a, b = whole
+    assert (a[5], b[5]) == (g[k[0]], m[k[1]])              # groups 1, 2, 3: 5 each
+    assert np.all(lab[a] > 0) and np.all(lab[b] == 0) and len(a) == 15
+
+
+def test_drop_covered_removes_only_components_whose_surface_keeps_k_views():
+    from types import SimpleNamespace
+
+    from skyplan.geometry.viewgraph import ViewGraph, drop_covered
+
+    # selected: 0-1-2-3 (largest), 4 alone, 5-6 a pair, 7 alone; k = 2
+    e = [(0, 1), (1, 2), (2, 3), (5, 6)]
+    i, j = np.array(e).T
+    ones = np.ones(len(e))
+    g = ViewGraph(9, i, j, ones.astype(int), 0 * ones, ones, ones)
+    # samples: 0 seen by 0, 1, 4 (4 adds nothing: 2 others); 1 seen by 2, 5 (5-6 is its
+    # only second view); 2 seen by 3, 7, 1 (7 redundant); 3 seen by 6 only
+    obs = SimpleNamespace(view=np.array([0, 1, 4, 2, 5, 3, 7, 1, 6]),
+                          sample=np.array([0, 0, 0, 1, 1, 2, 2, 2, 3]))
+    sel = np.array([0, 1, 2, 3, 4, 5, 6, 7])
+    assert drop_covered(g, sel, obs, 0, 2).tolist() == [0, 1, 2, 3, 5, 6]
+    # a view below n_fixed is never dropped; with k = 3 nothing is covered enough
+    assert drop_covered(g, sel, obs, 5, 2).tolist() == [0, 1, 2, 3, 4, 5, 6]
+    assert drop_covered(g, sel, obs, 0, 3).tolist() == sel.tolist()
+    # views 4 and 7 (alone each) see what 0 and 1 see: each drop counts against the next
+    # (k = 3: only one of them can go, the one tried first: equal sizes, smaller view)
+    obs2 = SimpleNamespace(view=np.array([0, 1, 4, 7]), sample=np.array([0, 0, 0, 0]))
+    g2 = ViewGraph(9, np.array([0]), np.array([1]), np.ones(1, int), np.zeros(1), np.ones(1),
+                   np.ones(1))
+    assert drop_covered(g2, np.array([0, 1, 4, 7]), obs2, 0, 2).tolist() == [0, 1]
+    assert drop_covered(g2, np.array([0, 1, 4, 7]), obs2, 0, 3).tolist() == [0, 1, 7]
+
+
 def test_covisibility_in_chunks_equals_the_whole_product(monkeypatch):
     import skyplan.geometry.viewgraph as vg
 

@@ -102,3 +102,22 @@ def test_strict_rule_needs_bridges_that_are_safe_and_apart(sculpture):
     assert d.min() >= cfg.viewpoints.bridge_min_spacing_m
     assert all(cfg.drone.gimbal_pitch_min_deg - 1e-6 <= v.pitch_deg
                <= cfg.drone.gimbal_pitch_max_deg + 1e-6 for v in vs.viewpoints)
+
+
+def test_views_a_strict_rule_strands_are_joined_by_grown_bridges(sculpture):
+    # with 10 m² of shared surface per link (views seeing >= 12 m²) the sculpture's plan
+    # strands single views that neither the pool nor poses interpolated between each one
+    # and its nearest planned views can join (the code before the frontier/orbit bridges
+    # ended with [93, 1, 1]); bridges grown from the candidates already joined to them and
+    # orbits about their targets join all of it, without dropping a view
+    strict = {"graph_min_shared_m2": 10.0, "graph_min_view_m2": 12.0}
+    _, off = _plan(sculpture, bridge_views=0, **strict)
+    assert off.meta["view_graph"]["isolated_views"] > 0
+    cfg, vs = _plan(sculpture, bridge_drop_covered=False, **strict)
+    m = vs.meta
+    assert m["view_graph"]["components"] == 1 and m["stranded_views_dropped"] == 0
+    assert m["bridge_views_generated"] > 0
+    assert len(vs.viewpoints) >= len(off.viewpoints)          # nothing was dropped
+    br = np.isin(np.array(vs.ids), m["bridge_ids"])
+    assert _gt_clearance(sculpture, vs.positions[br]).min() >= (
+        cfg.drone.safety_distance_m - 1e-3)

@@ -367,29 +367,99 @@ def _near(tree, positions: np.ndarray, idx: np.ndarray, r: float, n: int) -> np.
     return out
 
 
+def reach_labels(graph: ViewGraph, chosen: np.ndarray, usable: np.ndarray | None = None
+                 ) -> np.ndarray:
+    """Per view of ``graph``, the selected component (0 = the largest, as in
+    ``induced(graph, chosen).components()``) it is joined to through the graph of the chosen
+    and ``usable`` views (default all), -1 where none: a chosen view keeps its own
+    component; another takes the smallest label among the chosen views of its connected
+    component. A component's label set is where a chain from it has got so far (its
+    frontier)."""
+    n = graph.n_views
+    lab_sel, _ = induced(graph, chosen).components()
+    out = np.full(n, -1, np.int64)
+    if n == 0 or not chosen.any():
+        return out
+    keep = chosen | (np.ones(n, bool) if usable is None else usable)
+    sub = induced(graph, keep)
+    _, full_k = connected_components(sub.adjacency(), directed=False)
+    full = np.full(n, -1, np.int64)
+    full[keep] = full_k
+    big = np.iinfo(np.int64).max
+    best = np.full(int(full_k.max()) + 1, big)
+    sel = np.flatnonzero(chosen)
+    np.minimum.at(best, full[sel], lab_sel)
+    idx = np.flatnonzero(keep)
+    hit = best[full[idx]] != big
+    out[idx[hit]] = best[full[idx[hit]]]
+    out[sel] = lab_sel
+    return out
+
+
+#: pose-cost entries per chunk of :func:`anchor_pairs` (bounds its memory)
+ANCHOR_WORK = 4_000_000
+
+
 def anchor_pairs(positions: np.ndarray, axes: np.ndarray, depth: np.ndarray,
                  label: np.ndarray, rule: LinkRule, per_group: int
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Per view group other than the largest (``label > 0``; 0 = the largest), the
-    ``per_group`` (group view, largest-group view) pairs nearest in pose: position change in
-    units of the rule's baseline limit (x the mean depth) plus axis change in units of its
-    axis limit. Returns the pairs as two index arrays (group view, main view)."""
+    """Per view group other than the largest (``label > 0``; 0 = the largest, -1 = none),
+    the ``per_group`` (group view, largest-group view) pairs nearest in pose: position change
+    in units of the rule's baseline limit (x the mean depth) plus axis change in units of
+    its axis limit (ties: the smaller flat index). Returns the pairs as two index arrays
+    (group view, main view)."""
     main = np.flatnonzero(label == 0)
     out_a, out_b = [], []
     if len(main) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    step = max(1, ANCHOR_WORK // len(main))
     for g in range(1, int(label.max(initial=0)) + 1):
         grp = np.flatnonzero(label == g)
-        d = np.linalg.norm(positions[grp][:, None] - positions[main][None], axis=2)
-        dep = 0.5 * (depth[grp][:, None] + depth[main][None])
-        ang = np.degrees(np.arccos(np.clip(axes[grp] @ axes[main].T, -1.0, 1.0)))
-        cost = d / np.maximum(rule.max_baseline_ratio * dep, 1e-9) + ang / rule.max_axis_deg
-        flat = np.lexsort((np.arange(cost.size), cost.ravel()))[:per_group]
-        out_a.append(grp[flat // len(main)])
-        out_b.append(main[flat % len(main)])
+        best_c, best_f = [], []
+        for s in range(0, len(grp), step):
+            gg = grp[s:s + step]
+            d = np.linalg.norm(positions[gg][:, None] - positions[main][None], axis=2)
+            dep = 0.5 * (depth[gg][:, None] + depth[main][None])
+            ang = np.degrees(np.arccos(np.clip(axes[gg] @ axes[main].T, -1.0, 1.0)))
+            cost = (d / np.maximum(rule.max_baseline_ratio * dep, 1e-9)
+                    + ang / rule.max_axis_deg).ravel()
+            flat = s * len(main) + np.arange(cost.size)
+            k = np.lexsort((flat, cost))[:per_group]
+            best_c.append(cost[k])
+            best_f.append(flat[k])
+        if not best_c:
+            continue
+        c, f = np.concatenate(best_c), np.concatenate(best_f)
+        f = f[np.lexsort((f, c))][:per_group]
+        out_a.append(grp[f // len(main)])
+        out_b.append(main[f % len(main)])
     if not out_a:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     return np.concatenate(out_a), np.concatenate(out_b)
+
+
+def orbit_poses(target: np.ndarray, pa: np.ndarray, pb: np.ndarray, step_deg: float,
+                n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses that keep looking at ``target`` (per pair) while the camera swings, at the
+    range of ``pa``, from ``pa`` towards the direction of ``pb`` as seen from the target:
+    ``k * step_deg`` (k = 1..n, never past ``pb``'s direction) on the great circle. A view
+    and its orbit share the surface around the target, so an orbit grows a chain around an
+    obstacle where the straight segment between two views is blocked. Returns positions,
+    unit axes (camera -> target) and the pair index of each pose."""
+    ua, ub = pa - target, pb - target
+    r = np.linalg.norm(ua, axis=1)
+    ua = ua / np.maximum(r, 1e-12)[:, None]
+    ub = ub / np.maximum(np.linalg.norm(ub, axis=1), 1e-12)[:, None]
+    w = np.arccos(np.clip(np.einsum("nc,nc->n", ua, ub), -1.0, 1.0))
+    k = np.minimum(np.ceil(w / np.radians(step_deg)), n).astype(np.int64)
+    k[(w < 1e-6) | (w > np.pi - 1e-3) | (r < 1e-9)] = 0   # no swing / no unique circle
+    pair = np.repeat(np.arange(len(pa)), k)
+    step = np.arange(len(pair)) - np.repeat(np.cumsum(k) - k, k) + 1
+    ang = np.minimum(step * np.radians(step_deg), w[pair])[:, None]
+    wp = w[pair][:, None]
+    u = (np.sin(wp - ang) * ua[pair] + np.sin(ang) * ub[pair]) / np.sin(wp)
+    u /= np.maximum(np.linalg.norm(u, axis=1), 1e-12)[:, None]
+    return target[pair] + r[pair][:, None] * u, -u, pair
 
 
 def interpolate_poses(pa: np.ndarray, aa: np.ndarray, pb: np.ndarray, ab: np.ndarray,
@@ -420,6 +490,39 @@ def interpolate_poses(pa: np.ndarray, aa: np.ndarray, pb: np.ndarray, ab: np.nda
     ax = ca * aa[pair] + cb * ab[pair]
     ax /= np.maximum(np.linalg.norm(ax, axis=1), 1e-12)[:, None]
     return pos, ax, pair
+
+
+def drop_covered(graph: ViewGraph, selected: np.ndarray, obs, n_fixed: int, k: int
+                 ) -> np.ndarray:
+    """The selection without its components apart from the largest whose every sample keeps
+    at least ``k`` views without them (``obs``: the selection's (view, sample)
+    observations; views past the observed ones, e.g. generated bridges, see nothing there).
+    Components are tried smallest first (ties: by label); one holding a view below
+    ``n_fixed`` is kept. Such a component adds no coverage the rest lacks, and its photos
+    would only form a model of their own. Returns the new selection (sorted)."""
+    sel = np.sort(np.asarray(selected, np.int64))
+    chosen = np.zeros(graph.n_views, bool)
+    chosen[sel] = True
+    lab, sizes = induced(graph, chosen).components()
+    if len(sizes) <= 1:
+        return sel
+    view, sample = np.asarray(obs.view, np.int64), np.asarray(obs.sample, np.int64)
+    comp = np.full(graph.n_views, -1, np.int64)
+    comp[sel] = lab
+    inside = view < graph.n_views
+    view, sample = view[inside], sample[inside]
+    n_s = int(sample.max(initial=-1)) + 1
+    got = np.bincount(sample[chosen[view]], minlength=n_s)
+    for c in np.lexsort((np.arange(len(sizes)), sizes)):
+        if c == 0 or (sel[lab == c] < n_fixed).any():
+            continue
+        m = chosen[view] & (comp[view] == c)
+        mine = np.bincount(sample[m], minlength=n_s)
+        seen = mine > 0
+        if np.all(got[seen] - mine[seen] >= k):
+            got -= mine
+            chosen[comp == c] = False
+    return np.flatnonzero(chosen)
 
 
 def induced(graph: ViewGraph, keep: np.ndarray) -> ViewGraph:

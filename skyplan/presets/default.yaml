@@ -171,6 +171,7 @@ viewpoints:
   bridge_rounds: 4
   bridge_anchors: 4
   bridge_max_steps: 6
+  bridge_drop_covered: true
   bridge_min_spacing_m: 1.0
 routing:
   drones: null

@@ -39,7 +39,7 @@ from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_subsample
 from skyplan.geometry.selection import reconstruct_greedy
 from skyplan.geometry.tangent import CASES, shared_slabs, tangent_directions
-from skyplan.geometry.viewgraph import GraphBuilder, LinkRule, induced
+from skyplan.geometry.viewgraph import GraphBuilder, LinkRule, drop_covered, induced
 from skyplan.geometry.viewgraph import bridge as bridge_views
 from skyplan.geometry.visibility import (
     any_seen,
@@ -537,7 +537,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     t0 = time.perf_counter()
     area = cover_area(mesh, len(P), geo) * (1.0 if region is None
                                             else len(region) / max(len(dense), 1))
-    sel, br, gstats = connect_views(sel, pool_c, pool_d, cfg, ctx, gobs)
+    sel, br, gstats = connect_views(sel, pool_c, pool_d, cfg, ctx, gobs, obs, n_fix)
     pool = with_bridges((pool_c, pool_t, pool_n, heading, pitch), br)
     kept = sel[sel >= n_fix]
     gstats["bridge_ids"] = (first_id + np.searchsorted(kept, gstats.pop("_added", []))).tolist()
@@ -767,32 +767,73 @@ def graph_observations(cams: np.ndarray, axes: np.ndarray, ctx: GraphContext,
 def bridge_candidates(graph, sel: np.ndarray, cams: np.ndarray, axes: np.ndarray,
                       depth: np.ndarray, ctx: GraphContext, cfg: SkyplanConfig) -> Bridges:
     """New candidate views between each small component of the selection's view graph and
-    its nearest views of the largest (:func:`~skyplan.geometry.viewgraph.anchor_pairs`):
-    interpolated positions and axes (:func:`~skyplan.geometry.viewgraph.interpolate_poses`),
-    the axis clamped into the gimbal range, the camera moved along it by the stand-off
-    multiples ``repair_distance_factors`` (towards the surface it faces); the target is the
-    graph point it sees (at the planning incidence) nearest the image centre. The first
-    variant passing the planner's own pose checks (:func:`feasible`: altitude, gimbal,
-    target in frame and below the incidence limit, free space, safety clearance, line of
-    sight) and reachability is kept."""
-    from skyplan.geometry.viewgraph import anchor_pairs, interpolate_poses
+    the largest, grown from where the earlier rounds got to: each component's *frontier* is
+    its views and every candidate joined to them through the whole graph
+    (:func:`~skyplan.geometry.viewgraph.reach_labels`), likewise the largest's; per
+    component the frontier pairs nearest in pose
+    (:func:`~skyplan.geometry.viewgraph.anchor_pairs`) get interpolated poses
+    (:func:`~skyplan.geometry.viewgraph.interpolate_poses`) and *orbits*: poses still aimed
+    at one anchor's target, swung towards the other anchor by half the axis limit, twice
+    (:func:`~skyplan.geometry.viewgraph.orbit_poses`; both ways). Each pose's axis is
+    clamped into the gimbal range, the camera moved along it by the stand-off multiples
+    ``repair_distance_factors``; the target is the graph point it sees (at the planning
+    incidence) nearest the image centre. The first variant passing the planner's own pose
+    checks (:func:`feasible`: altitude, gimbal, target in frame and below the incidence
+    limit, free space, safety clearance, line of sight) and reachability is kept."""
+    from skyplan.geometry.viewgraph import (
+        anchor_pairs,
+        interpolate_poses,
+        orbit_poses,
+        reach_labels,
+    )
     from skyplan.geometry.visibility import first_hit
 
-    vc, dr = cfg.viewpoints, cfg.drone
+    vc = cfg.viewpoints
     rule = LinkRule.from_config(cfg)
-    chosen = np.zeros(graph.n_views, bool)
+    n = graph.n_views
+    chosen = np.zeros(n, bool)
     chosen[sel] = True
-    lab, _ = induced(graph, chosen).components()
-    a, b = anchor_pairs(cams[sel], axes[sel], depth[sel], lab, rule, vc.bridge_anchors)
+    lab_sel, _ = induced(graph, chosen).components()
+    a, b = anchor_pairs(cams[sel], axes[sel], depth[sel], lab_sel, rule, vc.bridge_anchors)
     a, b = sel[a], sel[b]
+    # the frontiers: unselected candidates joined to a small component, not too near a view
+    blocked = np.zeros(n, bool)
+    if vc.bridge_min_spacing_m > 0:
+        from scipy.spatial import cKDTree
+
+        near = cKDTree(cams[sel]).query(cams, distance_upper_bound=vc.bridge_min_spacing_m)[0]
+        blocked = np.isfinite(near) & ~chosen
+    lab = reach_labels(graph, chosen, ~blocked)
+    lab[(lab == 0) & ~chosen] = -1                 # the largest side: its chosen views
+    lab[(lab > 0) & chosen] = -1                   # the small side: beyond its views
+    fa, fb = anchor_pairs(cams, axes, depth, lab, rule, vc.bridge_anchors)
+    a, b = np.r_[a, fa], np.r_[b, fb]
+    if ctx.scene is None or not len(a):
+        return Bridges.empty()
     dep = 0.5 * (depth[a] + depth[b])
     pos, ax, pair = interpolate_poses(cams[a], axes[a], cams[b], axes[b], dep, rule,
                                       vc.bridge_max_steps)
-    if ctx.scene is None or not len(pos):
+    ends = np.r_[a, b]
+    hit = first_hit(ctx.scene, cams[ends], axes[ends])
+    tgt = cams[ends] + np.where(np.isfinite(hit), hit, depth[ends])[:, None] * axes[ends]
+    op, oa, opair = orbit_poses(tgt, cams[ends], cams[np.r_[b, a]], 0.5 * rule.max_axis_deg, 2)
+    pos, ax = np.concatenate([pos, op]), np.concatenate([ax, oa])
+    pair = np.r_[pair, opair % len(a)]
+    return _checked_bridges(pos, ax, dep[pair], ctx, cfg)
+
+
+def _checked_bridges(pos: np.ndarray, ax: np.ndarray, dep: np.ndarray, ctx: GraphContext,
+                     cfg: SkyplanConfig) -> Bridges:
+    """The bridge poses (``pos``, axis ``ax``, fallback range ``dep``) that pass, at the first
+    of the stand-off multiples that works, the planner's pose checks and reachability."""
+    from skyplan.geometry.visibility import first_hit
+
+    dr, vc = cfg.drone, cfg.viewpoints
+    if not len(pos):
         return Bridges.empty()
     ax = clamp_pitch(ax, dr.gimbal_pitch_min_deg, dr.gimbal_pitch_max_deg)
     r0 = first_hit(ctx.scene, pos, ax)
-    r0 = np.where(np.isfinite(r0), r0, dep[pair])
+    r0 = np.where(np.isfinite(r0), r0, dep)
     done = np.zeros(len(pos), bool)
     out = [np.zeros((len(pos), 3)) for _ in range(3)]          # cams, targets, normals
     for f in dict.fromkeys([1.0, *vc.repair_distance_factors]):
@@ -877,15 +918,19 @@ def linkable_pool(pool: tuple, obs, cap: np.ndarray, ctx: GraphContext, cfg: Sky
 
 
 def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray,
-                  cfg: SkyplanConfig, ctx: GraphContext, gobs=None
-                  ) -> tuple[np.ndarray, Bridges, dict[str, Any]]:
+                  cfg: SkyplanConfig, ctx: GraphContext, gobs=None, obs=None,
+                  n_fixed: int = 0) -> tuple[np.ndarray, Bridges, dict[str, Any]]:
     """Bridge views until the selection's view graph is one component.
 
     The graph links the pool's views at the full incidence limit (the rule that predicts
     SfM, docs/algorithms.md "View graph"). Each round adds the cheapest chains of pool
     candidates (:func:`~skyplan.geometry.viewgraph.bridge`, never within
     ``bridge_min_spacing_m`` of a chosen view); components still apart get generated bridge
-    candidates (:func:`bridge_candidates`) for the next round. Returns the selection
+    candidates (:func:`bridge_candidates`) for the next round. With the selection's
+    observations ``obs`` (cover points), a component still apart whose every cover point
+    keeps >= k views without it is dropped
+    (:func:`~skyplan.geometry.viewgraph.drop_covered`; not the first ``n_fixed`` views).
+    Returns the selection
     (indices into the pool followed by the generated bridges), the bridges and the stats
     (``_added``: the bridge views' indices, for their ids)."""
     vc = cfg.viewpoints
@@ -922,14 +967,19 @@ def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray,
         cams, axes, depth = gb.cam, gb.axes, depth_of()
         extra = extra.extend(new)
         generated += len(new)
+    n_drop = len(sel)
+    if obs is not None and vc.bridge_drop_covered:
+        sel = drop_covered(graph, sel, obs, n_fixed, cfg.planning.min_views)
     chosen = np.isin(np.arange(len(cams)), sel)
+    added = np.setdiff1d(sel, sel0)
     return sel, extra, {
-        "_added": np.setdiff1d(sel, sel0), "view_graph_incidence_deg": ctx.incidence_deg,
+        "_added": added, "view_graph_incidence_deg": ctx.incidence_deg,
         "view_graph_components_before_bridging": int(len(sizes0)),
         "view_graph_sizes_before_bridging": sizes0.tolist()[:20],
         "bridge_candidates_generated": int(generated),
-        "bridge_views_added": int(len(sel) - n0),
-        "bridge_views_generated": int((sel >= len(pool_c)).sum()),
+        "bridge_views_added": int(len(added)),
+        "bridge_views_generated": int((added >= len(pool_c)).sum()),
+        "stranded_views_dropped": int(n_drop - len(sel)),
         "view_graph": induced(graph, chosen).summary()}
 
 
