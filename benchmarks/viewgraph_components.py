@@ -42,7 +42,7 @@ def _labels(ws, pts: np.ndarray) -> np.ndarray:
 
 
 def analyse(ws_root: Path, overrides: dict[str, float]) -> dict:
-    from skyplan.geometry.viewgraph import GraphBuilder, LinkRule, covisibility, induced
+    from skyplan.geometry.viewgraph import GraphBuilder, LinkRule, _incidence, induced
     from skyplan.steps import viewpoints as vp
     from skyplan.workspace import Workspace
 
@@ -82,9 +82,16 @@ def analyse(ws_root: Path, overrides: dict[str, float]) -> dict:
     lab, sizes = induced(gb.graph, chosen).components()
     comp = np.full(len(cams), -1)
     comp[np.flatnonzero(chosen)] = lab
-    # all co-visible pairs of the pool (no rule), to find each stranded view's best partner
-    i, j, sh, per = covisibility(gv, gs, len(cams), len(ctx.Q))
+    # co-visible pairs (no rule) of the stranded views' rows only, to find each one's best
+    # partner (the whole pool's pairs do not fit in memory on a city block)
     n = len(cams)
+    A = _incidence(gv, gs, n, len(ctx.Q))
+    per = np.asarray(A.sum(axis=1)).ravel().astype(np.int64)
+    rows = np.flatnonzero(comp > 0)
+    C = (A[rows] @ A.T).tocoo()
+    i, j, sh = rows[C.row], C.col.astype(np.int64), np.rint(C.data).astype(np.int64)
+    off = i != j
+    i, j, sh = i[off], j[off], sh[off]
     mean_r = np.bincount(gv, weights=gr, minlength=n) / np.maximum(np.bincount(gv, minlength=n), 1)
     glab = _labels(ws, ctx.Q)
     names = (json.loads(ws.scene_info.read_text()).get("label_names", [])
