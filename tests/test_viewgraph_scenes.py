@@ -121,3 +121,25 @@ def test_views_a_strict_rule_strands_are_joined_by_grown_bridges(sculpture):
     br = np.isin(np.array(vs.ids), m["bridge_ids"])
     assert _gt_clearance(sculpture, vs.positions[br]).min() >= (
         cfg.drone.safety_distance_m - 1e-3)
+
+
+def test_stranded_components_are_dropped_only_where_their_surface_keeps_k_views(sculpture):
+    # axes within 12° and no generated bridges: the pool leaves the sculpture's plan in
+    # many components; those whose every cover point keeps >= k views without them go
+    rule = {"graph_max_axis_deg": 12.0, "bridge_rounds": 0}
+    cfg, keep = _plan(sculpture, bridge_drop_covered=False, **rule)
+    _, drop = _plan(sculpture, **rule)
+    n = drop.meta["stranded_views_dropped"]
+    assert keep.meta["stranded_views_dropped"] == 0 and n > 0
+    assert len(drop.viewpoints) == len(keep.viewpoints) - n
+    assert drop.meta["view_graph"]["components"] < keep.meta["view_graph"]["components"]
+    # the dropped views are a subset removed from the same plan (ids renumbered)
+    kp = {tuple(np.round(p, 4)) for p in keep.positions}
+    assert {tuple(np.round(p, 4)) for p in drop.positions} <= kp
+    # k-cover of the planner's cover points is unchanged, and on the fused mesh (an
+    # independent sample) the >= k fraction stays within the sampling noise
+    assert drop.meta["points_ge_k"] == keep.meta["points_ge_k"]
+    v, t = read_mesh(sculpture.voxel_mesh, "mesh", "")
+    f_keep = coverage_on_mesh(v, t, None, None, keep, cfg, n_samples=8000)["frac_ge3"]
+    f_drop = coverage_on_mesh(v, t, None, None, drop, cfg, n_samples=8000)["frac_ge3"]
+    assert f_drop >= f_keep - 0.005

@@ -180,8 +180,9 @@ class ViewpointsConfig(Section):
         6, ge=1, le=32, description="at most this many interpolated poses per anchor pair"
     )
     bridge_drop_covered: bool = Field(
-        True, description="after bridging, drop a component still apart from the largest "
-        "when every surface point it sees keeps >= planning.min_views views without it"
+        True, description="after bridging (bridge_views > 0), drop a component still apart "
+        "from the largest when every surface point it sees keeps >= planning.min_views views "
+        "without it"
     )
     bridge_min_spacing_m: float = Field(
         1.0, ge=0, description="no bridge view within this distance of a planned view (mission "

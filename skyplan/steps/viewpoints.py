@@ -968,7 +968,7 @@ def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray,
         extra = extra.extend(new)
         generated += len(new)
     n_drop = len(sel)
-    if obs is not None and vc.bridge_drop_covered:
+    if obs is not None and vc.bridge_drop_covered and vc.bridge_views > 0:
         sel = drop_covered(graph, sel, obs, n_fixed, cfg.planning.min_views)
     chosen = np.isin(np.arange(len(cams)), sel)
     added = np.setdiff1d(sel, sel0)
