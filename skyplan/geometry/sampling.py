@@ -93,6 +93,16 @@ def _dart_throw(pts, nrm, use_n, order, rr, lo, n_forced):
     return picked
 
 
+def _visit_order(pts: np.ndarray, rr: float, seed: int) -> np.ndarray:
+    """The dart throw's visiting order of ``pts`` (canonical order): phase by phase (27
+    phases of cells of side rr/√3, the phases' order seeded), seeded random inside a phase."""
+    rng = np.random.default_rng(seed)
+    ijk = np.floor((pts - pts.min(axis=0)) / (rr / np.sqrt(3.0))).astype(np.int64)
+    phase = (ijk[:, 0] % 3) * 9 + (ijk[:, 1] % 3) * 3 + (ijk[:, 2] % 3)
+    rank = rng.permutation(27)[phase]
+    return np.lexsort((rng.permutation(len(pts)), rank))
+
+
 def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
                    normals: np.ndarray | None = None) -> np.ndarray:
     """Indices of an even subset of ``points`` (N, 3): one pick per ``spacing**2`` of surface.
@@ -112,13 +122,7 @@ def even_subsample(points: np.ndarray, spacing: float, seed: int = 0,
     canon = canonical_order(pts, normals)
     pts = pts[canon]
     rr = disk_radius_for_spacing(spacing)
-    cell = rr / np.sqrt(3.0)
-    rng = np.random.default_rng(seed)
-    lo = pts.min(axis=0)
-    ijk = np.floor((pts - lo) / cell).astype(np.int64)
-    phase = (ijk[:, 0] % 3) * 9 + (ijk[:, 1] % 3) * 3 + (ijk[:, 2] % 3)
-    rank = rng.permutation(27)[phase]
-    order = np.lexsort((rng.permutation(len(pts)), rank))
+    lo, order = pts.min(axis=0), _visit_order(pts, rr, seed)
     use_n = normals is not None
     nrm = np.ascontiguousarray(np.asarray(normals, float)[canon]) if use_n else np.zeros((1, 3))
     picked = _dart_throw(pts, nrm, use_n, order.astype(np.int64), float(rr), lo, 0)
@@ -140,13 +144,7 @@ def even_extend(fixed: np.ndarray, fixed_normals: np.ndarray, points: np.ndarray
     canon = canonical_order(pts, normals)
     pts = pts[canon]
     rr = disk_radius_for_spacing(spacing)
-    cell = rr / np.sqrt(3.0)
-    rng = np.random.default_rng(seed)
-    lo = pts.min(axis=0)
-    ijk = np.floor((pts - lo) / cell).astype(np.int64)
-    phase = (ijk[:, 0] % 3) * 9 + (ijk[:, 1] % 3) * 3 + (ijk[:, 2] % 3)
-    rank = rng.permutation(27)[phase]
-    order = np.lexsort((rng.permutation(len(pts)), rank))
+    order = _visit_order(pts, rr, seed)
     allp = np.concatenate([fx, pts])
     nrm = np.concatenate([np.asarray(fixed_normals, float).reshape(-1, 3),
                           np.asarray(normals, float)[canon]])
