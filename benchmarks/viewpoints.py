@@ -77,6 +77,41 @@ def box_city(n_samples: int, spacing: float = 1.0, seed: int = 0):
     return dense, nrm, vm, mesh, float(area)
 
 
+def _commit() -> str:
+    """The checked-out commit (with ``+`` when the tree has changes)."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, cwd=ROOT).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    except OSError:
+        return "unknown"
+    return head + ("+" if dirty else "")
+
+
+def _count_rays() -> dict:
+    """Count the rays (and the process CPU seconds) of every occlusion test and first-hit
+    cast of the plan from now on: the ray-casting share of the step."""
+    from skyplan.geometry import visibility as vis
+
+    tally = {"occlusion_rays": 0, "occlusion_cpu_s": 0.0, "first_hit_rays": 0,
+             "first_hit_cpu_s": 0.0}
+
+    def wrap(f, key):
+        def g(scene, rays, *a, **k):
+            c0 = time.process_time()
+            out = f(scene, rays, *a, **k)
+            tally[f"{key}_cpu_s"] += time.process_time() - c0
+            tally[f"{key}_rays"] += len(rays)
+            return out
+        return g
+
+    if hasattr(vis, "clear_rays"):
+        vis.clear_rays = wrap(vis.clear_rays, "occlusion")
+    vis.first_hit = wrap(vis.first_hit, "first_hit")
+    return tally
+
+
 def one(n: int, method: str) -> dict:
     from skyplan.config import SkyplanConfig
     from skyplan.steps.viewpoints import plan
@@ -88,6 +123,7 @@ def one(n: int, method: str) -> dict:
         "viewpoints": {"pool_cone_views": 2}})
     # compile the numba kernels first (cached on disk; a first run compiles them once)
     plan(*box_city(200, spacing=1.0)[:4], cfg)
+    rays = _count_rays()
     t0 = time.perf_counter()
     dense, nrm, vm, mesh, area = box_city(n, spacing=1.0)
     t_scene = time.perf_counter() - t0
@@ -113,6 +149,8 @@ def one(n: int, method: str) -> dict:
             "views_over_k_cover_bound": s.get("views_over_k_cover_bound"),
             "predicted_h_ge_3_frac": s.get("predicted_h_ge_3_frac"),
             "selection": s.get("selection"),
+            "cover_points": s.get("cover_points"), "observation_pairs": s.get("observation_pairs"),
+            "commit": _commit(), "rays": rays,
             "rss_before_plan_mb": round(rss0, 1),
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
 

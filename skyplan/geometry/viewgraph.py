@@ -27,6 +27,7 @@ from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra, minimum_spanning_tree
 
 from skyplan.geometry.angles import direction_from_angles
+from skyplan.geometry.jit import nb
 
 
 @dataclass(frozen=True)
@@ -125,11 +126,74 @@ COVIS_WORK = 20_000_000
 
 def _incidence(view: np.ndarray, sample: np.ndarray, n_views: int, n_samples: int
                ) -> csr_matrix:
-    """The 0/1 view x sample matrix (duplicate observations count once; sorted indices)."""
-    A = coo_matrix((np.ones(len(view), np.float64), (view, sample)),
+    """The 0/1 view x sample matrix (duplicate observations count once; sorted indices;
+    float32: its products count shared samples exactly up to 2^24)."""
+    A = coo_matrix((np.ones(len(view), np.float32), (view, sample)),
                    shape=(n_views, n_samples)).tocsr()
     A.data[:] = 1.0
     return A
+
+
+@nb.njit(cache=True)
+def _row_work(rows, Ap, Aj, deg):
+    """Products of each row of ``A`` in ``A @ AT`` (its samples' view counts summed)."""
+    out = np.zeros(len(rows), np.int64)
+    for q in range(len(rows)):
+        i = rows[q]
+        for jj in range(Ap[i], Ap[i + 1]):
+            out[q] += deg[Aj[jj]]
+    return out
+
+
+@nb.njit(cache=True)
+def _upper_products(rows, Ap, Aj, Bp, Bj, n, sorted_b):
+    """The entries (i, k > i, count) of rows ``rows`` of the 0/1 product ``A @ AT`` (CSR
+    ``Ap, Aj`` and ``Bp, Bj``), in the order scipy's ``csr_matmat`` emits them: per row, the
+    columns in reverse order of first encounter (a linked list through ``nxt``). Columns
+    ``k <= i`` are skipped (binary search when ``Bj`` is sorted per row): dropping them
+    keeps the others' relative order. Two passes: count, then fill."""
+    mark = np.full(n, -1, np.int64)
+    cnt = 0
+    for q in range(len(rows)):
+        i = rows[q]
+        for jj in range(Ap[i], Ap[i + 1]):
+            s = Aj[jj]
+            k0 = np.searchsorted(Bj[Bp[s]:Bp[s + 1]], i, "right") + Bp[s] if sorted_b else Bp[s]
+            for kk in range(k0, Bp[s + 1]):
+                k = Bj[kk]
+                if k > i and mark[k] != q:
+                    mark[k] = q
+                    cnt += 1
+    oi = np.empty(cnt, np.int64)
+    oj = np.empty(cnt, np.int64)
+    osh = np.empty(cnt, np.int64)
+    nxt = np.full(n, -1, np.int64)
+    sums = np.zeros(n, np.int64)
+    m = 0
+    for q in range(len(rows)):
+        i = rows[q]
+        head = -2
+        length = 0
+        for jj in range(Ap[i], Ap[i + 1]):
+            s = Aj[jj]
+            k0 = np.searchsorted(Bj[Bp[s]:Bp[s + 1]], i, "right") + Bp[s] if sorted_b else Bp[s]
+            for kk in range(k0, Bp[s + 1]):
+                k = Bj[kk]
+                if k <= i:
+                    continue
+                sums[k] += 1
+                if nxt[k] == -1:
+                    nxt[k] = head
+                    head = k
+                    length += 1
+        for _ in range(length):
+            oi[m], oj[m], osh[m] = i, head, sums[head]
+            m += 1
+            t = head
+            head = nxt[t]
+            nxt[t] = -1
+            sums[t] = 0
+    return oi, oj, osh
 
 
 def _pairs(A: csr_matrix, AT: csr_matrix, rows: np.ndarray | None, per_view: np.ndarray,
@@ -140,23 +204,20 @@ def _pairs(A: csr_matrix, AT: csr_matrix, rows: np.ndarray | None, per_view: np.
     A row's pairs depend only on that row of ``A`` and on ``AT`` (the product forms each row
     on its own), so the rows of a subset come out exactly as in the whole product."""
     n_views = A.shape[0]
-    sub = A if rows is None else A[rows]
     rid = np.arange(n_views) if rows is None else np.asarray(rows, np.int64)
-    n_rows = sub.shape[0]
+    n_rows = len(rid)
+    Ap, Aj, Bp, Bj = A.indptr, A.indices, AT.indptr, AT.indices
+    sorted_b = bool(AT.has_sorted_indices)
     out: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     if n_rows:
-        work = np.cumsum(sub @ np.diff(AT.indptr).astype(np.float64))  # a row's products
+        work = np.cumsum(_row_work(rid, Ap, Aj, np.diff(Bp))).astype(np.float64)
         cuts = np.searchsorted(work, np.arange(1, int(work[-1] // COVIS_WORK) + 1)
                                * COVIS_WORK)
         bounds = np.unique(np.concatenate([[0], cuts + 1, [n_rows]]).clip(0, n_rows))
     else:
         bounds = np.zeros(1, np.int64)
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-        C = (sub[a:b] @ AT).tocoo()
-        r = rid[C.row.astype(np.int64) + a]
-        c = C.col.astype(np.int64)
-        up = r < c
-        i, j, sh = r[up], c[up], np.rint(C.data[up]).astype(np.int64)
+        i, j, sh = _upper_products(rid[a:b], Ap, Aj, Bp, Bj, n_views, sorted_b)
         if keep is not None:
             m = keep(i, j, sh, per_view)
             i, j, sh = i[m], j[m], sh[m]
@@ -194,13 +255,19 @@ class GraphBuilder:
                  sample_area_m2: float):
         self.cam = np.asarray(cam_pos, float).reshape(-1, 3)
         self.axes = np.asarray(axes, float).reshape(-1, 3)
-        self.view, self.sample = np.asarray(view, np.int64), np.asarray(sample, np.int64)
-        self.range_m = np.asarray(range_m, float)
         self.n_samples, self.rule, self.area = n_samples, rule, sample_area_m2
-        self.A = _incidence(self.view, self.sample, len(self.cam), n_samples)
+        n = len(self.cam)
+        # per view: observations and their summed range (the mean range of the baseline test)
+        self.count = np.bincount(view, minlength=n)
+        self.range_sum = np.bincount(view, weights=np.asarray(range_m, float), minlength=n)
+        self.A = _incidence(view, sample, n, n_samples)
         self.AT = self.A.T.tocsr()
         self.per_view = np.asarray(self.A.sum(axis=1)).ravel().astype(np.int64)
         self.graph = self._links(None)
+
+    def mean_range(self) -> np.ndarray:
+        """Mean range of each view's observations (0 without any)."""
+        return self.range_sum / np.maximum(self.count, 1)
 
     @property
     def n_views(self) -> int:
@@ -218,8 +285,7 @@ class GraphBuilder:
         cosang = np.clip(np.einsum("nc,nc->n", self.axes[i], self.axes[j]), -1.0, 1.0)
         axis_deg = np.degrees(np.arccos(cosang))
         base = np.linalg.norm(self.cam[i] - self.cam[j], axis=1)
-        mean_range = np.bincount(self.view, weights=self.range_m, minlength=n) / np.maximum(
-            np.bincount(self.view, minlength=n), 1)
+        mean_range = self.mean_range()
         depth = 0.5 * (mean_range[i] + mean_range[j])
         keep = ((axis_deg <= rule.max_axis_deg) & (base <= rule.max_baseline_ratio * depth)
                 & (base >= rule.min_baseline_ratio * depth))
@@ -233,12 +299,11 @@ class GraphBuilder:
         from scipy.sparse import vstack
 
         n0, k = self.n_views, len(np.asarray(cam_pos).reshape(-1, 3))
-        view, sample = np.asarray(view, np.int64), np.asarray(sample, np.int64)
         self.cam = np.concatenate([self.cam, np.asarray(cam_pos, float).reshape(-1, 3)])
         self.axes = np.concatenate([self.axes, np.asarray(axes, float).reshape(-1, 3)])
-        self.view = np.concatenate([self.view, view + n0])
-        self.sample = np.concatenate([self.sample, sample])
-        self.range_m = np.concatenate([self.range_m, np.asarray(range_m, float)])
+        self.count = np.concatenate([self.count, np.bincount(view, minlength=k)])
+        self.range_sum = np.concatenate([self.range_sum, np.bincount(
+            view, weights=np.asarray(range_m, float), minlength=k)])
         add = _incidence(view, sample, k, self.n_samples)
         self.A = vstack([self.A, add], format="csr")
         self.AT = self.A.T.tocsr()

@@ -7,6 +7,7 @@ batched Open3D ray cast.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,7 @@ import open3d as o3d
 from skyplan.config import CameraConfig
 from skyplan.formats.voxels import FREE
 from skyplan.geometry.angles import direction_from_angles
+from skyplan.geometry.jit import nb
 
 
 def camera_rotations(heading_deg: np.ndarray, pitch_deg: np.ndarray) -> np.ndarray:
@@ -46,6 +48,119 @@ def first_hit(scene: o3d.t.geometry.RaycastingScene, origins: np.ndarray, dirs: 
     return out
 
 
+#: relative margin of the any-hit groups' far limits (Embree's box culling rounds in float32)
+GROUP_MARGIN = 1e-6
+#: at most about this many any-hit groups per call of :func:`clear_before`
+MAX_GROUPS = 4096
+
+
+def _f32(x: float, up: bool) -> float:
+    """The float32 nearest ``x`` on its far side: >= x (``up``), else strictly < x."""
+    f = np.float32(x)
+    if up:
+        while float(f) < x:
+            f = np.nextafter(f, np.float32(np.inf))
+    else:
+        while float(f) >= x:
+            f = np.nextafter(f, np.float32(-np.inf))
+    return float(f)
+
+
+def _any_hit(scene, rays: np.ndarray, groups: list[np.ndarray], lim: np.ndarray,
+             up: bool) -> np.ndarray:
+    """Per ray, whether Embree's occlusion test finds a hit in [0, far], ``far`` shared by a
+    group: just above the group's largest ``lim`` (``up``), else just below its smallest."""
+    out = np.zeros(len(rays), bool)
+    for g in groups:
+        far = (_f32(float(lim[g].max()) * (1 + GROUP_MARGIN), True) if up
+               else _f32(float(lim[g].min()) * (1 - GROUP_MARGIN), False))
+        out[g] = scene.test_occlusions(o3d.core.Tensor(rays[g]), tnear=0.0, tfar=far,
+                                       nthreads=0).numpy()
+    return out
+
+
+def clear_before(scene: o3d.t.geometry.RaycastingScene, origins: np.ndarray,
+                 dirs: np.ndarray, limit: np.ndarray, width: float) -> np.ndarray:
+    """``first_hit(scene, origins, dirs) >= limit``, exactly, mostly from Embree's any-hit
+    test (no closest hit, no hit record): see :func:`clear_rays`."""
+    lim = np.asarray(limit, float)
+    rays = np.empty((len(lim), 6), np.float32)    # the very rays first_hit casts
+    rays[:, :3] = origins
+    rays[:, 3:] = dirs
+    return clear_rays(scene, rays, lim, width)
+
+
+def clear_rays(scene: o3d.t.geometry.RaycastingScene, rays: np.ndarray, limit: np.ndarray,
+               width: float) -> np.ndarray:
+    """Per float32 ray (N, 6), whether its first hit is at or beyond ``limit`` (no hit:
+    clear), found with Embree's any-hit test: rays are grouped by ``limit`` (bins of
+    ``width``; keep it below the distance from the limit to the ray's own target surface),
+    each group tested with one far limit. The same ray meets the same triangles at the same
+    t in both tests, so a ray with no hit up to just above its group's largest limit is
+    clear, one with a hit up to just below the group's smallest limit is blocked, and only
+    the rest (a hit inside the group's band) are cast for their first hit."""
+    lim = np.asarray(limit, float)
+    out = np.ones(len(lim), bool)                 # a first hit is >= 0 >= a limit <= 0
+    todo = np.flatnonzero(lim > 0)
+    if len(todo) == 0:
+        return out
+    if len(todo) < len(lim):
+        rays, lim = rays[todo], lim[todo]
+    width = max(width, (lim.max() - lim.min()) / MAX_GROUPS, 1e-12)
+    key = np.floor((lim - lim.min()) / width).astype(np.int64)
+    order = np.argsort(key, kind="stable")
+    groups = np.split(order, np.flatnonzero(np.diff(key[order])) + 1)
+    maybe = _any_hit(scene, rays, groups, lim, up=True)
+    sub = [x for x in (g[maybe[g]] for g in groups) if len(x)]
+    blocked = _any_hit(scene, rays, sub, lim, up=False) if sub else maybe
+    band = np.flatnonzero(maybe & ~blocked)
+    if len(band):
+        t = scene.cast_rays(o3d.core.Tensor(rays[band]), nthreads=0)["t_hit"].numpy()
+        blocked[band] = t.astype(np.float64) < lim[band]
+    out[todo] = ~blocked
+    return out
+
+
+@nb.njit(parallel=True, cache=True)
+def _pair_ranges(cam, view, pts, smp):
+    n = len(smp)
+    out = np.empty(n)
+    for i in nb.prange(n):
+        c, p = view[i], smp[i]
+        v0 = pts[p, 0] - cam[c, 0]
+        v1 = pts[p, 1] - cam[c, 1]
+        v2 = pts[p, 2] - cam[c, 2]
+        out[i] = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    return out
+
+
+def pair_ranges(cams: np.ndarray, view: np.ndarray, points: np.ndarray, sample: np.ndarray
+                ) -> np.ndarray:
+    """``np.linalg.norm(points[sample] - cams[view], axis=1)`` (the same float64 sums),
+    without the (N, 3) temporaries."""
+    return _pair_ranges(np.ascontiguousarray(cams, np.float64), np.asarray(view),
+                        np.ascontiguousarray(points, np.float64), np.asarray(sample))
+
+
+@nb.njit(parallel=True, cache=True)
+def _pair_rays(cam, view, pts, smp, tol):
+    """Float32 rays camera -> point of each (view, point) pair and the occlusion limits
+    (range - ``tol``), with the float64 arithmetic of :func:`observations`' numpy form."""
+    n = len(smp)
+    rays = np.empty((n, 6), np.float32)
+    lim = np.empty(n)
+    for i in nb.prange(n):
+        c, p = view[i], smp[i]
+        v0 = pts[p, 0] - cam[c, 0]
+        v1 = pts[p, 1] - cam[c, 1]
+        v2 = pts[p, 2] - cam[c, 2]
+        r = math.sqrt((v0 * v0 + v2 * v2) + v1 * v1)      # numpy's einsum pairs x and z
+        rays[i, 0], rays[i, 1], rays[i, 2] = cam[c, 0], cam[c, 1], cam[c, 2]
+        rays[i, 3], rays[i, 4], rays[i, 5] = v0 / r, v1 / r, v2 / r
+        lim[i] = r - tol
+    return rays, lim
+
+
 def line_of_sight(scene: o3d.t.geometry.RaycastingScene | None, cams: np.ndarray,
                   targets: np.ndarray, tol: float) -> np.ndarray:
     """True where nothing is hit between each camera and its target (within ``tol``)."""
@@ -54,7 +169,7 @@ def line_of_sight(scene: o3d.t.geometry.RaycastingScene | None, cams: np.ndarray
     v = targets - cams
     rng = np.linalg.norm(v, axis=1)
     d = v / np.maximum(rng, 1e-12)[:, None]
-    return first_hit(scene, cams, d) >= rng - tol
+    return clear_before(scene, cams, d, rng - tol, 0.25 * tol)
 
 
 @dataclass
@@ -105,18 +220,24 @@ def observations(cam_pos: np.ndarray, heading_deg: np.ndarray, pitch_deg: np.nda
         s = e
         if len(smp) == 0:
             continue
+        if not geometry:                 # the rays in compiled code, only the indices kept
+            if scene is not None:
+                rays, lim = _pair_rays(cam_pos, view, pts, smp, float(occlusion_tol))
+                vis = clear_rays(scene, rays, lim, 0.25 * occlusion_tol)
+                del rays, lim
+                view, smp = view[vis], smp[vis]
+            parts.append((view, smp))
+            continue
         v = pts[smp] - cam_pos[view]
         rng = np.sqrt(np.einsum("nc,nc->n", v, v))
         ray = -v / rng[:, None]
         if scene is not None:
-            vis = first_hit(scene, cam_pos[view], -ray) >= rng - occlusion_tol
+            vis = clear_before(scene, cam_pos[view], -ray, rng - occlusion_tol,
+                               0.25 * occlusion_tol)
             view, smp, v, rng, ray = view[vis], smp[vis], v[vis], rng[vis], ray[vis]
-        if geometry:
-            ci = np.einsum("nc,nc->n", ray, nrm[smp])
-            parts.append((view, smp, rng.astype(np.float32), ci.astype(np.float32),
-                          ray.astype(np.float32)))
-        else:
-            parts.append((view, smp))
+        ci = np.einsum("nc,nc->n", ray, nrm[smp])
+        parts.append((view, smp, rng.astype(np.float32), ci.astype(np.float32),
+                      ray.astype(np.float32)))
     if not parts:
         z = np.zeros(0)
         return Pairs(z.astype(np.int32), z.astype(np.int32), z, z, np.zeros((0, 3)))
@@ -174,7 +295,7 @@ def any_seen(cams: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, camera, point
                 v = pts[si] - cams[vi]
                 rng = np.sqrt(np.einsum("nc,nc->n", v, v))
                 ray = -v / rng[:, None]
-                vis = first_hit(scene, cams[vi], -ray) >= rng - tol
+                vis = clear_before(scene, cams[vi], -ray, rng - tol, 0.25 * tol)
             out[k[vis]] = True
             m = ~t & ~out[key]
             key, other, rank = key[m], other[m], rank[m]
@@ -259,8 +380,8 @@ def probe_poses(points: np.ndarray, normals: np.ndarray, vm, scene, cfg, n_dirs:
         k = np.flatnonzero(ok)
         if scene is not None and len(k):
             eps = 1e-3 * rr[k] + 1e-3
-            hit = first_hit(scene, pts[idx[jj[k]]] + eps[:, None] * d[k], d[k])
-            ok[k] = hit >= rr[k] - eps - 1e-3
+            ok[k] = clear_before(scene, pts[idx[jj[k]]] + eps[:, None] * d[k], d[k],
+                                 rr[k] - eps - 1e-3, 0.05)
         k = np.flatnonzero(ok)
         out_i.append(idx[jj[k]])
         out_c.append(c[k])

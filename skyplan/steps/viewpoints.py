@@ -53,6 +53,7 @@ from skyplan.geometry.visibility import (
     camera_rotations,
     line_of_sight,
     observations,
+    pair_ranges,
     probe_poses,
     raycasting_scene,
 )
@@ -776,13 +777,13 @@ class GraphContext:
 
 def graph_observations(cams: np.ndarray, axes: np.ndarray, ctx: GraphContext,
                        cfg: SkyplanConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(view, sample, range) of the cover points each view sees at the link rule's incidence
-    (the full ``planning.incidence_max_deg``, not the planner's margin-reduced one)."""
+    """(view, sample (int32), range) of the cover points each view sees at the link rule's
+    incidence (the full ``planning.incidence_max_deg``, not the planner's margin-reduced
+    one)."""
     h, p = angles_from_direction(axes)
     o = observations(cams, h, p, cfg.camera, ctx.Q, ctx.Qn, ctx.geo["range_limit_m"],
                      ctx.incidence_deg, ctx.scene, ctx.tol, geometry=False)
-    rng_m = np.linalg.norm(ctx.Q[o.sample] - cams[o.view], axis=1)
-    return o.view.astype(np.int64), o.sample.astype(np.int64), rng_m
+    return o.view, o.sample, pair_ranges(cams, o.view, ctx.Q, o.sample)
 
 
 def bridge_candidates(graph, sel: np.ndarray, cams: np.ndarray, axes: np.ndarray,
@@ -964,7 +965,7 @@ def linkable_pool(pool: tuple, obs, cap: np.ndarray, ctx: GraphContext, cfg: Sky
                       for a in (obs.sample, obs.range_m, obs.cos_inc, obs.ray)))
     g = keep[gv]
     return (tuple(a[keep] for a in pool), obs, np.bincount(obs.sample, minlength=len(cap)),
-            (remap[gv[g]], gs[g], gr[g]))
+            (remap[gv[g]].astype(np.int32), gs[g], gr[g]))
 
 
 def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray,
@@ -993,10 +994,7 @@ def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray,
                       len(ctx.Q), rule, ctx.sample_area)
 
     def depth_of():
-        cnt = np.bincount(gb.view, minlength=gb.n_views)
-        dep = np.bincount(gb.view, weights=gb.range_m, minlength=gb.n_views) / np.maximum(
-            cnt, 1)
-        return np.where(cnt > 0, dep, ctx.geo["distance_m"])
+        return np.where(gb.count > 0, gb.mean_range(), ctx.geo["distance_m"])
 
     graph, depth = gb.graph, depth_of()
     sizes0 = induced(graph, np.isin(np.arange(len(cams)), sel)).components()[1]
