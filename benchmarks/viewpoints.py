@@ -90,8 +90,9 @@ def _commit() -> str:
 
 
 def _count_rays() -> dict:
-    """Count the rays (and the process CPU seconds) of every occlusion test and first-hit
-    cast of the plan from now on: the ray-casting share of the step."""
+    """Count the rays (and the process CPU seconds) of every first-hit cast of the plan from
+    now on (``occlusion``: the observations' packed pair rays, where the code has them):
+    the ray-casting share of the step."""
     from skyplan.geometry import visibility as vis
 
     tally = {"occlusion_rays": 0, "occlusion_cpu_s": 0.0, "first_hit_rays": 0,
@@ -106,8 +107,8 @@ def _count_rays() -> dict:
             return out
         return g
 
-    if hasattr(vis, "clear_rays"):
-        vis.clear_rays = wrap(vis.clear_rays, "occlusion")
+    if hasattr(vis, "first_hit_rays"):           # the packed pair rays of observations
+        vis.first_hit_rays = wrap(vis.first_hit_rays, "occlusion")
     vis.first_hit = wrap(vis.first_hit, "first_hit")
     return tally
 

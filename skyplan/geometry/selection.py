@@ -60,6 +60,35 @@ def _cell_range(lo, hi, g0, cell, dims):
 
 
 @nb.njit(cache=True)
+def _plane_max(nx, ny, nz, c, x0, x1, y0, y1, z0, z1):
+    """Largest n·(p − c) over the box [x0, x1] × [y0, y1] × [z0, z1]."""
+    return (max(nx * (x0 - c[0]), nx * (x1 - c[0])) + max(ny * (y0 - c[1]), ny * (y1 - c[1]))
+            + max(nz * (z0 - c[2]), nz * (z1 - c[2])))
+
+
+@nb.njit(cache=True)
+def _cell_outside(j, c, R, x0, x1, y0, y1, z0, z1, tx, ty, rmax, pad):
+    """True when no point of the (padded) cell can pass the range, depth and image tests of
+    :func:`_view_pairs`: the cell lies beyond the range, or wholly behind one of the
+    frustum's planes by more than ``pad`` (so skipping it changes nothing)."""
+    dx = max(x0 - c[0], 0.0, c[0] - x1)
+    dy = max(y0 - c[1], 0.0, c[1] - y1)
+    dz = max(z0 - c[2], 0.0, c[2] - z1)
+    if dx * dx + dy * dy + dz * dz > (rmax + pad) * (rmax + pad):
+        return True
+    if _plane_max(R[j, 0, 2], R[j, 1, 2], R[j, 2, 2], c, x0, x1, y0, y1, z0, z1) < -pad:
+        return True                                    # behind the camera
+    for sgn in (-1.0, 1.0):                            # u >= 0, u < w, v >= 0, v < h
+        if _plane_max(sgn * R[j, 0, 0] + tx * R[j, 0, 2], sgn * R[j, 1, 0] + tx * R[j, 1, 2],
+                      sgn * R[j, 2, 0] + tx * R[j, 2, 2], c, x0, x1, y0, y1, z0, z1) < -pad:
+            return True
+        if _plane_max(sgn * R[j, 0, 1] + ty * R[j, 0, 2], sgn * R[j, 1, 1] + ty * R[j, 1, 2],
+                      sgn * R[j, 2, 1] + ty * R[j, 2, 2], c, x0, x1, y0, y1, z0, z1) < -pad:
+            return True
+    return False
+
+
+@nb.njit(cache=True)
 def _view_pairs(j, cam, R, pts, nrm, start, order, g0, cell, dims, fx, fy, w, h, rmax,
                 cos_max, out_s, write, base):
     cx, cy = 0.5 * w, 0.5 * h
@@ -76,9 +105,18 @@ def _view_pairs(j, cam, R, pts, nrm, start, order, g0, cell, dims, fx, fy, w, h,
     a, b = _cell_range(lo, hi, g0, cell, dims)
     n = 0
     r2max = rmax * rmax
+    # cells wholly outside the frustum are skipped (a point's cell may miss its coordinate
+    # by rounding: the cells are padded); the pairs and their order stay those of the scan
+    pad = 1e-8 * (1.0 + rmax + cell * max(dims[0], dims[1], dims[2])
+                  + abs(g0[0]) + abs(g0[1]) + abs(g0[2]) + abs(c[0]) + abs(c[1]) + abs(c[2]))
     for i in range(a[0], b[0] + 1):
+        x0, x1 = g0[0] + i * cell - pad, g0[0] + (i + 1) * cell + pad
         for k in range(a[1], b[1] + 1):
+            y0, y1 = g0[1] + k * cell - pad, g0[1] + (k + 1) * cell + pad
             for m in range(a[2], b[2] + 1):
+                z0, z1 = g0[2] + m * cell - pad, g0[2] + (m + 1) * cell + pad
+                if _cell_outside(j, c, R, x0, x1, y0, y1, z0, z1, tx, ty, rmax, pad):
+                    continue
                 cid = (i * dims[1] + k) * dims[2] + m
                 for t in range(start[cid], start[cid + 1]):
                     p = order[t]

@@ -146,53 +146,69 @@ def _row_work(rows, Ap, Aj, deg):
 
 
 @nb.njit(cache=True)
-def _upper_products(rows, Ap, Aj, Bp, Bj, n, sorted_b):
+def _first_col(Bp, Bj, s, i, sorted_b):
+    """Where the columns > i of row ``s`` of ``B`` start (all of it when not sorted)."""
+    if sorted_b:
+        return np.searchsorted(Bj[Bp[s]:Bp[s + 1]], i, "right") + Bp[s]
+    return Bp[s]
+
+
+@nb.njit(parallel=True, cache=True)
+def _upper_products(rows, Ap, Aj, Bp, Bj, n, sorted_b, n_blocks):
     """The entries (i, k > i, count) of rows ``rows`` of the 0/1 product ``A @ AT`` (CSR
     ``Ap, Aj`` and ``Bp, Bj``), in the order scipy's ``csr_matmat`` emits them: per row, the
     columns in reverse order of first encounter (a linked list through ``nxt``). Columns
     ``k <= i`` are skipped (binary search when ``Bj`` is sorted per row): dropping them
-    keeps the others' relative order. Two passes: count, then fill."""
-    mark = np.full(n, -1, np.int64)
-    cnt = 0
-    for q in range(len(rows)):
-        i = rows[q]
-        for jj in range(Ap[i], Ap[i + 1]):
-            s = Aj[jj]
-            k0 = np.searchsorted(Bj[Bp[s]:Bp[s + 1]], i, "right") + Bp[s] if sorted_b else Bp[s]
-            for kk in range(k0, Bp[s + 1]):
-                k = Bj[kk]
-                if k > i and mark[k] != q:
-                    mark[k] = q
-                    cnt += 1
-    oi = np.empty(cnt, np.int64)
-    oj = np.empty(cnt, np.int64)
-    osh = np.empty(cnt, np.int64)
-    nxt = np.full(n, -1, np.int64)
-    sums = np.zeros(n, np.int64)
-    m = 0
-    for q in range(len(rows)):
-        i = rows[q]
-        head = -2
-        length = 0
-        for jj in range(Ap[i], Ap[i + 1]):
-            s = Aj[jj]
-            k0 = np.searchsorted(Bj[Bp[s]:Bp[s + 1]], i, "right") + Bp[s] if sorted_b else Bp[s]
-            for kk in range(k0, Bp[s + 1]):
-                k = Bj[kk]
-                if k <= i:
-                    continue
-                sums[k] += 1
-                if nxt[k] == -1:
-                    nxt[k] = head
-                    head = k
-                    length += 1
-        for _ in range(length):
-            oi[m], oj[m], osh[m] = i, head, sums[head]
-            m += 1
-            t = head
-            head = nxt[t]
-            nxt[t] = -1
-            sums[t] = 0
+    keeps the others' relative order. Two passes (count, then fill at each row's offset),
+    each parallel over ``n_blocks`` blocks of rows with their own scratch arrays."""
+    n_rows = len(rows)
+    cnt = np.zeros(n_rows, np.int64)
+    edges = np.linspace(0, n_rows, n_blocks + 1).astype(np.int64)
+    for blk in nb.prange(n_blocks):
+        mark = np.full(n, -1, np.int64)
+        for q in range(edges[blk], edges[blk + 1]):
+            i = rows[q]
+            c = 0
+            for jj in range(Ap[i], Ap[i + 1]):
+                s = Aj[jj]
+                for kk in range(_first_col(Bp, Bj, s, i, sorted_b), Bp[s + 1]):
+                    k = Bj[kk]
+                    if k > i and mark[k] != q:
+                        mark[k] = q
+                        c += 1
+            cnt[q] = c
+    off = np.zeros(n_rows + 1, np.int64)
+    for q in range(n_rows):
+        off[q + 1] = off[q] + cnt[q]
+    oi = np.empty(off[n_rows], np.int64)
+    oj = np.empty(off[n_rows], np.int64)
+    osh = np.empty(off[n_rows], np.int64)
+    for blk in nb.prange(n_blocks):
+        nxt = np.full(n, -1, np.int64)
+        sums = np.zeros(n, np.int64)
+        for q in range(edges[blk], edges[blk + 1]):
+            i = rows[q]
+            head = -2
+            length = 0
+            for jj in range(Ap[i], Ap[i + 1]):
+                s = Aj[jj]
+                for kk in range(_first_col(Bp, Bj, s, i, sorted_b), Bp[s + 1]):
+                    k = Bj[kk]
+                    if k <= i:
+                        continue
+                    sums[k] += 1
+                    if nxt[k] == -1:
+                        nxt[k] = head
+                        head = k
+                        length += 1
+            m = off[q]
+            for _ in range(length):
+                oi[m], oj[m], osh[m] = i, head, sums[head]
+                m += 1
+                t = head
+                head = nxt[t]
+                nxt[t] = -1
+                sums[t] = 0
     return oi, oj, osh
 
 
@@ -217,7 +233,8 @@ def _pairs(A: csr_matrix, AT: csr_matrix, rows: np.ndarray | None, per_view: np.
     else:
         bounds = np.zeros(1, np.int64)
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-        i, j, sh = _upper_products(rid[a:b], Ap, Aj, Bp, Bj, n_views, sorted_b)
+        i, j, sh = _upper_products(rid[a:b], Ap, Aj, Bp, Bj, n_views, sorted_b,
+                                   max(1, min(b - a, 2 * nb.get_num_threads())))
         if keep is not None:
             m = keep(i, j, sh, per_view)
             i, j, sh = i[m], j[m], sh[m]

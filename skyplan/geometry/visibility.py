@@ -48,76 +48,13 @@ def first_hit(scene: o3d.t.geometry.RaycastingScene, origins: np.ndarray, dirs: 
     return out
 
 
-#: relative margin of the any-hit groups' far limits (Embree's box culling rounds in float32)
-GROUP_MARGIN = 1e-6
-#: at most about this many any-hit groups per call of :func:`clear_before`
-MAX_GROUPS = 4096
-
-
-def _f32(x: float, up: bool) -> float:
-    """The float32 nearest ``x`` on its far side: >= x (``up``), else strictly < x."""
-    f = np.float32(x)
-    if up:
-        while float(f) < x:
-            f = np.nextafter(f, np.float32(np.inf))
-    else:
-        while float(f) >= x:
-            f = np.nextafter(f, np.float32(-np.inf))
-    return float(f)
-
-
-def _any_hit(scene, rays: np.ndarray, groups: list[np.ndarray], lim: np.ndarray,
-             up: bool) -> np.ndarray:
-    """Per ray, whether Embree's occlusion test finds a hit in [0, far], ``far`` shared by a
-    group: just above the group's largest ``lim`` (``up``), else just below its smallest."""
-    out = np.zeros(len(rays), bool)
-    for g in groups:
-        far = (_f32(float(lim[g].max()) * (1 + GROUP_MARGIN), True) if up
-               else _f32(float(lim[g].min()) * (1 - GROUP_MARGIN), False))
-        out[g] = scene.test_occlusions(o3d.core.Tensor(rays[g]), tnear=0.0, tfar=far,
-                                       nthreads=0).numpy()
-    return out
-
-
-def clear_before(scene: o3d.t.geometry.RaycastingScene, origins: np.ndarray,
-                 dirs: np.ndarray, limit: np.ndarray, width: float) -> np.ndarray:
-    """``first_hit(scene, origins, dirs) >= limit``, exactly, mostly from Embree's any-hit
-    test (no closest hit, no hit record): see :func:`clear_rays`."""
-    lim = np.asarray(limit, float)
-    rays = np.empty((len(lim), 6), np.float32)    # the very rays first_hit casts
-    rays[:, :3] = origins
-    rays[:, 3:] = dirs
-    return clear_rays(scene, rays, lim, width)
-
-
-def clear_rays(scene: o3d.t.geometry.RaycastingScene, rays: np.ndarray, limit: np.ndarray,
-               width: float) -> np.ndarray:
-    """Per float32 ray (N, 6), whether its first hit is at or beyond ``limit`` (no hit:
-    clear), found with Embree's any-hit test: rays are grouped by ``limit`` (bins of
-    ``width``; keep it below the distance from the limit to the ray's own target surface),
-    each group tested with one far limit. The same ray meets the same triangles at the same
-    t in both tests, so a ray with no hit up to just above its group's largest limit is
-    clear, one with a hit up to just below the group's smallest limit is blocked, and only
-    the rest (a hit inside the group's band) are cast for their first hit."""
-    lim = np.asarray(limit, float)
-    out = np.ones(len(lim), bool)                 # a first hit is >= 0 >= a limit <= 0
-    todo = np.flatnonzero(lim > 0)
-    if len(todo) == 0:
-        return out
-    if len(todo) < len(lim):
-        rays, lim = rays[todo], lim[todo]
-    width = max(width, (lim.max() - lim.min()) / MAX_GROUPS, 1e-12)
-    key = np.floor((lim - lim.min()) / width).astype(np.int64)
-    order = np.argsort(key, kind="stable")
-    groups = np.split(order, np.flatnonzero(np.diff(key[order])) + 1)
-    maybe = _any_hit(scene, rays, groups, lim, up=True)
-    sub = [x for x in (g[maybe[g]] for g in groups) if len(x)]
-    blocked = _any_hit(scene, rays, sub, lim, up=False) if sub else maybe
-    band = np.flatnonzero(maybe & ~blocked)
-    if len(band):
-        t = scene.cast_rays(o3d.core.Tensor(rays[band]), nthreads=0)["t_hit"].numpy()
-        blocked[band] = t.astype(np.float64) < lim[band]
-    out[todo] = ~blocked
+def first_hit_rays(scene: o3d.t.geometry.RaycastingScene, rays: np.ndarray,
+                   chunk: int = 1 << 21) -> np.ndarray:
+    """:func:`first_hit` of rays already packed as float32 (N, 6) (origin, direction)."""
+    out = np.empty(len(rays), dtype=np.float64)
+    for s in range(0, len(rays), chunk):
+        out[s:s + chunk] = scene.cast_rays(o3d.core.Tensor(rays[s:s + chunk]),
+                                           nthreads=0)["t_hit"].numpy()
     return out
 
 
@@ -169,7 +106,7 @@ def line_of_sight(scene: o3d.t.geometry.RaycastingScene | None, cams: np.ndarray
     v = targets - cams
     rng = np.linalg.norm(v, axis=1)
     d = v / np.maximum(rng, 1e-12)[:, None]
-    return clear_before(scene, cams, d, rng - tol, 0.25 * tol)
+    return first_hit(scene, cams, d) >= rng - tol
 
 
 @dataclass
@@ -223,7 +160,7 @@ def observations(cam_pos: np.ndarray, heading_deg: np.ndarray, pitch_deg: np.nda
         if not geometry:                 # the rays in compiled code, only the indices kept
             if scene is not None:
                 rays, lim = _pair_rays(cam_pos, view, pts, smp, float(occlusion_tol))
-                vis = clear_rays(scene, rays, lim, 0.25 * occlusion_tol)
+                vis = first_hit_rays(scene, rays) >= lim
                 del rays, lim
                 view, smp = view[vis], smp[vis]
             parts.append((view, smp))
@@ -232,8 +169,7 @@ def observations(cam_pos: np.ndarray, heading_deg: np.ndarray, pitch_deg: np.nda
         rng = np.sqrt(np.einsum("nc,nc->n", v, v))
         ray = -v / rng[:, None]
         if scene is not None:
-            vis = clear_before(scene, cam_pos[view], -ray, rng - occlusion_tol,
-                               0.25 * occlusion_tol)
+            vis = first_hit(scene, cam_pos[view], -ray) >= rng - occlusion_tol
             view, smp, v, rng, ray = view[vis], smp[vis], v[vis], rng[vis], ray[vis]
         ci = np.einsum("nc,nc->n", ray, nrm[smp])
         parts.append((view, smp, rng.astype(np.float32), ci.astype(np.float32),
@@ -295,7 +231,7 @@ def any_seen(cams: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, camera, point
                 v = pts[si] - cams[vi]
                 rng = np.sqrt(np.einsum("nc,nc->n", v, v))
                 ray = -v / rng[:, None]
-                vis = clear_before(scene, cams[vi], -ray, rng - tol, 0.25 * tol)
+                vis = first_hit(scene, cams[vi], -ray) >= rng - tol
             out[k[vis]] = True
             m = ~t & ~out[key]
             key, other, rank = key[m], other[m], rank[m]
@@ -380,8 +316,8 @@ def probe_poses(points: np.ndarray, normals: np.ndarray, vm, scene, cfg, n_dirs:
         k = np.flatnonzero(ok)
         if scene is not None and len(k):
             eps = 1e-3 * rr[k] + 1e-3
-            ok[k] = clear_before(scene, pts[idx[jj[k]]] + eps[:, None] * d[k], d[k],
-                                 rr[k] - eps - 1e-3, 0.05)
+            hit = first_hit(scene, pts[idx[jj[k]]] + eps[:, None] * d[k], d[k])
+            ok[k] = hit >= rr[k] - eps - 1e-3
         k = np.flatnonzero(ok)
         out_i.append(idx[jj[k]])
         out_c.append(c[k])
