@@ -1,10 +1,11 @@
-"""The compiled co-visibility product against scipy's sparse product (entries and order)."""
+"""Compiled pair kernels against the numpy / scipy forms they replace (bit for bit)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from skyplan.geometry.viewgraph import _incidence, _pairs
+from skyplan.geometry.visibility import _pair_rays, pair_ranges
 
 
 def _scipy_pairs(A, AT, rows):
@@ -47,3 +48,19 @@ def test_upper_products_match_scipy_in_entries_and_order():
     ATu.has_sorted_indices = False
     for a, b in zip(_pairs(A, ATu, None, per), _scipy_pairs(A, ATu, None), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_pair_rays_and_ranges_are_the_numpy_arithmetic():
+    rng = np.random.default_rng(5)
+    cams = rng.normal(scale=20.0, size=(300, 3))
+    pts = rng.normal(scale=20.0, size=(5000, 3))
+    view = rng.integers(0, 300, 200000).astype(np.int32)
+    smp = rng.integers(0, 5000, 200000).astype(np.int32)
+    v = pts[smp] - cams[view]
+    r = np.sqrt(np.einsum("nc,nc->n", v, v))
+    ray = -v / r[:, None]
+    rays, lim = _pair_rays(cams, view, pts, smp, 0.1)
+    np.testing.assert_array_equal(rays, np.concatenate([cams[view], -ray], axis=1)
+                                  .astype(np.float32))
+    np.testing.assert_array_equal(lim, r - 0.1)
+    np.testing.assert_array_equal(pair_ranges(cams, view, pts, smp), np.linalg.norm(v, axis=1))
