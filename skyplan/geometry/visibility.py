@@ -7,6 +7,7 @@ batched Open3D ray cast.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,7 @@ import open3d as o3d
 from skyplan.config import CameraConfig
 from skyplan.formats.voxels import FREE
 from skyplan.geometry.angles import direction_from_angles
+from skyplan.geometry.jit import nb
 
 
 def camera_rotations(heading_deg: np.ndarray, pitch_deg: np.ndarray) -> np.ndarray:
@@ -44,6 +46,56 @@ def first_hit(scene: o3d.t.geometry.RaycastingScene, origins: np.ndarray, dirs: 
         res = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)), nthreads=0)
         out[s:s + chunk] = res["t_hit"].numpy()
     return out
+
+
+def first_hit_rays(scene: o3d.t.geometry.RaycastingScene, rays: np.ndarray,
+                   chunk: int = 1 << 21) -> np.ndarray:
+    """:func:`first_hit` of rays already packed as float32 (N, 6) (origin, direction)."""
+    out = np.empty(len(rays), dtype=np.float64)
+    for s in range(0, len(rays), chunk):
+        out[s:s + chunk] = scene.cast_rays(o3d.core.Tensor(rays[s:s + chunk]),
+                                           nthreads=0)["t_hit"].numpy()
+    return out
+
+
+@nb.njit(parallel=True, cache=True)
+def _pair_ranges(cam, view, pts, smp):
+    n = len(smp)
+    out = np.empty(n)
+    for i in nb.prange(n):
+        c, p = view[i], smp[i]
+        v0 = pts[p, 0] - cam[c, 0]
+        v1 = pts[p, 1] - cam[c, 1]
+        v2 = pts[p, 2] - cam[c, 2]
+        out[i] = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    return out
+
+
+def pair_ranges(cams: np.ndarray, view: np.ndarray, points: np.ndarray, sample: np.ndarray
+                ) -> np.ndarray:
+    """``np.linalg.norm(points[sample] - cams[view], axis=1)`` (the same float64 sums),
+    without the (N, 3) temporaries."""
+    return _pair_ranges(np.ascontiguousarray(cams, np.float64), np.asarray(view),
+                        np.ascontiguousarray(points, np.float64), np.asarray(sample))
+
+
+@nb.njit(parallel=True, cache=True)
+def _pair_rays(cam, view, pts, smp, tol):
+    """Float32 rays camera -> point of each (view, point) pair and the occlusion limits
+    (range - ``tol``), with the float64 arithmetic of :func:`observations`' numpy form."""
+    n = len(smp)
+    rays = np.empty((n, 6), np.float32)
+    lim = np.empty(n)
+    for i in nb.prange(n):
+        c, p = view[i], smp[i]
+        v0 = pts[p, 0] - cam[c, 0]
+        v1 = pts[p, 1] - cam[c, 1]
+        v2 = pts[p, 2] - cam[c, 2]
+        r = math.sqrt((v0 * v0 + v2 * v2) + v1 * v1)      # numpy's einsum pairs x and z
+        rays[i, 0], rays[i, 1], rays[i, 2] = cam[c, 0], cam[c, 1], cam[c, 2]
+        rays[i, 3], rays[i, 4], rays[i, 5] = v0 / r, v1 / r, v2 / r
+        lim[i] = r - tol
+    return rays, lim
 
 
 def line_of_sight(scene: o3d.t.geometry.RaycastingScene | None, cams: np.ndarray,
@@ -105,18 +157,23 @@ def observations(cam_pos: np.ndarray, heading_deg: np.ndarray, pitch_deg: np.nda
         s = e
         if len(smp) == 0:
             continue
+        if not geometry:                 # the rays in compiled code, only the indices kept
+            if scene is not None:
+                rays, lim = _pair_rays(cam_pos, view, pts, smp, float(occlusion_tol))
+                vis = first_hit_rays(scene, rays) >= lim
+                del rays, lim
+                view, smp = view[vis], smp[vis]
+            parts.append((view, smp))
+            continue
         v = pts[smp] - cam_pos[view]
         rng = np.sqrt(np.einsum("nc,nc->n", v, v))
         ray = -v / rng[:, None]
         if scene is not None:
             vis = first_hit(scene, cam_pos[view], -ray) >= rng - occlusion_tol
             view, smp, v, rng, ray = view[vis], smp[vis], v[vis], rng[vis], ray[vis]
-        if geometry:
-            ci = np.einsum("nc,nc->n", ray, nrm[smp])
-            parts.append((view, smp, rng.astype(np.float32), ci.astype(np.float32),
-                          ray.astype(np.float32)))
-        else:
-            parts.append((view, smp))
+        ci = np.einsum("nc,nc->n", ray, nrm[smp])
+        parts.append((view, smp, rng.astype(np.float32), ci.astype(np.float32),
+                      ray.astype(np.float32)))
     if not parts:
         z = np.zeros(0)
         return Pairs(z.astype(np.int32), z.astype(np.int32), z, z, np.zeros((0, 3)))
