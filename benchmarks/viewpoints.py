@@ -7,6 +7,8 @@ the same run, the TSDF-normal method. Part B (quality): tangent vs normal on the
 scenes with perfect-knowledge voxels: GT coverage, reconstructability, direction error.
 
     python benchmarks/viewpoints.py [--max-samples 1000000] [--skip-scenes]
+    python benchmarks/viewpoints.py --scenes sculpture --variants base,far --skip-sizes \
+        --out viewpoints_variants.json   (part B on named selection variants: VARIANTS)
 
 Prints a table and writes benchmarks/results/viewpoints.json.
 """
@@ -77,7 +79,25 @@ def box_city(n_samples: int, spacing: float = 1.0, seed: int = 0):
     return dense, nrm, vm, mesh, float(area)
 
 
-def one(n: int, method: str) -> dict:
+# named viewpoints overrides for part A (--variant) and part B (--variants)
+VARIANTS = {
+    "base": {},
+    "far": {"pool_distance_factors": [0.7, 1.2]},
+    "faronly": {"pool_distance_factors": [1.2]},
+    "removal": {"removal_tolerance": 1.0},
+    "removal3": {"removal_tolerance": 3.0},
+    "faronly+removal": {"pool_distance_factors": [1.2], "removal_tolerance": 1.0},
+    "faronly+removal3": {"pool_distance_factors": [1.2], "removal_tolerance": 3.0},
+    "dense": {"cover_density": 4},
+    "h5": {"h_target": 5.0},
+    "dense+h5": {"cover_density": 4, "h_target": 5.0},
+    "k+1": {"cover_margin_views": 1},
+    "faronly+removal+k+1": {"pool_distance_factors": [1.2], "removal_tolerance": 1.0,
+                            "cover_margin_views": 1},
+}
+
+
+def one(n: int, method: str, variant: str = "base") -> dict:
     from skyplan.config import SkyplanConfig
     from skyplan.steps.viewpoints import plan
 
@@ -85,7 +105,7 @@ def one(n: int, method: str) -> dict:
     cfg = SkyplanConfig.model_validate({
         "planning": {"gsd_m": 0.000537, "overlap_front": 0.7, "overlap_side": 0.7,
                      "voxel_size_m": 0.2, "occupancy_voxel_m": 1.0, "method": method},
-        "viewpoints": {"pool_cone_views": 2}})
+        "viewpoints": {"pool_cone_views": 2, **VARIANTS[variant]}})
     # compile the numba kernels first (cached on disk; a first run compiles them once)
     plan(*box_city(200, spacing=1.0)[:4], cfg)
     t0 = time.perf_counter()
@@ -99,7 +119,8 @@ def one(n: int, method: str) -> dict:
     c1 = resource.getrusage(resource.RUSAGE_SELF)
     cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
     s = res.stats
-    return {"target_samples": n, "method": method, "samples": s["samples"],
+    return {"target_samples": n, "method": method, "variant": variant,
+            "samples": s["samples"],
             "dense_points": s["dense_points"], "mesh_area_m2": round(area, 1),
             "wall_s": round(wall, 3), "scene_build_s": round(t_scene, 2),
             "samples_per_s": round(s["samples"] / wall, 1), "cpu_s": round(cpu, 2),
@@ -111,21 +132,30 @@ def one(n: int, method: str) -> dict:
             "lower_bound_views_k_cover": s["lower_bound_views_k_cover"],
             "no_feasible_pose": s["no_feasible_pose"], "demand_met_frac": s["demand_met_frac"],
             "views_over_k_cover_bound": s.get("views_over_k_cover_bound"),
+            "views_over_k_cover_bound_at_view_ranges":
+                s.get("views_over_k_cover_bound_at_view_ranges"),
+            "selected_range_median_m": s.get("selected_range_median_m"),
+            "distance_m": s.get("distance_m"), "range_limit_m": s.get("range_limit_m"),
+            "greedy_picks": s.get("greedy_picks"), "removed_views": s.get("removed_views"),
             "predicted_h_ge_3_frac": s.get("predicted_h_ge_3_frac"),
             "selection": s.get("selection"),
             "rss_before_plan_mb": round(rss0, 1),
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
 
 
-def scenes() -> list[dict]:
+def scenes(names: list[str] | None = None, variants: list[str] | None = None) -> list[dict]:
+    """Part B: the built-in scenes (``names``, default all) with the four method/selection
+    pairs, or (``variants``) the tangent/reconstruct plan with each named override."""
     import open3d as o3d
 
     import tests.voxel_fixtures as vf
+    from skyplan.formats.viewpoints import read_viewpoints
     from skyplan.formats.voxels import read_voxel_map
     from skyplan.geometry import coverage as cov
     from skyplan.geometry.sampling import even_subsample
     from skyplan.geometry.visibility import raycasting_scene
     from skyplan.scenes import get_scene
+    from skyplan.steps import baseline
     from skyplan.steps import viewpoints as vp
     from skyplan.workspace import Workspace
     from tests.test_coverage import SCENES
@@ -135,6 +165,8 @@ def scenes() -> list[dict]:
     import tempfile
 
     for name, pl in SCENES.items():
+        if names and name not in names:
+            continue
         tmp = Path(tempfile.mkdtemp(prefix=f"vpbench-{name}-"))
         cfg = coarse_cfg(planning=pl)
         ws = Workspace(tmp)
@@ -150,30 +182,67 @@ def scenes() -> list[dict]:
         n_true = cp["primitive_normals"].numpy()
         lab = sc.labels[cp["primitive_ids"].numpy()]
         vm = read_voxel_map(ws.occupancy)
-        for method, selection in (("tangent", "reconstruct"), ("tangent", "multicover"),
-                                  ("tangent", "paper"), ("normal", "reconstruct")):
+        # the structure (every GT region but the ground) for the struct: variants
+        cp_all = gt.compute_closest_points(o3d.core.Tensor(dense.astype(np.float32)))
+        names_ = np.asarray(sc.label_names)[sc.labels[cp_all["primitive_ids"].numpy()]]
+        structure = np.flatnonzero(names_ != "ground")
+        runs = ([("tangent", "reconstruct", v) for v in variants] if variants else
+                [("tangent", "reconstruct", "base"), ("tangent", "multicover", "base"),
+                 ("tangent", "paper", "base"), ("normal", "reconstruct", "base")])
+        for method, selection, variant in runs:
+            struct = variant.startswith("struct:")
+            key = variant.removeprefix("struct:")
             c = coarse_cfg(planning={**pl, "method": method},
-                           viewpoints={"selection": selection})
+                           viewpoints={"selection": selection, **VARIANTS.get(key, {})})
             u, dstats = vp.shooting_directions(dense, dn, idx, c,
                                                raycasting_scene(*vp.read_mesh(ws.voxel_mesh)),
                                                read_voxel_map(ws.occupancy))
             err = np.degrees(np.arccos(np.clip(-(u * n_true).sum(1), -1, 1)))
-            res = vp.run(ws, c)
+            load0 = round(os.getloadavg()[0], 2)
+            t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF)
+            if key == "orbit":                   # the orbit baseline, same settings
+                baseline.run(ws, c, "orbit")
+                vs_, st_ = read_viewpoints(ws.viewpoints), {}
+            else:
+                res = (vp.plan(dense, dn, vm, vp.read_mesh(ws.voxel_mesh), c, region=structure)
+                       if struct else vp.run(ws, c, full=True))
+                vs_, st_ = res.viewpoints, res.stats
+            c1 = resource.getrusage(resource.RUSAGE_SELF)
+            plan_cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+            plan_wall = time.perf_counter() - t0
             s = cov.coverage_on_mesh(mesh[0], mesh[1], sc.labels, sc.label_names,
-                                     res.viewpoints, c, n_samples=20000, vm=vm)
+                                     vs_, c, n_samples=20000, vm=vm)
+            st_ = {"samples": len(idx), "selected": len(vs_.viewpoints),
+                   "views_over_k_cover_bound": None, "pool": None, "no_feasible_pose": None,
+                   "repaired": None, "timings_s": {}, **st_}
+            regs = {k: v for k, v in s["per_region"].items() if k != "ground"}
+            a_st = sum(v["area_m2"] for v in regs.values())
+            struct_h3 = sum(v["area_m2"] * v["frac_h_ge3"] for v in regs.values()) / a_st
+            struct_ge3 = sum(v["area_m2"] * v["frac_ge3"] for v in regs.values()) / a_st
             per_err = {ln: round(float(np.median(err[lab == i])), 2)
                        for i, ln in enumerate(sc.label_names) if (lab == i).any()}
             out.append({
-                "scene": name, "method": method, "selection": selection,
-                "samples": res.stats["samples"],
-                "views_over_k_cover_bound": res.stats["views_over_k_cover_bound"],
-                "predicted_h_ge_3_frac": res.stats.get("predicted_h_ge_3_frac"),
+                "scene": name, "method": method, "selection": selection, "variant": variant,
+                "viewpoints_overrides": VARIANTS.get(key, {}),
+                "plan_wall_s": round(plan_wall, 2), "plan_cpu_s": round(plan_cpu, 2),
+                "planned": "structure" if struct else ("orbit" if key == "orbit" else "all"),
+                "structure_frac_ge3": round(struct_ge3, 4),
+                "structure_frac_h_ge3": round(struct_h3, 4),
+                "load_avg_1min_before": load0, "load_avg_1min": round(os.getloadavg()[0], 2),
+                "samples": st_["samples"],
+                "views_over_k_cover_bound": st_["views_over_k_cover_bound"],
+                "views_over_k_cover_bound_at_view_ranges":
+                    st_.get("views_over_k_cover_bound_at_view_ranges"),
+                "selected_range_median_m": st_.get("selected_range_median_m"),
+                "greedy_picks": st_.get("greedy_picks"),
+                "removed_views": st_.get("removed_views"),
+                "predicted_h_ge_3_frac": st_.get("predicted_h_ge_3_frac"),
                 "per_region": {k: {q: (round(x, 3) if isinstance(x, float) else x)
                                    for q, x in v.items()} for k, v in s["per_region"].items()},
                 "overlap": s.get("overlap"),
-                "selected": res.stats["selected"], "pool": res.stats["pool"],
-                "no_feasible_pose": res.stats["no_feasible_pose"],
-                "repaired": res.stats["repaired"],
+                "selected": st_["selected"], "pool": st_["pool"],
+                "no_feasible_pose": st_["no_feasible_pose"],
+                "repaired": st_["repaired"],
                 "direction_err_deg_median": round(float(np.median(err)), 2),
                 "direction_err_deg_p90": round(float(np.percentile(err, 90)), 2),
                 "direction_wrong_side_frac": round(float((err > 90).mean()), 4),
@@ -183,8 +252,12 @@ def scenes() -> list[dict]:
                 "gt_frac_h_ge3": round(s["frac_h_ge3"], 4), "gt_mean_h": round(s["mean_h"], 3),
                 "per_region_frac_ge3": {k: round(v["frac_ge3"], 3)
                                         for k, v in s["per_region"].items()},
-                "plan_s": res.stats["timings_s"]})
-            print(f"{name:9s} {method:7s} {selection:11s} views {out[-1]['selected']:5d}  "
+                "plan_s": st_["timings_s"]})
+            reg = " ".join(f"{k} ≥3 {v['frac_ge3']:.3f} h≥3 {v['frac_h_ge3']:.3f}"
+                           for k, v in s["per_region"].items() if k != "ground")
+            print(f"{name:9s} {method:7s} {selection:11s} {variant:16s} "
+                  f"views {out[-1]['selected']:5d}  structure ≥3 {struct_ge3:.3f} "
+                  f"h≥3 {struct_h3:.3f}  {reg}  "
                   f"dir err med {out[-1]['direction_err_deg_median']:6.2f}° "
                   f"p90 {out[-1]['direction_err_deg_p90']:6.2f}°  "
                   f"GT ≥1 {s['frac_ge1']:.3f} ≥3 {s['frac_ge3']:.3f} h≥3 {s['frac_h_ge3']:.3f}",
@@ -202,20 +275,27 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=900.0)
     ap.add_argument("--min-samples", type=int, default=0)
     ap.add_argument("--out", default="viewpoints.json")
+    ap.add_argument("--variant", default="base", choices=sorted(VARIANTS))
+    ap.add_argument("--variants", default="", help="part B: comma-separated VARIANTS, "
+                    "'struct:NAME' plans only the structure (not the ground), 'orbit' runs "
+                    "the orbit baseline")
+    ap.add_argument("--scenes", default="", help="part B: comma-separated scene names")
+    ap.add_argument("--skip-sizes", action="store_true", help="part A not run")
     a = ap.parse_args()
     if a.one is not None:
-        print(json.dumps(one(a.one, a.method)))
+        print(json.dumps(one(a.one, a.method, a.variant)))
         return
     rows = []
     for n in [10_000, 100_000, 1_000_000]:
-        if n > a.max_samples:
+        if n > a.max_samples or a.skip_sizes:
             break
         if n < a.min_samples:
             continue
         for method in a.methods.split(","):
             try:
                 p = subprocess.run([sys.executable, __file__, "--one", str(n), "--method",
-                                    method], capture_output=True, text=True, timeout=a.timeout,
+                                    method, "--variant", a.variant], capture_output=True,
+                                   text=True, timeout=a.timeout,
                                    cwd=ROOT)
             except subprocess.TimeoutExpired:
                 print(f"{n}: {method} timed out after {a.timeout} s", flush=True)
@@ -234,7 +314,8 @@ def main() -> None:
                   f"stages {r['timings_s']}  views {r['selected']} "
                   f"(bounds {r['lower_bound_views_k_cover']:.0f} k-cover, "
                   f"{r['lower_bound_views_issue']:.0f} issue formula)", flush=True)
-    quality = [] if a.skip_scenes else scenes()
+    quality = [] if a.skip_scenes else scenes(
+        [x for x in a.scenes.split(",") if x], [x for x in a.variants.split(",") if x])
     res_dir = ROOT / "benchmarks" / "results"
     res_dir.mkdir(parents=True, exist_ok=True)
     # parts not run this time are kept from the previous results file
@@ -244,9 +325,10 @@ def main() -> None:
     out = {"machine": f"{platform.machine()} {os.cpu_count()} cores, "
                       "shared with other jobs while measured",
            "python": platform.python_version(),
-           "throughput": sorted({(r["target_samples"], r["method"]): r
+           "throughput": sorted({(r["target_samples"], r["method"], r.get("variant", "base")): r
                                  for r in old.get("throughput", []) + rows}.values(),
-                                key=lambda r: (r["target_samples"], r["method"])),
+                                key=lambda r: (r["target_samples"], r["method"],
+                                               r.get("variant", "base"))),
            "scenes": quality or old.get("scenes", [])}
     (res_dir / a.out).write_text(json.dumps(out, indent=1) + "\n")
     print(f"wrote {res_dir / a.out}")

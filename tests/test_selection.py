@@ -150,3 +150,57 @@ def test_paper_mode_and_reconstruct_on_a_box(tmp_path):
     # the ground truth (h >= 3 area), and keep its k-cover
     assert cov["rec"]["frac_h_ge3"] > cov["mc"]["frac_h_ge3"] + 0.2
     assert cov["rec"]["frac_ge3"] >= cov["mc"]["frac_ge3"] - 0.02
+
+
+def test_removal_tolerance_keeps_targets_and_bounds_the_loss():
+    rng = np.random.default_rng(2)
+    cam, pts, nrm, pos, yaw, pitch = _plane_scene(rng, n_pts=800, n_views=150)
+    d_max, H, tol = 12.0, 3.0, 1.0
+    obs = observations(pos, yaw, pitch, cam, pts, nrm, d_max, 60.0, None, 0.0)
+    voff = np.searchsorted(obs.view, np.arange(len(pos) + 1))
+    dem = np.minimum(np.bincount(obs.sample, minlength=len(pts)), 3)
+    args = (voff, obs.sample, pos, pts, nrm, d_max, dem, np.ones(len(pts)), 10.0, H, 0.5)
+    full, _, h_full = reconstruct_greedy(*args, prune=False)
+    strict, _, _ = reconstruct_greedy(*args)
+    info: dict = {}
+    sel, cnt, h = reconstruct_greedy(*args, removal_tolerance=tol, info=info)
+    assert info["greedy_picks"] == len(full) and info["removed_views"] == len(full) - len(sel)
+    assert set(sel) <= set(full) and len(sel) < len(strict) <= len(full)
+    chosen = np.isin(obs.view, sel)
+    h_ref = reconstructability(obs.sample[chosen], obs.ray[chosen], obs.range_m[chosen],
+                               obs.cos_inc[chosen], d_max, len(pts))
+    assert np.allclose(h, h_ref, atol=1e-5)     # (the observations' rays: ~1e-7 apart)
+    assert np.array_equal(cnt, np.bincount(obs.sample[chosen], minlength=len(pts)))
+    assert np.all(cnt >= dem)                                   # every k-cover kept
+    met = h_full >= H
+    assert np.all(h[met] >= H - 1e-9)                           # every point at H stays
+    # the points below H lose at most tol of h per removed view, in total
+    assert (h_full[~met] - h[~met]).sum() <= tol * info["removed_views"] + 1e-9
+
+
+def test_farther_pool_candidates_stay_within_the_gsd_range():
+    from skyplan.steps import viewpoints as vp
+    from tests.test_viewpoints import coarse_cfg
+
+    vox = 0.5
+    shape = (80, 80, 40)
+    origin = np.array([-20.0, -20.0, -1.0]) + 0.5 * vox
+    state = np.full(shape, FREE, np.uint8)
+    state[:, :, origin[2] + np.arange(shape[2]) * vox <= 0] = OCCUPIED
+    vm = VoxelMap(state, esdf_from_state(state, vox), origin, vox)
+    scene = raycasting_scene(*vf.ground(20.0))
+    cfg = coarse_cfg(viewpoints={"pool_cone_views": 0, "pool_normal_views": 0,
+                                 "pool_distance_factors": [0.7, 1.25, 2.0]})
+    geo = vp.standoff(cfg)
+    P = np.array([[0.0, 0.0, 0.0], [3.0, -2.0, 0.0], [-4.0, 5.0, 0.0]])
+    Pn = np.tile([0.0, 0.0, 1.0], (3, 1))
+    rays = np.tile([0.0, 0.0, -1.0], (3, 1))
+    cams = P - geo["distance_m"] * rays
+    c, d, s, n_base = vp.candidate_pool(P, Pn, cams, rays, rays, np.ones(3, bool), cfg, vm,
+                                        scene, 0.1)
+    assert n_base == 3
+    r = np.linalg.norm(P[s] - c, axis=1)[n_base:] / geo["distance_m"]
+    # 0.7 and 1.25 of the stand-off for each sample; 2.0 is past the GSD range limit
+    assert geo["range_limit_m"] < 2.0 * geo["distance_m"]
+    assert np.allclose(np.sort(r), [0.7] * 3 + [1.25] * 3)
+    assert np.all(r * geo["distance_m"] <= geo["range_limit_m"] + 1e-9)

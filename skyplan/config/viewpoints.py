@@ -113,7 +113,25 @@ class ViewpointsConfig(Section):
     )
     pool_distance_factors: list[float] = Field(
         [0.7], description="extra candidate per sample on its base ray at these multiples of "
-        "the base range (closer views raise h's distance term; kept >= safety distance)"
+        "the base range: < 1 closer (raise h's distance term; kept >= safety distance), > 1 "
+        "farther (a larger footprint: more views per point, so more pairs for h(s); kept "
+        "within the GSD range limit)"
+    )
+    removal_tolerance: float = Field(
+        0.0, ge=0, description="reconstruct: the removal pass also drops a view whose loss "
+        "takes at most this much h(s), summed, from the cover points below removal_h_keep "
+        "(the k-cover and every point at or above removal_h_keep keep theirs; views tried "
+        "cheapest first); 0 = only views that take nothing (latest pick first)"
+    )
+    cover_margin_views: int = Field(
+        0, ge=0, le=4, description="the selection asks each cover point for "
+        "planning.min_views + this many views where the pool allows (reconstruct, "
+        "multicover): a margin for views the true surface does not count (fused normals, "
+        "sparse cover points); coverage still counts planning.min_views"
+    )
+    removal_h_keep: float = Field(
+        0.0, ge=0, description="reconstruct: cover points at or above this h(s) keep it "
+        "through the removal pass; 0 = h_target"
     )
     min_parallax_deg: float = Field(
         5.0, ge=0, lt=90, description="a sample's views must span at least this ray angle"

@@ -9,7 +9,8 @@
   min(H, h_s)] (c_s the views of sample s, h_s its Smith et al. 2018 reconstructability)
   with exact marginal gains kept up to date incrementally (a selected view changes only the
   gains of views that share a sample with it) and a segment tree for the arg-max; then a
-  removal pass that drops views whose loss keeps every k-cover and h target.
+  removal pass that drops views whose loss keeps every k-cover and h target (optionally
+  also those taking less than a tolerance of h from the samples still below target).
 
 The pair quality q of Smith et al. 2018 (docs/algorithms.md, "Coverage and
 reconstructability") is :func:`pair_quality`, one numba ufunc shared by the planner and by
@@ -345,8 +346,25 @@ def _apply(v, sign, voff, sptr, sobs, view, smp, cam, pts, nrm, d_max, cnt, hh, 
 
 
 @nb.njit(cache=True)
+def _removal_cost(v, voff, smp, cnt, hh, acc, dem, wgt, h_keep):
+    """h taken from samples below ``h_keep`` if view v goes; -1 when v is needed (a k-cover
+    or a sample at or above ``h_keep`` would drop below it)."""
+    loss = 0.0
+    for ov in range(voff[v], voff[v + 1]):
+        s = smp[ov]
+        if cnt[s] - 1 < dem[s]:
+            return -1.0
+        if hh[s] >= h_keep:
+            if hh[s] - acc[ov] < h_keep:
+                return -1.0
+        else:
+            loss += wgt[s] * acc[ov]
+    return loss
+
+
+@nb.njit(cache=True)
 def _reconstruct_greedy(voff, view, smp, sptr, sobs, cam, pts, nrm, d_max, dem, wgt, lam, H,
-                        min_gain, max_views, prune, fixed):
+                        min_gain, max_views, prune, fixed, h_keep, tol):
     V = len(voff) - 1
     S = len(sptr) - 1
     cnt = np.zeros(S, np.int64)
@@ -391,54 +409,61 @@ def _reconstruct_greedy(voff, view, smp, sptr, sobs, cam, pts, nrm, d_max, dem, 
         n += 1
     order = order[:n]
     removed = np.zeros(n, np.bool_)
-    if prune:
-        # drop views (latest pick first) whose loss keeps k-covers and h targets
-        for q in range(n - 1, n_fixed - 1, -1):   # fixed views stay
+    if prune and n > n_fixed:
+        # drop views whose loss keeps every k-cover and every sample at >= h_keep there,
+        # and takes at most tol of h from the samples below h_keep (tol 0: nothing);
+        # tried latest pick first (tol 0) or cheapest first (tol > 0); fixed views stay
+        qs = np.arange(n - 1, n_fixed - 1, -1)
+        if tol > 0.0:
+            cost = np.empty(len(qs), np.float64)
+            for t in range(len(qs)):
+                c = _removal_cost(order[qs[t]], voff, smp, cnt, hh, acc, dem, wgt, h_keep)
+                cost[t] = np.inf if c < 0.0 else c
+            qs = qs[np.argsort(cost, kind="mergesort")]
+        for q in qs:
             v = order[q]
-            ok = True
-            for ov in range(voff[v], voff[v + 1]):
-                s = smp[ov]
-                if cnt[s] - 1 < dem[s]:
-                    ok = False
-                    break
-                after = hh[s] - acc[ov]
-                if hh[s] >= H:
-                    if after < H:
-                        ok = False
-                        break
-                elif acc[ov] > 1e-12:
-                    ok = False
-                    break
-            if ok:
-                chosen[v] = False
-                removed[q] = True
-                _apply(v, -1, voff, sptr, sobs, view, smp, cam, pts, nrm, d_max, cnt, hh,
-                       acc, gain, chosen, dem, wgt, lam, H, stamp, touched, 0, n + q)
-    return order[~removed], cnt, hh
+            c = _removal_cost(v, voff, smp, cnt, hh, acc, dem, wgt, h_keep)
+            if c < 0.0 or c > tol + 1e-12:
+                continue
+            chosen[v] = False
+            removed[q] = True
+            _apply(v, -1, voff, sptr, sobs, view, smp, cam, pts, nrm, d_max, cnt, hh,
+                   acc, gain, chosen, dem, wgt, lam, H, stamp, touched, 0, n + q)
+    return order[~removed], cnt, hh, n
 
 
 def reconstruct_greedy(voff: np.ndarray, smp: np.ndarray, cam_pos: np.ndarray,
                        points: np.ndarray, normals: np.ndarray, d_max: float,
                        demand: np.ndarray, weight: np.ndarray, coverage_weight: float,
                        h_target: float, min_gain: float, max_views: int | None = None,
-                       prune: bool = True, fixed: np.ndarray | None = None
+                       prune: bool = True, fixed: np.ndarray | None = None,
+                       h_keep: float | None = None, removal_tolerance: float = 0.0,
+                       info: dict | None = None
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Views (pick order) maximising Σ_s w_s [λ min(c_s, demand_s) + min(H, h_s)].
 
     ``voff``/``smp``: CSR of each candidate view's observed points (occlusion already
     removed). ``fixed`` views (an incremental replan's kept ones) are chosen first and never
-    pruned. Picks stop when the best marginal gain drops below ``min_gain``. Returns the
-    selected views, and each point's view count and predicted h(s).
+    pruned. Picks stop when the best marginal gain drops below ``min_gain``. The removal
+    pass (``prune``) then drops views whose loss keeps every k-cover and every sample at or
+    above ``h_keep`` (default ``h_target``) there, and takes at most ``removal_tolerance``
+    of h, summed, from the samples below it. Returns the selected views, and each point's
+    view count and predicted h(s); ``info`` receives the picks before the removal.
     """
     V, S = len(voff) - 1, len(points)
     view = np.repeat(np.arange(V, dtype=np.int32), np.diff(voff))
     smp = np.asarray(smp, np.int32)
     sobs = np.argsort(smp, kind="stable").astype(np.int64)
     sptr = np.searchsorted(smp[sobs], np.arange(S + 1)).astype(np.int64)
-    return _reconstruct_greedy(
+    sel, cnt, hh, picked = _reconstruct_greedy(
         voff.astype(np.int64), view, smp, sptr, sobs, np.ascontiguousarray(cam_pos, float),
         np.ascontiguousarray(points, float), np.ascontiguousarray(normals, float),
         float(d_max), np.asarray(demand, np.int64), np.asarray(weight, float),
         float(coverage_weight), float(h_target), float(min_gain),
         int(V if max_views is None else max_views), bool(prune),
-        np.zeros(0, np.int64) if fixed is None else np.asarray(fixed, np.int64))
+        np.zeros(0, np.int64) if fixed is None else np.asarray(fixed, np.int64),
+        float(h_target if h_keep is None else h_keep), float(removal_tolerance))
+    if info is not None:
+        info["greedy_picks"] = int(picked)
+        info["removed_views"] = int(picked - len(sel))
+    return sel, cnt, hh

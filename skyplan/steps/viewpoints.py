@@ -540,7 +540,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     pool = pool_c, pool_d, pool_t, pool_n, heading, pitch
     pool, obs, cap, gobs = linkable_pool(pool, obs, cap, ctx, cfg, n_fix, fstats)
     pool_c, pool_d, pool_t, pool_n, heading, pitch = pool
-    sel, n_par, h_pred = select_views(obs, pool_c, Q, Qn, cap, cfg, geo, n_fix)
+    sel, sstats, h_pred = select_views(obs, pool_c, Q, Qn, cap, cfg, geo, n_fix)
     timings["selection"] = time.perf_counter() - t0 - timings["graph_points"]
 
     t0 = time.perf_counter()
@@ -554,9 +554,9 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
 
     counts = {"dense_points": int(len(dense)), "samples": int(n_base), **dstats, **fstats,
               **gstats, "pool": int(len(pool[0])), "selected": int(len(sel)),
-              "parallax_added": int(n_par), "cover_points": int(len(Q)),
+              **sstats, "cover_points": int(len(Q)),
               "observation_pairs": int(len(obs.view)), "selection": vc.selection,
-              **coverage_stats(obs, sel, len(pool[0]), cap, area, cfg, geo)}
+              **coverage_stats(obs, sel, pool, cap, area, cfg, geo)}
     return _result(cfg, geo, kept, first_id, pool, counts, h_pred, timings, (ctx.Q, ctx.Qn))
 
 
@@ -631,7 +631,8 @@ def candidate_pool(P: np.ndarray, Pn: np.ndarray, cams: np.ndarray, rays: np.nda
                    tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Candidate cameras, axes and target index: the feasible base poses (first, their count
     returned) plus tilted extras (rays tilted in a cone or about the normal, axes re-aimed)
-    and, for ``selection: reconstruct``, the base rays at closer ranges."""
+    and, for ``selection: reconstruct``, the base rays at closer or farther ranges (farther
+    ones within the GSD range limit)."""
     vc = cfg.viewpoints
     base = np.flatnonzero(ok)
     pool_c, pool_d, pool_s = [cams[base]], [dirs[base]], [base]
@@ -657,11 +658,13 @@ def candidate_pool(P: np.ndarray, Pn: np.ndarray, cams: np.ndarray, rays: np.nda
         # only useful extras of a pose at the incidence limit, e.g. under an eave)
         for sgn in (1.0, -1.0)[:vc.pool_normal_views]:
             add(rotate_about(rays[base], Pn[base], sgn * vc.pool_cone_deg), dist)
-    # the base ray at closer ranges: h(s)'s distance term w2 = 1 - d/d_max grows closer in
+    # the base ray at other ranges: h(s)'s distance term w2 = 1 - d/d_max grows closer in,
+    # the footprint (views per point, so pairs per point) grows farther out
     if len(base) and vc.selection == "reconstruct":
+        r_lim = standoff(cfg)["range_limit_m"]
         for f in vc.pool_distance_factors:
             r = np.maximum(f * dist, cfg.drone.safety_distance_m)
-            add(rays[base], r, r < dist - 1e-6)
+            add(rays[base], r, (r < dist - 1e-6) if f < 1 else (r > dist + 1e-6) & (r <= r_lim))
     pool_c, pool_d, pool_s = (np.concatenate(x) for x in (pool_c, pool_d, pool_s))
     return pool_c, pool_d, pool_s, len(base)
 
@@ -701,13 +704,14 @@ def cover_points(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, idx2: 
 
 def select_views(obs, pool_c: np.ndarray, Q: np.ndarray, Qn: np.ndarray, cap: np.ndarray,
                  cfg: SkyplanConfig, geo: dict[str, float], n_fixed: int = 0):
-    """Selected pool indices, views added for parallax, and the predicted h(s) (reconstruct).
+    """Selected pool indices, selection counts (views added for parallax; reconstruct: greedy
+    picks and views removed after them), and the predicted h(s) (reconstruct).
 
     The first ``n_fixed`` pool views are chosen already (a replan's kept views): the
     selection adds to them and never drops one."""
     vc, pl = cfg.viewpoints, cfg.planning
-    demand = np.minimum(cap, pl.min_views)
-    n_par, h_pred = 0, None
+    demand = np.minimum(cap, pl.min_views + vc.cover_margin_views)
+    n_par, h_pred, info = 0, None, {}
     fixed = np.arange(n_fixed)
     if vc.selection == "multicover":
         free = obs.view >= n_fixed
@@ -719,11 +723,13 @@ def select_views(obs, pool_c: np.ndarray, Q: np.ndarray, Qn: np.ndarray, cap: np
         voff = np.searchsorted(obs.view, np.arange(len(pool_c) + 1))
         sel, _, h_pred = reconstruct_greedy(voff, obs.sample, pool_c, Q, Qn, h_dmax(cfg, geo),
                                             demand, np.ones(len(Q)), vc.coverage_weight,
-                                            vc.h_target, vc.h_min_gain, fixed=fixed)
+                                            vc.h_target, vc.h_min_gain, fixed=fixed,
+                                            h_keep=vc.removal_h_keep or None,
+                                            removal_tolerance=vc.removal_tolerance, info=info)
         sel = np.sort(sel)
     else:                                        # none, paper: every pose of the pool
         sel = np.arange(len(pool_c))
-    return sel, n_par, h_pred
+    return sel, {"parallax_added": int(n_par), **info}, h_pred
 
 
 def cover_area(mesh: tuple[np.ndarray, np.ndarray], n_targets: int,
@@ -1033,10 +1039,14 @@ def connect_views(sel: np.ndarray, pool_c: np.ndarray, pool_d: np.ndarray,
         "view_graph": induced(graph, chosen).summary()}
 
 
-def coverage_stats(obs, sel: np.ndarray, n_pool: int, cap: np.ndarray, area: float,
+def coverage_stats(obs, sel: np.ndarray, pool, cap: np.ndarray, area: float,
                    cfg: SkyplanConfig, geo: dict[str, float]) -> dict[str, Any]:
-    """How well the selection covers the cover points, beside the paper's lower bounds."""
+    """How well the selection covers the cover points, beside the paper's lower bounds
+    (k·A/F with F the footprint at the stand-off, and with each selected view's own
+    footprint at its range to its target: Σ_j F(d_j) / (k·A))."""
     pl = cfg.planning
+    n_pool = len(pool[0])
+    rng_sel = np.linalg.norm(pool[1][sel] - pool[0][sel], axis=1)
     chosen = np.zeros(n_pool, bool)
     chosen[sel] = True
     got = np.bincount(obs.sample[chosen[obs.view]], minlength=len(cap))
@@ -1044,6 +1054,9 @@ def coverage_stats(obs, sel: np.ndarray, n_pool: int, cap: np.ndarray, area: flo
     k = pl.min_views
     return {
         "views_over_k_cover_bound": round(len(sel) / max(k * area / fp, 1e-9), 3),
+        "views_over_k_cover_bound_at_view_ranges": round(
+            float(np.sum(fp * (rng_sel / geo["distance_m"]) ** 2)) / max(k * area, 1e-9), 3),
+        "selected_range_median_m": round(float(np.median(rng_sel)), 3) if len(sel) else 0.0,
         "coverable_points": int((cap > 0).sum()),
         "uncovered_points": int((cap == 0).sum()),
         "below_k_capacity": int(((cap > 0) & (cap < k)).sum()),
