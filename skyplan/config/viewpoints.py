@@ -77,8 +77,9 @@ class ViewpointsConfig(Section):
         "pool_cone_deg about the surface normal (same incidence; 0-2)"
     )
     cover_density: int = Field(
-        2, ge=1, le=4, description="the selection covers points this many times denser than "
-        "the view targets (spacing / this)"
+        4, ge=1, le=4, description="the selection covers points this many times denser than "
+        "the view targets (spacing / this; 2, the earlier default, left facades, columns and "
+        "small curved structure below 3 true views between its points)"
     )
     selection: Literal["reconstruct", "multicover", "paper", "none"] = Field(
         "reconstruct", description="reconstruct: greedy on k-cover + reconstructability h(s) "

@@ -147,7 +147,7 @@ viewpoints:
   pool_cone_deg: 20.0
   pool_cone_views: 4
   pool_normal_views: 2
-  cover_density: 2
+  cover_density: 4
   selection: reconstruct
   h_target: 3.5
   h_min_gain: 3.0
@@ -155,6 +155,9 @@ viewpoints:
   probe_views: 8
   pool_distance_factors:
   - 0.7
+  removal_tolerance: 0.0
+  removal_h_keep: 0.0
+  cover_margin_views: 0
   centroid_radius_m: 0.0
   min_parallax_deg: 5.0
   occlusion_tol_m: 0.0
