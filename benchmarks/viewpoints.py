@@ -82,6 +82,7 @@ def box_city(n_samples: int, spacing: float = 1.0, seed: int = 0):
 # named viewpoints overrides for part A (--variant) and part B (--variants)
 VARIANTS = {
     "base": {},
+    "cover2": {"cover_density": 2},       # the default before issue 17's session 8
     "far": {"pool_distance_factors": [0.7, 1.2]},
     "faronly": {"pool_distance_factors": [1.2]},
     "removal": {"removal_tolerance": 1.0},
