@@ -1178,10 +1178,13 @@ def previous_plan(ws: Workspace, cfg: SkyplanConfig, full: bool = False
 
 def _seen(cams: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, points: np.ndarray,
           cfg: SkyplanConfig, geo: dict[str, float], scene, voxel: float) -> np.ndarray:
-    """Per view: whether one of ``points`` (voxel centres) is in frame, within the GSD range
-    and in sight (a hit within 1.5 voxels before the centre counts: the voxel's own
-    surface)."""
-    return any_seen(cams, yaw, pitch, cfg.camera, points, np.zeros_like(points),
+    """Per view: whether one of ``points`` (voxel centres) or their voxels' corners is in
+    frame, within the GSD range and in sight (a hit within 1.5 voxels before the point
+    counts: the voxel's own surface). The corners catch a view whose frame edge cuts the
+    voxel's surface but misses its centre."""
+    corners = np.array(np.meshgrid(*[[-0.5, 0.5]] * 3, indexing="ij")).reshape(3, -1).T
+    pts = np.concatenate([points, (points[:, None, :] + voxel * corners).reshape(-1, 3)])
+    return any_seen(cams, yaw, pitch, cfg.camera, pts, np.zeros_like(pts),
                     geo["range_limit_m"], 180.0, scene, 1.5 * voxel, by_view=True)
 
 
