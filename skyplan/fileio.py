@@ -249,15 +249,46 @@ def _json_kind(data: Any) -> str:
             type(None): "null"}.get(type(data), "a number")
 
 
+#: digests already taken by this process, keyed by the path and the stat of every file it
+#: covers; see :func:`file_digest`
+_DIGESTS: dict[tuple, str] = {}
+#: a file changed less than this long before it was read may change again within the same
+#: timestamp tick unseen: its digest is not kept (git's "racily clean" rule)
+RACY_NS = 2_000_000_000
+
+
+def _stat_key(st: os.stat_result) -> tuple[int, ...]:
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
 def file_digest(path: str | Path) -> str:
-    """SHA-256 of a file, or of a folder's files (names and contents, sorted)."""
+    """SHA-256 of a file, or of a folder's files (names and contents, sorted).
+
+    A step's manifest, the safety verdict and the export gate digest the same inputs (a scan
+    folder of ~10 000 frames) several times in one process: a digest is reused while every
+    file it covers has the same device, inode, size, mtime and ctime (any write, rename or
+    replacement changes one of them) and was last changed at least :data:`RACY_NS` before
+    it was read.
+    """
     path = Path(path)
-    h = hashlib.sha256()
     files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    stats = [f.stat() for f in files]
+    key = (str(path.resolve()), path.is_dir(),
+           tuple((str(f), _stat_key(st)) for f, st in zip(files, stats, strict=True)))
+    hit = _DIGESTS.get(key)
+    if hit is not None:
+        return hit
+    h = hashlib.sha256()
     for f in files:
         if path.is_dir():
             h.update(str(f.relative_to(path)).encode())
         with open(f, "rb") as fh:
             for chunk in iter(lambda: fh.read(1 << 20), b""):
                 h.update(chunk)
-    return h.hexdigest()
+    digest = h.hexdigest()
+    newest = max((max(st.st_mtime_ns, st.st_ctime_ns) for st in stats), default=0)
+    if time.time_ns() - newest >= RACY_NS:
+        if len(_DIGESTS) > 4096:
+            _DIGESTS.clear()
+        _DIGESTS[key] = digest
+    return digest

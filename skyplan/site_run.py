@@ -86,6 +86,22 @@ class SiteRunReport:
     peak_rss_mib: dict[int, float] = field(default_factory=dict)  # per worker process
 
 
+THREAD_VARS = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "MKL_NUM_THREADS",
+               "OPENBLAS_NUM_THREADS")
+
+
+def worker_env(workers: int, cores: int | None = None) -> dict[str, str]:
+    """Thread counts of each local worker process: its share of the cores, cores // workers
+    (at least 1), so that N workers' compiled kernels (numba, Open3D's OpenMP loops, BLAS)
+    run N x that many threads, not N x cores; a variable already set in the environment is
+    passed on as it is."""
+    if cores is None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+            os.cpu_count() or 1)
+    share = str(max(1, int(cores) // max(1, int(workers))))
+    return {k: os.environ.get(k, share) for k in THREAD_VARS}
+
+
 def _client(workers: int | None, scheduler: str | None):
     from distributed import Client, LocalCluster
 
@@ -98,7 +114,8 @@ def _client(workers: int | None, scheduler: str | None):
     # the engine's own log lines (a failed task's traceback, shutdown notices) stay out of
     # the user's terminal: failures are reported once, as one line, by run_site
     cluster = LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.CRITICAL)
+                           dashboard_address=":0", silence_logs=logging.CRITICAL,
+                           env=worker_env(workers or 1))
     return Client(cluster), cluster
 
 

@@ -34,3 +34,19 @@ def test_failed_block_reported_others_finish(tmp_path):
     assert not ws.viewpoints.exists()  # nothing gathered from a partial site
     r = run_cli("run", ws.root, "--workers", "2")
     assert r.returncode != 0 and "need --blocks" in r.stderr
+
+
+def test_worker_threads_share_the_cores(monkeypatch):
+    """Each local worker gets cores // workers threads (at least 1) for its compiled kernels;
+    a thread count set in the environment is passed on."""
+    from skyplan.site_run import THREAD_VARS, worker_env
+
+    for k in THREAD_VARS:
+        monkeypatch.delenv(k, raising=False)
+    assert worker_env(2, cores=2) == {k: "1" for k in THREAD_VARS}
+    assert worker_env(1, cores=2) == {k: "2" for k in THREAD_VARS}
+    assert worker_env(3, cores=8)["NUMBA_NUM_THREADS"] == "2"
+    assert worker_env(4, cores=2)["OMP_NUM_THREADS"] == "1"
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    env = worker_env(2, cores=2)
+    assert env["OMP_NUM_THREADS"] == "3" and env["NUMBA_NUM_THREADS"] == "1"

@@ -78,3 +78,24 @@ def test_trilinear_sample_is_scipys_map_coordinates():
     assert np.array_equal(got, sample(grid, origin + idx * vs, origin, vs))
     np.testing.assert_allclose(got, ref, rtol=0, atol=2e-6)
     assert np.mean(got == ref) > 0.999
+
+
+def test_occupancy_file_is_numpys_npz_and_repeatable(tmp_path):
+    """occupancy.npz reads back with np.load exactly, its members deflated, and the same map
+    written twice (seconds apart) gives the same bytes."""
+    import time
+    import zipfile
+
+    vm = _box_map()
+    write_voxel_map(tmp_path / "a.npz", vm)
+    time.sleep(2.1)  # zip member times have 2 s resolution: they must not be the clock's
+    write_voxel_map(tmp_path / "b.npz", vm)
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+    with zipfile.ZipFile(tmp_path / "a.npz") as z:
+        assert sorted(z.namelist()) == ["esdf.npy", "origin.npy", "state.npy",
+                                        "voxel_size.npy"]
+        assert all(i.compress_type == zipfile.ZIP_DEFLATED for i in z.infolist())
+    with np.load(tmp_path / "a.npz") as z:
+        assert np.array_equal(z["state"], vm.state) and z["state"].dtype == np.uint8
+        assert np.array_equal(z["esdf"], vm.esdf) and z["esdf"].dtype == np.float32
+        assert np.array_equal(z["origin"], vm.origin) and float(z["voxel_size"]) == 0.2

@@ -81,3 +81,52 @@ def test_typed_artifacts_round_trip(tmp_path):
     assert ws.viewpoints.exists() and ws.viewpoints_csv.exists()
     got = ws.load_viewpoints()
     assert got.viewpoints == vs.viewpoints and got.ids == [7]
+
+
+def _sha(*parts: bytes) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for p in parts:
+        h.update(p)
+    return h.hexdigest()
+
+
+def test_file_digest_reuse_never_hides_a_change(tmp_path):
+    """A reused digest equals a fresh one; an in-place change of the same size (even with
+    the old mtime put back) and a replaced file are seen; a just-written file is not kept."""
+    import os
+
+    from skyplan import fileio
+    from skyplan.workspace import file_digest
+
+    d = tmp_path / "scan"
+    (d / "depth").mkdir(parents=True)
+    (d / "depth" / "a.png").write_bytes(b"aaaa")
+    (d / "frames.json").write_bytes(b"{}")
+    old = 1_000_000_000
+    for p in (d / "depth" / "a.png", d / "frames.json"):
+        os.utime(p, ns=(old, old))
+    want = _sha(b"depth/a.png", b"aaaa", b"frames.json", b"{}")
+    fileio._DIGESTS.clear()
+    assert file_digest(d) == want
+    assert not fileio._DIGESTS  # ctime is now: racily clean, not kept
+    fileio._DIGESTS.clear()
+    real = fileio.time.time_ns
+    try:  # read as if 10 s later: kept and reused
+        fileio.time.time_ns = lambda: real() + 10_000_000_000
+        assert file_digest(d) == want and len(fileio._DIGESTS) == 1
+        assert file_digest(d) == want
+        f = d / "depth" / "a.png"
+        f.write_bytes(b"bbbb")  # same size, old mtime restored: ctime still moves
+        os.utime(f, ns=(old, old))
+        assert file_digest(d) == _sha(b"depth/a.png", b"bbbb", b"frames.json", b"{}")
+        g = tmp_path / "g"
+        g.write_bytes(b"{}")
+        os.replace(g, d / "frames.json")  # replaced by another file with equal bytes
+        assert file_digest(d / "frames.json") == _sha(b"{}")
+        (d / "frames.json").write_bytes(b"[]")
+        assert file_digest(d / "frames.json") == _sha(b"[]")
+    finally:
+        fileio.time.time_ns = real
+        fileio._DIGESTS.clear()

@@ -123,15 +123,26 @@ def esdf_from_state(state: np.ndarray, voxel_size: float) -> np.ndarray:
     return distance_to_false(free, voxel_size)
 
 
+#: zlib level of ``occupancy.npz`` (numpy's ``savez_compressed`` takes 6: on a district
+#: block's grid level 1 writes several times faster for a file a few per cent larger)
+NPZ_LEVEL = 1
+
+
 def write_voxel_map(path: str | Path, vm: VoxelMap) -> None:
-    """Write ``occupancy.npz`` (atomically)."""
+    """Write ``occupancy.npz`` (atomically): the npz of ``np.savez_compressed`` (deflated
+    members, fixed member timestamps, so equal maps give equal bytes) at zlib level
+    :data:`NPZ_LEVEL`."""
+    from numpy.lib import format as npy_format
+
     from skyplan.fileio import atomic_path
 
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, state=np.asarray(vm.state, np.uint8),
-                            esdf=np.asarray(vm.esdf, np.float32),
-                            origin=np.asarray(vm.origin, float),
-                            voxel_size=np.float64(vm.voxel_size))
+    arrays = {"state": np.asarray(vm.state, np.uint8), "esdf": np.asarray(vm.esdf, np.float32),
+              "origin": np.asarray(vm.origin, float), "voxel_size": np.float64(vm.voxel_size)}
+    with atomic_path(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED,
+                                                   compresslevel=NPZ_LEVEL) as zf:
+        for name, arr in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                npy_format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
 
 
 def read_voxel_map(path: str | Path) -> VoxelMap:
