@@ -261,6 +261,24 @@ def _stat_key(st: os.stat_result) -> tuple[int, ...]:
     return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
 
 
+def _walk_files(root: str) -> tuple[list[str], list[os.stat_result]]:
+    """Relative paths ('/'-joined) and stats of the files under ``root`` (links followed as
+    ``Path.is_file`` does), sorted as ``sorted(Path.rglob("*"))`` sorts them."""
+    found: list[tuple[list[str], os.stat_result]] = []
+    stack = [""]
+    while stack:
+        sub = stack.pop()
+        with os.scandir(os.path.join(root, sub) if sub else root) as it:
+            for e in it:
+                r = f"{sub}/{e.name}" if sub else e.name
+                if e.is_dir(follow_symlinks=False):
+                    stack.append(r)
+                elif e.is_file():
+                    found.append((r.split("/"), e.stat()))
+    found.sort(key=lambda x: x[0])
+    return ["/".join(p) for p, _ in found], [st for _, st in found]
+
+
 def file_digest(path: str | Path) -> str:
     """SHA-256 of a file, or of a folder's files (names and contents, sorted).
 
@@ -271,18 +289,21 @@ def file_digest(path: str | Path) -> str:
     it was read.
     """
     path = Path(path)
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    stats = [f.stat() for f in files]
-    key = (str(path.resolve()), path.is_dir(),
-           tuple((str(f), _stat_key(st)) for f, st in zip(files, stats, strict=True)))
+    is_dir = path.is_dir()
+    if is_dir:  # relative names in pathlib's order (by parts), listed without Path objects
+        rel, stats = _walk_files(str(path))
+    else:
+        rel, stats = [""], [os.stat(path)]
+    key = (str(path.resolve()), is_dir,
+           tuple((r, _stat_key(st)) for r, st in zip(rel, stats, strict=True)))
     hit = _DIGESTS.get(key)
     if hit is not None:
         return hit
     h = hashlib.sha256()
-    for f in files:
-        if path.is_dir():
-            h.update(str(f.relative_to(path)).encode())
-        with open(f, "rb") as fh:
+    for r in rel:
+        if is_dir:
+            h.update(r.encode())
+        with open(os.path.join(path, r) if is_dir else path, "rb") as fh:
             for chunk in iter(lambda: fh.read(1 << 20), b""):
                 h.update(chunk)
     digest = h.hexdigest()

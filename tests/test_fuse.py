@@ -444,3 +444,22 @@ def test_save_writes_what_open3d_writes(tmp_path):
         assert a[k].dtype == b[k].dtype and np.array_equal(a[k], b[k]), k
     back = o3d.t.geometry.VoxelBlockGrid.load(str(tmp_path / "own.npz"))
     assert back.hashmap().size() == t.n_blocks
+
+
+def test_mesh_marking_is_the_triangle_samples():
+    """OccupancyGrid.mark_mesh marks exactly the voxels that marking every point of
+    triangle_sample_chunks (vertices, then each triangle's barycentric grid) marks."""
+    from skyplan.geometry.occupancy import OccupancyGrid, triangle_sample_chunks
+
+    rng = np.random.default_rng(7)
+    V = rng.random((400, 3)) * [12.0, 9.0, 5.0]
+    T = rng.integers(0, len(V), (900, 3))
+    small = rng.integers(0, len(V), 300)  # and many small triangles, as a fused mesh has
+    V = np.concatenate([V, V[small] + rng.normal(scale=0.2, size=(300, 3))])
+    T = np.concatenate([T, np.stack([small, 400 + np.arange(300), np.roll(small, 1)], 1)])
+    grids = [OccupancyGrid(V.min(0), V.max(0), 0.25, 2) for _ in range(2)]
+    for chunk in triangle_sample_chunks(V, T, 0.125):
+        grids[0].mark_occupied(chunk, margin=0.05)
+    grids[1].mark_mesh(V, T, 0.125, margin=0.05)
+    assert grids[0].occupied.sum() > 1000
+    assert np.array_equal(grids[0].occupied, grids[1].occupied)

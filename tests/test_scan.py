@@ -195,3 +195,59 @@ def test_make_safe_pushes_out_detours_and_refuses():
     assert (~safe.render).sum() == 2 and np.all(safe.positions[~safe.render][:, 2] == 9.0)
     with pytest.raises(SafetyError, match="comes"):
         make_safe(path, geo, cfg, z_safe=4.0)  # a detour at 4 m still crosses the box
+
+
+def test_depth_png_codec_is_standard_png(tmp_path):
+    """The frames the scan writes decode with PIL (an independent PNG decoder) to the same
+    uint16 pixels; the reader reads PIL's own (filtered) PNGs and ours alike."""
+    import io
+
+    from PIL import Image
+
+    from skyplan.formats.scan import png16_bytes, read_depth_png
+
+    rng = np.random.default_rng(4)
+    for shape in [(64, 64), (1, 1), (3, 7), (40, 129)]:
+        a = rng.integers(0, 65536, shape, dtype=np.uint16)
+        a[: shape[0] // 2] = 0  # runs of zeros, as a depth image has
+        ours = png16_bytes(a)
+        back = np.asarray(Image.open(io.BytesIO(ours)))
+        assert back.dtype == np.uint16 and np.array_equal(back, a)
+        (tmp_path / "ours.png").write_bytes(ours)
+        Image.fromarray(a).save(tmp_path / "pil.png", compress_level=6)
+        for name in ("ours.png", "pil.png"):
+            got = read_depth_png(tmp_path / name)
+            assert got.dtype == np.uint16 and np.array_equal(got, a)
+    bad = bytearray(png16_bytes(np.ones((4, 4), np.uint16)))
+    bad[40] ^= 0xFF  # inside IDAT: the CRC fails, PIL is asked and refuses
+    (tmp_path / "bad.png").write_bytes(bytes(bad))
+    with pytest.raises((OSError, ValueError, SyntaxError)):
+        read_depth_png(tmp_path / "bad.png")
+
+
+def test_scan_index_text_is_the_same_json(tmp_path):
+    """frames.json (one frame per line) parses to what the indented writer would have written
+    and reads back frame for frame."""
+    import json
+
+    from skyplan.fileio import json_text
+    from skyplan.formats.scan import DepthFrame, ScanSet, write_scan_index
+
+    rng = np.random.default_rng(2)
+    K = np.array([[32.0, 0, 32], [0, 32.0, 32], [0, 0, 1]])
+    frames = [DepthFrame(index=i, depth_file=f"depth/{i:06d}.png", width=64, height=64, K=K,
+                         world_T_cam=np.eye(4) + np.pad(rng.random((3, 1)), ((0, 1), (3, 0))),
+                         rig_pose=i // 6 if i % 5 else None) for i in range(13)]
+    scan = ScanSet(root=tmp_path, frames=frames, no_return_value=65535,
+                   rig_poses=rng.random((3, 3)) * 100)
+    write_scan_index(scan)
+    text = (tmp_path / "frames.json").read_text()
+    lines = text.splitlines()
+    assert sum(ln.startswith('  {"index": ') for ln in lines) == 13  # a line per frame
+    assert sum(ln.startswith("  [") for ln in lines) == 3  # and per rig pose
+    back = read_scan(tmp_path)
+    assert [f.index for f in back.frames] == list(range(13))
+    assert all(np.array_equal(a.world_T_cam, np.asarray(f.world_T_cam).round(9))
+               and a.rig_pose == f.rig_pose for a, f in zip(back.frames, frames, strict=True))
+    data = json.loads(text)
+    assert json.loads(json_text(data)) == data and data["no_return_value"] == 65535

@@ -99,3 +99,26 @@ def test_occupancy_file_is_numpys_npz_and_repeatable(tmp_path):
         assert np.array_equal(z["state"], vm.state) and z["state"].dtype == np.uint8
         assert np.array_equal(z["esdf"], vm.esdf) and z["esdf"].dtype == np.float32
         assert np.array_equal(z["origin"], vm.origin) and float(z["voxel_size"]) == 0.2
+
+
+def test_map_reread_is_kept_until_the_file_changes(tmp_path, monkeypatch):
+    """A map read again (same file, unchanged, old enough) is the kept one, read-only; a
+    rewritten file is read anew."""
+    import time
+
+    from skyplan import fileio
+    from skyplan.formats import voxels
+
+    vm = _box_map()
+    p = tmp_path / "o.npz"
+    write_voxel_map(p, vm)
+    assert read_voxel_map(p) is not read_voxel_map(p)  # just written: not kept
+    real = time.time_ns
+    monkeypatch.setattr(time, "time_ns", lambda: real() + 10 * fileio.RACY_NS)
+    a, b = read_voxel_map(p), read_voxel_map(p)
+    assert a is b and not a.esdf.flags.writeable and np.array_equal(a.state, vm.state)
+    vm.state[25, 25, 25] = OCCUPIED
+    write_voxel_map(p, VoxelMap(vm.state, esdf_from_state(vm.state, 0.2), vm.origin, 0.2))
+    c = read_voxel_map(p)
+    assert c is not a and c.state[25, 25, 25] == OCCUPIED and a.state[25, 25, 25] == FREE
+    voxels._LAST.clear()

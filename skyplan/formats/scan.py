@@ -15,6 +15,9 @@ path is the polyline through them). Readers that know neither treat both kinds a
 
 from __future__ import annotations
 
+import json
+import struct
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,7 +26,7 @@ import numpy as np
 from PIL import Image
 
 from skyplan.errors import InputError
-from skyplan.fileio import read_json, write_json
+from skyplan.fileio import read_json, write_text
 from skyplan.formats.fields import describe, parsing
 
 FORMAT = "skyplan-scan"
@@ -72,7 +75,7 @@ class ScanSet:
     def _load_raw(self, f: DepthFrame) -> np.ndarray:
         path = self.depth_path(f)
         try:
-            raw = np.asarray(Image.open(path))
+            raw = read_depth_png(path)
         except (OSError, ValueError) as err:
             raise InputError(f"unreadable depth image for frame {f.index} ({err})", str(path),
                              "re-export the frame or remove it from frames.json") from err
@@ -83,6 +86,73 @@ class ScanSet:
         return raw
 
 
+_PNG_SIG = b"\x89PNG\r\n\x1a\n"
+
+
+def _chunk(tag: bytes, data: bytes) -> bytes:
+    return (struct.pack(">I", len(data)) + tag + data
+            + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))
+
+
+def png16_bytes(raw: np.ndarray) -> bytes:
+    """A 16-bit greyscale PNG of ``raw`` (uint16, H x W): one IDAT, every row unfiltered,
+    zlib level 1 (a scan writes ~10 000 small frames: PIL's adaptive filtering and save
+    machinery cost twice this)."""
+    a = np.asarray(raw, np.uint16)
+    h, w = a.shape
+    rows = np.zeros((h, 1 + 2 * w), np.uint8)  # filter byte 0, then big-endian samples
+    rows[:, 1:] = a.astype(">u2").view(np.uint8).reshape(h, 2 * w)
+    return (_PNG_SIG + _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, 0, 0, 0, 0))
+            + _chunk(b"IDAT", zlib.compress(rows.tobytes(), 1)) + _chunk(b"IEND", b""))
+
+
+def _png16_fast(data: bytes) -> np.ndarray | None:
+    """The pixels of a 16-bit greyscale, non-interlaced PNG whose rows are all unfiltered
+    (what :func:`png16_bytes` writes), CRCs checked; None for any other PNG."""
+    if data[:8] != _PNG_SIG or data[12:16] != b"IHDR":
+        return None
+    pos, idat, w = 8, [], None
+    while pos + 12 <= len(data):
+        n = struct.unpack(">I", data[pos:pos + 4])[0]
+        tag, body = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + n]
+        crc = data[pos + 8 + n:pos + 12 + n]
+        if len(body) != n or len(crc) != 4 or zlib.crc32(tag + body) & 0xFFFFFFFF != \
+                struct.unpack(">I", crc)[0]:
+            return None
+        if tag == b"IHDR":
+            w, h, depth, colour, comp, filt, lace = struct.unpack(">IIBBBBB", body)
+            if (depth, colour, comp, filt, lace) != (16, 0, 0, 0, 0):
+                return None
+        elif tag == b"IDAT":
+            idat.append(body)
+        elif tag == b"IEND":
+            break
+        elif not tag[:1].islower():  # an unknown critical chunk (PLTE, …)
+            return None
+        pos += 12 + n
+    if w is None or tag != b"IEND":
+        return None
+    try:
+        rows = np.frombuffer(zlib.decompress(b"".join(idat)), np.uint8)
+    except zlib.error:
+        return None
+    if rows.size != h * (1 + 2 * w):
+        return None
+    rows = rows.reshape(h, 1 + 2 * w)
+    if rows[:, 0].any():
+        return None
+    return rows[:, 1:].copy().view(">u2").astype(np.uint16)
+
+
+def read_depth_png(path: str | Path) -> np.ndarray:
+    """The raw pixels of a depth image: the PNGs :func:`write_depth_png` writes are decoded
+    directly, any other image (filtered rows, 8-bit, other formats, damage) by PIL."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    raw = _png16_fast(data)
+    return raw if raw is not None else np.asarray(Image.open(path))
+
+
 def write_depth_png(path: str | Path, depth_m: np.ndarray, depth_scale: float = 1000.0,
                     no_return: np.ndarray | None = None) -> None:
     """Write metric depth as a 16-bit PNG (0 = no depth; ``no_return`` pixels = NO_RETURN)."""
@@ -90,7 +160,8 @@ def write_depth_png(path: str | Path, depth_m: np.ndarray, depth_scale: float = 
     raw = np.clip(np.rint(d * depth_scale), 0, NO_RETURN - 1).astype(np.uint16)
     if no_return is not None:
         raw[np.asarray(no_return, bool)] = NO_RETURN
-    Image.fromarray(raw).save(path, compress_level=1)
+    with open(path, "wb") as fh:
+        fh.write(png16_bytes(raw))
 
 
 def check_pose(T: np.ndarray, where: str) -> np.ndarray:
@@ -120,7 +191,24 @@ def write_scan_index(scan: ScanSet) -> None:
         data["no_return_value"] = int(scan.no_return_value)
     if scan.rig_poses is not None:
         data["rig_poses"] = np.asarray(scan.rig_poses, float).round(6).tolist()
-    write_json(scan.root / "frames.json", data)
+    write_text(scan.root / "frames.json", _index_text(data))
+
+
+def _index_text(data: dict[str, Any]) -> str:
+    """JSON with one top-level member per line and each entry of a list member (a frame, a
+    rig pose) on a line of its own, by the C encoder: the indented form of ``write_json``
+    runs Python's encoder over every number (a second per 10 000 frames)."""
+    def enc(v: Any) -> str:
+        return json.dumps(v, allow_nan=False)
+
+    parts = []
+    for k, v in data.items():
+        if isinstance(v, list) and v:
+            v = "[\n  " + ",\n  ".join(enc(e) for e in v) + "\n ]"
+        else:
+            v = enc(v)
+        parts.append(f" {enc(k)}: {v}")
+    return "{\n" + ",\n".join(parts) + "\n}\n"
 
 
 def read_scan(root: str | Path) -> ScanSet:

@@ -145,11 +145,41 @@ def write_voxel_map(path: str | Path, vm: VoxelMap) -> None:
                 npy_format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
 
 
+#: the last map this process read: (path and stat key, map); see :func:`read_voxel_map`
+_LAST: list = []
+
+
 def read_voxel_map(path: str | Path) -> VoxelMap:
-    """Read ``occupancy.npz`` written by :func:`write_voxel_map`."""
+    """Read ``occupancy.npz`` written by :func:`write_voxel_map`.
+
+    A block's chain reads the same map in five steps of one process (viewpoints, coverage,
+    route, validate, export), ~1 s of inflating each on a district block: the last map read
+    is kept and given again, with read-only arrays, while the file keeps its device, inode,
+    size, mtime and ctime (and was last changed ≥ 2 s before it was read: see
+    :func:`skyplan.fileio.file_digest`).
+    """
+    import os
+    import time
+
+    from skyplan.fileio import RACY_NS, _stat_key
+
     path = Path(path)
     if not path.exists():
         raise InputError("missing occupancy grid", str(path), "run `skyplan fuse` first")
+    st = os.stat(path)
+    key = (str(path.resolve()), _stat_key(st))
+    if _LAST and _LAST[0] == key:
+        return _LAST[1]
+    _LAST.clear()
+    vm = _read_voxel_map(path)
+    if time.time_ns() - max(st.st_mtime_ns, st.st_ctime_ns) >= RACY_NS:
+        for a in (vm.state, vm.esdf, vm.origin):
+            a.flags.writeable = False
+        _LAST[:] = [key, vm]
+    return vm
+
+
+def _read_voxel_map(path: Path) -> VoxelMap:
     fix = "rerun `skyplan fuse`"
     try:
         with np.load(path, allow_pickle=False) as z:

@@ -52,6 +52,49 @@ def _mark_cubes(pts, m, origin, vs, target):
                         target[x, y, z] = True
 
 
+@nb.njit(cache=True)
+def _mark_point(x, y, z, m, origin, vs, target):
+    n0, n1, n2 = target.shape
+    x0 = _corner_index(x + -m, origin[0], vs, n0)
+    x1 = _corner_index(x + m, origin[0], vs, n0)
+    y0 = _corner_index(y + -m, origin[1], vs, n1)
+    y1 = _corner_index(y + m, origin[1], vs, n1)
+    z0 = _corner_index(z + -m, origin[2], vs, n2)
+    z1 = _corner_index(z + m, origin[2], vs, n2)
+    for a in (x0, x1):
+        for b in (y0, y1):
+            for c in (z0, z1):
+                if a >= 0 and b >= 0 and c >= 0:
+                    target[a, b, c] = True
+
+
+@nb.njit(parallel=True, cache=True)
+def _mark_triangles(V, T, spacing, m, origin, vs, target):
+    """:func:`_mark_cubes` of every interior and edge point of :func:`triangle_sample_chunks`
+    (the same points, by the same float64 arithmetic), without making them."""
+    for t in nb.prange(T.shape[0]):
+        a0, a1, a2 = V[T[t, 0], 0], V[T[t, 0], 1], V[T[t, 0], 2]
+        b0, b1, b2 = V[T[t, 1], 0] - a0, V[T[t, 1], 1] - a1, V[T[t, 1], 2] - a2
+        c0, c1, c2 = V[T[t, 2], 0] - a0, V[T[t, 2], 1] - a1, V[T[t, 2], 2] - a2
+        e0 = b0, b1, b2
+        e1 = (V[T[t, 2], 0] - V[T[t, 1], 0], V[T[t, 2], 1] - V[T[t, 1], 1],
+              V[T[t, 2], 2] - V[T[t, 1], 2])
+        e2 = a0 - V[T[t, 2], 0], a1 - V[T[t, 2], 1], a2 - V[T[t, 2], 2]
+        edge = max(np.sqrt(e0[0] * e0[0] + e0[1] * e0[1] + e0[2] * e0[2]),
+                   np.sqrt(e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2]),
+                   np.sqrt(e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2]))
+        n = min(max(np.ceil(edge / spacing), 1.0), 64.0)
+        k = np.int64(n)
+        if k <= 1:
+            continue
+        for i in range(k + 1):
+            wb = i / n
+            for j in range(k + 1 - i):
+                wc = j / n
+                _mark_point(a0 + wb * b0 + wc * c0, a1 + wb * b1 + wc * c1,
+                            a2 + wb * b2 + wc * c2, m, origin, vs, target)
+
+
 _CARVE_RUN = 64  # samples whose voxels are computed at once (a vectorisable loop)
 _CARVE_RAYS = 256  # rays per parallel work item
 
@@ -143,6 +186,19 @@ class OccupancyGrid:
         # the corners of the margin cube reach every voxel it touches
         _mark_cubes(pts, m, self.origin.astype(float), self.voxel_size, target)
         self._blocker = self._blocker_wide = None
+
+    def mark_mesh(self, vertices: np.ndarray, triangles: np.ndarray, spacing: float,
+                  margin: float = 0.0) -> None:
+        """:meth:`mark_occupied` of :func:`triangle_sample_chunks` (vertices, then points no
+        farther than ~``spacing`` apart on every triangle), the triangles' points marked as
+        they are made."""
+        V = np.ascontiguousarray(vertices, float).reshape(-1, 3)
+        self.mark_occupied(V, margin=margin)
+        m = min(float(margin), 0.49 * self.voxel_size) if margin > 0 else 0.0
+        T = np.ascontiguousarray(triangles, np.int64).reshape(-1, 3)
+        if len(T):
+            _mark_triangles(V, T, float(spacing), m, self.origin.astype(float),
+                            self.voxel_size, self.occupied)
 
     def prepare(self) -> None:
         """Build the blocker masks now (before carving)."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from skyplan.geometry.angles import camera_rotation
+from skyplan.geometry.angles import direction_from_angles
 
 # The six cube faces of the scanning ball, relative to its heading: (heading offset, pitch).
 CUBE_FACES = ((0.0, 0.0), (90.0, 0.0), (180.0, 0.0), (270.0, 0.0), (0.0, 90.0), (0.0, -90.0))
@@ -23,11 +23,21 @@ def cube_face_K(resolution: int) -> np.ndarray:
     return np.array([[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]])
 
 
+_FACE_DH = np.array([f[0] for f in CUBE_FACES])
+_FACE_PITCH = np.array([f[1] for f in CUBE_FACES])
+
+
 def cube_face_poses(position: np.ndarray, heading_deg: float = 0.0) -> np.ndarray:
-    """``world_T_cam`` (6, 4, 4) of the six cube faces of a rig at ``position``."""
+    """``world_T_cam`` (6, 4, 4) of the six cube faces of a rig at ``position``: each face's
+    :func:`~skyplan.geometry.angles.camera_rotation`, the six at once (the same elementwise
+    arithmetic, so the same bits)."""
+    h = float(heading_deg) + _FACE_DH
+    hr = np.radians(h)
+    z = direction_from_angles(h, _FACE_PITCH)
+    x = np.stack([np.cos(hr), -np.sin(hr), np.zeros(len(h))], axis=1)
+    y = np.cross(z, x)
     T = np.tile(np.eye(4), (len(CUBE_FACES), 1, 1))
-    for i, (dh, pitch) in enumerate(CUBE_FACES):
-        T[i, :3, :3] = camera_rotation(heading_deg + dh, pitch)
+    T[:, :3, :3] = np.stack([x, y, z], axis=2)
     T[:, :3, 3] = np.asarray(position, float)
     return T
 

@@ -31,7 +31,7 @@ from skyplan.formats.voxels import (
 )
 from skyplan.geometry import stereo
 from skyplan.geometry.jit import nb
-from skyplan.geometry.occupancy import OccupancyGrid, triangle_sample_chunks
+from skyplan.geometry.occupancy import OccupancyGrid
 from skyplan.geometry.tsdf import (
     WeightedTSDF,
     default_threads,
@@ -264,8 +264,7 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
     tol = fu.occupied_margin_voxels * pl.voxel_size_m
     grid.mark_occupied(surface_pts, margin=tol)
     if mesh is not None:
-        for chunk in triangle_sample_chunks(*mesh, 0.5 * pl.occupancy_voxel_m):
-            grid.mark_occupied(chunk, margin=tol)
+        grid.mark_mesh(*mesh, 0.5 * pl.occupancy_voxel_m, margin=tol)
     far_pts = np.concatenate(far) if far else np.zeros((0, 3))
     weak_pts = far_pts if weak_pts is None else np.concatenate([weak_pts, far_pts])
     if len(weak_pts):
