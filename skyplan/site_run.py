@@ -61,6 +61,15 @@ def _clean_temps(root: Path) -> None:
             p.unlink(missing_ok=True)
 
 
+def forget_reads() -> None:
+    """Drop what this process kept of the files it read (digests, the last occupancy map)."""
+    from skyplan import fileio
+    from skyplan.formats import voxels
+
+    fileio._DIGESTS.clear()
+    voxels._LAST.clear()
+
+
 def block_task(root: str, first: str, last: str, force: bool = False, _after=None) -> dict:
     """Run one stage of one block (a Dask task): steps ``first`` .. ``last`` of its chain."""
     from skyplan.pipeline import run_chain
@@ -69,7 +78,10 @@ def block_task(root: str, first: str, last: str, force: bool = False, _after=Non
     set_quiet(True)
     ws = Workspace(root)
     _clean_temps(ws.root)
-    rep = run_chain(ws, first, last, force=force)
+    try:
+        rep = run_chain(ws, first, last, force=force)
+    finally:  # a worker runs many blocks: the next one needs none of this block's reads
+        forget_reads()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
     return {"root": root, "ran": rep.ran, "skipped": rep.skipped, "pid": os.getpid(),
             "peak_rss_mib": round(peak, 1)}
