@@ -66,8 +66,9 @@ def _options(cfg, entries, plan_poses) -> dict:
     return sparse.colmap_options(cfg, len(entries), size, focal["fixed"])
 
 
-def run_map(ws_path: Path, sets: list[str]) -> dict:
-    """Mapping on a copy of the workspace's database with the changed settings."""
+def run_map(ws_path: Path, sets: list[str], db_path: Path | None = None) -> dict:
+    """Mapping on a copy of the workspace's database (or ``db_path``, e.g. a failed run's
+    ``sfm.failed/database.db``) with the changed settings."""
     import pycolmap
 
     ws, cfg, entries = _setup(ws_path, sets)
@@ -79,7 +80,7 @@ def run_map(ws_path: Path, sets: list[str]) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="skyplan-bench-map-"))
     try:
         db = tmp / "database.db"
-        shutil.copy(ws.sfm_database, db)
+        shutil.copy(db_path or ws.sfm_database, db)
         out = tmp / "mapper"
         out.mkdir()
         c0, t0 = _cpu(), time.time()
@@ -143,9 +144,10 @@ def main() -> None:
     ap.add_argument("--set", dest="sets", action="append", default=[],
                     help="reconstruct.KEY=VALUE (YAML value), repeatable")
     ap.add_argument("--images", type=int, default=40)
+    ap.add_argument("--db", type=Path, default=None, help="map: database to copy")
     args = ap.parse_args()
     load0 = os.getloadavg()[0]
-    res = (run_map(args.workspace, args.sets) if args.stage == "map"
+    res = (run_map(args.workspace, args.sets, args.db) if args.stage == "map"
            else run_extract(args.workspace, args.sets, args.images))
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
                             capture_output=True, text=True).stdout.strip()
