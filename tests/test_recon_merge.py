@@ -120,3 +120,31 @@ def test_rematch_restores_deleted_matches(tmp_path):
     lines = (tmp_path / "rematch_pairs.txt").read_text().splitlines()
     assert lines == [f"{names[1]} {names[2]}"] * 2 + [f"{names[1]} {names[3]}"]
     assert not (tmp_path / "rematch_round.txt").exists()
+
+
+def test_wrongly_placed_photos_are_not_counted_consistent(tmp_path):
+    """Two of 12 known positions moved 5 m: the Sim3 fit keeps the other 10 as inliers
+    (within georegister_max_error_m = 1 m) and the report counts 10 consistent photos."""
+    from skyplan.config import SkyplanConfig
+    from skyplan.steps.reconstruct import _consistent
+
+    opts = pycolmap.SyntheticDatasetOptions()
+    opts.num_rigs, opts.num_cameras_per_rig, opts.num_frames_per_rig = 1, 1, 12
+    opts.num_points3D = 200
+    pycolmap.set_random_seed(0)
+    with pycolmap.Database.open(tmp_path / "database.db") as db:
+        gt = pycolmap.synthesize_dataset(opts, db)
+    ids = sorted(gt.reg_image_ids())
+    positions = {gt.images[i].name: np.asarray(gt.images[i].projection_center()) * 10.0
+                 for i in ids}
+    moved = [gt.images[i].name for i in ids[:2]]
+    for name in moved:
+        positions[name] = positions[name] + np.array([5.0, 0.0, 0.0])
+    cfg = SkyplanConfig()
+    ransac = pycolmap.RANSACOptions()
+    ransac.random_seed = 0
+    geo = sparse.georegister(gt, positions, "poses.json", ransac, cfg)
+    assert geo["georegistered"] and geo["inliers"] == 10
+    out = _consistent(geo, 12, 12)
+    assert out == {"registered_consistent": 10, "registered_consistent_fraction": 10 / 12}
+    assert _consistent({"georegistered": False}, 12, 12) == {}

@@ -233,6 +233,33 @@ def test_matching_rule_and_colmap_options():
     assert feature_count(cfg, 9504, 6336) == 2048
 
 
+def test_sift_first_octave_and_global_ba_options():
+    from skyplan.config import SkyplanConfig, with_overrides
+    from skyplan.errors import ConfigError
+    from skyplan.recon.sparse import colmap_options, first_octave
+
+    cfg = SkyplanConfig()
+    # auto: the doubled pyramid (-1) only for photos whose longer side at the sparse scale is
+    # at most sift_upsample_max_px (1000); max_image_size (1600) caps that side first
+    assert first_octave(cfg, 594, 396) == -1 and first_octave(cfg, 1000, 750) == -1
+    assert first_octave(cfg, 1188, 792) == 0 and first_octave(cfg, 9504, 6336) == 0
+    cfg.reconstruct.max_image_size = 800
+    assert first_octave(cfg, 9504, 6336) == -1
+    cfg.reconstruct.sift_first_octave = 1
+    assert first_octave(cfg, 594, 396) == 1
+    assert colmap_options(cfg, 40, (594, 396))["extraction"].sift.first_octave == 1
+    o = colmap_options(SkyplanConfig(), 40, (1188, 792))
+    assert o["extraction"].sift.first_octave == 0
+    assert o["incremental"].mapper.ba_global_ignore_redundant_points3D is True
+    off = with_overrides(SkyplanConfig(), {"reconstruct.ba_global_ignore_redundant_points":
+                                           False}, "test")
+    assert colmap_options(off, 40)["incremental"].mapper.ba_global_ignore_redundant_points3D \
+        is False
+    for bad in (3, -2, "up"):
+        with pytest.raises(ConfigError, match="sift_first_octave"):
+            with_overrides(SkyplanConfig(), {"reconstruct.sift_first_octave": bad}, "test")
+
+
 def _pose(axis) -> PoseRecord:
     z = np.asarray(axis, float) / np.linalg.norm(axis)
     x = np.cross([0.0, 1.0, 0.0], z) if abs(z[1]) < 0.9 else np.cross([1.0, 0.0, 0.0], z)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from skyplan.config.base import Section
 
@@ -98,13 +98,22 @@ class ReconstructConfig(Section):
                              "features_px pixels (of the SfM-scale photo), 1024 to 4096")
     features_px: float = Field(
         300.0, gt=0, description="auto feature count: photo pixels per SIFT feature")
-    sift_first_octave: int = Field(
-        -1, ge=-1, le=2, description="SIFT's first octave: -1 doubles the photo first (COLMAP's "
-                                     "default; finds more features in small photos, ~4x "
-                                     "slower), 0 starts at the photo's own size")
+    sift_first_octave: int | Literal["auto"] = Field(
+        "auto", description="SIFT's first octave: -1 doubles the photo first (COLMAP's "
+                            "default; finds more features in small photos, ~4x slower), 0 "
+                            "starts at the photo's own size; auto = -1 while the SfM-scale "
+                            "photo's longer side is at most sift_upsample_max_px, else 0")
+    sift_upsample_max_px: int = Field(
+        1000, ge=0, description="auto first octave: photos (at the sparse scale) whose longer "
+                                "side exceeds this start at octave 0 (their own pixels "
+                                "give the feature count without the doubled pyramid)")
     max_image_size: int = Field(
         1600, description="downscale photos larger than this for the sparse stage (-1 = no "
                           "limit): poses need far fewer pixels than the dense stage")
+    ba_global_ignore_redundant_points: bool = Field(
+        True, description="incremental mapper: each global bundle adjustment first on the 3D "
+                          "points that add image coverage, then the rest with the poses "
+                          "fixed (COLMAP's ba_global_ignore_redundant_points3D)")
     camera_model: Literal["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"] = (
         Field("SIMPLE_RADIAL", description="COLMAP camera model"))
     refine_intrinsics: bool = Field(True, description="let bundle adjustment refine intrinsics")
@@ -123,6 +132,13 @@ class ReconstructConfig(Section):
         "auto", description="dense model: cuda = COLMAP patch-match (pycolmap with CUDA), "
                             "cpu = OpenCV semi-global stereo; auto = cuda when available")
     stereo: DenseConfig = Field(default_factory=DenseConfig, description="CPU dense stereo")
+    @field_validator("sift_first_octave")
+    @classmethod
+    def _octave(cls, v: int | str) -> int | str:
+        if v != "auto" and not -1 <= int(v) <= 2:
+            raise ValueError("sift_first_octave is auto or an integer from -1 to 2")
+        return v
+
     geo_max_offset_km: float = Field(
         50.0, gt=0, description="user photos farther than this from geo origin use their own "
                                 "mean GPS position as the local ENU origin")

@@ -246,9 +246,11 @@ reconstruct:
   merge_models: true
   sequential_overlap: 10
   max_num_features: 0
-  sift_first_octave: -1
+  sift_first_octave: auto
+  sift_upsample_max_px: 1000
   features_px: 300.0
   max_image_size: 1600
+  ba_global_ignore_redundant_points: true
   camera_model: SIMPLE_RADIAL
   refine_intrinsics: true
   fixed_focal_spread_deg: 15.0

@@ -35,6 +35,20 @@ def feature_count(cfg: SkyplanConfig, width: int, height: int) -> int:
     return int(np.clip(round(width * height * s * s / rc.features_px), 1024, 4096))
 
 
+def first_octave(cfg: SkyplanConfig, width: int, height: int) -> int:
+    """SIFT's first octave: ``sift_first_octave``, or when ``auto`` -1 (the photo doubled
+    first) while the photo's longer side at the sparse scale is at most
+    ``sift_upsample_max_px``, else 0 (the doubled pyramid costs ~4x and a large photo's own
+    pixels already give :func:`feature_count` features)."""
+    rc = cfg.reconstruct
+    if rc.sift_first_octave != "auto":
+        return int(rc.sift_first_octave)
+    side = max(width, height)
+    if rc.max_image_size > 0:
+        side = min(side, rc.max_image_size)
+    return -1 if side <= rc.sift_upsample_max_px else 0
+
+
 def colmap_options(cfg: SkyplanConfig, n_images: int, size: tuple[int, int] = (1600, 1067),
                    fixed_focal: bool = False) -> dict[str, Any]:
     """Every pycolmap option object of the step, from ``cfg.reconstruct`` and ``cfg.seed``
@@ -50,7 +64,7 @@ def colmap_options(cfg: SkyplanConfig, n_images: int, size: tuple[int, int] = (1
     ext.use_gpu = False
     ext.max_image_size = rc.max_image_size
     ext.sift.max_num_features = feature_count(cfg, *size)
-    ext.sift.first_octave = rc.sift_first_octave
+    ext.sift.first_octave = first_octave(cfg, *size)
     match = pycolmap.FeatureMatchingOptions()
     match.num_threads = threads
     match.use_gpu = False
@@ -75,6 +89,7 @@ def colmap_options(cfg: SkyplanConfig, n_images: int, size: tuple[int, int] = (1
     inc.triangulation.random_seed = seed
     inc.mapper.abs_pose_min_num_inliers = rc.abs_pose_min_num_inliers
     inc.mapper.abs_pose_min_inlier_ratio = rc.abs_pose_min_inlier_ratio
+    inc.mapper.ba_global_ignore_redundant_points3D = rc.ba_global_ignore_redundant_points
     inc.min_model_size = min(inc.min_model_size, max(3, n_images // 20))
     inc.ba_refine_focal_length = rc.refine_intrinsics and not fixed_focal
     inc.ba_refine_extra_params = rc.refine_intrinsics

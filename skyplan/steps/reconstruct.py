@@ -380,8 +380,21 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
         "pairing": pair_plan.stats if pair_plan else {},
         "pose_priors": bool(opts["incremental"].use_prior_position),
         "cameras": cameras, "positions_source": pos_source,
-        "georegistered": geo.get("georegistered", False), "georegistration": geo}
+        "georegistered": geo.get("georegistered", False), "georegistration": geo,
+        **_consistent(geo, registered, n)}
     return rec, report
+
+
+def _consistent(geo: dict[str, Any], registered: int, n: int) -> dict[str, Any]:
+    """Registered photos whose geo-registered centre lies within the Sim3 inlier distance of
+    its known position (a photo placed metres away is registered, but wrongly)."""
+    if not geo.get("georegistered"):
+        return {}
+    ok = int(geo["inliers"])
+    if ok < registered:
+        info(f"  {registered - ok} of {registered} registered photos lie more than "
+             f"{geo['ransac_max_error_m']:g} m from their known positions (wrongly placed)")
+    return {"registered_consistent": ok, "registered_consistent_fraction": ok / n}
 
 
 def _plan_surface(ws: Workspace, cfg: SkyplanConfig) -> tuple[np.ndarray, np.ndarray, float]:
