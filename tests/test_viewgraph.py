@@ -95,6 +95,20 @@ def test_bridge_adds_the_cheapest_chain_between_components():
     assert sel.tolist() == [0, 1, 2, 10] and left == 2
 
 
+def test_bridge_on_a_graph_without_links_leaves_every_selected_view_apart():
+    from skyplan.geometry.viewgraph import ViewGraph, bridge
+
+    # four views, no links at all: no chain can exist, so nothing is added and each of the
+    # three selected views is its own component (this raised on the empty weight array)
+    z = np.zeros(0, np.int64)
+    g = ViewGraph(4, z, z, z, z.astype(float), z.astype(float), z.astype(float))
+    sel, left = bridge(g, np.array([0, 2, 3]), budget=10)
+    assert sel.tolist() == [0, 2, 3] and left == 3
+    pos = np.array([[0, 0, 0], [1, 0, 0], [5, 0, 0], [9, 0, 0]], float)
+    sel, left = bridge(g, np.array([3, 0]), budget=10, positions=pos, min_spacing=2.0)
+    assert sel.tolist() == [0, 3] and left == 2
+
+
 def test_bridge_keeps_added_views_apart_from_chosen_ones():
     from skyplan.geometry.viewgraph import ViewGraph, bridge
 

@@ -19,12 +19,13 @@ the lightest edges of its maximum spanning tree (the bottlenecks of the connecti
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from scipy.sparse import coo_matrix, csr_matrix
-from scipy.sparse.csgraph import connected_components, dijkstra, minimum_spanning_tree
+from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
 
 from skyplan.geometry.angles import direction_from_angles
 from skyplan.geometry.jit import nb
@@ -386,58 +387,139 @@ def bridge(graph: ViewGraph, selected: np.ndarray, budget: int,
     exists, or ``budget`` views were added. With ``positions``, no added view lies within
     ``min_spacing`` of a chosen one (a chain that would is retried without its offending
     view). Returns the new selection (sorted) and the number of components left.
+
+    The graph is built once; the shortest-path tree from the largest component is kept and
+    updated after each join (:func:`_sssp_update`: the joined views become sources, the
+    subtrees of newly blocked views are re-grown from their neighbours), so each join costs
+    only the views whose distance changes.
     """
     n = graph.n_views
     chosen = np.zeros(n, bool)
     chosen[np.asarray(selected, np.int64)] = True
+    lab_sel, sizes = induced(graph, chosen).components()
+    sel_idx = np.flatnonzero(chosen)
+    if len(sizes) <= 1 or budget <= 0:
+        return sel_idx, int(len(sizes))
+    lab = np.full(n, -1, np.int64)
+    lab[sel_idx] = lab_sel
+    order = np.argsort(lab_sel, kind="stable")
+    members = np.split(sel_idx[order], np.cumsum(sizes)[:-1])    # per label (fixed, > 0)
     blocked = np.zeros(n, bool)
     tree = None
-    if positions is not None and min_spacing > 0 and n:
+    if positions is not None and min_spacing > 0:
         from scipy.spatial import cKDTree
 
         tree = cKDTree(np.asarray(positions, float))
-        blocked = _near(tree, positions, np.flatnonzero(chosen), min_spacing, n) & ~chosen
-    added = 0
-    while True:
-        sub = induced(graph, chosen)
-        lab, sizes = sub.components()
-        sel_idx = np.flatnonzero(chosen)
-        if len(sizes) <= 1 or added >= budget:
-            return sel_idx, int(len(sizes))
-        main = sel_idx[lab == 0]
-        in_main = np.zeros(n, bool)
-        in_main[main] = True
-        # entering view v costs 1 if unselected, else ~0; heavier links are slightly cheaper
-        rel = graph.weight / max(float(graph.weight.max()), 1e-12)
-        eps = np.r_[1e-3 * (2.0 - rel), 1e-3 * (2.0 - rel)]
-        a, b = np.r_[graph.i, graph.j], np.r_[graph.j, graph.i]
-        ok = ~blocked[b]
-        G = coo_matrix(((np.where(chosen[b], 0.0, 1.0) + eps)[ok], (a[ok], b[ok])),
-                       shape=(n, n)).tocsr()
-        dist, pred, _ = dijkstra(G, directed=True, indices=main, return_predecessors=True,
-                                 min_only=True)
-        others = sel_idx[lab > 0]
-        reach = others[np.isfinite(dist[others])]
-        if len(reach) == 0:
-            return sel_idx, int(len(sizes))
-        t = int(reach[np.lexsort((reach, dist[reach]))[0]])
-        path = []
-        while t >= 0 and not in_main[t]:
+        blocked = _near(tree, positions, sel_idx, min_spacing, n) & ~chosen
+    # the candidate graph, once: entering view v costs 1 if unselected, else ~0; heavier
+    # links are slightly cheaper (eps, per directed edge in CSR order)
+    rel = graph.weight / max(float(graph.weight.max(initial=0.0)), 1e-12)
+    a, b = np.r_[graph.i, graph.j].astype(np.int64), np.r_[graph.j, graph.i].astype(np.int64)
+    o = np.argsort(a, kind="stable")
+    nbr, eps = b[o], np.r_[1e-3 * (2.0 - rel), 1e-3 * (2.0 - rel)][o]
+    indptr = np.r_[0, np.cumsum(np.bincount(a, minlength=n))].astype(np.int64)
+    dist, pred = np.full(n, np.inf), np.full(n, -1, np.int64)
+    none = np.zeros(0, np.int64)
+    _sssp_update(indptr, nbr, eps, chosen, blocked, dist, pred, members[0], none)
+    others = sel_idx[lab_sel > 0]
+    n_comp, added = len(sizes), 0
+    while n_comp > 1 and added < budget:
+        others = others[lab[others] > 0]
+        d = dist[others]
+        k = int(np.argmin(d))                   # the nearest; ties: the smallest index
+        if not np.isfinite(d[k]):
+            break
+        t, path = int(others[k]), []
+        while t >= 0 and lab[t] != 0:
             path.append(t)
             t = int(pred[t])
         new = np.array([v for v in path if not chosen[v]], np.int64)
         if added + len(new) > budget:
-            return sel_idx, int(len(sizes))
+            break
         if tree is not None and len(new) > 1:
-            d = np.linalg.norm(positions[new][:, None] - positions[new][None], axis=2)
-            clash = np.triu(d < min_spacing, 1)
+            dd = np.linalg.norm(positions[new][:, None] - positions[new][None], axis=2)
+            clash = np.triu(dd < min_spacing, 1)
             if clash.any():                  # block the later of the first clashing pair
-                blocked[new[np.argwhere(clash)[0, 1]]] = True
+                cut = new[np.argwhere(clash)[0, 1]: np.argwhere(clash)[0, 1] + 1]
+                blocked[cut] = True
+                _sssp_update(indptr, nbr, eps, chosen, blocked, dist, pred, none, cut)
                 continue
         chosen[new] = True
         added += len(new)
+        # the path's component and those the new views touch join the largest
+        touch = np.concatenate([nbr[indptr[v]:indptr[v + 1]] for v in new] + [np.array(path)])
+        merged = np.setdiff1d(lab[touch[chosen[touch]]], [-1, 0])
+        lab[new] = 0
+        src = np.concatenate([new] + [members[c] for c in merged])
+        lab[src] = 0
+        n_comp -= len(merged)
+        cut = none
         if tree is not None:
-            blocked |= _near(tree, positions, new, min_spacing, n) & ~chosen
+            cut = np.flatnonzero(_near(tree, positions, new, min_spacing, n) & ~chosen & ~blocked)
+            blocked[cut] = True
+        _sssp_update(indptr, nbr, eps, chosen, blocked, dist, pred, src, cut)
+    return np.flatnonzero(chosen), int(n_comp)
+
+
+@nb.njit(cache=True)
+def _sssp_update(indptr, nbr, eps, chosen, blocked, dist, pred, sources, cut):
+    """Keep ``dist`` / ``pred`` (the shortest-path tree of :func:`bridge`'s node-weighted
+    graph from its sources) exact after new ``sources`` (distance 0) and newly blocked views
+    ``cut`` (no edge enters one): the tree below each cut view is cleared and re-grown from
+    its neighbours, decreases spread from the sources (Dijkstra; heap ties by view index)."""
+    inf = np.inf
+    queue = np.empty(len(dist), np.int64)
+    m = 0
+    for c in cut:
+        if dist[c] < inf:
+            dist[c] = inf
+            pred[c] = -1
+            queue[m] = c
+            m += 1
+    r = 0
+    while r < m:                             # the subtrees of the cut views
+        u = queue[r]
+        r += 1
+        for e in range(indptr[u], indptr[u + 1]):
+            v = nbr[e]
+            if pred[v] == u and dist[v] < inf:
+                dist[v] = inf
+                pred[v] = -1
+                queue[m] = v
+                m += 1
+    heap = [(0.0, np.int64(0))]
+    heap.pop()
+    for s in sources:
+        if dist[s] > 0.0:
+            dist[s] = 0.0
+            pred[s] = -1
+            heapq.heappush(heap, (0.0, np.int64(s)))
+    for q in range(m):                       # re-grow the cleared views from their neighbours
+        v = queue[q]
+        if blocked[v]:
+            continue
+        step = 0.0 if chosen[v] else 1.0
+        for e in range(indptr[v], indptr[v + 1]):
+            u = nbr[e]
+            nd = dist[u] + step + eps[e]     # (links are symmetric: eps[v->u] = eps[u->v])
+            if nd < dist[v]:
+                dist[v] = nd
+                pred[v] = u
+        if dist[v] < inf:
+            heapq.heappush(heap, (dist[v], np.int64(v)))
+    while len(heap):
+        d, u = heapq.heappop(heap)
+        if d > dist[u]:
+            continue
+        for e in range(indptr[u], indptr[u + 1]):
+            v = nbr[e]
+            if blocked[v]:
+                continue
+            nd = d + (0.0 if chosen[v] else 1.0) + eps[e]
+            if nd < dist[v]:
+                dist[v] = nd
+                pred[v] = u
+                heapq.heappush(heap, (nd, np.int64(v)))
 
 
 def _near(tree, positions: np.ndarray, idx: np.ndarray, r: float, n: int) -> np.ndarray:
