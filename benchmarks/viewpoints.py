@@ -113,6 +113,70 @@ def _count_rays() -> dict:
     return tally
 
 
+def _rss_mb() -> float:
+    """Current resident set of this process (MB)."""
+    with open("/proc/self/status") as f:
+        kb = next(int(ln.split()[1]) for ln in f if ln.startswith("VmRSS:"))
+    return round(kb / 1024, 1)
+
+
+def _nbytes(x) -> int:
+    """Bytes held by the arrays of ``x`` (arrays, sparse matrices, tuples, observations)."""
+    if x is None:
+        return 0
+    if isinstance(x, np.ndarray):
+        return x.nbytes
+    if hasattr(x, "indptr"):
+        return x.data.nbytes + x.indices.nbytes + x.indptr.nbytes
+    if isinstance(x, (tuple, list)):
+        return sum(_nbytes(a) for a in x)
+    if hasattr(x, "__dataclass_fields__"):
+        return sum(_nbytes(getattr(x, k)) for k in x.__dataclass_fields__)
+    return 0
+
+
+def _track_memory() -> dict:
+    """Per stage of the plan (the view graph's inputs and builder included): the resident
+    set at its entry and exit, the peak so far at its exit, and the MB its main arrays hold
+    (one entry per call)."""
+    from skyplan.steps import viewpoints as vp
+
+    mem: dict = {}
+
+    def peak():
+        return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+
+    def wrap(name):
+        f = getattr(vp, name)
+
+        def g(*a, **k):
+            r0 = _rss_mb()
+            out = f(*a, **k)
+            mem.setdefault(name, []).append({
+                "rss_in_mb": r0, "rss_out_mb": _rss_mb(), "peak_out_mb": peak(),
+                "out_mb": round(_nbytes(out) / 2**20, 1)})
+            return out
+        return g
+
+    for name in ("observations", "graph_observations", "linkable_pool", "select_views",
+                 "connect_views"):
+        setattr(vp, name, wrap(name))
+    base = vp.GraphBuilder
+
+    class Builder(base):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            mem["graph_builder"] = {
+                "incidence_mb": round((_nbytes(self.A) + _nbytes(self.AT)) / 2**20, 1),
+                "graph_mb": round(_nbytes(self.graph) / 2**20, 1),
+                "observations_in_mb": round(_nbytes(a[2:5]) / 2**20, 1),
+                "links": int(len(self.graph.i)), "views": int(self.n_views),
+                "rss_mb": _rss_mb(), "peak_mb": peak()}
+
+    vp.GraphBuilder = Builder
+    return mem
+
+
 def one(n: int, method: str) -> dict:
     from skyplan.config import SkyplanConfig
     from skyplan.steps.viewpoints import plan
@@ -125,6 +189,7 @@ def one(n: int, method: str) -> dict:
     # compile the numba kernels first (cached on disk; a first run compiles them once)
     plan(*box_city(200, spacing=1.0)[:4], cfg)
     rays = _count_rays()
+    mem = _track_memory()
     t0 = time.perf_counter()
     dense, nrm, vm, mesh, area = box_city(n, spacing=1.0)
     t_scene = time.perf_counter() - t0
@@ -151,7 +216,9 @@ def one(n: int, method: str) -> dict:
             "predicted_h_ge_3_frac": s.get("predicted_h_ge_3_frac"),
             "selection": s.get("selection"),
             "cover_points": s.get("cover_points"), "observation_pairs": s.get("observation_pairs"),
-            "commit": _commit(), "rays": rays,
+            "commit": _commit(), "rays": rays, "memory_by_stage": mem,
+            "bridge_components_before": s.get("view_graph_components_before_bridging"),
+            "bridge_views_added": s.get("bridge_views_added"),
             "rss_before_plan_mb": round(rss0, 1),
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
 

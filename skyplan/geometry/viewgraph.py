@@ -414,10 +414,12 @@ def bridge(graph: ViewGraph, selected: np.ndarray, budget: int,
     # the candidate graph, once: entering view v costs 1 if unselected, else ~0; heavier
     # links are slightly cheaper (eps, per directed edge in CSR order)
     rel = graph.weight / max(float(graph.weight.max(initial=0.0)), 1e-12)
-    a, b = np.r_[graph.i, graph.j].astype(np.int64), np.r_[graph.j, graph.i].astype(np.int64)
-    o = np.argsort(a, kind="stable")
-    nbr, eps = b[o], np.r_[1e-3 * (2.0 - rel), 1e-3 * (2.0 - rel)][o]
-    indptr = np.r_[0, np.cumsum(np.bincount(a, minlength=n))].astype(np.int64)
+    o = np.argsort(np.r_[graph.i, graph.j], kind="stable")
+    indptr = np.r_[0, np.cumsum(np.bincount(graph.i, minlength=n)
+                                + np.bincount(graph.j, minlength=n))].astype(np.int64)
+    nbr = np.r_[graph.j, graph.i].astype(np.int32)[o]
+    eps = np.tile(1e-3 * (2.0 - rel), 2)[o]
+    del o, rel
     dist, pred = np.full(n, np.inf), np.full(n, -1, np.int64)
     none = np.zeros(0, np.int64)
     _sssp_update(indptr, nbr, eps, chosen, blocked, dist, pred, members[0], none)
