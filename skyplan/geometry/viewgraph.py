@@ -216,7 +216,8 @@ def _upper_products(rows, Ap, Aj, Bp, Bj, n, sorted_b, n_blocks):
 def _pairs(A: csr_matrix, AT: csr_matrix, rows: np.ndarray | None, per_view: np.ndarray,
            keep=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pairs ``i < j`` (``i`` in ``rows``, increasing; None: all rows) sharing samples, in
-    the sparse product's order, thinned by ``keep`` chunk by chunk.
+    the sparse product's order, thinned by ``keep`` chunk by chunk (``keep`` returns a mask,
+    or a mask and a tuple of per-kept-pair arrays, which are returned after the three).
 
     A row's pairs depend only on that row of ``A`` and on ``AT`` (the product forms each row
     on its own), so the rows of a subset come out exactly as in the whole product."""
@@ -232,18 +233,18 @@ def _pairs(A: csr_matrix, AT: csr_matrix, rows: np.ndarray | None, per_view: np.
                                * COVIS_WORK)
         bounds = np.unique(np.concatenate([[0], cuts + 1, [n_rows]]).clip(0, n_rows))
     else:
-        bounds = np.zeros(1, np.int64)
+        bounds = np.zeros(2, np.int64)         # one empty chunk (keep still shapes the output)
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         i, j, sh = _upper_products(rid[a:b], Ap, Aj, Bp, Bj, n_views, sorted_b,
                                    max(1, min(b - a, 2 * nb.get_num_threads())))
+        extra: tuple = ()
         if keep is not None:
             m = keep(i, j, sh, per_view)
+            if isinstance(m, tuple):             # (mask, arrays of the kept pairs)
+                m, extra = m
             i, j, sh = i[m], j[m], sh[m]
-        out.append((i, j, sh))
-    if not out:
-        z = np.zeros(0, np.int64)
-        return z, z, z
-    return tuple(np.concatenate([o[k] for o in out]) for k in range(3))  # type: ignore
+        out.append((i, j, sh, *extra))
+    return tuple(np.concatenate([o[k] for o in out]) for k in range(len(out[0])))  # type: ignore
 
 
 def covisibility(view: np.ndarray, sample: np.ndarray, n_views: int, n_samples: int,
@@ -295,19 +296,23 @@ class GraphBuilder:
         """The links of the rows ``rows`` (None: all) under the rule."""
         rule, area, n = self.rule, self.area, self.n_views
 
-        def linkable(i, j, shared, per):
-            return ((shared * area >= rule.min_shared_m2 - 1e-12)
-                    & (shared >= rule.min_overlap * np.minimum(per[i], per[j])))
-
-        i, j, shared = _pairs(self.A, self.AT, rows, self.per_view, linkable)
-        cosang = np.clip(np.einsum("nc,nc->n", self.axes[i], self.axes[j]), -1.0, 1.0)
-        axis_deg = np.degrees(np.arccos(cosang))
-        base = np.linalg.norm(self.cam[i] - self.cam[j], axis=1)
         mean_range = self.mean_range()
-        depth = 0.5 * (mean_range[i] + mean_range[j])
-        keep = ((axis_deg <= rule.max_axis_deg) & (base <= rule.max_baseline_ratio * depth)
-                & (base >= rule.min_baseline_ratio * depth))
-        i, j, shared, axis_deg, base = i[keep], j[keep], shared[keep], axis_deg[keep], base[keep]
+
+        def linkable(i, j, shared, per):
+            """The whole rule per chunk of pairs (no pool-wide (pairs, 3) temporaries)."""
+            m = ((shared * area >= rule.min_shared_m2 - 1e-12)
+                 & (shared >= rule.min_overlap * np.minimum(per[i], per[j])))
+            i, j = i[m], j[m]
+            cosang = np.clip(np.einsum("nc,nc->n", self.axes[i], self.axes[j]), -1.0, 1.0)
+            axis_deg = np.degrees(np.arccos(cosang))
+            base = np.linalg.norm(self.cam[i] - self.cam[j], axis=1)
+            depth = 0.5 * (mean_range[i] + mean_range[j])
+            ok = ((axis_deg <= rule.max_axis_deg) & (base <= rule.max_baseline_ratio * depth)
+                  & (base >= rule.min_baseline_ratio * depth))
+            m[m] = ok
+            return m, (axis_deg[ok], base[ok])
+
+        i, j, shared, axis_deg, base = _pairs(self.A, self.AT, rows, self.per_view, linkable)
         w = shared * np.cos(np.radians(axis_deg))
         return ViewGraph(n, i, j, shared, axis_deg, base, w)
 
