@@ -308,3 +308,84 @@ def test_extended_graph_equals_the_rebuilt_one(monkeypatch, work):
                 assert x.dtype == y.dtype and np.array_equal(x, y)
         # earlier views gained links to appended ones (rows re-formed in place)
         assert ((g.i < 50) & (g.j >= 50)).any() and ((g.i >= 50) & (g.j >= 50)).any()
+
+
+def _bridge_reference(g, selected, budget, positions=None, min_spacing=0.0):
+    """The rule of ``bridge`` from scratch per join: components, then a scipy Dijkstra over
+    the whole graph from the largest one (the code ``bridge`` replaced)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    from skyplan.geometry.viewgraph import induced
+
+    n = g.n_views
+    chosen = np.zeros(n, bool)
+    chosen[selected] = True
+    blocked = np.zeros(n, bool)
+
+    def near(idx):
+        if positions is None or min_spacing <= 0 or not len(idx):
+            return np.zeros(n, bool)
+        d = np.linalg.norm(positions[:, None] - positions[idx][None], axis=2)
+        return (d < min_spacing).any(axis=1)
+
+    blocked = near(np.flatnonzero(chosen)) & ~chosen
+    rel = g.weight / g.weight.max()
+    eps = np.r_[1e-3 * (2.0 - rel), 1e-3 * (2.0 - rel)]
+    a, b = np.r_[g.i, g.j], np.r_[g.j, g.i]
+    added = 0
+    while True:
+        lab, sizes = induced(g, chosen).components()
+        sel = np.flatnonzero(chosen)
+        if len(sizes) <= 1 or added >= budget:
+            return sel, len(sizes)
+        ok = ~blocked[b]
+        G = coo_matrix(((np.where(chosen[b], 0.0, 1.0) + eps)[ok], (a[ok], b[ok])),
+                       shape=(n, n)).tocsr()
+        dist, pred = dijkstra(G, indices=sel[lab == 0], return_predecessors=True,
+                              min_only=True)[:2]
+        others = sel[lab > 0]
+        reach = others[np.isfinite(dist[others])]
+        if not len(reach):
+            return sel, len(sizes)
+        t, path = int(reach[np.lexsort((reach, dist[reach]))[0]]), []
+        while t >= 0 and not (chosen[t] and lab[np.searchsorted(sel, t)] == 0):
+            path.append(t)
+            t = int(pred[t])
+        new = np.array([v for v in path if not chosen[v]], np.int64)
+        if added + len(new) > budget:
+            return sel, len(sizes)
+        if positions is not None and min_spacing > 0 and len(new) > 1:
+            d = np.linalg.norm(positions[new][:, None] - positions[new][None], axis=2)
+            clash = np.triu(d < min_spacing, 1)
+            if clash.any():
+                blocked[new[np.argwhere(clash)[0, 1]]] = True
+                continue
+        chosen[new] = True
+        added += len(new)
+        blocked |= near(new) & ~chosen
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_bridge_matches_the_from_scratch_rule_on_random_graphs(seed):
+    from skyplan.geometry.viewgraph import ViewGraph, bridge
+
+    # views scattered over a square, linked within 0.12 (random weights: no path-cost ties);
+    # a few selected clusters far apart, so joins need chains, re-routes and, with a spacing,
+    # blocked views whose shortest-path subtrees must be re-grown
+    rng = np.random.default_rng(seed)
+    pos = np.c_[rng.random((400, 2)), np.zeros(400)]
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+    i, j = np.nonzero(np.triu(d < 0.12, 1))
+    w = rng.uniform(1.0, 50.0, len(i))
+    g = ViewGraph(400, i, j, w.astype(int), 0 * w, w, w)
+    centres = rng.random((15, 2))
+    sel = np.flatnonzero((np.linalg.norm(pos[:, None, :2] - centres[None], axis=2)
+                          < 0.04).any(axis=1))
+    assert len(sel) > 15
+    for kw in ({}, {"positions": pos, "min_spacing": 0.06}, {"positions": pos,
+                                                            "min_spacing": 0.08}):
+        for budget in (3, 1000):
+            got = bridge(g, sel, budget, **kw)
+            ref = _bridge_reference(g, sel, budget, **kw)
+            assert got[0].tolist() == ref[0].tolist() and got[1] == ref[1], (kw, budget)
