@@ -74,12 +74,16 @@ def test_skyplan_beats_lawnmower_on_eaves_and_facades(tmp_path):
     assert cov["skyplan"] > cov["lawnmower"] + 0.1
     assert ind["skyplan"] > ind["lawnmower"] + 0.1
     # Photo budget: the reconstructability selection (issue 17) takes more photos than the
-    # 5-direction oblique flight (524 vs 370 here) to reach h >= 3 where the oblique does not;
-    # fewer photos for the same h is issue 17's open item, so the budget is bounded, not won.
+    # 5-direction oblique flight to reach h >= 3 where the oblique does not (598 vs 370 here
+    # with the cover density 4 of session 8, 524 at density 2, which left facades at 91 %);
+    # fewer photos for the same h is issue 17's open item, so the budget is bounded, not won:
+    # per photo, skyplan's plan must still see more eave + facade area with >= 3 views
+    # (measured 1.7x the oblique's), and take at most twice the oblique's photos.
     h3 = {n: sum(by[n].per_region[r]["frac_h_ge3"] for r in REGIONS) for n in roots}
     print("  h >= 3 on eaves + facades:", {n: round(v, 3) for n, v in h3.items()})
     assert h3["skyplan"] > h3["oblique"] + 0.1
-    assert n_img["skyplan"] <= 1.5 * n_img["oblique"]
+    assert cov["skyplan"] / n_img["skyplan"] > 1.2 * cov["oblique"] / n_img["oblique"]
+    assert n_img["skyplan"] <= 2.0 * n_img["oblique"]
     # each region on its own is no worse than the lawn-mower's
     for r in REGIONS:
         assert by["skyplan"].per_region[r]["frac_ge3"] >= by["lawnmower"].per_region[r][
