@@ -72,7 +72,7 @@ def _run_plan(ws: Workspace, name: str, main_ws: Workspace, config: Path, scene:
 
 
 def run(root: str | Path, scene: str = "pavilion", patterns: tuple[str, ...] = ("lawnmower",
-        "oblique"), config: str | Path | None = None, max_photos: int = 300) -> DemoResult:
+        "oblique"), config: str | Path | None = None, max_photos: int = 450) -> DemoResult:
     """Plan, fly (simulated), reconstruct and evaluate skyplan and each baseline pattern.
 
     Plans with more than ``max_photos`` viewpoints are planned, routed and exported but not

@@ -21,7 +21,7 @@ def register(app: typer.Typer) -> None:
                                       help="comma-separated baseline patterns ('' for none)"),
         config: Path = typer.Option(None, "--config", "-c",
                                     help="YAML config (default: skyplan/presets/demo.yaml)"),
-        max_photos: int = typer.Option(300, "--max-photos",
+        max_photos: int = typer.Option(450, "--max-photos",
                                        help="photograph and reconstruct plans up to this size"),
         as_json: bool = json_option(),
     ) -> None:
