@@ -7,8 +7,21 @@ be entered from two Python threads at once: Dask workers run one task thread eac
 
 from __future__ import annotations
 
+import os
+
 import numba as nb
 
 nb.config.THREADING_LAYER = "workqueue"
 
-__all__ = ["nb"]
+__all__ = ["default_threads", "nb"]
+
+
+def default_threads() -> int:
+    """Worker threads of skyplan's parallel kernels and Open3D's ray casts: OMP_NUM_THREADS
+    when set (as Open3D's own kernels; a Dask worker's share of the cores), else the CPUs."""
+    try:
+        n = int(os.environ.get("OMP_NUM_THREADS", "0"))
+    except ValueError:
+        n = 0
+    return max(1, n or (os.cpu_count() or 1))
+

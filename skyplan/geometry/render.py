@@ -12,6 +12,7 @@ import numpy as np
 import open3d as o3d
 
 from skyplan.geometry.angles import direction_from_angles
+from skyplan.geometry.jit import default_threads
 from skyplan.geometry.pinhole import Pinhole
 from skyplan.geometry.visibility import raycasting_scene
 from skyplan.scenes.texture import albedo
@@ -44,7 +45,7 @@ class Renderer:
         rays[:, :3] = origin
         for k in range(3):  # world directions, component by component (contiguous maths)
             rays[:, 3 + k] = R[k, 0] * dc[0] + R[k, 1] * dc[1] + R[k, 2] * dc[2]
-        ans = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=0)
+        ans = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=default_threads())
         t = ans["t_hit"].numpy()
         hit = np.flatnonzero(np.isfinite(t))
         img = np.empty((t.shape[0], 3), dtype=np.float32)

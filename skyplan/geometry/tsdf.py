@@ -13,14 +13,13 @@ kernel is multi-threaded too. Chunks never share a block, so their updates never
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import open3d as o3d
 import open3d.core as o3c
 
-from skyplan.geometry.jit import nb
+from skyplan.geometry.jit import default_threads, nb
 from skyplan.geometry.sampling import canonical_order
 
 _BIG = np.float32(1e30)
@@ -172,15 +171,6 @@ def _weights(d, cos, k, min_cos):
                 s = (d[y, x] * d[y, x]) * k
                 out[y, x] = (one / (one + s * s)) * max(cos[y, x], min_cos)
     return out
-
-
-def default_threads() -> int:
-    """Worker threads: OMP_NUM_THREADS when set (as Open3D's own kernels), else the CPUs."""
-    try:
-        n = int(os.environ.get("OMP_NUM_THREADS", "0"))
-    except ValueError:
-        n = 0
-    return max(1, n or (os.cpu_count() or 1))
 
 
 def numba_threads(n: int) -> int:

@@ -16,7 +16,7 @@ import open3d as o3d
 from skyplan.config import CameraConfig
 from skyplan.formats.voxels import FREE
 from skyplan.geometry.angles import direction_from_angles
-from skyplan.geometry.jit import nb
+from skyplan.geometry.jit import default_threads, nb
 
 
 def camera_rotations(heading_deg: np.ndarray, pitch_deg: np.ndarray) -> np.ndarray:
@@ -43,7 +43,8 @@ def first_hit(scene: o3d.t.geometry.RaycastingScene, origins: np.ndarray, dirs: 
     out = np.empty(len(origins), dtype=np.float64)
     for s in range(0, len(origins), chunk):
         rays = np.concatenate([origins[s:s + chunk], dirs[s:s + chunk]], axis=1)
-        res = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)), nthreads=0)
+        res = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)),
+                              nthreads=default_threads())
         out[s:s + chunk] = res["t_hit"].numpy()
     return out
 
@@ -54,7 +55,7 @@ def first_hit_rays(scene: o3d.t.geometry.RaycastingScene, rays: np.ndarray,
     out = np.empty(len(rays), dtype=np.float64)
     for s in range(0, len(rays), chunk):
         out[s:s + chunk] = scene.cast_rays(o3d.core.Tensor(rays[s:s + chunk]),
-                                           nthreads=0)["t_hit"].numpy()
+                                           nthreads=default_threads())["t_hit"].numpy()
     return out
 
 
