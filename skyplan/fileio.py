@@ -257,8 +257,33 @@ _DIGESTS: dict[tuple, str] = {}
 RACY_NS = 2_000_000_000
 
 
-def _stat_key(st: os.stat_result) -> tuple[int, ...]:
+def stat_key(st: os.stat_result) -> tuple[int, ...]:
+    """What any write, rename or replacement of a file changes: device, inode, size, mtime
+    and ctime (the key of the caches of what a process read)."""
     return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
+def settled(stats: list[os.stat_result]) -> bool:
+    """True when every file was last changed at least :data:`RACY_NS` ago: what was read of
+    it may be kept under its :func:`stat_key`."""
+    newest = max((max(st.st_mtime_ns, st.st_ctime_ns) for st in stats), default=0)
+    return time.time_ns() - newest >= RACY_NS
+
+
+#: the caches of what this process read (cleared together by :func:`forget_reads`)
+_KEPT: list = [_DIGESTS]
+
+
+def kept_reads(cache):
+    """Register ``cache`` (a dict or list) with :func:`forget_reads`; returns it."""
+    _KEPT.append(cache)
+    return cache
+
+
+def forget_reads() -> None:
+    """Drop what this process kept of the files it read (digests, the last occupancy map)."""
+    for cache in _KEPT:
+        cache.clear()
 
 
 def _walk_files(root: str) -> tuple[list[str], list[os.stat_result]]:
@@ -295,7 +320,7 @@ def file_digest(path: str | Path) -> str:
     else:
         rel, stats = [""], [os.stat(path)]
     key = (str(path.resolve()), is_dir,
-           tuple((r, _stat_key(st)) for r, st in zip(rel, stats, strict=True)))
+           tuple((r, stat_key(st)) for r, st in zip(rel, stats, strict=True)))
     hit = _DIGESTS.get(key)
     if hit is not None:
         return hit
@@ -307,8 +332,7 @@ def file_digest(path: str | Path) -> str:
             for chunk in iter(lambda: fh.read(1 << 20), b""):
                 h.update(chunk)
     digest = h.hexdigest()
-    newest = max((max(st.st_mtime_ns, st.st_ctime_ns) for st in stats), default=0)
-    if time.time_ns() - newest >= RACY_NS:
+    if settled(stats):
         if len(_DIGESTS) > 4096:
             _DIGESTS.clear()
         _DIGESTS[key] = digest

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from skyplan.errors import InputError, SkyplanError
+from skyplan.fileio import forget_reads
 from skyplan.formats.blocks import read_blocks
 from skyplan.pipeline import select, step_names
 from skyplan.ui import info
@@ -59,15 +60,6 @@ def _clean_temps(root: Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
         else:
             p.unlink(missing_ok=True)
-
-
-def forget_reads() -> None:
-    """Drop what this process kept of the files it read (digests, the last occupancy map)."""
-    from skyplan import fileio
-    from skyplan.formats import voxels
-
-    fileio._DIGESTS.clear()
-    voxels._LAST.clear()
 
 
 def block_task(root: str, first: str, last: str, force: bool = False, _after=None) -> dict:

@@ -132,13 +132,13 @@ class ReconstructConfig(Section):
         "auto", description="dense model: cuda = COLMAP patch-match (pycolmap with CUDA), "
                             "cpu = OpenCV semi-global stereo; auto = cuda when available")
     stereo: DenseConfig = Field(default_factory=DenseConfig, description="CPU dense stereo")
+    geo_max_offset_km: float = Field(
+        50.0, gt=0, description="user photos farther than this from geo origin use their own "
+                                "mean GPS position as the local ENU origin")
+
     @field_validator("sift_first_octave")
     @classmethod
     def _octave(cls, v: int | str) -> int | str:
         if v != "auto" and not -1 <= int(v) <= 2:
             raise ValueError("sift_first_octave is auto or an integer from -1 to 2")
         return v
-
-    geo_max_offset_km: float = Field(
-        50.0, gt=0, description="user photos farther than this from geo origin use their own "
-                                "mean GPS position as the local ENU origin")

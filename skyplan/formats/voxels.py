@@ -11,6 +11,7 @@ Arrays (C order, index ``[i, j, k]`` along x, y, z):
 
 from __future__ import annotations
 
+import os
 import zipfile
 import zlib
 from dataclasses import dataclass
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from skyplan.errors import InputError
+from skyplan.fileio import atomic_path, kept_reads, settled, stat_key
 from skyplan.formats.fields import describe
 from skyplan.geometry.edt import distance_to_false
 from skyplan.geometry.trilinear import sample, segment_min
@@ -134,8 +136,6 @@ def write_voxel_map(path: str | Path, vm: VoxelMap) -> None:
     :data:`NPZ_LEVEL`."""
     from numpy.lib import format as npy_format
 
-    from skyplan.fileio import atomic_path
-
     arrays = {"state": np.asarray(vm.state, np.uint8), "esdf": np.asarray(vm.esdf, np.float32),
               "origin": np.asarray(vm.origin, float), "voxel_size": np.float64(vm.voxel_size)}
     with atomic_path(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED,
@@ -146,7 +146,7 @@ def write_voxel_map(path: str | Path, vm: VoxelMap) -> None:
 
 
 #: the last map this process read: (path and stat key, map); see :func:`read_voxel_map`
-_LAST: list = []
+_LAST: list = kept_reads([])
 
 
 def read_voxel_map(path: str | Path) -> VoxelMap:
@@ -158,21 +158,16 @@ def read_voxel_map(path: str | Path) -> VoxelMap:
     size, mtime and ctime (and was last changed ≥ 2 s before it was read: see
     :func:`skyplan.fileio.file_digest`).
     """
-    import os
-    import time
-
-    from skyplan.fileio import RACY_NS, _stat_key
-
     path = Path(path)
     if not path.exists():
         raise InputError("missing occupancy grid", str(path), "run `skyplan fuse` first")
     st = os.stat(path)
-    key = (str(path.resolve()), _stat_key(st))
+    key = (str(path.resolve()), stat_key(st))
     if _LAST and _LAST[0] == key:
         return _LAST[1]
     _LAST.clear()
     vm = _read_voxel_map(path)
-    if time.time_ns() - max(st.st_mtime_ns, st.st_ctime_ns) >= RACY_NS:
+    if settled([st]):
         for a in (vm.state, vm.esdf, vm.origin):
             a.flags.writeable = False
         _LAST[:] = [key, vm]

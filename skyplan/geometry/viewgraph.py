@@ -447,7 +447,8 @@ def bridge(graph: ViewGraph, selected: np.ndarray, budget: int,
             dd = np.linalg.norm(positions[new][:, None] - positions[new][None], axis=2)
             clash = np.triu(dd < min_spacing, 1)
             if clash.any():                  # block the later of the first clashing pair
-                cut = new[np.argwhere(clash)[0, 1]: np.argwhere(clash)[0, 1] + 1]
+                later = int(np.argwhere(clash)[0, 1])
+                cut = new[later:later + 1]
                 blocked[cut] = True
                 _sssp_update(indptr, nbr, eps, chosen, blocked, dist, pred, none, cut)
                 continue

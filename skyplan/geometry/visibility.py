@@ -43,10 +43,13 @@ def first_hit(scene: o3d.t.geometry.RaycastingScene, origins: np.ndarray, dirs: 
     out = np.empty(len(origins), dtype=np.float64)
     for s in range(0, len(origins), chunk):
         rays = np.concatenate([origins[s:s + chunk], dirs[s:s + chunk]], axis=1)
-        res = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)),
-                              nthreads=default_threads())
-        out[s:s + chunk] = res["t_hit"].numpy()
+        out[s:s + chunk] = _t_hit(scene, rays.astype(np.float32))
     return out
+
+
+def _t_hit(scene: o3d.t.geometry.RaycastingScene, rays: np.ndarray) -> np.ndarray:
+    """Open3D's first-hit distances of float32 (N, 6) rays, on the process's thread share."""
+    return scene.cast_rays(o3d.core.Tensor(rays), nthreads=default_threads())["t_hit"].numpy()
 
 
 def first_hit_rays(scene: o3d.t.geometry.RaycastingScene, rays: np.ndarray,
@@ -54,8 +57,7 @@ def first_hit_rays(scene: o3d.t.geometry.RaycastingScene, rays: np.ndarray,
     """:func:`first_hit` of rays already packed as float32 (N, 6) (origin, direction)."""
     out = np.empty(len(rays), dtype=np.float64)
     for s in range(0, len(rays), chunk):
-        out[s:s + chunk] = scene.cast_rays(o3d.core.Tensor(rays[s:s + chunk]),
-                                           nthreads=default_threads())["t_hit"].numpy()
+        out[s:s + chunk] = _t_hit(scene, rays[s:s + chunk])
     return out
 
 
