@@ -9,6 +9,7 @@ from skyplan.config import SkyplanConfig, load_config, preset_path
 from skyplan.errors import InputError
 from skyplan.formats.blocks import read_blocks
 from skyplan.geometry.blocks import partition, site_raster
+from skyplan.geometry.target import in_target
 from skyplan.scenes import load_scene
 from skyplan.scenes.district import SHAPES, TILE_M, layout
 from skyplan.sites import check_one_workspace
@@ -143,6 +144,11 @@ def test_every_point_has_exactly_one_owner(tmp_path):
     hits = np.array([b.owns(np.clip(pts, lo, np.nextafter(hi, -np.inf))) for b in sb.blocks])
     assert np.all(hits.sum(axis=0) == 1)
     assert np.array_equal(owner, hits.argmax(axis=0))
+    # each block plans exactly the points it owns among those its workspace holds
+    for k, b in enumerate(sb.blocks):
+        mine = np.all((pts >= b.crop_min) & (pts <= b.crop_max), axis=1)
+        got = in_target(pts[mine], ws.block(b.id).load_config())
+        assert np.array_equal(got, owner[mine] == k)
 
 
 def test_blocks_on_an_imported_site_mesh(tmp_path):

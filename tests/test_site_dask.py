@@ -87,8 +87,8 @@ def _check_site(ws: Workspace) -> None:
         kept = {o[1] for o in origin if o[0] == b.id}
         assert kept == {v.id for v, m in zip(vs.viewpoints, own, strict=True) if m}
     assert len(site.viewpoints) == expected > 0
-    # overlaps were planned twice in the blocks and are kept once
-    assert site.meta["planned_in_blocks"] > len(site.viewpoints)
+    # each block planned its own footprint only (viewpoints.target_bounds_xy): none dropped
+    assert site.meta["planned_in_blocks"] == len(site.viewpoints)
     # the site routes photograph every site viewpoint exactly once
     routes = read_routes(ws.routes)
     shots = [w.viewpoint_id for d in routes.drones for s in d.sorties for w in s.waypoints

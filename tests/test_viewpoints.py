@@ -379,3 +379,31 @@ def test_planning_config_takes_the_incidence_margin_once():
     assert cfg.planning.incidence_max_deg == 60.0                       # the input is kept
     with pytest.raises(InputError, match="incidence_margin_deg"):
         vp.planning_config(coarse_cfg(viewpoints={"incidence_margin_deg": 55.0}))
+
+
+def test_target_bounds_plan_and_report_only_that_surface(pavilion, tmp_path):
+    """A block's plan (``viewpoints.target_bounds_xy``) covers its own footprint only; the
+    rest of the map still occludes and blocks, and coverage reports on the footprint."""
+    import shutil
+
+    from skyplan.geometry.coverage import coverage_on_mesh
+    from skyplan.geometry.target import in_target
+
+    ws = Workspace(tmp_path / "half")
+    shutil.copytree(pavilion["ws"].root, ws.root)
+    for p in (ws.viewpoints, ws.viewpoints_csv):
+        p.unlink(missing_ok=True)
+    cfg = coarse_cfg(viewpoints={"target_bounds_xy": (-30.0, -30.0, 0.0, 30.0)})
+    vs = vp.run(ws, cfg, full=True).viewpoints
+    full = pavilion[("sel", "tangent")]
+    targets = np.array([v.target for v in vs.viewpoints])
+    assert np.all(targets[:, 0] < 0.0) and np.all(in_target(targets, cfg))
+    assert 0.35 * len(full.viewpoints) < len(vs.viewpoints) < 0.8 * len(full.viewpoints)
+    v, t = pavilion["mesh"]
+    rep = coverage_on_mesh(v, t, None, None, vs, cfg, return_samples=True)
+    pts = rep["_samples"]["points"]
+    assert np.all(pts[:, 0] < 0.0) and rep["frac_ge3"] > 0.9
+    whole = coverage_on_mesh(v, t, None, None, vs, pavilion["cfg"])
+    assert rep["n_samples"] == pytest.approx(whole["n_samples"], rel=0.1)
+    assert rep["area_m2"] == pytest.approx(0.5 * whole["area_m2"], rel=0.1)
+    assert whole["frac_ge3"] < 0.75 * rep["frac_ge3"]      # the other half is left to its block

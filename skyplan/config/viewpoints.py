@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from skyplan.config.base import Section
 
@@ -207,3 +207,16 @@ class ViewpointsConfig(Section):
         1.0, ge=0, description="no bridge view within this distance of a planned view (mission "
         "formats merge waypoints closer than export.*_min_spacing_m, <= 0.6 m by default)"
     )
+    target_bounds_xy: tuple[float, float, float, float] | None = Field(
+        None, description="[xmin, ymin, xmax, ymax]: plan (and report coverage of) only the "
+        "surface whose (x, y) lies in this half-open rectangle; the rest of the map is context "
+        "(obstacles, occluders). `skyplan blocks` sets it to each block's footprint, so "
+        "neighbouring blocks do not plan their overlap twice; null: the whole surface")
+
+    @model_validator(mode="after")
+    def _target_bounds(self) -> ViewpointsConfig:
+        b = self.target_bounds_xy
+        if b is not None and not (b[0] < b[2] and b[1] < b[3]):
+            raise ValueError("viewpoints.target_bounds_xy must be [xmin, ymin, xmax, ymax] with "
+                             "xmin < xmax and ymin < ymax")
+        return self

@@ -26,6 +26,7 @@ from skyplan.formats.viewpoints import ViewpointSet
 from skyplan.geometry.angles import direction_from_angles
 from skyplan.geometry.sampling import sample_mesh_area
 from skyplan.geometry.selection import pair_quality
+from skyplan.geometry.target import in_target
 from skyplan.geometry.viewgraph import LinkRule
 from skyplan.geometry.viewgraph import build as build_view_graph
 from skyplan.geometry.visibility import (
@@ -119,6 +120,22 @@ def _frac(w: np.ndarray, mask: np.ndarray) -> float:
     return float(w[mask].sum() / tot) if tot > 0 else 0.0
 
 
+def _target_samples(vertices: np.ndarray, triangles: np.ndarray, n: int, cfg: SkyplanConfig
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """About ``n`` area samples of the mesh within ``viewpoints.target_bounds_xy`` (all of
+    it when unset): the mesh sampled more densely by the target's share of its area (by
+    triangle centroid), then the samples outside the rectangle dropped."""
+    if cfg.viewpoints.target_bounds_xy is None or not len(triangles):
+        return sample_mesh_area(vertices, triangles, n, seed=cfg.seed)
+    tv = vertices[triangles]
+    area = 0.5 * np.linalg.norm(np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0]), axis=1)
+    share = area[in_target(tv.mean(axis=1), cfg)].sum() / max(area.sum(), 1e-12)
+    pts, tri, nrm, w_area = sample_mesh_area(vertices, triangles,
+                                             int(np.ceil(n / max(share, 0.01))), seed=cfg.seed)
+    keep = in_target(pts, cfg)
+    return pts[keep], tri[keep], nrm[keep], w_area
+
+
 def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.ndarray | None,
                      label_names: list[str] | None, viewpoints: ViewpointSet,
                      cfg: SkyplanConfig, n_samples: int | None = None,
@@ -128,7 +145,8 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
     Uses the camera that ``viewpoints`` declares; the GSD target and limits, incidence limit
     and k come from ``cfg.planning``. Triangles labelled with a hidden region
     (``skyplan.scenes.HIDDEN_LABELS``, faces that only close the solids) are not sampled but
-    still occlude. With ``return_samples`` the per-sample arrays are
+    still occlude; so does the surface outside ``viewpoints.target_bounds_xy`` (a block's
+    margin), where no sample is kept. With ``return_samples`` the per-sample arrays are
     returned under ``"_samples"`` (points, normals, area weight, counts, h). With the
     occupancy map ``vm`` each region is also measured against its own *geometric ceiling*:
     the area fraction seen by ≥ k valid probe poses (on every ``CEILING_STRIDE``-th sample)
@@ -145,8 +163,7 @@ def coverage_on_mesh(vertices: np.ndarray, triangles: np.ndarray, labels: np.nda
     if labels is not None and label_names:
         hidden = [label_names.index(h) for h in HIDDEN_LABELS if h in label_names]
         tri_idx = tri_idx[~np.isin(np.asarray(labels), hidden)]       # closing-only faces
-    pts, tri, nrm, w_area = sample_mesh_area(vertices, np.asarray(triangles)[tri_idx], n,
-                                             seed=cfg.seed)
+    pts, tri, nrm, w_area = _target_samples(vertices, np.asarray(triangles)[tri_idx], n, cfg)
     tri = tri_idx[tri]
     w = np.full(len(pts), w_area)
     k = pl.min_views

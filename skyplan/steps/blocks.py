@@ -64,12 +64,25 @@ def _airports(r: SiteRaster, reg: Region, ids: list[str]) -> dict[str, tuple]:
     return out
 
 
-def block_config(cfg: SkyplanConfig, airports: dict[str, tuple]) -> SkyplanConfig:
-    """The site's config with each drone's airport at the block."""
+def block_config(cfg: SkyplanConfig, airports: dict[str, tuple],
+                 target: tuple[float, float, float, float] | None = None) -> SkyplanConfig:
+    """The site's config with each drone's airport at the block and, with ``target``, the
+    block's footprint as the surface its plan covers (``viewpoints.target_bounds_xy``)."""
     blk = cfg.model_copy(deep=True)
     for d in blk.fleet.drones:
         d.airport = airports[d.id]
+    if target is not None:
+        blk.viewpoints.target_bounds_xy = target
     return blk
+
+
+def target_bounds(reg_lo: np.ndarray, reg_hi: np.ndarray, c0: np.ndarray, c1: np.ndarray,
+                  lo: np.ndarray, hi: np.ndarray) -> tuple[float, float, float, float]:
+    """The block's footprint as the rectangle its plan covers: a side on the site's edge is
+    opened past the crop (`SiteBlocks.owner` gives a point beyond the edge to that block)."""
+    a = np.where(reg_lo <= lo + 1e-6, c0 - 1.0, reg_lo)
+    b = np.where(reg_hi >= hi - 1e-6, c1 + 1.0, reg_hi)
+    return tuple(round(float(x), 3) for x in (a[0], a[1], b[0], b[1]))  # as blocks.json
 
 
 def _install(ws: Workspace, scene, cfg: SkyplanConfig) -> bool:
@@ -116,7 +129,8 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> BlocksResult:
                              "check the scene")
         airports = _airports(r, reg, ids)
         bws = ws.block(bid)
-        (written if _install(bws, crop, block_config(cfg, airports)) else kept).append(bid)
+        tb = target_bounds(reg.lo, reg.hi, c0, c1, lo[:2], hi[:2])
+        (written if _install(bws, crop, block_config(cfg, airports, tb)) else kept).append(bid)
         infos.append(BlockInfo(id=bid, bounds_min=tuple(reg.lo), bounds_max=tuple(reg.hi),
                                crop_min=tuple(c0), crop_max=tuple(c1),
                                workspace=ws.rel(bws.root), buildings=len(reg.buildings),

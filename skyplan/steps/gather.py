@@ -1,9 +1,12 @@
 """`skyplan gather`: assemble a site's result from its planned blocks.
 
-Each block plans its footprint plus the overlap margin, so neighbouring blocks plan the
-overlap twice. A viewpoint belongs to the one block whose footprint holds its *target* (the
+Each block maps its footprint plus the overlap margin but plans only its footprint
+(`skyplan blocks` sets ``viewpoints.target_bounds_xy``; the margin is context: obstacles and
+occluders). A viewpoint belongs to the one block whose footprint holds its *target* (the
 surface point it looks at; footprints tile the site, half-open, so every target has exactly
-one owner). The site result keeps each owned viewpoint once:
+one owner); a block planned without the bound (a hand-edited config) plans the overlap too,
+and its viewpoints owned by a neighbour are dropped. The site result keeps each owned
+viewpoint once:
 
 - ``WS/viewpoints.json``: every block's owned viewpoints with site ids (block order, then the
   block's own order); ``meta.origin[i]`` = [block, block viewpoint id] of site id i,

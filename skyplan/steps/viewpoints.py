@@ -46,6 +46,7 @@ from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_extend, even_subsample
 from skyplan.geometry.selection import reconstruct_greedy
 from skyplan.geometry.tangent import CASES, shared_slabs, tangent_directions
+from skyplan.geometry.target import in_target
 from skyplan.geometry.viewgraph import GraphBuilder, LinkRule, drop_covered, induced
 from skyplan.geometry.viewgraph import bridge as bridge_views
 from skyplan.geometry.visibility import (
@@ -1230,7 +1231,8 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     near[rest] = any_seen(cams[drop], yaw[drop], pitch[drop], cfg.camera, dense[rest],
                           dense_n[rest], geo["range_limit_m"], cfg.planning.incidence_max_deg,
                           scene, tol)
-    region = np.flatnonzero(near)
+    inside = in_target(dense, cfg)
+    region = np.flatnonzero(near if inside is None else near & inside)
     t_change, t0 = time.perf_counter() - t0, time.perf_counter()
     graph = replan_graph_points(dense, dense_n, vm, old_vm, zone, old_graph, cfg, geo)
     t_graph = time.perf_counter() - t0
@@ -1301,7 +1303,9 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, full: bool = False
         res = replan(dense, dense_n, vm, mesh, cfg, prev, old_vm, space, ws.load_plan_graph())
     else:
         space = airport_space(vm, cfg)
-        res = plan(dense, dense_n, vm, mesh, cfg, space=space)
+        inside = in_target(dense, cfg)
+        res = plan(dense, dense_n, vm, mesh, cfg, None if inside is None
+                   else np.flatnonzero(inside), space=space)
         res.stats["replan"] = plan_diff(_earlier(ws), res.viewpoints, why)
         res.viewpoints.meta["replan"] = res.stats["replan"]
     if not res.viewpoints.viewpoints:
