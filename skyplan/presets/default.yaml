@@ -176,6 +176,7 @@ viewpoints:
   bridge_max_steps: 6
   bridge_drop_covered: true
   bridge_min_spacing_m: 1.0
+  target_bounds_xy: null
 routing:
   drones: null
   endurance_scale: 2.4
