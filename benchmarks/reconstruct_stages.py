@@ -6,6 +6,9 @@ same inputs, so before and after see the same photos (and, for mapping, the same
 - ``map WS``: incremental mapping on a copy of ``WS/sfm/database.db`` (same features and
   matches), then the Sim3 geo-registration of the largest model: models, registered photos,
   camera-centre error against the plan, points, reprojection error;
+- ``prior WS --db DB --model DIR``: the prior check of :mod:`skyplan.recon.priors` alone on
+  a mapper's model and its database (copied): registered and consistently placed photos
+  before and after, seconds;
 - ``extract WS --images K``: SIFT extraction of K photos (evenly spaced in name order) into a
   fresh database: seconds and features per photo.
 
@@ -90,14 +93,63 @@ def run_map(ws_path: Path, sets: list[str], db_path: Path | None = None) -> dict
         sizes = [r.num_reg_images() for r in models]
         rec = models[0]
         geo = sparse.georegister(rec, positions, source, opts["ransac"], cfg)
-        return {"photos": len(entries), "models": len(models), "model_sizes": sizes,
-                "registered_largest": sizes[0],
-                "largest_fraction": round(sizes[0] / len(entries), 4),
-                "points3D": int(rec.num_points3D()),
-                "mean_reprojection_error_px": round(rec.compute_mean_reprojection_error(), 4),
-                "centre_error_median_m": round(geo.get("centre_error_median_m", np.nan), 4),
-                "centre_error_max_m": round(geo.get("centre_error_max_m", np.nan), 4),
-                "mapping_wall_s": round(wall, 1), "mapping_cpu_s": round(cpu, 1)}
+        res = {"photos": len(entries), "models": len(models), "model_sizes": sizes,
+               "registered_largest": sizes[0],
+               "largest_fraction": round(sizes[0] / len(entries), 4),
+               **_model_stats(rec, geo, len(entries)),
+               "mapping_wall_s": round(wall, 1), "mapping_cpu_s": round(cpu, 1)}
+        if cfg.reconstruct.prior_check:
+            res["prior_check"] = _prior(ws, cfg, rec, geo, db, positions, source, opts, plan,
+                                        tmp, len(entries))
+        return res
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _model_stats(rec, geo: dict, n: int) -> dict:
+    """Registered / consistent photos, points, reprojection, centre errors of a model."""
+    return {"registered": rec.num_reg_images(),
+            "registered_fraction": round(rec.num_reg_images() / n, 4),
+            "registered_consistent": int(geo.get("inliers", 0)),
+            "registered_consistent_fraction": round(int(geo.get("inliers", 0)) / n, 4),
+            "points3D": int(rec.num_points3D()),
+            "mean_reprojection_error_px": round(rec.compute_mean_reprojection_error(), 4),
+            "centre_error_median_m": round(geo.get("centre_error_median_m", np.nan), 4),
+            "centre_error_max_m": round(geo.get("centre_error_max_m", np.nan), 4)}
+
+
+def _prior(ws, cfg, rec, geo, db: Path, positions, source, opts, plan, tmp: Path,
+           n: int) -> dict:
+    """The step's prior check on a geo-registered model: its stats, the model after, time."""
+    c0, t0 = _cpu(), time.time()
+    timings: dict = {}
+    rec, geo, st = reconstruct._prior_check(ws, cfg, rec, geo, db, ws.images_dir, tmp,
+                                            positions, source, plan, opts, timings)
+    wall, cpu = time.time() - t0, _cpu() - c0
+    return {**st, "after": _model_stats(rec, geo, n), "wall_s": round(wall, 1),
+            "cpu_s": round(cpu, 1), "timings_s": {k: round(v, 1) for k, v in timings.items()}}
+
+
+def run_prior(ws_path: Path, sets: list[str], db_path: Path, model: Path) -> dict:
+    """The prior check alone on a model a mapper wrote (``model``) with its database
+    (``db_path``, copied first): before and after."""
+    import pycolmap
+
+    ws, cfg, entries = _setup(ws_path, sets)
+    plan = reconstruct._plan_poses(ws, entries)
+    positions, source, _ = reconstruct.known_positions(ws, cfg, entries, True)
+    opts = _options(cfg, entries, plan)
+    pycolmap.set_random_seed(int(cfg.seed))
+    tmp = Path(tempfile.mkdtemp(prefix="skyplan-bench-prior-"))
+    try:
+        db = tmp / "database.db"
+        shutil.copy(db_path, db)
+        rec = pycolmap.Reconstruction(model)
+        geo = sparse.georegister(rec, positions, source, opts["ransac"], cfg)
+        before = _model_stats(rec, geo, len(entries))
+        return {"photos": len(entries), "before": before,
+                "prior_check": _prior(ws, cfg, rec, geo, db, positions, source, opts, plan,
+                                      tmp, len(entries))}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -138,17 +190,24 @@ def run_extract(ws_path: Path, sets: list[str], k: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("stage", choices=["map", "extract"])
+    ap.add_argument("stage", choices=["map", "extract", "prior"])
     ap.add_argument("workspace", type=Path)
     ap.add_argument("--label", required=True)
     ap.add_argument("--set", dest="sets", action="append", default=[],
                     help="reconstruct.KEY=VALUE (YAML value), repeatable")
     ap.add_argument("--images", type=int, default=40)
-    ap.add_argument("--db", type=Path, default=None, help="map: database to copy")
+    ap.add_argument("--db", type=Path, default=None, help="map, prior: database to copy")
+    ap.add_argument("--model", type=Path, default=None, help="prior: the mapper's model")
     args = ap.parse_args()
+    if args.stage == "prior" and (args.db is None or args.model is None):
+        ap.error("prior needs --db and --model")
     load0 = os.getloadavg()[0]
-    res = (run_map(args.workspace, args.sets, args.db) if args.stage == "map"
-           else run_extract(args.workspace, args.sets, args.images))
+    if args.stage == "map":
+        res = run_map(args.workspace, args.sets, args.db)
+    elif args.stage == "prior":
+        res = run_prior(args.workspace, args.sets, args.db, args.model)
+    else:
+        res = run_extract(args.workspace, args.sets, args.images)
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
                             capture_output=True, text=True).stdout.strip()
     res.update({"stage": args.stage, "workspace": str(args.workspace), "set": args.sets,

@@ -71,3 +71,23 @@ def test_cross_group_pairs_link_only_other_groups_that_share_ground():
     assert not far & set(idx.ravel().tolist())
     tilted = cross_group_pairs(poses, v, t, label, 2, 1e-3, 20000, 30.0, 80.0, 0)
     assert len(tilted) == len(idx)      # nadir photos: axes parallel, any limit keeps them
+
+
+def test_partners_pick_best_overlap_from_sources_to_targets():
+    """Photos 0 and 4 look for partners among 1, 2, 3. Overlaps (shared / smaller count):
+    0-1 1.0, 0-2 0.5, 0-3 0.3 (but 3 looks 90° aside), 2-4 1.0; 1-2 is target-target and
+    never a pair."""
+    from skyplan.recon.pairs import Covisibility
+
+    seen = {0: range(0, 10), 1: range(0, 10), 2: [*range(0, 5), *range(20, 30)],
+            3: [*range(0, 3), *range(30, 41)], 4: range(20, 30)}
+    view = np.concatenate([np.full(len(s), v) for v, s in seen.items()])
+    sample = np.concatenate([np.asarray(list(s)) for s in seen.values()])
+    axes = np.array([[0, 0, -1.0]] * 5)
+    axes[3] = [1.0, 0, 0]
+    cov = Covisibility.of(view, sample, 41, axes)
+    src = np.array([1, 0, 0, 0, 1], bool)
+    assert cov.partners(src, ~src, 1, 60.0).tolist() == [[0, 1], [2, 4]]
+    assert cov.partners(src, ~src, 2, 60.0).tolist() == [[0, 1], [0, 2], [2, 4]]
+    assert cov.partners(src, ~src, 5, 100.0).tolist() == [[0, 1], [0, 2], [0, 3], [2, 4]]
+    assert cov.partners(src, ~src, 0, 60.0).shape == (0, 2)

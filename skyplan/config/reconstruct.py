@@ -128,6 +128,23 @@ class ReconstructConfig(Section):
     min_registered: int = Field(3, ge=2, description="fail when fewer images register")
     georegister_max_error_m: float = Field(
         1.0, gt=0, description="RANSAC inlier distance of the camera-centre Sim3 fit")
+    prior_check: bool = Field(
+        True, description="after geo-registration, deregister photos farther than the Sim3 "
+                          "inlier distance from their known position and register every "
+                          "photo outside the model again, gated by its planned pose "
+                          "(skyplan.recon.priors)")
+    prior_gate_deg: float = Field(
+        10.0, gt=0, lt=90, description="prior check: a 2D-3D correspondence is kept when the "
+                                       "3D point seen from the planned pose lies within this "
+                                       "angle of the keypoint's ray")
+    prior_rematch_neighbors: int = Field(
+        10, ge=0, description="prior check (our own photos): each photo outside the model is "
+                              "first matched again (guided) with its this many "
+                              "most-overlapping co-visible photos in the model (axes within "
+                              "rematch_max_axis_deg); 0 = off")
+    prior_rounds: int = Field(
+        3, ge=0, description="prior check: registration rounds at most (each triangulates "
+                             "the new photos' matches; stops when a round adds none)")
     dense: Literal["auto", "cpu", "cuda", "off"] = Field(
         "auto", description="dense model: cuda = COLMAP patch-match (pycolmap with CUDA), "
                             "cpu = OpenCV semi-global stereo; auto = cuda when available")

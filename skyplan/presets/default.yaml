@@ -261,6 +261,10 @@ reconstruct:
   min_registered_frac: 0.5
   min_registered: 3
   georegister_max_error_m: 1.0
+  prior_check: true
+  prior_gate_deg: 10.0
+  prior_rematch_neighbors: 10
+  prior_rounds: 3
   dense: auto
   stereo:
     pairs: 2

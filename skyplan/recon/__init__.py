@@ -1,5 +1,6 @@
 """Reconstruction algorithms behind `skyplan reconstruct`: image pairing from the plan,
-COLMAP sparse stage (pose priors, sub-model merging), CPU dense stereo and meshing."""
+COLMAP sparse stage (pose priors, sub-model merging, the prior check of misplaced photos),
+CPU dense stereo and meshing."""
 
 import signal
 import threading

@@ -134,6 +134,26 @@ class Covisibility:
         return _top_k(self.i[cross], self.j[cross], self.overlap[cross], self.n, k)
 
 
+    def partners(self, source: np.ndarray, target: np.ndarray, k: int, max_axis_deg: float
+                 ) -> np.ndarray:
+        """Each ``source`` photo's ``k`` most-overlapping co-visible ``target`` photos (bool
+        masks over the photos), optical axes less than ``max_axis_deg`` apart: (P, 2), i < j."""
+        ok = self.cos > np.cos(np.radians(max_axis_deg))
+        a = np.concatenate([self.i[ok], self.j[ok]])
+        b = np.concatenate([self.j[ok], self.i[ok]])
+        s = np.concatenate([self.overlap[ok], self.overlap[ok]])
+        sel = np.asarray(source, bool)[a] & np.asarray(target, bool)[b]
+        a, b, s = a[sel], b[sel], s[sel]
+        if len(a) == 0 or k <= 0:
+            return np.zeros((0, 2), np.int64)
+        order = np.lexsort((b, -s, a))                   # by photo, best first, ties by id
+        a, b = a[order], b[order]
+        rank = np.arange(len(a)) - np.searchsorted(a, a)
+        keep = rank < k
+        lo, hi = np.minimum(a[keep], b[keep]), np.maximum(a[keep], b[keep])
+        return np.unique(np.stack([lo, hi], axis=1), axis=0).astype(np.int64)
+
+
 def cross_group_pairs(poses: list[PoseRecord], vertices: np.ndarray, triangles: np.ndarray,
                       label: np.ndarray, neighbors: int, max_axis_deg: float, n_samples: int,
                       max_range_m: float, max_incidence_deg: float, seed: int) -> np.ndarray:

@@ -7,7 +7,9 @@ the photos -> position priors -> matching (rule in :func:`choose_matching`; the 
 graph for our photos, :mod:`skyplan.recon.pairs`) -> guided rematching across the groups that
 only weak pairs join (:func:`_rematch`) -> incremental (default) or global mapping
 with the priors -> Sim3 geo-registration of every model and the merge of the geo-registered
-ones (:mod:`skyplan.recon.sparse`) -> dense model (COLMAP patch-match on CUDA builds, else
+ones (:mod:`skyplan.recon.sparse`) -> the prior check: misplaced photos out, photos outside
+registered again with their planned pose as the gate (:mod:`skyplan.recon.priors`) -> dense
+model (COLMAP patch-match on CUDA builds, else
 CPU stereo, :mod:`skyplan.recon.dense`) -> ``WS/sfm/``: ``database.db``, ``model/``,
 ``points.ply`` (sparse), ``dense.ply``, ``mesh.ply``, ``report.json``. Written atomically;
 a failed run leaves ``WS/sfm`` untouched and its database and COLMAP log in
@@ -32,7 +34,7 @@ from skyplan.formats.images import IMAGE_SUFFIXES, PoseRecord, read_exif, read_p
 from skyplan.geometry.viewgraph import LinkRule
 from skyplan.logs import colmap_logging, tool_log_path
 from skyplan.pipeline import record
-from skyplan.recon import dense, load_pycolmap, pairs, sparse
+from skyplan.recon import dense, load_pycolmap, pairs, priors, sparse
 from skyplan.ui import info
 from skyplan.workspace import Workspace, atomic_dir, file_digest, write_json
 
@@ -360,6 +362,8 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
     out.mkdir()
     models, sizes, rec, geo, merged, links = _map(cfg, db_path, folder, out, tmp, positions,
                                                   pos_source, opts, timings)
+    rec, geo, prior = _prior_check(ws, cfg, rec, geo, db_path, folder, tmp, positions,
+                                   pos_source, plan_poses, opts, timings)
     registered = rec.num_reg_images() if rec is not None else 0
     _check_registered(cfg, registered, n, n_kp, verified_pairs, groups, sizes, folder)
     shutil.rmtree(out, ignore_errors=True)
@@ -368,6 +372,7 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
         "images_dir": str(folder), "captured_images": n, "registered_images": registered,
         "registered_fraction": registered / n, "models": len(models), "model_sizes": sizes,
         "merged_models": merged, "merge_connectivity": links, "rematch": rematched,
+        "prior_check": prior,
         "largest_model_fraction": (max(sizes) / n) if sizes else 0.0,
         "view_groups": [len(g) for g in groups],
         "unregistered": sorted({e.name for e in entries} - set(reg_names)),
@@ -383,6 +388,46 @@ def _sparse(ws: Workspace, cfg: SkyplanConfig, folder: Path, entries: list[Image
         "georegistered": geo.get("georegistered", False), "georegistration": geo,
         **_consistent(geo, registered, n)}
     return rec, report
+
+
+def _prior_check(ws: Workspace, cfg: SkyplanConfig, rec: Any, geo: dict[str, Any],
+                 db_path: Path, folder: Path, tmp: Path, positions: dict[str, np.ndarray],
+                 pos_source: str, plan_poses: list[PoseRecord], opts: dict[str, Any],
+                 timings: dict[str, float]) -> tuple[Any, dict[str, Any], dict[str, Any]]:
+    """The prior check (:mod:`skyplan.recon.priors`) on the geo-registered model: photos
+    farther than the Sim3 inlier distance out; with the plan, each photo outside matched
+    again with its co-visible photos in the model (``prior_rematch_neighbors``); every photo
+    outside registered again with its planned pose as the gate; geo-registered again."""
+    rc = cfg.reconstruct
+    if not (rc.prior_check and rec is not None and geo.get("georegistered")):
+        return rec, geo, {}
+    t = time.time()
+    tol = float(geo["ransac_max_error_m"])
+    dropped = priors.drop_misplaced(rec, positions, tol)
+    rematched: dict[str, Any] = {}
+    if plan_poses and rc.prior_rematch_neighbors > 0:
+        inside = {rec.images[i].name for i in rec.reg_image_ids()}
+        out = np.array([p.image not in inside for p in plan_poses])
+        if out.any():
+            v, tri, r_max = _plan_surface(ws, cfg)
+            cov = pairs.Covisibility(plan_poses, v, tri, rc.pair_samples, r_max,
+                                     cfg.planning.incidence_max_deg, int(cfg.seed))
+            idx = cov.partners(out, ~out, rc.prior_rematch_neighbors, rc.rematch_max_axis_deg)
+            names = [p.image for p in plan_poses]
+            rematched = sparse.rematch(db_path, [(names[i], names[j]) for i, j in idx], opts,
+                                       rc.rematch_guided, rc.rematch_min_inliers)
+    timings["prior_rematch_s"] = time.time() - t
+    plan = {p.image: p.world_T_cam for p in plan_poses}
+    rec, st = priors.check_and_reregister(rec, db_path, folder, tmp / "prior", positions, plan,
+                                          opts["incremental"], tol, rc.prior_gate_deg,
+                                          rc.prior_rounds, int(cfg.seed), dropped)
+    shutil.rmtree(tmp / "prior", ignore_errors=True)
+    geo = sparse.georegister(rec, positions, pos_source, opts["ransac"], cfg)
+    timings["prior_check_s"] = time.time() - t
+    info(f"  prior check: {st['dropped']} photo(s) placed more than {tol:g} m from their "
+         f"position dropped; {st['registered']} of {st['candidates']} photos outside the "
+         f"model registered with their planned pose ({timings['prior_check_s']:.1f} s)")
+    return rec, geo, {**st, "rematch": rematched}
 
 
 def _consistent(geo: dict[str, Any], registered: int, n: int) -> dict[str, Any]:
