@@ -142,8 +142,12 @@ class ReconstructConfig(Section):
                               "first matched again (guided) with its this many "
                               "most-overlapping co-visible photos in the model (axes within "
                               "rematch_max_axis_deg); 0 = off")
+    prior_min_inliers: int = Field(
+        0, ge=0, description="prior check: 2D-3D inliers a photo needs to register again "
+                             "(0 = abs_pose_min_num_inliers); the gate and the centre check "
+                             "against the known position are evidence the mapper lacks")
     prior_rounds: int = Field(
-        3, ge=0, description="prior check: registration rounds at most (each triangulates "
+        8, ge=0, description="prior check: registration rounds at most (each triangulates "
                              "the new photos' matches; stops when a round adds none)")
     dense: Literal["auto", "cpu", "cuda", "off"] = Field(
         "auto", description="dense model: cuda = COLMAP patch-match (pycolmap with CUDA), "

@@ -264,7 +264,7 @@ reconstruct:
   prior_check: true
   prior_gate_deg: 10.0
   prior_rematch_neighbors: 10
-  prior_rounds: 3
+  prior_rounds: 8
   dense: auto
   stereo:
     pairs: 2

@@ -107,16 +107,18 @@ def prior_gate(xy: np.ndarray, xyz: np.ndarray, camera: Any, world_T_cam: np.nda
 
 def register_with_prior(rec: Any, db: Any, iid: int, partners: list[int], position: np.ndarray,
                         world_T_cam: np.ndarray | None, inc: Any, tol_m: float,
-                        gate_deg: float, seed: int, cache: dict[int, np.ndarray] | None = None
-                        ) -> dict[str, Any]:
+                        gate_deg: float, seed: int, cache: dict[int, np.ndarray] | None = None,
+                        min_inliers: int = 0) -> dict[str, Any]:
     """Absolute pose of unregistered image ``iid`` against ``rec``'s 3D points, gated by its
-    planned pose (module docstring). Returns the outcome; on success also the pose, and the
+    planned pose (module docstring; ``min_inliers``: the inliers it needs, 0 = the mapper's
+    ``abs_pose_min_num_inliers``). Returns the outcome; on success also the pose, and the
     (keypoint, 3D point) inliers, one per keypoint and per point."""
     import pycolmap
 
+    need = int(min_inliers or inc.mapper.abs_pose_min_num_inliers)
     kp, pid = correspondences(db, rec, iid, partners, cache)
     out: dict[str, Any] = {"image_id": int(iid), "correspondences": int(len(kp)), "ok": False}
-    if len(kp) < inc.mapper.abs_pose_min_num_inliers:
+    if len(kp) < need:
         return {**out, "why": "too few 2D-3D correspondences"}
     xy = np.asarray(db.read_keypoints(iid), np.float64)[kp, :2]
     xyz = np.stack([rec.points3D[int(p)].xyz for p in pid])
@@ -128,7 +130,7 @@ def register_with_prior(rec: Any, db: Any, iid: int, partners: list[int], positi
         keep = prior_gate(xy, xyz, camera, world_T_cam, gate_deg)
         kp, pid, xy, xyz = kp[keep], pid[keep], xy[keep], xyz[keep]
     out["gated"] = int(len(kp))
-    if len(kp) < inc.mapper.abs_pose_min_num_inliers:
+    if len(kp) < need:
         return {**out, "why": "too few correspondences agree with the planned pose"}
     est = pycolmap.AbsolutePoseEstimationOptions()
     est.ransac.max_error = inc.mapper.abs_pose_max_error
@@ -144,7 +146,7 @@ def register_with_prior(rec: Any, db: Any, iid: int, partners: list[int], positi
     centre = -T[:, :3].T @ T[:, 3]
     err = float(np.linalg.norm(centre - position))
     out.update(inliers=int(mask.sum()), centre_error_m=round(err, 4))
-    if mask.sum() < inc.mapper.abs_pose_min_num_inliers or \
+    if mask.sum() < need or \
             mask.mean() < inc.mapper.abs_pose_min_inlier_ratio:
         return {**out, "why": "too few inliers"}
     if err > tol_m:
@@ -187,7 +189,8 @@ def check_and_reregister(rec: Any, db_path: Path, image_dir: Path, work: Path,
                          positions: dict[str, np.ndarray],
                          plan: dict[str, np.ndarray], inc: Any, tol_m: float,
                          gate_deg: float, rounds: int, seed: int,
-                         dropped: list[str] | None = None) -> tuple[Any, dict[str, Any]]:
+                         dropped: list[str] | None = None, min_inliers: int = 0
+                         ) -> tuple[Any, dict[str, Any]]:
     """The module's prior check on geo-registered ``rec`` (``plan``: name -> planned
     world_T_cam, may be empty): returns the model and what was dropped and registered.
     ``dropped``: names :func:`drop_misplaced` already took out (then it is not run again)."""
@@ -211,7 +214,7 @@ def check_and_reregister(rec: Any, db_path: Path, image_dir: Path, work: Path,
             for iid in todo:
                 res = register_with_prior(rec, db, iid, partners[iid], positions[names[iid]],
                                           plan.get(names[iid]), inc, tol_m, gate_deg, seed,
-                                          cache)
+                                          cache, min_inliers)
                 if res["ok"]:
                     _add(rec, db, iid, res.pop("pose"), res.pop("obs"))
                     added.append({**res, "name": names[iid], "round": r})
@@ -225,7 +228,9 @@ def check_and_reregister(rec: Any, db_path: Path, image_dir: Path, work: Path,
         rec = pycolmap.triangulate_points(rec, db_path, image_dir, out, clear_points=False,
                                           options=inc, refine_intrinsics=False)
     again = misplaced(rec, positions, tol_m)
-    return rec, {"tolerance_m": tol_m, "gate_deg": gate_deg, "dropped": len(dropped),
+    return rec, {"tolerance_m": tol_m, "gate_deg": gate_deg,
+                 "min_inliers": int(min_inliers or inc.mapper.abs_pose_min_num_inliers),
+                 "dropped": len(dropped),
                  "dropped_names": sorted(dropped), "candidates": tried,
                  "registered": len(done),
                  "registered_names": sorted(d["name"] for d in done),

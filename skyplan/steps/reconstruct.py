@@ -420,7 +420,8 @@ def _prior_check(ws: Workspace, cfg: SkyplanConfig, rec: Any, geo: dict[str, Any
     plan = {p.image: p.world_T_cam for p in plan_poses}
     rec, st = priors.check_and_reregister(rec, db_path, folder, tmp / "prior", positions, plan,
                                           opts["incremental"], tol, rc.prior_gate_deg,
-                                          rc.prior_rounds, int(cfg.seed), dropped)
+                                          rc.prior_rounds, int(cfg.seed), dropped,
+                                          rc.prior_min_inliers)
     shutil.rmtree(tmp / "prior", ignore_errors=True)
     geo = sparse.georegister(rec, positions, pos_source, opts["ransac"], cfg)
     timings["prior_check_s"] = time.time() - t
