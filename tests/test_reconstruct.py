@@ -85,6 +85,10 @@ def test_reconstruct_and_evaluate_end_to_end(photos):
     assert rep["georegistered"] and rep["positions_source"] == "poses.json"
     assert rep["matching"] == "exhaustive" and rep["mapper"] == "incremental"
     assert rep["mean_reprojection_error_px"] < 1.5
+    # the prior check ran: nothing misplaced on this scene, and nothing left misplaced
+    pc = rep["prior_check"]
+    assert pc["dropped"] == 0 and pc["misplaced_after"] == 0 and "prior_check_s" in rep["timings_s"]
+    assert rep["registered_consistent"] == rep["registered_images"]
     assert (ws.sfm_database).exists() and (ws.sfm_model / "images.bin").exists()
     colmap_log = ws.log_path("colmap")   # COLMAP's own log is kept, beside the step's
     assert "Registering image" in colmap_log.read_text() and ws.log_path("reconstruct").exists()
