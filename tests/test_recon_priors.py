@@ -109,3 +109,18 @@ def test_prior_gate_angles():
                     [0, 0, -5.0]]) + T[:3, 3]
     assert priors.prior_gate(xy, xyz, cam, T, 10.0).tolist() == [True, True, False, False]
     assert priors.prior_gate(xy, xyz, cam, T, 20.0).tolist() == [True, True, True, False]
+
+
+def test_prior_check_is_deterministic(tmp_path):
+    """Same model and database twice: the same photos at bit-identical poses."""
+    gt, ids, db_path, positions, plan = _dataset(tmp_path)
+    runs = []
+    for k in range(2):
+        rec, st = priors.check_and_reregister(_model(gt, ids), db_path, tmp_path / "images",
+                                              tmp_path / f"w{k}", positions, plan, _inc(),
+                                              TOL, 10.0, 3, 0)
+        runs.append((st, {i: np.asarray(rec.images[i].cam_from_world().matrix())
+                          for i in rec.reg_image_ids()}))
+    assert runs[0][0] == runs[1][0]
+    assert runs[0][1].keys() == runs[1][1].keys()
+    assert all(np.array_equal(runs[0][1][i], runs[1][1][i]) for i in runs[0][1])
