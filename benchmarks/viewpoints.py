@@ -195,6 +195,9 @@ VARIANTS = {
     "k+1": {"cover_margin_views": 1},
     "faronly+removal+k+1": {"pool_distance_factors": [1.2], "removal_tolerance": 1.0,
                             "cover_margin_views": 1},
+    # the product option: the structure only, its ground told from the map (not the GT)
+    "structure": {"targets": "structure"},
+    "structure+h5": {"targets": "structure", "h_target": 5.0},
 }
 
 
@@ -332,7 +335,9 @@ def scenes(names: list[str] | None = None, variants: list[str] | None = None) ->
                 "scene": name, "method": method, "selection": selection, "variant": variant,
                 "viewpoints_overrides": VARIANTS.get(key, {}),
                 "plan_wall_s": round(plan_wall, 2), "plan_cpu_s": round(plan_cpu, 2),
-                "planned": "structure" if struct else ("orbit" if key == "orbit" else "all"),
+                "planned": ("structure (GT)" if struct else "orbit" if key == "orbit" else
+                            VARIANTS.get(key, {}).get("targets", "all")),
+                "ground_points_from_map": st_.get("ground_points"),
                 "structure_frac_ge3": round(struct_ge3, 4),
                 "structure_frac_h_ge3": round(struct_h3, 4),
                 "load_avg_1min_before": load0, "load_avg_1min": round(os.getloadavg()[0], 2),

@@ -379,3 +379,37 @@ def test_planning_config_takes_the_incidence_margin_once():
     assert cfg.planning.incidence_max_deg == 60.0                       # the input is kept
     with pytest.raises(InputError, match="incidence_margin_deg"):
         vp.planning_config(coarse_cfg(viewpoints={"incidence_margin_deg": 55.0}))
+
+
+def _views_per_point(vs, pts, nrm, mesh, cfg):
+    from skyplan.geometry.visibility import observations
+
+    yaw = np.array([v.yaw_deg for v in vs.viewpoints])
+    pitch = np.array([v.pitch_deg for v in vs.viewpoints])
+    o = observations(vs.positions, yaw, pitch, cfg.camera, pts, nrm,
+                     vp.standoff(cfg)["range_limit_m"], cfg.planning.incidence_max_deg,
+                     raycasting_scene(*mesh), 0.5 * cfg.planning.voxel_size_m, geometry=False)
+    return np.bincount(o.sample, minlength=len(pts))
+
+
+def test_structure_targets_leave_the_ground_out(pavilion, tmp_path):
+    """``targets: structure`` on the perfect-voxel pavilion (ground: the plane z = 0): no view
+    aims at the ground, the ground is told exactly, the structure keeps its >= 3 views with
+    far fewer photos than the plan of the whole surface."""
+    cfg = coarse_cfg(viewpoints={"targets": "structure"})
+    ws, mesh = make_ws(tmp_path, PAVILION, cfg)
+    vs = vp.run(ws, cfg).viewpoints
+    dense, dn = vp.read_surface(ws)
+    truth = (dense[:, 2] < 0.01) & (dn[:, 2] > 0.99)
+    assert vs.meta["ground_points"] == int(truth.sum())
+    # (a view-graph bridge aims at the graph point nearest its image centre, ground or not)
+    bridges = set(vs.meta.get("bridge_ids", []))
+    targets = np.array([v.target for v in vs.viewpoints if v.id not in bridges])
+    assert targets[:, 2].min() > 0.3
+    every = pavilion[("sel", "tangent")]
+    st = ~truth
+    c_struct = _views_per_point(vs, dense[st], dn[st], mesh, cfg)
+    c_all = _views_per_point(every, dense[st], dn[st], mesh, cfg)
+    k = cfg.planning.min_views
+    assert (c_struct >= k).mean() >= (c_all >= k).mean() - 0.02
+    assert len(vs.viewpoints) < 0.6 * len(every.viewpoints)

@@ -88,6 +88,23 @@ class ViewpointsConfig(Section):
         "overlap interval, A from the local structure, no repair, no pool, no selection); "
         "none: keep the whole pool"
     )
+    targets: Literal["all", "structure"] = Field(
+        "all", description="what the plan photographs: all = the whole fused surface; "
+        "structure = all but the ground, told from the map (a terrain raster of the lowest "
+        "up-facing fused points, see ground_*); the ground stays an obstacle and counts in "
+        "the view graph (an object or building survey where the terrain is context)"
+    )
+    ground_cell_m: float = Field(
+        1.0, gt=0, description="targets structure: the terrain raster's cell"
+    )
+    ground_step_m: float = Field(
+        0.5, gt=0, description="targets structure: neighbouring terrain cells at most this "
+        "far apart in height are one surface (a plinth or wall higher than this is structure)"
+    )
+    ground_height_m: float = Field(
+        0.3, ge=0, description="targets structure: an up-facing point at most this above its "
+        "cell's terrain height is ground"
+    )
     centroid_radius_m: float = Field(
         0.0, ge=0, description="section centroid A over the points within this radius of P; "
         "0 = the whole slab (selection paper: the stand-off distance)"

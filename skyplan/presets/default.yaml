@@ -159,6 +159,10 @@ viewpoints:
   removal_h_keep: 0.0
   cover_margin_views: 0
   centroid_radius_m: 0.0
+  targets: all
+  ground_cell_m: 1.0
+  ground_step_m: 0.5
+  ground_height_m: 0.3
   min_parallax_deg: 5.0
   occlusion_tol_m: 0.0
   coverage_samples: 20000

@@ -42,6 +42,7 @@ from skyplan.geometry.change import (
     unsettled,
     voxels_of,
 )
+from skyplan.geometry.ground import ground_mask
 from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_extend, even_subsample
 from skyplan.geometry.selection import reconstruct_greedy
@@ -495,9 +496,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     geo = standoff(cfg)
-    idx = even_subsample(_part(dense, region), geo["spacing_m"], seed=cfg.seed,
-                         normals=_part(dense_n, region))
-    idx = idx if region is None else region[idx]
+    region, idx, ground = view_targets(dense, dense_n, cfg, geo, region)
     n_base = len(idx)
     timings["sampling"] = time.perf_counter() - t0
 
@@ -553,12 +552,40 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     gstats["bridge_ids"] = (first_id + np.searchsorted(kept, gstats.pop("_added", []))).tolist()
     timings["view_graph"] = time.perf_counter() - t0
 
-    counts = {"dense_points": int(len(dense)), "samples": int(n_base), **dstats, **fstats,
+    counts = {"dense_points": int(len(dense)), **ground, "samples": int(n_base), **dstats,
+              **fstats,
               **gstats, "pool": int(len(pool[0])), "selected": int(len(sel)),
               **sstats, "cover_points": int(len(Q)),
               "observation_pairs": int(len(obs.view)), "selection": vc.selection,
               **coverage_stats(obs, sel, pool, cap, area, cfg, geo)}
     return _result(cfg, geo, kept, first_id, pool, counts, h_pred, timings, (ctx.Q, ctx.Qn))
+
+
+def target_region(dense: np.ndarray, dense_n: np.ndarray, cfg: SkyplanConfig,
+                  region: np.ndarray | None = None) -> tuple[np.ndarray | None, dict[str, int]]:
+    """The dense points the plan targets and covers: ``region`` (None: all), less the ground
+    with ``viewpoints.targets: structure`` (:func:`skyplan.geometry.ground.ground_mask`, on
+    the map itself); and ``{"ground_points": n}`` then (else ``{}``)."""
+    vc = cfg.viewpoints
+    if vc.targets == "all":
+        return region, {}
+    g = ground_mask(dense, dense_n, vc.ground_cell_m, vc.ground_step_m, vc.ground_height_m)
+    return (np.flatnonzero(~g) if region is None else region[~g[region]],
+            {"ground_points": int(g.sum())})
+
+
+def view_targets(dense: np.ndarray, dense_n: np.ndarray, cfg: SkyplanConfig,
+                 geo: dict[str, float], region: np.ndarray | None = None):
+    """The plan's region (:func:`target_region`), its view targets (an even subset at the
+    spacing; indices into ``dense``) and the ground count."""
+    region, ground = target_region(dense, dense_n, cfg, region)
+    if ground and not len(region):
+        raise InfeasibleError("viewpoints.targets is structure, but the map holds only ground",
+                              f"{len(dense)} fused points, {ground['ground_points']} ground",
+                              "set viewpoints.targets: all, or lower viewpoints.ground_step_m")
+    idx = even_subsample(_part(dense, region), geo["spacing_m"], seed=cfg.seed,
+                         normals=_part(dense_n, region))
+    return region, (idx if region is None else region[idx]), ground
 
 
 def _graph_context(dense: np.ndarray, dense_n: np.ndarray, mesh, cfg: SkyplanConfig,
@@ -1230,7 +1257,7 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     near[rest] = any_seen(cams[drop], yaw[drop], pitch[drop], cfg.camera, dense[rest],
                           dense_n[rest], geo["range_limit_m"], cfg.planning.incidence_max_deg,
                           scene, tol)
-    region = np.flatnonzero(near)
+    region, _ = target_region(dense, dense_n, cfg, np.flatnonzero(near))
     t_change, t0 = time.perf_counter() - t0, time.perf_counter()
     graph = replan_graph_points(dense, dense_n, vm, old_vm, zone, old_graph, cfg, geo)
     t_graph = time.perf_counter() - t0
