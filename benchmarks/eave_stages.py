@@ -146,8 +146,8 @@ def main() -> None:
         rec["obs"] = r[1]
         return r
 
-    def sel_wrap(obs, pool_c, Q, Qn, cap, cfg_, geo, n_fixed=0):
-        r = orig_sel(obs, pool_c, Q, Qn, cap, cfg_, geo, n_fixed)
+    def sel_wrap(obs, pool_c, Q, Qn, cap, cfg_, geo, *a):
+        r = orig_sel(obs, pool_c, Q, Qn, cap, cfg_, geo, *a)
         rec["sel"], rec["h_pred"] = r[0], r[2]
         return r
 

@@ -129,6 +129,12 @@ class ViewpointsConfig(Section):
         8, ge=0, le=64, description="cover points seen by fewer than k pool views get up to "
         "this many candidates from a dense probe of valid poses (undersides; 0 = off)"
     )
+    probe_margin_views: int = Field(
+        3, ge=0, le=16, description="cover points seen by fewer than k pool views before "
+        "the probe (undersides, arcades) ask for k + this many views where the pool allows: "
+        "their only views sit at the incidence limit, where the fused normals' error decides "
+        "which of them count on the true surface"
+    )
     pool_distance_factors: list[float] = Field(
         [0.7], description="extra candidate per sample on its base ray at these multiples of "
         "the base range: < 1 closer (raise h's distance term; kept >= safety distance), > 1 "

@@ -153,6 +153,7 @@ viewpoints:
   h_min_gain: 3.0
   coverage_weight: 10.0
   probe_views: 8
+  probe_margin_views: 3
   pool_distance_factors:
   - 0.7
   removal_tolerance: 0.0

@@ -530,6 +530,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
                        pl.incidence_max_deg, scene, tol,
                        geometry=vc.selection == "multicover")
     cap = np.bincount(obs.sample, minlength=len(Q))
+    hard = np.where(cap < pl.min_views, vc.probe_margin_views, 0)   # undersides and the like
     if vc.probe_views > 0 and vc.selection not in ("none", "paper"):
         pool_c, pool_d, pool_t, pool_n, heading, pitch, obs, cap, n_probe = probe_candidates(
             Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch, cfg, geo, vm,
@@ -540,7 +541,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     pool = pool_c, pool_d, pool_t, pool_n, heading, pitch
     pool, obs, cap, gobs = linkable_pool(pool, obs, cap, ctx, cfg, n_fix, fstats)
     pool_c, pool_d, pool_t, pool_n, heading, pitch = pool
-    sel, sstats, h_pred = select_views(obs, pool_c, Q, Qn, cap, cfg, geo, n_fix)
+    sel, sstats, h_pred = select_views(obs, pool_c, Q, Qn, cap, cfg, geo, n_fix, hard)
     timings["selection"] = time.perf_counter() - t0 - timings["graph_points"]
 
     t0 = time.perf_counter()
@@ -731,14 +732,16 @@ def cover_points(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, idx2: 
 
 
 def select_views(obs, pool_c: np.ndarray, Q: np.ndarray, Qn: np.ndarray, cap: np.ndarray,
-                 cfg: SkyplanConfig, geo: dict[str, float], n_fixed: int = 0):
+                 cfg: SkyplanConfig, geo: dict[str, float], n_fixed: int = 0,
+                 more: np.ndarray | int = 0):
     """Selected pool indices, selection counts (views added for parallax; reconstruct: greedy
     picks and views removed after them), and the predicted h(s) (reconstruct).
 
     The first ``n_fixed`` pool views are chosen already (a replan's kept views): the
-    selection adds to them and never drops one."""
+    selection adds to them and never drops one. Each point asks for min(capacity, k +
+    ``cover_margin_views`` + ``more``) views (``more``: per point, the probe margin)."""
     vc, pl = cfg.viewpoints, cfg.planning
-    demand = np.minimum(cap, pl.min_views + vc.cover_margin_views)
+    demand = np.minimum(cap, pl.min_views + vc.cover_margin_views + more)
     n_par, h_pred, info = 0, None, {}
     fixed = np.arange(n_fixed)
     if vc.selection == "multicover":
