@@ -404,8 +404,10 @@ def test_structure_targets_leave_the_ground_out(pavilion, tmp_path):
     assert vs.meta["ground_points"] == int(truth.sum())
     # (a view-graph bridge aims at the graph point nearest its image centre, ground or not)
     bridges = set(vs.meta.get("bridge_ids", []))
-    targets = np.array([v.target for v in vs.viewpoints if v.id not in bridges])
-    assert targets[:, 2].min() > 0.3
+    own = [v for v in vs.viewpoints if v.id not in bridges]
+    t = np.array([v.target for v in own])
+    n = np.array([v.normal for v in own])
+    assert not ((t[:, 2] < 0.01) & (n[:, 2] > 0.99)).any()    # wall feet are structure
     every = pavilion[("sel", "tangent")]
     st = ~truth
     c_struct = _views_per_point(vs, dense[st], dn[st], mesh, cfg)
