@@ -81,11 +81,15 @@ def _check_site(ws: Workspace) -> None:
     expected = 0
     for k, b in enumerate(sb.blocks):
         vs = read_viewpoints(ws.block(b.id).viewpoints)
+        assert ws.block(b.id).load_config().viewpoints.target_bounds_xy is not None
+        # the block planned its own footprint (a view-graph bridge may aim past it) ...
         t = np.array([v.target[:2] for v in vs.viewpoints])
-        own = sb.owner(t) == k
-        expected += int(own.sum())
-        kept = {o[1] for o in origin if o[0] == b.id}
-        assert kept == {v.id for v, m in zip(vs.viewpoints, own, strict=True) if m}
+        bridges = set(vs.meta.get("bridge_ids", []))
+        assert all(m or v.id in bridges
+                   for v, m in zip(vs.viewpoints, sb.owner(t) == k, strict=True))
+        # ... and the site keeps every one of its viewpoints
+        expected += len(vs.viewpoints)
+        assert {o[1] for o in origin if o[0] == b.id} == {v.id for v in vs.viewpoints}
     assert len(site.viewpoints) == expected > 0
     # each block planned its own footprint only (viewpoints.target_bounds_xy): none dropped
     assert site.meta["planned_in_blocks"] == len(site.viewpoints)

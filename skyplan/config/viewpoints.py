@@ -88,6 +88,23 @@ class ViewpointsConfig(Section):
         "overlap interval, A from the local structure, no repair, no pool, no selection); "
         "none: keep the whole pool"
     )
+    targets: Literal["all", "structure"] = Field(
+        "all", description="what the plan photographs: all = the whole fused surface; "
+        "structure = all but the ground, told from the map (a terrain raster of the lowest "
+        "up-facing fused points, see ground_*); the ground stays an obstacle and counts in "
+        "the view graph (an object or building survey where the terrain is context)"
+    )
+    ground_cell_m: float = Field(
+        1.0, gt=0, description="targets structure: the terrain raster's cell"
+    )
+    ground_step_m: float = Field(
+        0.5, gt=0, description="targets structure: neighbouring terrain cells at most this "
+        "far apart in height are one surface (a plinth or wall higher than this is structure)"
+    )
+    ground_height_m: float = Field(
+        0.3, ge=0, description="targets structure: an up-facing point at most this above its "
+        "cell's terrain height is ground"
+    )
     centroid_radius_m: float = Field(
         0.0, ge=0, description="section centroid A over the points within this radius of P; "
         "0 = the whole slab (selection paper: the stand-off distance)"
@@ -111,6 +128,14 @@ class ViewpointsConfig(Section):
     probe_views: int = Field(
         8, ge=0, le=64, description="cover points seen by fewer than k pool views get up to "
         "this many candidates from a dense probe of valid poses (undersides; 0 = off)"
+    )
+    probe_margin_views: int = Field(
+        0, ge=0, le=16, description="cover points seen by fewer than k pool views before "
+        "the probe (undersides, arcades) ask for k + this many views where the pool allows: "
+        "their only views sit at the incidence limit, where the fused normals' error decides "
+        "which of them count on the true surface (3 lifts the demo's eave undersides from 34 "
+        "% to 49 % of their ceiling for +19 % photos; default 0 until such a plan is shown to "
+        "register in one model)"
     )
     pool_distance_factors: list[float] = Field(
         [0.7], description="extra candidate per sample on its base ray at these multiples of "

@@ -153,12 +153,17 @@ viewpoints:
   h_min_gain: 3.0
   coverage_weight: 10.0
   probe_views: 8
+  probe_margin_views: 0
   pool_distance_factors:
   - 0.7
   removal_tolerance: 0.0
   removal_h_keep: 0.0
   cover_margin_views: 0
   centroid_radius_m: 0.0
+  targets: all
+  ground_cell_m: 1.0
+  ground_step_m: 0.5
+  ground_height_m: 0.3
   min_parallax_deg: 5.0
   occlusion_tol_m: 0.0
   coverage_samples: 20000

@@ -2,10 +2,11 @@
 
 Each block maps its footprint plus the overlap margin but plans only its footprint
 (`skyplan blocks` sets ``viewpoints.target_bounds_xy``; the margin is context: obstacles and
-occluders). A viewpoint belongs to the one block whose footprint holds its *target* (the
-surface point it looks at; footprints tile the site, half-open, so every target has exactly
-one owner); a block planned without the bound (a hand-edited config) plans the overlap too,
-and its viewpoints owned by a neighbour are dropped. The site result keeps each owned
+occluders). Every viewpoint of such a block is its own. A block planned without the bound (a
+hand-edited config) plans the overlap too: its viewpoints belong to the one block whose
+footprint holds their *target* (the surface point each looks at; footprints tile the site,
+half-open, so every target has exactly one owner), and those owned by a neighbour are
+dropped. The site result keeps each owned
 viewpoint once:
 
 - ``WS/viewpoints.json``: every block's owned viewpoints with site ids (block order, then the
@@ -52,6 +53,16 @@ class GatherResult:
     photos: int
 
 
+def owned(sb, k: int, vs: ViewpointSet, bcfg: SkyplanConfig) -> np.ndarray:
+    """Which viewpoints of block ``k`` the site keeps: all of a block planned on its
+    footprint (``viewpoints.target_bounds_xy``: no neighbour plans it; a view-graph bridge
+    may aim past the footprint), else those whose target its footprint holds."""
+    if bcfg.viewpoints.target_bounds_xy is not None:
+        return np.ones(len(vs.viewpoints), bool)
+    targets = np.array([v.target[:2] for v in vs.viewpoints], float).reshape(-1, 2)
+    return sb.owner(targets) == k if len(targets) else np.zeros(0, bool)
+
+
 def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> GatherResult:
     """Write the site's viewpoints, routes and missions from its blocks."""
     started = time.time()
@@ -72,8 +83,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None) -> GatherResult:
         check_altitudes(routes, bcfg)
         vs = bws.load_viewpoints()
         planned += len(vs.viewpoints)
-        targets = np.array([v.target[:2] for v in vs.viewpoints], float).reshape(-1, 2)
-        own = sb.owner(targets) == k if len(targets) else np.zeros(0, bool)
+        own = owned(sb, k, vs, bcfg)
         site_id = {}
         for v, mine in zip(vs.viewpoints, own, strict=True):
             if mine:

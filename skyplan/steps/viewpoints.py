@@ -42,6 +42,7 @@ from skyplan.geometry.change import (
     unsettled,
     voxels_of,
 )
+from skyplan.geometry.ground import ground_mask
 from skyplan.geometry.multicover import greedy_multicover
 from skyplan.geometry.sampling import even_extend, even_subsample
 from skyplan.geometry.selection import reconstruct_greedy
@@ -496,9 +497,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     geo = standoff(cfg)
-    idx = even_subsample(_part(dense, region), geo["spacing_m"], seed=cfg.seed,
-                         normals=_part(dense_n, region))
-    idx = idx if region is None else region[idx]
+    region, idx, ground = view_targets(dense, dense_n, cfg, geo, region)
     n_base = len(idx)
     timings["sampling"] = time.perf_counter() - t0
 
@@ -532,6 +531,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
                        pl.incidence_max_deg, scene, tol,
                        geometry=vc.selection == "multicover")
     cap = np.bincount(obs.sample, minlength=len(Q))
+    hard = np.where(cap < pl.min_views, vc.probe_margin_views, 0)   # undersides and the like
     if vc.probe_views > 0 and vc.selection not in ("none", "paper"):
         pool_c, pool_d, pool_t, pool_n, heading, pitch, obs, cap, n_probe = probe_candidates(
             Q, Qn, cap, obs, pool_c, pool_d, pool_t, pool_n, heading, pitch, cfg, geo, vm,
@@ -542,7 +542,7 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     pool = pool_c, pool_d, pool_t, pool_n, heading, pitch
     pool, obs, cap, gobs = linkable_pool(pool, obs, cap, ctx, cfg, n_fix, fstats)
     pool_c, pool_d, pool_t, pool_n, heading, pitch = pool
-    sel, sstats, h_pred = select_views(obs, pool_c, Q, Qn, cap, cfg, geo, n_fix)
+    sel, sstats, h_pred = select_views(obs, pool_c, Q, Qn, cap, cfg, geo, n_fix, hard)
     timings["selection"] = time.perf_counter() - t0 - timings["graph_points"]
 
     t0 = time.perf_counter()
@@ -554,12 +554,44 @@ def plan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     gstats["bridge_ids"] = (first_id + np.searchsorted(kept, gstats.pop("_added", []))).tolist()
     timings["view_graph"] = time.perf_counter() - t0
 
-    counts = {"dense_points": int(len(dense)), "samples": int(n_base), **dstats, **fstats,
+    counts = {"dense_points": int(len(dense)), **ground, "samples": int(n_base), **dstats,
+              **fstats,
               **gstats, "pool": int(len(pool[0])), "selected": int(len(sel)),
               **sstats, "cover_points": int(len(Q)),
               "observation_pairs": int(len(obs.view)), "selection": vc.selection,
               **coverage_stats(obs, sel, pool, cap, area, cfg, geo)}
     return _result(cfg, geo, kept, first_id, pool, counts, h_pred, timings, (ctx.Q, ctx.Qn))
+
+
+def target_region(dense: np.ndarray, dense_n: np.ndarray, cfg: SkyplanConfig,
+                  region: np.ndarray | None = None) -> tuple[np.ndarray | None, dict[str, int]]:
+    """The dense points the plan targets and covers: ``region`` (None: all) within
+    ``viewpoints.target_bounds_xy`` (a block's footprint), less the ground with
+    ``viewpoints.targets: structure`` (:func:`skyplan.geometry.ground.ground_mask`, on the map
+    itself); and ``{"ground_points": n}`` then (else ``{}``)."""
+    vc = cfg.viewpoints
+    inside = in_target(dense, cfg)
+    if inside is not None:
+        region = np.flatnonzero(inside) if region is None else region[inside[region]]
+    if vc.targets == "all":
+        return region, {}
+    g = ground_mask(dense, dense_n, vc.ground_cell_m, vc.ground_step_m, vc.ground_height_m)
+    return (np.flatnonzero(~g) if region is None else region[~g[region]],
+            {"ground_points": int(g.sum())})
+
+
+def view_targets(dense: np.ndarray, dense_n: np.ndarray, cfg: SkyplanConfig,
+                 geo: dict[str, float], region: np.ndarray | None = None):
+    """The plan's region (:func:`target_region`), its view targets (an even subset at the
+    spacing; indices into ``dense``) and the ground count."""
+    region, ground = target_region(dense, dense_n, cfg, region)
+    if ground and not len(region):
+        raise InfeasibleError("viewpoints.targets is structure, but the map holds only ground",
+                              f"{len(dense)} fused points, {ground['ground_points']} ground",
+                              "set viewpoints.targets: all, or lower viewpoints.ground_step_m")
+    idx = even_subsample(_part(dense, region), geo["spacing_m"], seed=cfg.seed,
+                         normals=_part(dense_n, region))
+    return region, (idx if region is None else region[idx]), ground
 
 
 def _graph_context(dense: np.ndarray, dense_n: np.ndarray, mesh, cfg: SkyplanConfig,
@@ -705,14 +737,16 @@ def cover_points(dense: np.ndarray, dense_n: np.ndarray, idx: np.ndarray, idx2: 
 
 
 def select_views(obs, pool_c: np.ndarray, Q: np.ndarray, Qn: np.ndarray, cap: np.ndarray,
-                 cfg: SkyplanConfig, geo: dict[str, float], n_fixed: int = 0):
+                 cfg: SkyplanConfig, geo: dict[str, float], n_fixed: int = 0,
+                 more: np.ndarray | int = 0):
     """Selected pool indices, selection counts (views added for parallax; reconstruct: greedy
     picks and views removed after them), and the predicted h(s) (reconstruct).
 
     The first ``n_fixed`` pool views are chosen already (a replan's kept views): the
-    selection adds to them and never drops one."""
+    selection adds to them and never drops one. Each point asks for min(capacity, k +
+    ``cover_margin_views`` + ``more``) views (``more``: per point, the probe margin)."""
     vc, pl = cfg.viewpoints, cfg.planning
-    demand = np.minimum(cap, pl.min_views + vc.cover_margin_views)
+    demand = np.minimum(cap, pl.min_views + vc.cover_margin_views + more)
     n_par, h_pred, info = 0, None, {}
     fixed = np.arange(n_fixed)
     if vc.selection == "multicover":
@@ -1231,8 +1265,7 @@ def replan(dense: np.ndarray, dense_n: np.ndarray, vm: VoxelMap,
     near[rest] = any_seen(cams[drop], yaw[drop], pitch[drop], cfg.camera, dense[rest],
                           dense_n[rest], geo["range_limit_m"], cfg.planning.incidence_max_deg,
                           scene, tol)
-    inside = in_target(dense, cfg)
-    region = np.flatnonzero(near if inside is None else near & inside)
+    region, _ = target_region(dense, dense_n, cfg, np.flatnonzero(near))
     t_change, t0 = time.perf_counter() - t0, time.perf_counter()
     graph = replan_graph_points(dense, dense_n, vm, old_vm, zone, old_graph, cfg, geo)
     t_graph = time.perf_counter() - t0
@@ -1303,9 +1336,7 @@ def run(ws: Workspace, cfg: SkyplanConfig | None = None, full: bool = False
         res = replan(dense, dense_n, vm, mesh, cfg, prev, old_vm, space, ws.load_plan_graph())
     else:
         space = airport_space(vm, cfg)
-        inside = in_target(dense, cfg)
-        res = plan(dense, dense_n, vm, mesh, cfg, None if inside is None
-                   else np.flatnonzero(inside), space=space)
+        res = plan(dense, dense_n, vm, mesh, cfg, space=space)
         res.stats["replan"] = plan_diff(_earlier(ws), res.viewpoints, why)
         res.viewpoints.meta["replan"] = res.stats["replan"]
     if not res.viewpoints.viewpoints:
