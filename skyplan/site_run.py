@@ -39,7 +39,8 @@ STAGE_STEPS = (
     ("capture", ("capture",)),
     ("reconstruct", ("reconstruct", "evaluate")),
 )
-POLL_S = 1.0
+POLL_S = 1.0       # progress poll after a change ...
+POLL_MAX_S = 16.0  # ... doubling up to this while nothing changes
 
 
 def stages(start: str | None, stop: str | None) -> list[tuple[str, str, str]]:
@@ -189,14 +190,19 @@ def _executing(client) -> set[str]:
 
 
 def _watch(client, stage_of: dict, last_of: dict, rep: SiteRunReport) -> None:
-    """Wait for every task, showing blocks done / running / failed as they change."""
+    """Wait for every task, showing blocks done / running / failed as they change.
+
+    A finished task is seen at once (the wait returns on it); which blocks are *running* is
+    asked of the workers after each change and then at a period doubling from ``POLL_S`` to
+    ``POLL_MAX_S`` while nothing changes (a task starts when an earlier one ends)."""
     from distributed import wait
 
     pending = set(stage_of)
     shown = None
+    period = POLL_S
     while pending:
         try:
-            res = wait(list(pending), timeout=POLL_S, return_when="FIRST_COMPLETED")
+            res = wait(list(pending), timeout=period, return_when="FIRST_COMPLETED")
             done, pending = set(res.done), set(res.not_done)
         except TimeoutError:
             done = set()
@@ -217,6 +223,7 @@ def _watch(client, stage_of: dict, last_of: dict, rep: SiteRunReport) -> None:
         executing = _executing(client)
         running = sorted({stage_of[f][0] for f in pending if f.key in executing})
         state = (len(rep.done), len(running), len(rep.failed))
+        period = POLL_S if done or state != shown else min(2 * period, POLL_MAX_S)
         if state != shown:
             shown = state
             info(f"blocks: {state[0]} done, {state[1]} running, {state[2]} failed, of "

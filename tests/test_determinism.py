@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from skyplan.geometry.sampling import even_subsample
+from skyplan.geometry.sampling import canonical_order, even_subsample, is_sorted
 from tests.util import run_cli
 
 # the sculpture at coarse settings (a chain in well under a minute on 2 cores)
@@ -89,3 +89,24 @@ def test_even_subsample_does_not_depend_on_point_order():
     # a different seed is a different (equally even) subset
     c = even_subsample(pts, 1.0, seed=6, normals=nrm)
     assert not np.array_equal(a, c)
+
+
+def test_canonical_order_matches_the_sort_on_sorted_and_tied_input():
+    rng = np.random.default_rng(4)
+    # few distinct values per column: many ties on x and on (x, y), some full-row ties
+    pts = rng.integers(0, 4, (3000, 3)).astype(float)
+    nrm = rng.integers(0, 3, (3000, 3)).astype(float)
+    srt = np.lexsort([*nrm.T[::-1], *pts.T[::-1]])
+    for p, n in ((pts, nrm), (pts[srt], nrm[srt]), (pts[srt], None)):
+        keys = [*p.T] + ([] if n is None else [*n.T])
+        assert np.array_equal(canonical_order(p, n), np.lexsort(keys[::-1]))
+    assert np.array_equal(canonical_order(pts[srt], nrm[srt]), np.arange(len(pts)))
+    assert not is_sorted([*pts.T])
+    # one swapped pair in a sorted array, a step down on the third key only, and NaN
+    q = pts[srt].copy()
+    i = int(np.flatnonzero((q[1:, :2] == q[:-1, :2]).all(1) & (q[1:, 2] > q[:-1, 2]))[0])
+    q[[i, i + 1]] = q[[i + 1, i]]
+    assert np.array_equal(canonical_order(q), np.lexsort(q.T[::-1]))
+    assert not np.array_equal(canonical_order(q), np.arange(len(q)))
+    assert is_sorted([np.array([0.0, 1.0]), np.array([np.nan, 0.0])])  # x decides alone
+    assert not is_sorted([np.array([1.0, 1.0]), np.array([np.nan, 0.0])])

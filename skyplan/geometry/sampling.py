@@ -32,7 +32,27 @@ def canonical_order(points: np.ndarray, extra: np.ndarray | None = None) -> np.n
     keys = [np.asarray(points)[:, c] for c in range(3)]
     if extra is not None:
         keys += [np.asarray(extra)[:, c] for c in range(np.asarray(extra).shape[1])]
+    if is_sorted(keys):  # (fuse writes its surface sorted: the stable sort would not move it)
+        return np.arange(len(keys[0]), dtype=np.intp)
     return np.lexsort(keys[::-1])
+
+
+def is_sorted(keys: list[np.ndarray]) -> bool:
+    """Whether rows already stand in lexicographic order of ``keys`` (first key first),
+    ties allowed: then the stable :func:`numpy.lexsort` is the identity. NaN never counts
+    as ordered (lexsort puts it last), so a key with NaN falls through to the sort."""
+    n = len(keys[0]) if keys else 0
+    if n < 2:
+        return True
+    tied = np.ones(n - 1, bool)        # consecutive rows equal on every key so far
+    for k in keys:
+        a, b = k[:-1], k[1:]
+        if (tied & ~(a <= b)).any():    # a step down (or NaN) where the earlier keys tie
+            return False
+        tied &= a == b
+        if not tied.any():
+            return True
+    return True
 
 
 def disk_radius_for_spacing(spacing: float) -> float:
