@@ -70,6 +70,39 @@ def test_reconstructability_matches_formula_for_two_views():
     assert s["frac_ge1"] == 1.0 and np.all(s["_samples"]["count"] == 2)
 
 
+def test_reconstructability_sums_every_view_pair_of_each_sample():
+    rng = np.random.default_rng(7)
+    n, m = 40, 600                                   # 40 samples, 600 observations
+    sample = rng.integers(0, n, m)
+    sample[sample == 5] = 6                          # a sample with no observation
+    sample[np.flatnonzero(sample == 9)[1:]] = 10     # ... and one with a single one
+    ray = rng.normal(size=(m, 3))
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    dist, cos_t, d_max = rng.uniform(5, 40, m), rng.uniform(0.1, 1, m), 45.0
+    sig = lambda x, x0, k: 1 / (1 + math.exp(-k * (x - x0)))       # noqa: E731
+    want = np.zeros(n)
+    for i in range(m):                               # the formula, pair by pair
+        for j in range(i + 1, m):
+            if sample[i] == sample[j]:
+                a = math.acos(min(1.0, max(-1.0, float(ray[i] @ ray[j]))))
+                want[sample[i]] += (sig(a, math.pi / 16, 32) * (1 - sig(a, math.pi / 4, 8))
+                                    * (1 - max(dist[i], dist[j]) / d_max)
+                                    * min(cos_t[i], cos_t[j]))
+    got = cov.reconstructability(sample, ray, dist, cos_t, d_max, n)
+    assert np.allclose(got, want, rtol=1e-12, atol=1e-12)
+    assert got[5] == 0.0 and got[9] == 0.0 and np.count_nonzero(got) == n - 2
+    # partial sums of a few pairs at a time (the order of the sums) change nothing but ulps
+    small = cov._h_sums(*_groups(sample, ray, dist, cos_t), d_max, 7)
+    assert np.allclose(small, got[np.unique(sample)], rtol=1e-12)
+
+
+def _groups(sample, ray, dist, cos_t):
+    o = np.argsort(sample, kind="stable")
+    s = sample[o]
+    starts = np.r_[np.flatnonzero(np.r_[True, s[1:] != s[:-1]]), len(s)].astype(np.int64)
+    return starts, ray[o], dist[o], cos_t[o]
+
+
 def test_coverage_occlusion_by_the_mesh():
     cfg = SkyplanConfig.model_validate({"planning": {"gsd_m": 0.001}})
     d = cfg.camera.distance_for_gsd(0.001)

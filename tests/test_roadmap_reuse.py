@@ -65,3 +65,31 @@ def test_reused_roadmap_equals_a_fresh_one(case):
 
 def test_canonical_labels_number_by_first_element():
     assert canonical_labels(np.array([5, 5, 2, 7, 2, 5])).tolist() == [0, 0, 1, 2, 1, 0]
+
+
+def test_tests_of_the_same_map_are_reused_without_a_segment_test(monkeypatch):
+    vm = _map(BLOCK, WALL)
+    first = _space(vm)
+    first.node_components()
+    calls = []
+    seg = type(vm).segment_clearance
+
+    def counted(self, a, b, step=None):
+        calls.append(len(a))
+        return seg(self, a, b, step)
+
+    again, fresh = _space(vm, first.tests), _space(vm)
+    monkeypatch.setattr(type(vm), "segment_clearance", counted)
+    again._build()
+    assert calls == [] and again.edges_reused > 0     # every lattice edge test reused
+    fresh._build()
+    assert sum(calls) > 0
+    assert np.array_equal(again.tests.passed, fresh.tests.passed)
+    assert (again._graph != fresh._graph).nnz == 0
+    # around the block (west of the wall) and through the wall (unreachable)
+    a = np.array([3.0, 3.0, 4.0])
+    targets = np.array([[11.0, 7.0, 3.0], [12.0, 9.0, 2.5], [29.0, 12.0, 4.0]])
+    got, want = again.shortest_paths(a, targets), fresh.shortest_paths(a, targets)
+    assert got[2] is None and want[2] is None
+    assert max(len(p) for p in want[:2]) > 2                       # a detour, not a segment
+    assert all(np.array_equal(p, q) for p, q in zip(got[:2], want[:2], strict=True))

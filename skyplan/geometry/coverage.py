@@ -24,8 +24,9 @@ import numpy as np
 from skyplan.config import SkyplanConfig
 from skyplan.formats.viewpoints import ViewpointSet
 from skyplan.geometry.angles import direction_from_angles
+from skyplan.geometry.jit import nb
 from skyplan.geometry.sampling import sample_mesh_area
-from skyplan.geometry.selection import pair_quality
+from skyplan.geometry.selection import _pair_q
 from skyplan.geometry.viewgraph import LinkRule
 from skyplan.geometry.viewgraph import build as build_view_graph
 from skyplan.geometry.visibility import (
@@ -40,32 +41,47 @@ CEILING_STRIDE = 4  # the geometric ceiling is probed on every 4th coverage samp
 INC_EDGES = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90]
 
 
-def pair_indices(group: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """All index pairs (a < b) of entries sharing a group id; ``group`` must be sorted."""
-    n = len(group)
-    if n < 2:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
-    sizes = np.diff(np.r_[starts, n])
-    pos = np.arange(n) - np.repeat(starts, sizes)                # position inside the group
-    after = np.repeat(sizes, sizes) - pos - 1                    # partners after each entry
-    a = np.repeat(np.arange(n), after)
-    off = np.arange(len(a)) - np.repeat(np.cumsum(after) - after, after)
-    return a, a + 1 + off
+PAIR_CHUNK = 1 << 22  # pairs summed per partial sum (the order h(s) is accumulated in)
+
+
+@nb.njit(cache=True)
+def _h_sums(starts, r, d, c, d_max, chunk):
+    """h per group of observations ``starts[g]:starts[g + 1]`` (one sample's): Σ q over its
+    pairs a < b in row order, summed as partial sums of ``chunk`` consecutive pairs (of all
+    groups' pairs in order) added one after another."""
+    h = np.zeros(len(starts) - 1)
+    k = 0
+    for g in range(len(starts) - 1):
+        lo, hi = starts[g], starts[g + 1]
+        tot, acc = 0.0, 0.0
+        for a in range(lo, hi):
+            for b in range(a + 1, hi):
+                if k % chunk == 0:
+                    tot += acc
+                    acc = 0.0
+                cos_a = r[a, 0] * r[b, 0] + r[a, 1] * r[b, 1] + r[a, 2] * r[b, 2]
+                acc += _pair_q(cos_a, max(d[a], d[b]), min(c[a], c[b]), d_max)
+                k += 1
+        h[g] = tot + acc
+    return h
 
 
 def reconstructability(sample: np.ndarray, ray: np.ndarray, rng: np.ndarray,
                        cos_theta: np.ndarray, d_max: float, n_samples: int) -> np.ndarray:
-    """h(s) per sample from its valid observations (Smith et al. 2018)."""
+    """h(s) per sample from its valid observations (Smith et al. 2018): a compiled loop
+    over each sample's view pairs (cos θ of the pair = the smaller cosine, the larger
+    range), no pair arrays."""
     order = np.argsort(sample, kind="stable")
-    s, r, d, c = sample[order], ray[order], rng[order], cos_theta[order]
+    s = np.asarray(sample)[order]
     h = np.zeros(n_samples)
-    a, b = pair_indices(s)
-    for lo in range(0, len(a), 1 << 22):
-        i, j = a[lo:lo + (1 << 22)], b[lo:lo + (1 << 22)]
-        q = pair_quality(np.einsum("nc,nc->n", r[i], r[j]), np.maximum(d[i], d[j]),
-                         np.minimum(c[i], c[j]), d_max)           # cos(max θ) = min cos θ
-        h += np.bincount(s[i], weights=q, minlength=n_samples)
+    if len(s) == 0:
+        return h
+    first = np.flatnonzero(np.r_[True, s[1:] != s[:-1]])
+    starts = np.r_[first, len(s)].astype(np.int64)
+    h[s[first]] = _h_sums(starts, np.ascontiguousarray(ray[order], float),
+                          np.ascontiguousarray(rng[order], float),
+                          np.ascontiguousarray(cos_theta[order], float), float(d_max),
+                          PAIR_CHUNK)
     return h
 
 

@@ -175,6 +175,8 @@ class FreeSpace:
                 r.grid.voxel_size != vm.voxel_size or not np.array_equal(r.grid.origin,
                                                                           vm.origin):
             return None
+        if r.grid is vm:                # the tests ran on this very map: all hold
+            return np.ones(len(lat), bool)
         high = self.safety + vm.margin + vm.voxel_size * np.sqrt(3) * max(1.0, 0.5 * s) + 1e-3
         ne = np.flatnonzero(r.grid.esdf != vm.esdf)       # few: compare only those
         moved = np.zeros(vm.shape, bool)

@@ -25,6 +25,7 @@ import numpy as np
 from skyplan.config import SkyplanConfig
 from skyplan.errors import InfeasibleError, InputError, SafetyError
 from skyplan.formats.images import planned_poses, write_colmap_text_model
+from skyplan.formats.roadmap import EdgeTests
 from skyplan.formats.routes import (
     DroneRoute,
     Routes,
@@ -301,13 +302,29 @@ def tasks_from_workspace(ws: Workspace, cfg: SkyplanConfig) -> tuple[list[DroneT
     return tasks, list(counts)
 
 
+def plan_roadmap(ws: Workspace, vm: VoxelMap, cfg: SkyplanConfig) -> EdgeTests | None:
+    """The roadmap edge tests `viewpoints` ran for its reachability on this very map with
+    these settings (its manifest fresh — config, with the drone and the roadmap's settings,
+    and files — and its plan map the occupancy map ``vm`` was read from), for
+    :class:`~skyplan.geometry.paths.FreeSpace` to reuse instead of testing the same lattice
+    edges again; None otherwise (the roadmap is then tested afresh)."""
+    from skyplan.fileio import file_digest
+    from skyplan.pipeline import TABLE
+
+    if not (ws.plan_roadmap.exists() and ws.plan_map.exists()
+            and TABLE["viewpoints"].is_fresh(ws, cfg)
+            and file_digest(ws.plan_map) == file_digest(ws.occupancy)):
+        return None
+    return ws.load_plan_roadmap(vm)
+
+
 def run(ws: Workspace, cfg: SkyplanConfig) -> RouteResult:
     """Read assignment, viewpoints and voxel map; write ``routes.json`` (and the matching
     ``validation.json``) only when the independent check passes."""
     started = time.time()
     tasks, ids = tasks_from_workspace(ws, cfg)
     vm = ws.load_voxel_map()
-    routes = plan_routes(tasks, vm, cfg)
+    routes = plan_routes(tasks, vm, cfg, make_freespace(vm, cfg, plan_roadmap(ws, vm, cfg)))
     viol = check_routes(routes, vm, cfg, ids)
     if viol:
         raise SafetyError(f"planned routes fail validation ({violation_summary(viol)})", "route",
