@@ -12,6 +12,7 @@ import numpy as np
 from elkai import _elkai
 
 from skyplan.errors import InfeasibleError
+from skyplan.geometry.jit import nb
 
 BRUTE_MAX = 8  # tours of at most this many nodes are enumerated exactly
 
@@ -97,6 +98,39 @@ class Split:
     total_s: float  # sum of sortie times plus swaps between (and before, if initial_swap)
 
 
+@nb.njit(cache=True)
+def _split_dp(to_depot, S, R, fixed_s, budget_first, budget, swap_s, max_nodes):
+    """The DP of :func:`split_sorties` (``max_nodes`` < 0: no limit): ``best[k]``, the least
+    time serving nodes 0..k−1, the start ``arg[k]`` of its last sortie (the first one on
+    ties) and ``swap0[k]``, whether that sortie is the first after an initial swap."""
+    n = len(to_depot)
+    best = np.full(n + 1, np.inf)
+    best[0] = 0.0
+    arg = np.full(n + 1, -1, np.int64)
+    swap0 = np.zeros(n + 1, np.bool_)
+    for j in range(n):
+        bk, kk, t0 = np.inf, 0, 0.0
+        for i in range(j + 1):
+            t = fixed_s + to_depot[i] + (S[j] - S[i]) + (R[j + 1] - R[i]) + to_depot[j]
+            if i == 0:
+                t0 = t
+            ok = t <= (budget if i > 0 else budget_first) + 1e-9
+            if max_nodes >= 0 and j + 1 - i > max_nodes:
+                ok = False
+            if ok:
+                tot = best[i] + t + (swap_s if i > 0 else 0.0)
+                if tot < bk:
+                    bk, kk = tot, i
+        alt = np.inf  # the first sortie after an initial swap
+        if t0 <= budget + 1e-9 and (max_nodes < 0 or j + 1 <= max_nodes):
+            alt = t0 + swap_s
+        if alt < bk:
+            best[j + 1], arg[j + 1], swap0[j + 1] = alt, 0, True
+        else:
+            best[j + 1], arg[j + 1] = bk, kk
+    return best, arg, swap0
+
+
 def split_sorties(to_depot: np.ndarray, step: np.ndarray, service: np.ndarray, fixed_s: float,
                   budget_first: float, budget: float, swap_s: float, ids=None,
                   max_nodes: int | None = None) -> Split:
@@ -120,26 +154,9 @@ def split_sorties(to_depot: np.ndarray, step: np.ndarray, service: np.ndarray, f
         raise InfeasibleError(f"{name} needs {single[k]:.0f} s out and back, more than a full "
                               f"battery gives ({budget:.0f} s after reserve)", "route",
                               "move the airport closer or use a drone with more endurance")
-    best = np.full(n + 1, np.inf)  # best[k]: min time to serve nodes 0..k-1
-    best[0] = 0.0
-    arg = np.full(n + 1, -1, int)
-    swap0 = np.zeros(n + 1, bool)
-    for j in range(n):
-        i = np.arange(j + 1)
-        t = fixed_s + to_depot[i] + (S[j] - S[i]) + (R[j + 1] - R[i]) + to_depot[j]
-        tot = best[i] + t + np.where(i > 0, swap_s, 0.0)
-        ok = t <= np.where(i > 0, budget, budget_first) + 1e-9
-        if max_nodes is not None:
-            ok &= (j + 1 - i) <= max_nodes
-        # first sortie after an initial swap
-        alt = (t[0] + swap_s if t[0] <= budget + 1e-9
-               and (max_nodes is None or j + 1 <= max_nodes) else np.inf)
-        tot = np.where(ok, tot, np.inf)
-        k = int(np.argmin(tot))
-        if alt < tot[k]:
-            best[j + 1], arg[j + 1], swap0[j + 1] = alt, 0, True
-        else:
-            best[j + 1], arg[j + 1] = tot[k], k
+    best, arg, swap0 = _split_dp(np.ascontiguousarray(to_depot, float), S, R, float(fixed_s),
+                                 float(budget_first), float(budget), float(swap_s),
+                                 -1 if max_nodes is None else int(max_nodes))
     if not np.isfinite(best[n]):
         raise InfeasibleError("no split of the tour fits the battery", "route",
                               "raise endurance or lower reserve_frac")
