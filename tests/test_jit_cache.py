@@ -44,9 +44,10 @@ def test_a_second_checkout_finds_the_kernels_compiled(tmp_path):
     assert first["file"].startswith(str(tmp_path / "a"))
     assert (first["hits"], first["misses"]) == (0, 1)
     # filed by package path and content, not under the checkout
-    src = tmp_path / "a" / "skyplan" / "geometry" / "sampling.py"
+    geo = tmp_path / "a" / "skyplan" / "geometry"   # sampling imports only jit of skyplan
     assert Path(first["path"]).parent == cache / "skyplan" / "geometry"
-    assert Path(first["path"]).name == f"sampling-{jit.source_digest(src)}"
+    assert Path(first["path"]).name == \
+        f"sampling-{_digest([geo / 'jit.py', geo / 'sampling.py'], tmp_path / 'a')}"
     assert list(Path(first["path"]).glob("sampling._hash-*.nbi"))
     assert not list((tmp_path / "a").rglob("*.nbi"))            # nothing beside the source
     second = _probe(tmp_path / "b", cache)
@@ -62,14 +63,18 @@ def test_a_second_checkout_finds_the_kernels_compiled(tmp_path):
     assert third["path"] != first["path"]
 
 
+def _digest(files: list[Path], root: Path) -> str:
+    h = hashlib.sha256()
+    for p in sorted(files):
+        h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()[:20]
+
+
 def test_source_digest_covers_the_module_and_its_skyplan_imports():
     pkg = ROOT / "skyplan"
     f = pkg / "geometry" / "occupancy.py"
     # occupancy imports formats.voxels (constants), edt and jit (kernel modules, whose own
     # skyplan imports are only jit): the digest is over exactly these four files
-    parts = sorted([f, pkg / "formats" / "voxels.py", pkg / "geometry" / "edt.py",
-                    pkg / "geometry" / "jit.py"])
-    h = hashlib.sha256()
-    for p in parts:
-        h.update(str(p.relative_to(ROOT)).encode() + b"\0" + p.read_bytes() + b"\0")
-    assert jit.source_digest(f) == h.hexdigest()[:20]
+    parts = [f, pkg / "formats" / "voxels.py", pkg / "geometry" / "edt.py",
+             pkg / "geometry" / "jit.py"]
+    assert jit.source_digest(f) == _digest(parts, ROOT)

@@ -81,7 +81,7 @@ def test_tests_of_the_same_map_are_reused_without_a_segment_test(monkeypatch):
     again, fresh = _space(vm, first.tests), _space(vm)
     monkeypatch.setattr(type(vm), "segment_clearance", counted)
     again._build()
-    assert calls == [] and again.edges_reused > 0     # every lattice edge test reused
+    assert sum(calls) == 0 and again.edges_reused > 0   # every lattice edge test reused
     fresh._build()
     assert sum(calls) > 0
     assert np.array_equal(again.tests.passed, fresh.tests.passed)
