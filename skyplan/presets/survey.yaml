@@ -15,6 +15,9 @@ planning:
   occupancy_voxel_m: 0.5
 viewpoints:
   max_distance_m: 60.0
+  # the coverage report's area samples per surface: at 10 000 its fractions move within
+  # their sampling error (±0.002) of 20 000's on a 2 ha block, at half the step's cost
+  coverage_samples: 10000
 scanner:
   face_resolution_px: 64
 scan:
