@@ -33,9 +33,10 @@ def self_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def _sleep(s: float) -> str:
+def _sleep(s: float) -> dict:
+    """A block task's result shape, after ``s`` seconds of sleep."""
     time.sleep(s)
-    return "slept"
+    return {"ran": [], "pid": os.getpid(), "peak_rss_mib": 0.0}
 
 
 def _cpu_of_tree() -> float:
