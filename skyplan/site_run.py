@@ -107,7 +107,20 @@ def worker_env(workers: int, cores: int | None = None) -> dict[str, str]:
     return {k: os.environ.get(k, share) for k in THREAD_VARS}
 
 
+# The local cluster's background work, slowed to what skyplan needs (no dashboard is served):
+# the event-loop watchdog (20 ms), the statistical profiler (10 ms), the nanny's memory check
+# (100 ms) and the system monitor (500 ms) cost an idle one-worker cluster ~10 % of a core
+# (4.5 % in this process, 5 % in the worker), ~2 % with these (benchmarks/dask_overhead.py)
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+}
+
+
 def _client(workers: int | None, scheduler: str | None):
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -118,6 +131,7 @@ def _client(workers: int | None, scheduler: str | None):
                              "start one with `dask scheduler` or check the address") from err
     # the engine's own log lines (a failed task's traceback, shutdown notices) stay out of
     # the user's terminal: failures are reported once, as one line, by run_site
+    dask.config.set(LOCAL_CLUSTER_CONFIG)  # (read as the servers start; workers inherit it)
     cluster = LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=True,
                            dashboard_address=":0", silence_logs=logging.CRITICAL,
                            env=worker_env(workers or 1))
