@@ -5,10 +5,13 @@ one task that sleeps ``--seconds`` (a stand-in for a block's chain that costs no
 and waits for it with :func:`skyplan.site_run._watch`, once with the progress poll fixed at
 ``POLL_S`` (``POLL_MAX_S = POLL_S``: the poll before its back-off) and once with the back-off;
 records the CPU (user + sys) of this process (scheduler, client, poll) and of the worker and
-nanny processes (psutil), with the 1-minute load before and after. Writes
+nanny processes (psutil), with the 1-minute load before and after. The cluster runs with
+``site_run.LOCAL_CLUSTER_CONFIG`` (distributed's background work slowed), or with
+distributed's defaults under ``--distributed-defaults``. Writes
 ``benchmarks/results/dask_overhead.json``.
 
-Usage: python benchmarks/dask_overhead.py [--seconds 120] [--workers 1] [--out FILE]
+Usage: python benchmarks/dask_overhead.py [--seconds 120] [--workers 1]
+       [--distributed-defaults] [--out FILE]
 """
 
 from __future__ import annotations
@@ -81,13 +84,17 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"
                                          / "dask_overhead.json"))
+    ap.add_argument("--distributed-defaults", action="store_true")
     args = ap.parse_args()
     set_quiet(True)
+    if args.distributed_defaults:
+        site_run.LOCAL_CLUSTER_CONFIG = {}
     runs = []
     for backoff in (False, True):
         runs.append(one(args.seconds, args.workers, backoff))
         print(json.dumps(runs[-1]), flush=True)
-    out = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, shared", "runs": runs}
+    out = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, shared", "runs": runs,
+           "cluster_config": site_run.LOCAL_CLUSTER_CONFIG}
     Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
     print("wrote", args.out)
 

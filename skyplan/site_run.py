@@ -131,10 +131,11 @@ def _client(workers: int | None, scheduler: str | None):
                              "start one with `dask scheduler` or check the address") from err
     # the engine's own log lines (a failed task's traceback, shutdown notices) stay out of
     # the user's terminal: failures are reported once, as one line, by run_site
-    dask.config.set(LOCAL_CLUSTER_CONFIG)  # (read as the servers start; workers inherit it)
-    cluster = LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.CRITICAL,
-                           env=worker_env(workers or 1))
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):  # read as the servers start (the nannies
+        # keep a copy for the workers they start or restart)
+        cluster = LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.CRITICAL,
+                               env=worker_env(workers or 1))
     return Client(cluster), cluster
 
 
