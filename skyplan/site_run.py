@@ -39,7 +39,8 @@ STAGE_STEPS = (
     ("capture", ("capture",)),
     ("reconstruct", ("reconstruct", "evaluate")),
 )
-POLL_S = 1.0
+POLL_S = 1.0       # progress poll after a change ...
+POLL_MAX_S = 16.0  # ... doubling up to this while nothing changes
 
 
 def stages(start: str | None, stop: str | None) -> list[tuple[str, str, str]]:
@@ -106,7 +107,20 @@ def worker_env(workers: int, cores: int | None = None) -> dict[str, str]:
     return {k: os.environ.get(k, share) for k in THREAD_VARS}
 
 
+# The local cluster's background work, slowed to what skyplan needs (no dashboard is served):
+# the event-loop watchdog (20 ms), the statistical profiler (10 ms), the nanny's memory check
+# (100 ms) and the system monitor (500 ms) cost an idle one-worker cluster ~10 % of a core
+# (4.5 % in this process, 5 % in the worker), ~2 % with these (benchmarks/dask_overhead.py)
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+}
+
+
 def _client(workers: int | None, scheduler: str | None):
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -117,9 +131,11 @@ def _client(workers: int | None, scheduler: str | None):
                              "start one with `dask scheduler` or check the address") from err
     # the engine's own log lines (a failed task's traceback, shutdown notices) stay out of
     # the user's terminal: failures are reported once, as one line, by run_site
-    cluster = LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.CRITICAL,
-                           env=worker_env(workers or 1))
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):  # read as the servers start (the nannies
+        # keep a copy for the workers they start or restart)
+        cluster = LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.CRITICAL,
+                               env=worker_env(workers or 1))
     return Client(cluster), cluster
 
 
@@ -189,14 +205,19 @@ def _executing(client) -> set[str]:
 
 
 def _watch(client, stage_of: dict, last_of: dict, rep: SiteRunReport) -> None:
-    """Wait for every task, showing blocks done / running / failed as they change."""
+    """Wait for every task, showing blocks done / running / failed as they change.
+
+    A finished task is seen at once (the wait returns on it); which blocks are *running* is
+    asked of the workers after each change and then at a period doubling from ``POLL_S`` to
+    ``POLL_MAX_S`` while nothing changes (a task starts when an earlier one ends)."""
     from distributed import wait
 
     pending = set(stage_of)
     shown = None
+    period = POLL_S
     while pending:
         try:
-            res = wait(list(pending), timeout=POLL_S, return_when="FIRST_COMPLETED")
+            res = wait(list(pending), timeout=period, return_when="FIRST_COMPLETED")
             done, pending = set(res.done), set(res.not_done)
         except TimeoutError:
             done = set()
@@ -217,6 +238,7 @@ def _watch(client, stage_of: dict, last_of: dict, rep: SiteRunReport) -> None:
         executing = _executing(client)
         running = sorted({stage_of[f][0] for f in pending if f.key in executing})
         state = (len(rep.done), len(running), len(rep.failed))
+        period = POLL_S if done or state != shown else min(2 * period, POLL_MAX_S)
         if state != shown:
             shown = state
             info(f"blocks: {state[0]} done, {state[1]} running, {state[2]} failed, of "
