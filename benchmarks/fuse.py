@@ -177,20 +177,56 @@ def full_step(ws: Workspace, cfg, tv: float, res: int, dmax: float) -> dict:
         frames.append((np.where(d <= dmax, d, np.float32(0.0)), f.K, f.world_T_cam))
     t_read = time.perf_counter() - t0
     frames = [fr for fr in frames if (fr[0] > 0).any()]  # Open3D refuses empty frames
+    c0 = time.process_time()
     t_bare, _, vbg = loop_bare(frames, vs, tv, res, dmax)
+    c_bare = time.process_time() - c0
     grew = vbg.hashmap().capacity() != CAPACITY
     del vbg, frames
     load1 = loadavg()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     r = fuse_step.run(ws, cfg, progress=False)
-    t_step = time.perf_counter() - t0
+    t_step, c_step = time.perf_counter() - t0, time.process_time() - c0
     load2 = loadavg()
-    return {"seconds": round(t_step, 2), "all_frames": r.frames, "timings_s": r.timings_s,
-            "grid_shape": r.grid_shape, "bare_all_frames_s": round(t_bare, 2),
+    return {"seconds": round(t_step, 2), "cpu_s": round(c_step, 2), "all_frames": r.frames,
+            "timings_s": r.timings_s, "grid_shape": r.grid_shape,
+            "bare_all_frames_s": round(t_bare, 2), "bare_all_frames_cpu_s": round(c_bare, 2),
+            "ratio_cpu_step_vs_bare": round(c_step / c_bare, 2),
             "read_all_frames_s": round(t_read, 2), "bare_grid_grew": grew,
             "ratio_step_vs_bare": round(t_step / t_bare, 2),
             "ratio_step_vs_read_and_bare": round(t_step / (t_read + t_bare), 2),
             "load_before_bare": load0, "load_before_step": load1, "load_after_step": load2}
+
+
+def _commit() -> str:
+    """The worktree's commit (and '+dirty' with uncommitted changes), or '' outside git."""
+    import subprocess
+
+    try:
+        c = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                           capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain",
+                                "--untracked-files=no"], capture_output=True, text=True,
+                               check=True).stdout.strip()
+        return c + ("+dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return ""
+
+
+def _full_at(ws: Workspace, cfg, vs: float, tv: float, res: int, dmax: float) -> dict:
+    c = cfg.model_copy(deep=True)
+    c.planning.voxel_size_m = vs
+    return full_step(ws, c, tv, res, dmax)
+
+
+def _print_full(fs: dict) -> None:
+    print(f"  whole step {fs['seconds']:.1f} s (CPU {fs['cpu_s']:.1f} s) "
+          f"{fs['timings_s']} vs bare integration of all {fs['all_frames']} frames "
+          f"{fs['bare_all_frames_s']:.1f} s (CPU {fs['bare_all_frames_cpu_s']:.1f} s; "
+          f"+ reading {fs['read_all_frames_s']:.1f} s): {fs['ratio_step_vs_bare']:.2f}x "
+          f"wall, {fs['ratio_cpu_step_vs_bare']:.2f}x CPU "
+          f"({fs['ratio_step_vs_read_and_bare']:.2f}x with reading); load "
+          f"{fs['load_before_bare']:.2f} / {fs['load_before_step']:.2f} / "
+          f"{fs['load_after_step']:.2f}", flush=True)
 
 
 def mesh_accuracy(mesh: o3d.geometry.TriangleMesh, gt_path: Path) -> dict:
@@ -214,10 +250,12 @@ def interleaved(fns: dict, repeat: int) -> dict:
         for name, fn in fns.items():
             rss_reset()
             base = rss_now_mib()
+            c0 = time.process_time()
             r = fn()
+            cpu = time.process_time() - c0
             peak = rss_peak_mib()
             if name not in best or r[0] < best[name][0]:
-                best[name] = (r[0], r, peak, peak - base)
+                best[name] = (r[0], r, peak, peak - base, cpu)
     return best
 
 
@@ -229,6 +267,8 @@ def main() -> None:
     ap.add_argument("--voxels", type=float, nargs="+", default=[0.1, 0.05])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--full", action="store_true", help="also time the whole fuse step")
+    ap.add_argument("--step-only", action="store_true",
+                    help="only the whole step against the bare integration (implies --full)")
     ap.add_argument("--capacity", type=int, default=CAPACITY,
                     help="initial block capacity of the timed grids (large enough not to grow)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "fuse.json")
@@ -259,6 +299,7 @@ def main() -> None:
         "benchmark": "fuse",
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}",
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+        "commit": _commit(),
         "open3d": o3d.__version__,
         "scene": args.scene if args.ws is None else str(args.ws),
         "frames": len(frames), "frame_size": [w, h], "truncation_voxels": tv,
@@ -267,6 +308,11 @@ def main() -> None:
     }
     for vs in args.voxels:
         n = len(frames)
+        if args.step_only:
+            run = {"voxel_size_m": vs, "full_step": _full_at(ws, cfg, vs, tv, res, dmax)}
+            result["runs"].append(run)
+            _print_full(run["full_step"])
+            continue
 
         def bare(vs=vs):
             dt, visits, _ = loop_bare(frames, vs, tv, res, dmax)  # grid freed on return
@@ -283,9 +329,9 @@ def main() -> None:
         best = interleaved({"bare": bare, "weighted": weighted, "reweight": reweight},
                            args.repeat)
         load1 = loadavg()
-        bt, (_, visits), bpeak, bgrow = best["bare"]
-        wt, (_, blocks), wpeak, wgrow = best["weighted"]
-        rt, _, rpeak, rgrow = best["reweight"]
+        bt, (_, visits), bpeak, bgrow, bcpu = best["bare"]
+        wt, (_, blocks), wpeak, wgrow, wcpu = best["weighted"]
+        rt, _, rpeak, rgrow, rcpu = best["reweight"]
         # quality (untimed): weighted mesh at fuse.weight_threshold, unit-weight mesh at
         # Open3D's default threshold of 3 observations
         _, tsdf = loop_weighted(frames, vs, tv, res, dmax, cfg)
@@ -295,8 +341,9 @@ def main() -> None:
         acc_u = mesh_accuracy(vbg.extract_triangle_mesh(3.0).to_legacy(), ws.gt_mesh)
         del vbg
 
-        def entry(dt, peak, grow, n=n, visits=visits):
-            return {"seconds": round(dt, 3), "frames_per_s": round(n / dt, 1),
+        def entry(dt, peak, grow, cpu, n=n, visits=visits):
+            return {"seconds": round(dt, 3), "cpu_s": round(cpu, 3),
+                    "frames_per_s": round(n / dt, 1),
                     "voxels_per_s": round(visits / dt), "peak_rss_mib": round(peak, 1),
                     "rss_growth_mib": round(grow, 1)}
 
@@ -304,30 +351,23 @@ def main() -> None:
             "voxel_size_m": vs, "load_before": load0, "load_after": load1,
             "tsdf_blocks": blocks,
             "voxel_visits_per_frame": round(visits / n),
-            "bare": entry(bt, bpeak, bgrow), "weighted": entry(wt, wpeak, wgrow),
-            "builtin_reweight": entry(rt, rpeak, rgrow),
+            "bare": entry(bt, bpeak, bgrow, bcpu), "weighted": entry(wt, wpeak, wgrow, wcpu),
+            "builtin_reweight": entry(rt, rpeak, rgrow, rcpu),
             "ratio_weighted_vs_bare": round(bt / wt, 3),
             "ratio_builtin_reweight_vs_bare": round(bt / rt, 3),
             "accuracy_weighted": acc_w, "accuracy_unit_weight": acc_u,
         }
         if args.full:
-            c = cfg.model_copy(deep=True)
-            c.planning.voxel_size_m = vs
-            run["full_step"] = full_step(ws, c, tv, res, dmax)
+            run["full_step"] = _full_at(ws, cfg, vs, tv, res, dmax)
         result["runs"].append(run)
         print(f"voxel {vs:g} m, {n} frames {w}x{h}: bare {n / bt:.1f} fr/s, weighted "
               f"{n / wt:.1f} fr/s (ratio {bt / wt:.2f}), built-in+reweight {n / rt:.1f} fr/s "
-              f"(ratio {bt / rt:.2f}); {visits / bt / 1e6:.1f} vs {visits / wt / 1e6:.1f} M "
+              f"(ratio {bt / rt:.2f}); CPU bare {bcpu:.2f} s, weighted {wcpu:.2f} s; "
+              f"{visits / bt / 1e6:.1f} vs {visits / wt / 1e6:.1f} M "
               f"voxels/s; RSS growth {bgrow:.0f} / {wgrow:.0f} MiB; accuracy weighted "
               f"{acc_w}, unit {acc_u}; load {load0:.2f} -> {load1:.2f}", flush=True)
         if args.full:
-            fs = run["full_step"]
-            print(f"  whole step {fs['seconds']:.1f} s {fs['timings_s']} vs bare integration of "
-                  f"all {fs['all_frames']} frames {fs['bare_all_frames_s']:.1f} s (+ reading "
-                  f"{fs['read_all_frames_s']:.1f} s): {fs['ratio_step_vs_bare']:.2f}x "
-                  f"({fs['ratio_step_vs_read_and_bare']:.2f}x); load "
-                  f"{fs['load_before_bare']:.2f} / {fs['load_before_step']:.2f} / "
-                  f"{fs['load_after_step']:.2f}", flush=True)
+            _print_full(run["full_step"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {args.out}")

@@ -15,7 +15,8 @@
 
 Carving is compiled (numba, parallel over rays): each ray of a subsampled ray set is marched
 at fixed steps from its origin, stops at its first blocking sample, and marks its samples'
-voxels in a boolean grid.
+voxels. What a sample reads and writes is one byte per voxel (its blocking and free bits
+together: one memory access per new voxel, where separate blocker and free grids took two).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from skyplan.formats.voxels import FREE, OCCUPIED, UNKNOWN
-from skyplan.geometry.edt import dilate26, erode6
+from skyplan.geometry.edt import dilate26
 from skyplan.geometry.jit import nb
 
 
@@ -98,29 +99,40 @@ def _mark_triangles(V, T, spacing, m, origin, vs, target):
 _CARVE_RUN = 64  # samples whose voxels are computed at once (a vectorisable loop)
 _CARVE_RAYS = 256  # rays per parallel work item
 
+# bits of the carving cell array (one byte per voxel, so a sample reads one cache line)
+FREE_HIT = np.uint8(1)  # carved by a ray with a return
+FREE_NR = np.uint8(2)  # carved by a no-return ray
+BLOCK = np.uint8(4)  # occupied or weak: stops rays with a return
+BLOCK_WIDE = np.uint8(8)  # next to (26) a blocking voxel: stops no-return rays
+
 
 @nb.njit(parallel=True, cache=True)
-def _carve_rays(o, dv, i0, i1, step, sx, sy, blocker, free):
-    """March every ray (in parallel over rays) from sample 0: stop at its first blocking
-    sample or at sample ``i1``; mark the samples from ``i0`` on free.
+def _carve_rays(o, oi, dv, i0, i1, step, sx, sy, cell, block, mark):
+    """March every ray (in parallel over rays) from sample 0: stop at its first sample whose
+    voxel has a ``block`` bit or at sample ``i1``; set ``mark`` on the voxels of the samples
+    from ``i0`` on.
 
-    Sample k of ray r is at voxel coordinates ``o[r] + k step dv[r]`` (float32, grid units,
-    +0.5 so truncation rounds), truncated per axis as numpy's ``astype`` and clipped to the
-    grid as a flat index. The voxels of a run of samples are computed first (vectorised),
-    then scanned. Rays only ever set ``free`` to True, so the result is the same in any
-    order and on any number of threads.
+    Sample k of ray r is at voxel coordinates ``o[oi[r]] + k step dv[r]`` (float32, grid
+    units, +0.5 so truncation rounds), truncated per axis as numpy's ``astype`` and clipped to
+    the grid as a flat index. The voxels of a run of samples are computed first (vectorised),
+    the run is compacted without branches to the samples that enter a new voxel (and sample
+    ``i0``, the first to mark: a sample in the voxel of the one before it reads what that
+    one read), and only those read ``cell``. A call only ever sets its ``mark`` bit (the
+    other bits of ``cell`` stay as they are), so the result is the same in any order and on
+    any number of threads.
     """
-    last = blocker.shape[0] - 1
-    per_ray = np.int64(o.shape[0] > 1)
+    last = cell.shape[0] - 1
     n_rays = dv.shape[0]
     for c in nb.prange((n_rays + _CARVE_RAYS - 1) // _CARVE_RAYS):
         buf = np.empty(_CARVE_RUN, np.int64)
+        kept = np.empty(_CARVE_RUN, np.int64)
+        kk = np.empty(_CARVE_RUN, np.int64)
         for r in range(c * _CARVE_RAYS, min(n_rays, (c + 1) * _CARVE_RAYS)):
-            q = np.int64(r) * per_ray
+            q = oi[r]
             o0, o1, o2 = o[q, 0], o[q, 1], o[q, 2]
             d0, d1, d2 = dv[r, 0], dv[r, 1], dv[r, 2]
-            a, n = i0[r], i1[r]
-            prev = -1
+            a, n = np.int64(i0[r]), np.int64(i1[r])
+            prev = np.int64(-1)
             k0 = 0
             while k0 < n:
                 m = min(_CARVE_RUN, n - k0)
@@ -129,22 +141,46 @@ def _carve_rays(o, dv, i0, i1, step, sx, sy, blocker, free):
                     f = (np.int64(np.int32(o0 + t * d0)) * sx
                          + np.int64(np.int32(o1 + t * d1)) * sy + np.int64(np.int32(o2 + t * d2)))
                     buf[j] = min(max(f, 0), last)
-                for j in range(m):
+                cnt = 0
+                for j in range(m):  # branch-free compaction: always write, advance if new
                     f = buf[j]
-                    k = k0 + j
-                    if f == prev and k > a:  # the same voxel as the last sample: nothing new
-                        continue
+                    kept[cnt] = f
+                    kk[cnt] = k0 + j
+                    cnt += np.int64((f != prev) | (k0 + j == a))
                     prev = f
-                    if blocker[f]:
+                for p in range(cnt):
+                    f = kept[p]
+                    s = cell[f]
+                    if s & block:
                         n = 0  # stop this ray
                         break
-                    if k >= a and not free[f]:  # read first: no write to a shared line if set
-                        free[f] = True
+                    if kk[p] >= a and not s & mark:  # read first: no write to a set line
+                        cell[f] = s | mark
                 k0 += m
 
 
+def ray_set(dirs: np.ndarray, t0: np.ndarray, t1: np.ndarray, step: float, voxel_size: float
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What :meth:`OccupancyGrid.carve_rays` takes of rays (unit ``dirs``, spans [t0, t1])
+    that does not depend on where the grid lies: the kept rays' mask (t1 > t0), their float32
+    directions in voxel units and their first and last sample indices."""
+    keep = t1 > t0
+    dv = np.ascontiguousarray(dirs[keep] / float(voxel_size), np.float32)
+    i0 = np.ceil(t0[keep] / step).astype(np.int64)  # first and last sample of each ray
+    i1 = np.floor(t1[keep] / step).astype(np.int64) + 1
+    if len(i1) and i1.max() < 2**31:  # (always, on any grid a machine holds)
+        i0, i1 = i0.astype(np.int32), i1.astype(np.int32)
+    return keep, dv, i0, i1
+
+
 class OccupancyGrid:
-    """Axis-aligned grid of cubic voxels; ``origin`` is the centre of voxel (0, 0, 0)."""
+    """Axis-aligned grid of cubic voxels; ``origin`` is the centre of voxel (0, 0, 0).
+
+    ``occupied`` and ``weak`` are boolean grids; what carving reads and writes lives in one
+    byte per voxel (``cell``: :data:`FREE_HIT`, :data:`FREE_NR`, :data:`BLOCK`,
+    :data:`BLOCK_WIDE`), the blocking bits rebuilt from ``occupied | weak`` before a carve
+    that follows new marks.
+    """
 
     def __init__(self, lo: np.ndarray, hi: np.ndarray, voxel_size: float, border: int):
         self.voxel_size = float(voxel_size)
@@ -154,15 +190,23 @@ class OccupancyGrid:
         self.origin = lo * voxel_size
         self.border = int(border)
         self.occupied = np.zeros(self.shape, bool)
-        self.free = np.zeros(self.shape, bool)
-        self.free_nr = np.zeros(self.shape, bool)
         self.weak = np.zeros(self.shape, bool)
-        self._blocker: np.ndarray | None = None
-        self._blocker_wide: np.ndarray | None = None
+        self.cell = np.zeros(self.shape, np.uint8)
+        self._stale = True  # the blocking bits of ``cell`` predate the last marks
 
     @property
     def size(self) -> int:
         return int(np.prod(self.shape))
+
+    @property
+    def free(self) -> np.ndarray:
+        """Voxels carved by rays with a return (a new boolean array)."""
+        return (self.cell & FREE_HIT).view(bool)
+
+    @property
+    def free_nr(self) -> np.ndarray:
+        """Voxels carved by no-return rays (a new boolean array)."""
+        return ((self.cell & FREE_NR) >> 1).view(bool)
 
     def flat_index(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flat voxel index of each point and a mask of points inside the grid."""
@@ -185,7 +229,7 @@ class OccupancyGrid:
         m = min(float(margin), 0.49 * self.voxel_size) if margin > 0 else 0.0
         # the corners of the margin cube reach every voxel it touches
         _mark_cubes(pts, m, self.origin.astype(float), self.voxel_size, target)
-        self._blocker = self._blocker_wide = None
+        self._stale = True
 
     def mark_mesh(self, vertices: np.ndarray, triangles: np.ndarray, spacing: float,
                   margin: float = 0.0) -> None:
@@ -201,16 +245,30 @@ class OccupancyGrid:
                             self.voxel_size, self.occupied)
 
     def prepare(self) -> None:
-        """Build the blocker masks now (before carving)."""
+        """Build the blocking bits now (before carving)."""
         self._blockers()
 
-    def _blockers(self) -> tuple[np.ndarray, np.ndarray]:
-        if self._blocker is None:
+    def _blockers(self) -> None:
+        if self._stale:
             block = self.occupied | self.weak
-            self._blocker = block.reshape(-1)
-            wide = dilate26(block)
-            self._blocker_wide = wide.reshape(-1)
-        return self._blocker, self._blocker_wide  # type: ignore[return-value]
+            self.cell &= FREE_HIT | FREE_NR
+            self.cell |= block.view(np.uint8) << 2
+            self.cell |= dilate26(block).view(np.uint8) << 3
+            self._stale = False
+
+    def carve_rays(self, origins: np.ndarray, oi: np.ndarray, dv: np.ndarray, i0: np.ndarray,
+                   i1: np.ndarray, step: float, no_return: bool) -> None:
+        """:meth:`carve` of rays from :func:`ray_set`: ray r starts at ``origins[oi[r]]``."""
+        if len(dv) == 0:
+            return
+        self._blockers()
+        o = np.ascontiguousarray(
+            ((np.asarray(origins, float).reshape(-1, 3) - self.origin) / self.voxel_size
+             + 0.5).astype(np.float32))
+        n = self.shape
+        _carve_rays(o, np.ascontiguousarray(oi), dv, i0, i1, np.float32(step),
+                    np.int64(n[1] * n[2]), np.int64(n[2]), self.cell.reshape(-1),
+                    BLOCK_WIDE if no_return else BLOCK, FREE_NR if no_return else FREE_HIT)
 
     def carve(self, origin: np.ndarray, dirs: np.ndarray, t0: np.ndarray, t1: np.ndarray,
               step: float, no_return: bool) -> None:
@@ -221,35 +279,46 @@ class OccupancyGrid:
         end). The first blocking sample of a ray (an occupied voxel; for ``no_return`` rays,
         one next to an occupied voxel) stops it.
         """
-        keep = t1 > t0
-        dirs, t0, t1 = dirs[keep], t0[keep], t1[keep]
-        if len(dirs) == 0:
-            return
-        block_flat = self._blockers()[1 if no_return else 0]
-        free = (self.free_nr if no_return else self.free).reshape(-1)
-        vs = self.voxel_size
-        n = np.asarray(self.shape)
+        keep, dv, i0, i1 = ray_set(dirs, t0, t1, step, self.voxel_size)
         org = np.asarray(origin, float)
-        o = ((org - self.origin) / vs + 0.5).astype(np.float32)
-        o = np.ascontiguousarray(o[keep] if o.ndim == 2 else o[None])
-        dv = np.ascontiguousarray(dirs / vs, np.float32)
-        i0 = np.ceil(t0 / step).astype(np.int64)  # first and last sample index of each ray
-        i1 = np.floor(t1 / step).astype(np.int64) + 1
-        _carve_rays(o, dv, i0, i1, np.float32(step), np.int64(n[1] * n[2]), np.int64(n[2]),
-                    block_flat, free)
+        if org.ndim == 2:
+            org, oi = org[keep], np.arange(len(dv), dtype=np.int32)
+        else:
+            oi = np.zeros(len(dv), np.int32)
+        self.carve_rays(org, oi, dv, i0, i1, step, no_return)
 
     def state(self) -> np.ndarray:
         """uint8 states; occupied wins over free; the outer ``border`` shell stays unknown."""
-        st = np.full(self.shape, UNKNOWN, np.uint8)
-        carved = self.free | self.free_nr
-        free = self.free | (self.free_nr & erode6(carved))
-        st[free & ~self.weak] = FREE
-        st[self.occupied] = OCCUPIED
-        b = self.border
-        inner = np.zeros(self.shape, bool)
-        inner[b:-b, b:-b, b:-b] = True
-        st[~inner & (st == FREE)] = UNKNOWN
+        st = np.empty(self.shape, np.uint8)
+        _state(self.cell, self.occupied, self.weak, self.border, st)
         return st
+
+
+@nb.njit(parallel=True, cache=True)
+def _state(cell, occupied, weak, border, out):
+    """One pass of :meth:`OccupancyGrid.state`: OCCUPIED where occupied; FREE inside the
+    border shell where not weak and carved by a ray with a return, or by no-return rays with
+    all 6 face neighbours carved (by either kind); UNKNOWN elsewhere."""
+    n0, n1, n2 = cell.shape
+    both = FREE_HIT | FREE_NR
+    for i in nb.prange(n0):
+        for j in range(n1):
+            for k in range(n2):
+                if occupied[i, j, k]:
+                    out[i, j, k] = OCCUPIED
+                    continue
+                c = cell[i, j, k]
+                free = (c & FREE_HIT) != 0
+                if (not free and (c & FREE_NR) != 0 and 0 < i < n0 - 1 and 0 < j < n1 - 1
+                        and 0 < k < n2 - 1):
+                    free = ((cell[i - 1, j, k] & both) != 0 and (cell[i + 1, j, k] & both) != 0
+                            and (cell[i, j - 1, k] & both) != 0
+                            and (cell[i, j + 1, k] & both) != 0
+                            and (cell[i, j, k - 1] & both) != 0
+                            and (cell[i, j, k + 1] & both) != 0)
+                inner = (border <= i < n0 - border and border <= j < n1 - border
+                         and border <= k < n2 - border)
+                out[i, j, k] = FREE if free and inner and not weak[i, j, k] else UNKNOWN
 
 
 #: triangles whose samples are made at once (bounds the sample arrays to ~100 MB)

@@ -219,18 +219,198 @@ def _weighted_update(dflat, wflat, w, h, borig, loc, bidx, tsdf, wsum, trunc, in
                 wsum[row, j] = w1
 
 
+@nb.njit(cache=True)
+def _crossing(to, ti, wi, thr, x, y, z, axis, vs, out, pos, fill):
+    """Open3D's zero crossing between a voxel (tsdf ``to``, grid index x, y, z) and its +axis
+    neighbour (``ti``, weight ``wi``), by its float32 arithmetic; returns the next row."""
+    if wi > thr and ti * to < 0:
+        if fill:
+            ratio = (np.float32(0.0) - to) / (ti - to)
+            out[pos, 0] = vs * (np.float32(x) + ratio) if axis == 0 else vs * np.float32(x)
+            out[pos, 1] = vs * (np.float32(y) + ratio) if axis == 1 else vs * np.float32(y)
+            out[pos, 2] = vs * (np.float32(z) + ratio) if axis == 2 else vs * np.float32(z)
+        return pos + 1
+    return pos
+
+
+@nb.njit(parallel=True, cache=True)
+def _weak_scan(rows, keys, nbr, tsdf, wt, r, vs, thr, minw, rv, loc, start, out, fill):
+    """Per block ``m`` (grid row ``rows[m]``, key ``keys[m]``, +x/+y/+z neighbour rows
+    ``nbr[m]``, -1 = none): the zero crossings of ``VoxelBlockGrid.extract_point_cloud`` at
+    weight ``thr`` (both voxels' weights > thr, tsdf signs differ) and the voxels behind a
+    surface (tsdf < 0, weight >= ``minw``). ``fill`` False: counts per block into ``start``;
+    True: the points, from row ``start[m]`` on."""
+    r2 = r * r
+    for m in nb.prange(rows.shape[0]):
+        b = rows[m]
+        pos = start[m] if fill else 0
+        kx, ky, kz = np.int64(keys[m, 0]), np.int64(keys[m, 1]), np.int64(keys[m, 2])
+        for j in range(r2 * r):
+            xv, yv, zv = j % r, (j // r) % r, j // r2
+            to, wo = tsdf[b, j], wt[b, j]
+            if to < 0 and wo >= minw:
+                if fill:
+                    out[pos, 0] = np.float64(kx) * rv + np.float64(loc[j, 0])
+                    out[pos, 1] = np.float64(ky) * rv + np.float64(loc[j, 1])
+                    out[pos, 2] = np.float64(kz) * rv + np.float64(loc[j, 2])
+                pos += 1
+            if not wo > thr:
+                continue
+            x, y, z = kx * r + xv, ky * r + yv, kz * r + zv
+            for axis in range(3):
+                c = xv if axis == 0 else (yv if axis == 1 else zv)
+                stride = 1 if axis == 0 else (r if axis == 1 else r2)
+                if c + 1 < r:
+                    bi, ji = b, j + stride
+                else:
+                    bi, ji = nbr[m, axis], j - (r - 1) * stride
+                    if bi < 0:
+                        continue
+                pos = _crossing(to, tsdf[bi, ji], wt[bi, ji], thr, x, y, z, axis, vs, out,
+                                pos, fill)
+        if not fill:
+            start[m] = pos
+
+
+@nb.njit(cache=True)
+def _lin(xo, yo, zo, m, nbr27, r):
+    """Flat voxel index of in-block coordinates (xo, yo, zo) of block ``m`` (each in
+    [-1, r]: a voxel of a neighbouring block), -1 where that block is absent (Open3D's
+    ``DeviceGetLinearIdx``)."""
+    xn, yn, zn = (xo + r) % r, (yo + r) % r, (zo + r) % r
+    dx = (xo > xn) - (xo < xn)
+    dy = (yo > yn) - (yo < yn)
+    dz = (zo > zn) - (zo < zn)
+    b = nbr27[m, (dx + 1) + (dy + 1) * 3 + (dz + 1) * 9]
+    if b < 0:
+        return -1
+    return ((b * r + zn) * r + yn) * r + xn
+
+
+@nb.njit(cache=True)
+def _normal_at(flat, xo, yo, zo, m, nbr27, r, n):
+    """Open3D's ``DeviceGetNormal``: central tsdf differences into ``n``, each component left
+    as it was where either neighbour's block is absent."""
+    p, q = _lin(xo + 1, yo, zo, m, nbr27, r), _lin(xo - 1, yo, zo, m, nbr27, r)
+    if p >= 0 and q >= 0:
+        n[0] = flat[p] - flat[q]
+    p, q = _lin(xo, yo + 1, zo, m, nbr27, r), _lin(xo, yo - 1, zo, m, nbr27, r)
+    if p >= 0 and q >= 0:
+        n[1] = flat[p] - flat[q]
+    p, q = _lin(xo, yo, zo + 1, m, nbr27, r), _lin(xo, yo, zo - 1, m, nbr27, r)
+    if p >= 0 and q >= 0:
+        n[2] = flat[p] - flat[q]
+
+
+@nb.njit(parallel=True, cache=True)
+def _surface_scan(keys, nbr27, flat, wflat, r, vs, thr, start, pts, nrm, fill):
+    """``VoxelBlockGrid.extract_point_cloud(thr)`` by its float32 arithmetic, block by block:
+    ``fill`` False counts each block's points into ``start``; True writes its points and
+    normals from row ``start[m]`` on. (As Open3D, a voxel's edge normal keeps the components
+    of its previous edge's where a neighbour block is missing.)"""
+    r2 = r * r
+    one = np.float32(1.0)
+    for m in nb.prange(keys.shape[0]):
+        pos = start[m] if fill else 0
+        kx, ky, kz = np.int64(keys[m, 0]), np.int64(keys[m, 1]), np.int64(keys[m, 2])
+        no = np.zeros(3, np.float32)
+        ne = np.zeros(3, np.float32)
+        base = nbr27[m, 13] * r2 * r
+        for j in range(r2 * r):
+            wo = wflat[base + j]
+            if not wo > thr:
+                continue
+            to = flat[base + j]
+            xv, yv, zv = j % r, (j // r) % r, j // r2
+            if fill:
+                no[:] = 0
+                ne[:] = 0
+                _normal_at(flat, xv, yv, zv, m, nbr27, r, no)
+            for axis in range(3):
+                ax, ay, az = np.int64(axis == 0), np.int64(axis == 1), np.int64(axis == 2)
+                li = _lin(xv + ax, yv + ay, zv + az, m, nbr27, r)
+                if li < 0:
+                    continue
+                ti = flat[li]
+                if not (wflat[li] > thr and ti * to < 0):
+                    continue
+                if fill:
+                    ratio = (np.float32(0.0) - to) / (ti - to)
+                    pts[pos, 0] = vs * (np.float32(kx * r + xv) + ratio * np.float32(ax))
+                    pts[pos, 1] = vs * (np.float32(ky * r + yv) + ratio * np.float32(ay))
+                    pts[pos, 2] = vs * (np.float32(kz * r + zv) + ratio * np.float32(az))
+                    _normal_at(flat, xv + ax, yv + ay, zv + az, m, nbr27, r, ne)
+                    nx = (one - ratio) * no[0] + ratio * ne[0]
+                    ny = (one - ratio) * no[1] + ratio * ne[1]
+                    nz = (one - ratio) * no[2] + ratio * ne[2]
+                    # the float32 sum of squares, its square root and + 1e-5 in double
+                    norm = np.float32(np.sqrt(np.float64(nx * nx + ny * ny + nz * nz)) + 1e-5)
+                    nrm[pos, 0] = nx / norm
+                    nrm[pos, 1] = ny / norm
+                    nrm[pos, 2] = nz / norm
+                pos += 1
+        if not fill:
+            start[m] = pos
+
+
+def _block_neighbours(keys: np.ndarray) -> np.ndarray:
+    """Row in ``keys`` (M, 3) of each block's 27 neighbours (M, 27), Open3D's order
+    (dx + 1) + 3 (dy + 1) + 9 (dz + 1), -1 = none (entry 13: the block itself)."""
+    off, span = np.int64(1 << 20), np.int64(1 << 21)
+    k = keys.astype(np.int64) + off
+    code = (k[:, 0] * span + k[:, 1]) * span + k[:, 2]
+    order = np.argsort(code, kind="stable")
+    sc = code[order]
+    out = np.full((len(keys), 27), -1, np.int64)
+    for dz in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                q = code + (dx * span + dy) * span + dz
+                i = np.minimum(np.searchsorted(sc, q), len(sc) - 1)
+                out[:, (dx + 1) + 3 * (dy + 1) + 9 * (dz + 1)] = np.where(sc[i] == q, order[i], -1)
+    return out
+
+
+def _sortable(a: np.ndarray) -> np.ndarray:
+    """uint64 keys that order as numpy sorts the float32 ``a`` (-0 = +0, NaNs last, equal)."""
+    b = (np.asarray(a, np.float32) + np.float32(0.0)).view(np.uint32)  # -0 + 0 = +0
+    k = np.where(b >> 31 == 1, ~b, b | np.uint32(1 << 31))
+    return np.where(np.isnan(a), np.uint32(0xFFFFFFFF), k).astype(np.uint64)
+
+
+def lex_order(*cols: np.ndarray) -> np.ndarray:
+    """``np.lexsort(cols[::-1])`` of float32 columns (the first one primary): the same
+    permutation from half as many stable sorts, two columns packed into each uint64 key."""
+    keys = [_sortable(c) for c in cols]
+    packed = [(keys[i] << np.uint64(32)) | keys[i + 1] if i + 1 < len(keys) else keys[i]
+              for i in range(0, len(keys), 2)]
+    return np.lexsort(packed[::-1])
+
+
+def _lex_order64(v: np.ndarray) -> np.ndarray:
+    """:func:`canonical_order` of float64 points (N, 3), by :func:`lex_order` when they are
+    float32 values (Open3D's meshes: always), else by ``np.lexsort``."""
+    v32 = v.astype(np.float32)
+    if np.array_equal(v32, v, equal_nan=True):
+        return lex_order(v32[:, 0], v32[:, 1], v32[:, 2])
+    return canonical_order(v)
+
+
 def canonical_mesh(m: o3d.geometry.TriangleMesh) -> o3d.geometry.TriangleMesh:
     """The same triangle mesh with vertices in :func:`canonical_order` and triangles sorted
     (each rotated to start at its smallest vertex index, winding kept), colours and normals
     dropped: identical meshes extracted in any order come out identical."""
     v = np.asarray(m.vertices)
     t = np.asarray(m.triangles, np.int64)
-    order = canonical_order(v)
+    order = _lex_order64(v)
     rank = np.empty(len(v), np.int64)
     rank[order] = np.arange(len(v))
     t = rank[t]
     t = np.take_along_axis(t, (np.argmin(t, axis=1)[:, None] + np.arange(3)) % 3, axis=1)
-    t = t[np.lexsort(t.T[::-1])]
+    if len(v) < 1 << 21:  # the rows as one int64 key: one stable sort, not three
+        t = t[np.argsort((t[:, 0] << 42) | (t[:, 1] << 21) | t[:, 2], kind="stable")]
+    else:
+        t = t[np.lexsort(t.T[::-1])]
     return o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v[order]),
                                      o3d.utility.Vector3iVector(t.astype(np.int32)))
 
@@ -374,6 +554,52 @@ class WeightedTSDF:
                        + self._local[v].astype(np.float64))
         return np.concatenate(out) if out else np.zeros((0, 3))
 
+    def _block_table(self):
+        """(buffer rows of the active blocks, their keys, buffer rows of their 27
+        neighbours (-1 = none), tsdf and weight as flat float32 arrays)."""
+        hm = self.vbg.hashmap()
+        buf = hm.active_buf_indices().numpy().astype(np.int64)
+        keys = hm.key_tensor().numpy()[buf]
+        nbr = _block_neighbours(keys)
+        nbr = np.where(nbr >= 0, buf[np.maximum(nbr, 0)], -1)
+        return (buf, keys, nbr, self.vbg.attribute("tsdf").numpy().reshape(-1),
+                self.vbg.attribute("weight").numpy().reshape(-1))
+
+    def weak_points(self, min_weight: float) -> np.ndarray:
+        """:meth:`zero_crossings` at ``min_weight`` and :meth:`behind_surface` together (the
+        same points, block by block, in one compiled pass without Open3D's extraction)."""
+        if self.n_blocks == 0:
+            return np.zeros((0, 3))
+        buf, keys, nbr, flat, wflat = self._block_table()
+        r3 = self.res ** 3
+        args = (buf, keys, np.ascontiguousarray(nbr[:, [14, 16, 22]]), flat.reshape(-1, r3),
+                wflat.reshape(-1, r3), self.res, np.float32(self.voxel_size),
+                np.float32(min_weight), np.float32(max(min_weight, 1e-12)),
+                float(self.res * self.voxel_size), self._local)
+        counts = np.zeros(len(buf), np.int64)
+        _weak_scan(*args, counts, np.zeros((0, 3)), False)
+        start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        out = np.empty((int(counts.sum()), 3))
+        _weak_scan(*args, start, out, True)
+        return out
+
+    def surface_points(self, weight_threshold: float) -> tuple[np.ndarray, np.ndarray]:
+        """``extract_point_cloud(weight_threshold)``'s float32 points and normals (N, 3), the
+        same values bit for bit, in block order, from one compiled pass."""
+        if self.n_blocks == 0:
+            return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32)
+        _, keys, nbr, flat, wflat = self._block_table()
+        args = (keys, nbr, flat, wflat, self.res, np.float32(self.voxel_size),
+                np.float32(weight_threshold))
+        counts = np.zeros(len(keys), np.int64)
+        none = np.zeros((0, 3), np.float32)
+        _surface_scan(*args, counts, none, none, False)
+        start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        n = int(counts.sum())
+        pts, nrm = np.empty((n, 3), np.float32), np.empty((n, 3), np.float32)
+        _surface_scan(*args, start, pts, nrm, True)
+        return pts, nrm
+
     def zero_crossings(self, weight_threshold: float) -> np.ndarray:
         """Zero-crossing points (N, 3) in Open3D's order (for order-free uses: marking)."""
         if self.n_blocks == 0:
@@ -387,12 +613,10 @@ class WeightedTSDF:
         """Zero-crossing points (N, 3) and unit normals from the TSDF gradient (outward)."""
         if self.n_blocks == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
-        pc = self.vbg.extract_point_cloud(float(weight_threshold))
-        if "positions" not in pc.point or pc.point.positions.shape[0] == 0:
+        pts32, nrm32 = self.surface_points(weight_threshold)
+        if len(pts32) == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
-        pts32 = pc.point.positions.numpy()
-        nrm32 = pc.point.normals.numpy()
-        order = canonical_order(pts32, nrm32)
+        order = lex_order(*pts32.T, *nrm32.T)  # = canonical_order(pts32, nrm32)
         pts = pts32[order].astype(np.float64)
         nrm = nrm32[order].astype(np.float64)
         nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)

@@ -11,6 +11,8 @@ Reads ``WS/scan/`` and writes, all at once (a failure leaves the previous ``WS/v
 from __future__ import annotations
 
 import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,7 +33,7 @@ from skyplan.formats.voxels import (
 )
 from skyplan.geometry import stereo
 from skyplan.geometry.jit import nb
-from skyplan.geometry.occupancy import OccupancyGrid
+from skyplan.geometry.occupancy import OccupancyGrid, ray_set
 from skyplan.geometry.tsdf import (
     WeightedTSDF,
     default_threads,
@@ -105,6 +107,33 @@ def sigma_per_z2(cfg: SkyplanConfig) -> float:
     return float(stereo.depth_sigma(1.0, cfg.scanner))
 
 
+READ_AHEAD = 8  # frames decoded ahead by the reader thread
+
+
+def _read_frames(scan: ScanSet, frames):
+    """(frame, (depth, no-return mask)) of every frame, in order. With more than one thread
+    (``default_threads``) a reader thread decodes the next :data:`READ_AHEAD` frames while
+    the caller integrates (zlib and file reads release the GIL); a read error is raised
+    when its frame is reached."""
+    if default_threads() < 2:
+        for f in frames:
+            yield f, scan.load_depth_and_no_return(f)
+        return
+    it = iter(frames)
+    with ThreadPoolExecutor(1, thread_name_prefix="fuse-read") as ex:
+        ahead: deque = deque()
+        for f in it:
+            ahead.append((f, ex.submit(scan.load_depth_and_no_return, f)))
+            if len(ahead) >= READ_AHEAD:
+                break
+        while ahead:
+            f, fut = ahead.popleft()
+            nxt = next(it, None)
+            if nxt is not None:
+                ahead.append((nxt, ex.submit(scan.load_depth_and_no_return, nxt)))
+            yield f, fut.result()
+
+
 def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = True,
                      progress: bool = True) -> tuple[WeightedTSDF, list[_CarveFrame], dict]:
     """Fuse every frame of ``scan``; returns the TSDF, carving rays and pixel statistics."""
@@ -119,8 +148,7 @@ def integrate_frames(cfg: SkyplanConfig, scan: ScanSet, keep_carving: bool = Tru
     frames = track(scan.frames, "fusing frames") if progress else scan.frames
     explicit = scan.no_return_value is not None
     pixels: dict[tuple[int, int], tuple] = {}
-    for f in frames:
-        depth, no_return = scan.load_depth_and_no_return(f)
+    for f, (depth, no_return) in _read_frames(scan, frames):
         pos = depth > 0
         valid = pos & (depth <= dmax)
         nvalid = int(np.count_nonzero(valid))
@@ -227,19 +255,15 @@ def _spans(cfg: SkyplanConfig, batch: list[_CarveFrame], dmax: float) -> dict:
     return {"o": o, "dw": dw, "t0": t0, "t1": t1, "hit": hit, "d": d, "ends": ends}
 
 
-def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: np.ndarray,
-                    dmax: float, weak_pts: np.ndarray | None = None,
-                    mesh: tuple[np.ndarray, np.ndarray] | None = None) -> OccupancyGrid:
-    """Occupied from the fused surface (points, and the triangles of ``mesh`` = (vertices,
-    triangles) sampled at half a voxel, in chunks), free from carving rays, the rest unknown.
-
-    Two passes over the frames in batches: the grid's bounds and the far hits, then (the spans
-    computed again rather than held for every frame) the carving.
-    """
-    pl, fu = cfg.planning, cfg.fuse
-    nr = no_return_range(cfg, dmax)
-    # hits beyond the surface range are not fused, but something is there: weak obstacles
+def _ray_sets(cfg: SkyplanConfig, carve: list[_CarveFrame], dmax: float, vs: float,
+               step: float) -> tuple[list, np.ndarray, np.ndarray, np.ndarray]:
+    """One pass over the frames in batches: the carving rays of each batch as
+    :func:`~skyplan.geometry.occupancy.ray_set` makes them (they do not depend on where the
+    grid lies), split into rays with a return and no-return rays, the far hits, and the
+    bounds of every origin and ray end. A ray set is (origins (F, 3), each ray's origin row,
+    directions, first and last samples): ~24 bytes a ray."""
     srange = surface_range(cfg, dmax)
+    sets: list[tuple[bool, tuple]] = []
     far: list[np.ndarray] = []
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
@@ -249,6 +273,30 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
         far.append(ends[sp["hit"] & (sp["d"] > srange)])
         lo = np.minimum(lo, np.minimum(ends.min(axis=(0, 1)), o.min(axis=0)))
         hi = np.maximum(hi, np.maximum(ends.max(axis=(0, 1)), o.max(axis=0)))
+        rows = np.repeat(np.arange(len(batch), dtype=np.int32), sp["hit"].shape[1])
+        hit = sp["hit"].ravel()
+        dw, t0, t1 = sp["dw"].reshape(-1, 3), sp["t0"].ravel(), sp["t1"].ravel()
+        for no_return, sel in ((False, hit), (True, ~hit)):
+            keep, dv, i0, i1 = ray_set(dw[sel], t0[sel], t1[sel], step, vs)
+            if len(dv):
+                sets.append((no_return, (o, rows[sel][keep], dv, i0, i1)))
+    return sets, np.concatenate(far) if far else np.zeros((0, 3)), lo, hi
+
+
+def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: np.ndarray,
+                    dmax: float, weak_pts: np.ndarray | None = None,
+                    mesh: tuple[np.ndarray, np.ndarray] | None = None) -> OccupancyGrid:
+    """Occupied from the fused surface (points, and the triangles of ``mesh`` = (vertices,
+    triangles) sampled at half a voxel), free from carving rays, the rest unknown.
+
+    The carving rays are made once (:func:`_ray_sets`: the grid's bounds come from their
+    ends), the grid is marked, then every ray set is carved.
+    """
+    pl, fu = cfg.planning, cfg.fuse
+    nr = no_return_range(cfg, dmax)
+    step = fu.carve_step_voxels * pl.occupancy_voxel_m
+    # hits beyond the surface range are not fused, but something is there: weak obstacles
+    sets, far_pts, lo, hi = _ray_sets(cfg, carve, dmax, pl.occupancy_voxel_m, step)
     # (a triangle's samples lie in the box of its vertices)
     for pts in [surface_pts] + ([mesh[0]] if mesh is not None else []):
         if len(pts):
@@ -265,23 +313,16 @@ def build_occupancy(cfg: SkyplanConfig, carve: list[_CarveFrame], surface_pts: n
     grid.mark_occupied(surface_pts, margin=tol)
     if mesh is not None:
         grid.mark_mesh(*mesh, 0.5 * pl.occupancy_voxel_m, margin=tol)
-    far_pts = np.concatenate(far) if far else np.zeros((0, 3))
     weak_pts = far_pts if weak_pts is None else np.concatenate([weak_pts, far_pts])
     if len(weak_pts):
         grid.mark_occupied(weak_pts, weak=True, margin=tol)
-    step = fu.carve_step_voxels * pl.occupancy_voxel_m
     grid.prepare()
-    # each batch one compiled call parallel over its rays (rays only ever set voxels to True:
+    # each ray set one compiled call parallel over its rays (rays only ever set free bits:
     # the result does not depend on the order or the threads)
     nb.set_num_threads(numba_threads(default_threads()))
-    for batch in _batches(carve):
-        sp = _spans(cfg, batch, dmax)
-        hit = sp["hit"].ravel()
-        o = np.broadcast_to(sp["o"], sp["dw"].shape).reshape(-1, 3)
-        dw, t0, t1 = sp["dw"].reshape(-1, 3), sp["t0"].ravel(), sp["t1"].ravel()
-        grid.carve(o[hit], dw[hit], t0[hit], t1[hit], step, no_return=False)
-        if nr > 0:
-            grid.carve(o[~hit], dw[~hit], t0[~hit], t1[~hit], step, no_return=True)
+    for no_return, rays in sets:
+        if nr > 0 or not no_return:
+            grid.carve_rays(*rays, step, no_return=no_return)
     return grid
 
 
@@ -353,8 +394,7 @@ def _fuse_into(tmp: Path, ws: Workspace, cfg: SkyplanConfig, scan: ScanSet,
 
     t = time.perf_counter()
     # weak: any observed zero crossing and every observed voxel behind a surface (tsdf < 0)
-    weak = np.concatenate([tsdf.zero_crossings(fu.occupancy_weight_threshold),
-                           tsdf.behind_surface(fu.occupancy_weight_threshold)])
+    weak = tsdf.weak_points(fu.occupancy_weight_threshold)
     timings["occupancy_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
