@@ -24,6 +24,7 @@ Open3D integration of all those frames (read from disk as the step reads them). 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import platform
@@ -194,7 +195,10 @@ def full_step(ws: Workspace, cfg, tv: float, res: int, dmax: float) -> dict:
             "read_all_frames_s": round(t_read, 2), "bare_grid_grew": grew,
             "ratio_step_vs_bare": round(t_step / t_bare, 2),
             "ratio_step_vs_read_and_bare": round(t_step / (t_read + t_bare), 2),
-            "load_before_bare": load0, "load_before_step": load1, "load_after_step": load2}
+            "load_before_bare": load0, "load_before_step": load1, "load_after_step": load2,
+            # the outputs' SHA-256 (first 16 hex digits): runs of two trees compare byte for byte
+            "outputs_sha256": {p.name: hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+                               for p in sorted(ws.voxels_dir.iterdir())}}
 
 
 def _commit() -> str:

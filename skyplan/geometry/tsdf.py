@@ -277,14 +277,15 @@ def _lin(xo, yo, zo, m, nbr27, r):
     """Flat voxel index of in-block coordinates (xo, yo, zo) of block ``m`` (each in
     [-1, r]: a voxel of a neighbouring block), -1 where that block is absent (Open3D's
     ``DeviceGetLinearIdx``)."""
-    xn, yn, zn = (xo + r) % r, (yo + r) % r, (zo + r) % r
-    dx = (xo > xn) - (xo < xn)
-    dy = (yo > yn) - (yo < yn)
-    dz = (zo > zn) - (zo < zn)
+    if 0 <= xo < r and 0 <= yo < r and 0 <= zo < r:
+        return ((nbr27[m, 13] * r + zo) * r + yo) * r + xo
+    dx = -1 if xo < 0 else (1 if xo >= r else 0)
+    dy = -1 if yo < 0 else (1 if yo >= r else 0)
+    dz = -1 if zo < 0 else (1 if zo >= r else 0)
     b = nbr27[m, (dx + 1) + (dy + 1) * 3 + (dz + 1) * 9]
     if b < 0:
         return -1
-    return ((b * r + zn) * r + yn) * r + xn
+    return ((b * r + zo - dz * r) * r + yo - dy * r) * r + xo - dx * r
 
 
 @nb.njit(cache=True)
