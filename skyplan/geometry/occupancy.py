@@ -159,6 +159,14 @@ def _carve_rays(o, oi, dv, i0, i1, step, sx, sy, cell, block, mark):
                 k0 += m
 
 
+@nb.njit(parallel=True, cache=True)
+def _set_block_bits(block, wide, cell):
+    """Replace the blocking bits of ``cell`` by ``block`` and ``wide`` (flat), free bits kept."""
+    keep = FREE_HIT | FREE_NR
+    for i in nb.prange(cell.shape[0]):
+        cell[i] = (cell[i] & keep) | (BLOCK if block[i] else 0) | (BLOCK_WIDE if wide[i] else 0)
+
+
 def ray_set(dirs: np.ndarray, t0: np.ndarray, t1: np.ndarray, step: float, voxel_size: float
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """What :meth:`OccupancyGrid.carve_rays` takes of rays (unit ``dirs``, spans [t0, t1])
@@ -251,9 +259,8 @@ class OccupancyGrid:
     def _blockers(self) -> None:
         if self._stale:
             block = self.occupied | self.weak
-            self.cell &= FREE_HIT | FREE_NR
-            self.cell |= block.view(np.uint8) << 2
-            self.cell |= dilate26(block).view(np.uint8) << 3
+            _set_block_bits(block.reshape(-1), dilate26(block).reshape(-1),
+                            self.cell.reshape(-1))
             self._stale = False
 
     def carve_rays(self, origins: np.ndarray, oi: np.ndarray, dv: np.ndarray, i0: np.ndarray,

@@ -234,7 +234,7 @@ def _crossing(to, ti, wi, thr, x, y, z, axis, vs, out, pos, fill):
 
 
 @nb.njit(parallel=True, cache=True)
-def _weak_scan(rows, keys, nbr, tsdf, wt, r, vs, thr, minw, rv, loc, start, out, fill):
+def _weak_scan(rows, keys, nbr, tsdf, wt, r, vs, thr, minw, rv, loc, cj, start, out, fill):
     """Per block ``m`` (grid row ``rows[m]``, key ``keys[m]``, +x/+y/+z neighbour rows
     ``nbr[m]``, -1 = none): the zero crossings of ``VoxelBlockGrid.extract_point_cloud`` at
     weight ``thr`` (both voxels' weights > thr, tsdf signs differ) and the voxels behind a
@@ -246,7 +246,6 @@ def _weak_scan(rows, keys, nbr, tsdf, wt, r, vs, thr, minw, rv, loc, start, out,
         pos = start[m] if fill else 0
         kx, ky, kz = np.int64(keys[m, 0]), np.int64(keys[m, 1]), np.int64(keys[m, 2])
         for j in range(r2 * r):
-            xv, yv, zv = j % r, (j // r) % r, j // r2
             to, wo = tsdf[b, j], wt[b, j]
             if to < 0 and wo >= minw:
                 if fill:
@@ -256,6 +255,7 @@ def _weak_scan(rows, keys, nbr, tsdf, wt, r, vs, thr, minw, rv, loc, start, out,
                 pos += 1
             if not wo > thr:
                 continue
+            xv, yv, zv = cj[j, 0], cj[j, 1], cj[j, 2]
             x, y, z = kx * r + xv, ky * r + yv, kz * r + zv
             for axis in range(3):
                 c = xv if axis == 0 else (yv if axis == 1 else zv)
@@ -304,7 +304,7 @@ def _normal_at(flat, xo, yo, zo, m, nbr27, r, n):
 
 
 @nb.njit(parallel=True, cache=True)
-def _surface_scan(keys, nbr27, flat, wflat, r, vs, thr, start, pts, nrm, fill):
+def _surface_scan(keys, nbr27, flat, wflat, r, vs, thr, cj, start, pts, nrm, fill):
     """``VoxelBlockGrid.extract_point_cloud(thr)`` by its float32 arithmetic, block by block:
     ``fill`` False counts each block's points into ``start``; True writes its points and
     normals from row ``start[m]`` on. (As Open3D, a voxel's edge normal keeps the components
@@ -322,7 +322,7 @@ def _surface_scan(keys, nbr27, flat, wflat, r, vs, thr, start, pts, nrm, fill):
             if not wo > thr:
                 continue
             to = flat[base + j]
-            xv, yv, zv = j % r, (j // r) % r, j // r2
+            xv, yv, zv = cj[j, 0], cj[j, 1], cj[j, 2]
             if fill:
                 no[:] = 0
                 ne[:] = 0
@@ -431,8 +431,8 @@ class WeightedTSDF:
         r = self.res
         # in-block voxel order of Open3D: linear index = x + y*r + z*r*r
         zz, yy, xx = np.meshgrid(np.arange(r), np.arange(r), np.arange(r), indexing="ij")
-        self._local = (np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)
-                       * self.voxel_size).astype(np.float32)
+        self._coords = np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1).astype(np.int64)
+        self._local = (self._coords * self.voxel_size).astype(np.float32)
         self.frames = 0
         self.threads = numba_threads(threads or default_threads())
 
@@ -576,7 +576,7 @@ class WeightedTSDF:
         args = (buf, keys, np.ascontiguousarray(nbr[:, [14, 16, 22]]), flat.reshape(-1, r3),
                 wflat.reshape(-1, r3), self.res, np.float32(self.voxel_size),
                 np.float32(min_weight), np.float32(max(min_weight, 1e-12)),
-                float(self.res * self.voxel_size), self._local)
+                float(self.res * self.voxel_size), self._local, self._coords)
         counts = np.zeros(len(buf), np.int64)
         _weak_scan(*args, counts, np.zeros((0, 3)), False)
         start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
@@ -591,7 +591,7 @@ class WeightedTSDF:
             return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32)
         _, keys, nbr, flat, wflat = self._block_table()
         args = (keys, nbr, flat, wflat, self.res, np.float32(self.voxel_size),
-                np.float32(weight_threshold))
+                np.float32(weight_threshold), self._coords)
         counts = np.zeros(len(keys), np.int64)
         none = np.zeros((0, 3), np.float32)
         _surface_scan(*args, counts, none, none, False)
