@@ -6,8 +6,7 @@ occluders). Every viewpoint of such a block is its own. A block planned without 
 hand-edited config) plans the overlap too: its viewpoints belong to the one block whose
 footprint holds their *target* (the surface point each looks at; footprints tile the site,
 half-open, so every target has exactly one owner), and those owned by a neighbour are
-dropped. The site result keeps each owned
-viewpoint once:
+dropped. The site result keeps each owned viewpoint once:
 
 - ``WS/viewpoints.json``: every block's owned viewpoints with site ids (block order, then the
   block's own order); ``meta.origin[i]`` = [block, block viewpoint id] of site id i,
