@@ -66,6 +66,9 @@ def step_log(ws: Workspace, step: str, keep: bool = False) -> Iterator[logging.L
     except BaseException as err:
         log.error("failed after %.1f s: %s", time.perf_counter() - t0,
                   err.line() if hasattr(err, "line") else repr(err))
+        LOGGER.removeHandler(handler)    # a Dask worker runs the next block's steps
+        LOGGER.setLevel(old_level)
+        handler.close()
         raise
     else:
         log.info("done in %.1f s", time.perf_counter() - t0)

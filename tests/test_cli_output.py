@@ -67,3 +67,25 @@ def test_help_alias_and_bad_override(tmp_path):
     proc = run_cli("viewpoints", ws.root, "--method", "sideways")
     assert proc.returncode != 0 and "--method sideways" in proc.stderr
     assert ws.config_path.read_bytes() == before  # a refused override is not saved
+
+
+def test_a_failed_step_detaches_its_log(tmp_path):
+    """A Dask worker runs many blocks: a failed step's log file must not catch the next
+    step's lines (district b07's route.log once held b14's fuse)."""
+    from skyplan.logs import LOGGER, step_log
+
+    a, b = Workspace(tmp_path / "a"), Workspace(tmp_path / "b")
+    a.root.mkdir()
+    b.root.mkdir()
+    before = list(LOGGER.handlers)
+    try:
+        with step_log(a, "route"):
+            raise ValueError("boom")
+    except ValueError:
+        pass
+    assert LOGGER.handlers == before
+    with step_log(b, "fuse") as log:
+        log.info("only in b")
+    text = (a.root / "logs" / "route.log").read_text()
+    assert "boom" in text and "only in b" not in text
+    assert "only in b" in (b.root / "logs" / "fuse.log").read_text()

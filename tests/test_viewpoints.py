@@ -443,3 +443,30 @@ def test_structure_targets_leave_the_ground_out(pavilion, tmp_path):
     k = cfg.planning.min_views
     assert (c_struct >= k).mean() >= (c_all >= k).mean() - 0.02
     assert len(vs.viewpoints) < 0.6 * len(every.viewpoints)
+
+
+def test_feasible_poses_stay_safe_as_stored():
+    """A pose on the safety boundary is judged at the position viewpoints.json stores (6
+    decimals), which route checks again (district block b07: clearance 1.5000 m at the
+    planned position, 1.4999998 m at the stored one, and route refused the plan)."""
+    from skyplan.formats.voxels import FREE, VoxelMap
+
+    cfg = coarse_cfg()
+    safety = cfg.drone.safety_distance_m
+
+    class Boundary(VoxelMap):
+        """Clearance just over the safety distance off the 6-decimal lattice, just under on
+        it: the unrounded pose passes, the stored one would not."""
+
+        def clearance(self, points):
+            p = np.atleast_2d(points)
+            stored = np.all(np.round(p, 6) == p, axis=1)
+            return np.where(stored, safety - 2e-7, safety + 2e-7)
+
+    n = 8
+    vm = Boundary(state=np.full((n, n, n), FREE, np.uint8), esdf=np.zeros((n, n, n), np.float32),
+                  origin=np.zeros(3), voxel_size=1.0)
+    cams = np.array([[3.1234567, 3.0, 3.0], [3.25, 3.0, 3.0]])
+    down = np.tile([0.0, 0.0, -1.0], (2, 1))
+    ok = vp.feasible(cams, cams + 2 * down, down, vm, None, cfg, 0.1)
+    assert not ok.any()

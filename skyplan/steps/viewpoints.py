@@ -286,10 +286,13 @@ def feasible(cams: np.ndarray, targets: np.ndarray, dirs: np.ndarray, vm: VoxelM
         cos_max = math.cos(math.radians(cfg.planning.incidence_max_deg + slack_deg)) - 1e-9
         ok &= -np.einsum("nc,nc->n", rays, normals) >= cos_max
     i = np.flatnonzero(ok)
-    clr = vm.clearance(cams[i])
+    # at the position as viewpoints.json stores it (6 decimals), which route checks: a pose
+    # on the safety boundary (clearance exactly 3 voxels) must not round to 1e-7 m inside it
+    at = np.round(cams[i], 6)
+    clr = vm.clearance(at)
     if clearance_out is not None:
         clearance_out[i] = clr
-    ok[i] = (vm.state_at(cams[i]) == FREE) & (clr >= dr.safety_distance_m)
+    ok[i] = (vm.state_at(at) == FREE) & (clr >= dr.safety_distance_m)
     i = np.flatnonzero(ok)
     ok[i] = line_of_sight(scene, cams[i], targets[i], tol)
     return ok
